@@ -1,0 +1,3 @@
+from particlesim.cli.app import main
+
+main()

@@ -1,0 +1,223 @@
+"""Validated scene -> the objects of a run: State, System (listed forces only), solver, plan."""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from particlesim.config.errors import ParamError, Problem, SceneError
+from particlesim.config.load import SceneSource, read_scene_file, read_scene_text, validate_scene
+from particlesim.config.scene import GenerateBlock, GenerateSpec, ParticleSpec, Scene
+from particlesim.forces import BuildContext
+from particlesim.solvers import SOLVERS, SolverInfo, Stepper
+from particlesim.state import FloatArray, State
+from particlesim.system import System
+
+
+@dataclass
+class Setup:
+    """Everything a run needs, built from a scene and nothing else."""
+
+    name: str
+    scene: Scene
+    source: SceneSource
+    state: State
+    system: System
+    solver: SolverInfo
+    h: float
+    duration: float
+    every: int
+    solver_options: dict[str, Any] = field(default_factory=dict)
+
+    def make_stepper(self) -> Stepper:
+        return self.solver.make(
+            self.system,
+            self.state.y,
+            self.state.t,
+            self.state.t + self.duration,
+            self.h,
+            **self.solver_options,
+        )
+
+
+def _draw(spec: Any, count: int, d: int, rng: np.random.Generator, path: tuple) -> FloatArray:
+    """Values (count, d) from a fixed vector or a distribution."""
+    if isinstance(spec, list):
+        arr = np.asarray(spec, dtype=np.float64)
+        if arr.shape != (d,):
+            raise ParamError(path, f"expected {d} numbers, got {len(spec)}")
+        return np.tile(arr, (count, 1))
+    kind = spec.distribution
+    if kind == "uniform":
+        lo, hi = np.asarray(spec.low, float), np.asarray(spec.high, float)
+        for key, arr in (("low", lo), ("high", hi)):
+            if arr.shape != (d,):
+                raise ParamError(path + (key,), f"expected {d} numbers, got {len(arr)}")
+        if np.any(hi < lo):
+            raise ParamError(path + ("high",), "high must not be below low")
+        return rng.uniform(lo, hi, size=(count, d))
+    if kind == "normal":
+        mean = np.asarray(spec.mean, float)
+        std = (
+            np.broadcast_to(np.asarray(spec.std, float), (d,))
+            if np.ndim(spec.std) == 0
+            else np.asarray(spec.std, float)
+        )
+        if mean.shape != (d,):
+            raise ParamError(path + ("mean",), f"expected {d} numbers, got {len(mean)}")
+        if std.shape != (d,) or np.any(std < 0):
+            raise ParamError(path + ("std",), f"expected a non-negative number or {d} of them")
+        return rng.normal(mean, std, size=(count, d))
+    # ball: direction uniform on the sphere, radius ~ R u^(1/d)
+    center = np.asarray(spec.center, float)
+    if center.shape != (d,):
+        raise ParamError(path + ("center",), f"expected {d} numbers, got {len(center)}")
+    direction = rng.normal(size=(count, d))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    r = spec.radius * rng.uniform(size=(count, 1)) ** (1.0 / d)
+    return center + r * direction
+
+
+def _dimension(scene: Scene) -> int | None:
+    for entry in scene.particles:
+        if isinstance(entry, ParticleSpec):
+            return len(entry.position)
+        pos = entry.generate.position
+        if isinstance(pos, list):
+            return len(pos)
+        for key in ("low", "mean", "center"):
+            if hasattr(pos, key):
+                return len(getattr(pos, key))
+    return None
+
+
+def build_particles(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Positions (n, d), velocities (n, d) and masses (n,) of the scene, in file order."""
+    d = _dimension(scene)
+    assert d is not None
+    if not 1 <= d <= 3:
+        raise ParamError(
+            ("particles", 0, "position"), f"positions must have 1, 2 or 3 coordinates, got {d}"
+        )
+    xs, vs, ms = [], [], []
+    for i, entry in enumerate(scene.particles):
+        if isinstance(entry, ParticleSpec):
+            if len(entry.position) != d:
+                raise ParamError(
+                    ("particles", i, "position"),
+                    f"expected {d} coordinates like particle 0, got {len(entry.position)}",
+                )
+            vel = entry.velocity if entry.velocity is not None else [0.0] * d
+            if len(vel) != d:
+                raise ParamError(
+                    ("particles", i, "velocity"), f"expected {d} components, got {len(vel)}"
+                )
+            xs.append(np.asarray([entry.position], float))
+            vs.append(np.asarray([vel], float))
+            ms.append(np.asarray([entry.mass], float))
+        else:
+            assert isinstance(entry, GenerateBlock)
+            g: GenerateSpec = entry.generate
+            rng = np.random.default_rng(g.seed)
+            base = ("particles", i, "generate")
+            xs.append(_draw(g.position, g.count, d, rng, base + ("position",)))
+            if g.velocity is None:
+                vs.append(np.zeros((g.count, d)))
+            else:
+                vs.append(_draw(g.velocity, g.count, d, rng, base + ("velocity",)))
+            if isinstance(g.mass, float):
+                ms.append(np.full(g.count, g.mass))
+            else:
+                if g.mass.high < g.mass.low:
+                    raise ParamError(base + ("mass", "high"), "high must not be below low")
+                ms.append(rng.uniform(g.mass.low, g.mass.high, size=g.count))
+    return np.concatenate(xs), np.concatenate(vs), np.concatenate(ms)
+
+
+def _solver(name: str, src: SceneSource) -> SolverInfo:
+    if name in SOLVERS:
+        return SOLVERS[name]
+    close = difflib.get_close_matches(name, list(SOLVERS), n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    raise SceneError(
+        [src.problem(("solver",), f"unknown solver {name!r} (known: {', '.join(SOLVERS)}){hint}")]
+    )
+
+
+def build(scene: Scene, src: SceneSource) -> Setup:
+    """Build the run objects; problems raise :class:`SceneError` located in the file."""
+    problems: list[Problem] = []
+    solver = None
+    try:
+        solver = _solver(scene.solver, src)
+    except SceneError as exc:
+        problems += exc.problems
+    try:
+        x, v, m = build_particles(scene)
+    except ParamError as exc:
+        raise SceneError(problems + [src.problem(exc.path, exc.message)]) from None
+    state = State.from_arrays(x, v, m)
+    ctx = BuildContext(n=state.n, d=state.d, m=state.m, x0=state.y[0].copy(), v0=state.y[1].copy())
+    forces = []
+    for i, spec in enumerate(scene.forces):
+        try:
+            forces.append(spec.build(ctx))
+        except ParamError as exc:
+            problems.append(src.problem(("forces", i) + tuple(exc.path), exc.message))
+    system = System(forces, state.m, state.d)
+    if solver is not None and solver.requires_velocity_independent and system.velocity_dependent:
+        culprits = ", ".join(
+            f"forces[{i}] ({f.kind})" for i, f in enumerate(forces) if f.velocity_dependent
+        )
+        problems.append(
+            src.problem(
+                ("solver",),
+                f"{solver.name} is symplectic and needs forces that do not depend on velocity, "
+                f"but {culprits} do; use rk4 or another explicit solver",
+            )
+        )
+    if problems:
+        raise SceneError(problems)
+    assert solver is not None
+    name = scene.name or _stem(src.file)
+    return Setup(
+        name=name,
+        scene=scene,
+        source=src,
+        state=state,
+        system=system,
+        solver=solver,
+        h=scene.h,
+        duration=scene.duration,
+        every=scene.output.every,
+    )
+
+
+def _stem(file: str) -> str:
+    from pathlib import Path
+
+    stem = Path(file).stem
+    return stem if stem and not stem.startswith("<") else "scene"
+
+
+def apply_overrides(src: SceneSource, overrides: dict[str, Any]) -> SceneSource:
+    """Set top-level keys (``solver``, ``h``, ``duration``) before validation."""
+    if not overrides:
+        return src
+    data = dict(src.data) if isinstance(src.data, dict) else src.data
+    if isinstance(data, dict):
+        data.update(overrides)
+    return SceneSource(src.file, src.text, data, src.positions)
+
+
+def load(
+    path_or_text: str, *, text: bool = False, overrides: dict[str, Any] | None = None
+) -> Setup:
+    """Read, validate and build a scene from a file path (or from YAML text with ``text=True``)."""
+    src = read_scene_text(path_or_text) if text else read_scene_file(path_or_text)
+    src = apply_overrides(src, overrides or {})
+    scene = validate_scene(src)
+    return build(scene, src)

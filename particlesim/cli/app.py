@@ -1,0 +1,37 @@
+"""The ``particlesim`` command: registers each command module (imports stay lazy and light)."""
+
+from __future__ import annotations
+
+import typer
+
+from particlesim import __version__
+from particlesim.cli.run_cmd import run_command
+
+app = typer.Typer(
+    name="particlesim",
+    help="Run, check and compare particle-system simulations.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+app.command("run")(run_command)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"particlesim {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Show the version."
+    ),
+) -> None:
+    """Run, check and compare particle-system simulations."""
+
+
+def main() -> None:
+    app()

@@ -1,0 +1,112 @@
+"""``particlesim run SCENE``: integrate a scene, write trajectory.h5 and plots."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from particlesim.cli.common import (
+    EXIT_DIVERGED,
+    EXIT_INTERRUPTED,
+    EXIT_USAGE,
+    fail,
+    is_terminal,
+    scene_errors,
+)
+
+
+def run_command(
+    scene: Annotated[Path, typer.Argument(help="Scene file (YAML).")],
+    solver: Annotated[
+        str | None, typer.Option("--solver", help="Override the scene's solver.")
+    ] = None,
+    h: Annotated[float | None, typer.Option("--h", help="Override the step size h [s].")] = None,
+    duration: Annotated[
+        float | None, typer.Option("--duration", help="Override the duration [s].")
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Output folder (default results/<name>/).")
+    ] = None,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print one JSON summary instead of text.")
+    ] = False,
+    no_plots: Annotated[
+        bool, typer.Option("--no-plots", help="Skip trajectory.png and energy.png.")
+    ] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite an existing output folder.")
+    ] = False,
+) -> None:
+    """Run a scene and store its trajectory (H5MD), energies and plots."""
+    from particlesim.build import load
+    from particlesim.run import OutputExistsError, default_out_dir, run
+
+    t0 = time.perf_counter()
+    overrides: dict[str, Any] = {}
+    if solver is not None:
+        overrides["solver"] = solver
+    if h is not None:
+        overrides["h"] = h
+    if duration is not None:
+        overrides["duration"] = duration
+    with scene_errors():
+        setup = load(str(scene), overrides=overrides)
+    out_dir = out if out is not None else default_out_dir(setup)
+    setup_time = time.perf_counter() - t0
+
+    progress_cb = None
+    bar = None
+    if is_terminal() and not json_out:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+        bar = Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            TextColumn("t = {task.fields[t]:.4g} s"),
+            TimeRemainingColumn(),
+            transient=True,
+        )
+        task = bar.add_task(setup.name, total=setup.duration, t=0.0)
+        bar.start()
+
+        def progress_cb(steps: int, t: float) -> None:
+            bar.update(task, completed=t - setup.state.t, t=t)
+
+    try:
+        summary = run(
+            setup,
+            out_dir,
+            plots=not no_plots,
+            force=force,
+            progress=progress_cb,
+            setup_time_s=setup_time,
+        )
+    except OutputExistsError as exc:
+        raise fail(f"error: {exc}", EXIT_USAGE) from None
+    finally:
+        if bar is not None:
+            bar.stop()
+
+    if json_out:
+        typer.echo(summary.to_json())
+    else:
+        typer.echo(
+            f"{summary.name}: {summary.status} — {summary.steps} steps of {summary.solver} (h = {summary.h:g} s) "
+            f"to t = {summary.t_final:.6g} s, {summary.force_evaluations} force evaluations, "
+            f"{summary.wall_time_s:.3f} s\n"
+            f"  energy {summary.energy_initial:.9g} -> {summary.energy_final:.9g} J, "
+            f"max relative error {summary.max_relative_energy_error:.3e}\n"
+            f"  wrote {summary.output}" + "".join(f"\n  wrote {p}" for p in summary.plots)
+        )
+    if summary.status == "diverged":
+        typer.echo(f"error: {summary.message}", err=True)
+        raise typer.Exit(EXIT_DIVERGED)
+    if summary.status == "interrupted":
+        typer.echo(
+            f"interrupted at t = {summary.t_final:.6g} s; kept {summary.frames} frames in {summary.output}",
+            err=True,
+        )
+        raise typer.Exit(EXIT_INTERRUPTED)

@@ -1,0 +1,127 @@
+"""The scene model: what a scene file may say, validated (strings become objects here)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, PositiveFloat, PositiveInt, Tag
+
+from particlesim.forces import FORCE_PARAMS
+
+Vector = list[float]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ParticleSpec(_Strict):
+    """One particle: ``{position: [x, y], velocity: [vx, vy], mass: 1}``."""
+
+    position: Vector = Field(min_length=1, max_length=3)
+    velocity: Vector | None = None
+    mass: PositiveFloat = 1.0
+
+
+class Uniform(_Strict):
+    """Uniform in the box [low, high] per coordinate."""
+
+    distribution: Literal["uniform"]
+    low: Vector
+    high: Vector
+
+
+class Normal(_Strict):
+    """Normal with per-coordinate mean and standard deviation (a number or a vector)."""
+
+    distribution: Literal["normal"]
+    mean: Vector
+    std: float | Vector
+
+
+class Ball(_Strict):
+    """Uniform inside a ball (disc in 2-D, segment in 1-D) of ``radius`` about ``center``."""
+
+    distribution: Literal["ball"]
+    center: Vector
+    radius: PositiveFloat
+
+
+Distribution = Annotated[Uniform | Normal | Ball, Field(discriminator="distribution")]
+
+
+def _list_or_dict(value: Any) -> str:
+    # Called on raw input when validating and on model instances when serializing.
+    return "dict" if isinstance(value, (dict, BaseModel)) else "list"
+
+
+# A fixed vector, or a distribution mapping; the callable discriminator keeps errors specific.
+VectorOrDistribution = Annotated[
+    Annotated[Vector, Tag("list")] | Annotated[Distribution, Tag("dict")],
+    Discriminator(_list_or_dict),
+]
+
+
+class UniformScalar(_Strict):
+    distribution: Literal["uniform"]
+    low: PositiveFloat
+    high: PositiveFloat
+
+
+class GenerateSpec(_Strict):
+    """Particles drawn from a seeded random generator (numpy's PCG64)."""
+
+    count: PositiveInt
+    seed: int = 0
+    position: VectorOrDistribution
+    velocity: VectorOrDistribution | None = None
+    mass: Annotated[
+        Annotated[PositiveFloat, Tag("list")] | Annotated[UniformScalar, Tag("dict")],
+        Discriminator(_list_or_dict),
+    ] = 1.0
+
+
+class GenerateBlock(_Strict):
+    generate: GenerateSpec
+
+
+class OutputSpec(_Strict):
+    """``every``: record every N-th step (the first and final states are always recorded)."""
+
+    every: PositiveInt = 1
+
+
+def _force_union() -> Any:
+    models = tuple(FORCE_PARAMS.values())
+    union: Any = models[0]
+    for m in models[1:]:
+        union = union | m
+    return Annotated[union, Field(discriminator="type")]
+
+
+def _particle_kind(value: Any) -> str:
+    if isinstance(value, GenerateBlock) or (isinstance(value, dict) and "generate" in value):
+        return "generate"
+    return "particle"
+
+
+ParticleEntry = Annotated[
+    Annotated[ParticleSpec, Tag("particle")] | Annotated[GenerateBlock, Tag("generate")],
+    Discriminator(_particle_kind),
+]
+
+
+class Scene(_Strict):
+    """A whole scene file."""
+
+    name: str | None = None
+    description: str | None = None
+    duration: PositiveFloat
+    h: PositiveFloat
+    solver: str = "rk4"
+    particles: list[ParticleEntry] = Field(min_length=1)
+    forces: list[_force_union()] = Field(default_factory=list)  # type: ignore[valid-type]
+    output: OutputSpec = OutputSpec()
+
+
+__all__ = ["GenerateBlock", "GenerateSpec", "OutputSpec", "ParticleSpec", "Scene"]

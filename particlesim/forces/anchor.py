@@ -1,0 +1,75 @@
+"""Damped spring from particles to a fixed point.
+
+F = -k (|l| - r) l/|l| - c v with l = x - p; the default rest length r = 0 gives the linear
+oscillator F = -k (x - p) - c v (the harmonic reference of the convergence tests).
+U = k/2 (|l| - r)^2.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from particlesim.forces._checks import particle_indices, vector
+from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.state import FloatArray
+
+
+class Anchor(Force):
+    kind = "anchor"
+    has_potential = True
+
+    def __init__(self, idx: np.ndarray | None, point: FloatArray, k: float, c: float, r: float):
+        self.idx = idx  # (p,) or None for all particles
+        self.sel: slice | np.ndarray = slice(None) if idx is None else idx
+        self.point = point[:, None]  # (d, 1)
+        self.k, self.c, self.r = k, c, r
+        self.velocity_dependent = c != 0  # type: ignore[misc]
+
+    def _stretch(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        l = x[:, self.sel] - self.point
+        if self.r == 0:
+            return l, l
+        dist = np.sqrt(np.sum(l * l, axis=0))
+        safe = np.where(dist > 0, dist, 1.0)
+        return l, l * ((dist - self.r) / safe)
+
+    def accumulate(self, x: FloatArray, v: FloatArray, F: FloatArray) -> None:
+        _, s = self._stretch(x)
+        f = -self.k * s
+        if self.c:
+            f -= self.c * v[:, self.sel]
+        if self.idx is None:
+            F += f
+        else:
+            F[:, self.idx] += f
+
+    def potential(self, x: FloatArray) -> float:
+        _, s = self._stretch(x)
+        return float(0.5 * self.k * np.sum(s * s))
+
+    def max_frequency(self, m: FloatArray) -> float:
+        mm = m[self.sel]
+        return float(np.sqrt(self.k / np.min(mm))) if mm.size else 0.0
+
+
+class AnchorParams(ForceParams):
+    """``{type: anchor, particles: [0], point: [0, 0], k: 4.0, damping: 0.0, rest_length: 0}``.
+
+    ``particles`` defaults to every particle.
+    """
+
+    type: Literal["anchor"]
+    particles: list[int] | None = None
+    point: list[float]
+    k: float = Field(ge=0)
+    damping: float = Field(0.0, ge=0)
+    rest_length: float = Field(0.0, ge=0)
+
+    def build(self, ctx: BuildContext) -> Force:
+        idx = particle_indices(self.particles, ctx.n, "particles")
+        return Anchor(
+            idx, vector(self.point, ctx.d, "point"), self.k, self.damping, self.rest_length
+        )

@@ -1,0 +1,75 @@
+"""The force contract.
+
+A force term adds its contribution into a force accumulator. All arrays are coordinate-major:
+``x``, ``v`` and ``F`` have shape ``(d, n)`` (see :mod:`particlesim.state`). A force declares
+
+* ``velocity_dependent``: whether F depends on v (symplectic solvers refuse such scenes);
+* ``has_potential``: whether it has a potential energy U(x) with F_conservative = -grad U
+  (a damped spring has one for its elastic part; its damping is the non-conservative rest).
+
+Each force type has a pydantic ``Params`` model (its scene keys, with ``type`` as the
+discriminator) whose ``build`` makes the force for a given scene. A force is built only when
+the scene lists it; nothing else is constructed or evaluated.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from particlesim.state import FloatArray
+
+
+@dataclass(frozen=True)
+class BuildContext:
+    """What a force builder may know about the scene: sizes, masses, initial state."""
+
+    n: int
+    d: int
+    m: FloatArray  # (n,)
+    x0: FloatArray  # (d, n) initial positions
+    v0: FloatArray  # (d, n) initial velocities
+
+
+class Force(ABC):
+    """One physical law, evaluated over the particles it names."""
+
+    kind: ClassVar[str]
+    velocity_dependent: ClassVar[bool] = False
+    has_potential: ClassVar[bool] = False
+
+    @abstractmethod
+    def accumulate(self, x: FloatArray, v: FloatArray, F: FloatArray) -> None:
+        """Add this force, shape ``(d, n)`` in newtons, into ``F`` in place."""
+
+    def potential(self, x: FloatArray) -> float:
+        """Potential energy U(x) in joules (only where ``has_potential``)."""
+        raise NotImplementedError(f"{self.kind} has no potential energy")
+
+    def max_frequency(self, m: FloatArray) -> float:
+        """Largest natural angular frequency this force imposes (rad/s); 0 if none/unknown."""
+        return 0.0
+
+    def force(self, x: FloatArray, v: FloatArray) -> FloatArray:
+        """Convenience: this force alone, shape ``(d, n)``."""
+        F = np.zeros_like(x)
+        self.accumulate(x, v, F)
+        return F
+
+
+class ForceParams(BaseModel):
+    """Base of every force's scene keys."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    type: str
+
+    def build(self, ctx: BuildContext) -> Force:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def describe(self) -> dict[str, Any]:
+        return self.model_dump()

@@ -1,0 +1,113 @@
+"""Damped springs between particle pairs, in the Witkin–Baraff form.
+
+For a pair (a, b) with l = x_a - x_b, |l| its length, r the rest length:
+
+    F_a = -[k (|l| - r) + c (l_dot . l) / |l|] l / |l|,    F_b = -F_a
+
+(Witkin & Baraff, *Physically Based Modeling*, SIGGRAPH course notes, "Particle System
+Dynamics", damped spring). Elastic potential U = k/2 (|l| - r)^2 per pair.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field, field_validator
+
+from particlesim.config.errors import ParamError
+from particlesim.forces._checks import per_item
+from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.state import FloatArray
+
+
+class DampedSprings(Force):
+    kind = "spring"
+    has_potential = True
+
+    def __init__(self, i: np.ndarray, j: np.ndarray, k: FloatArray, c: FloatArray, r: FloatArray):
+        self.i, self.j = i, j  # (P,) particle indices
+        self.k, self.c, self.r = k, c, r  # (P,) stiffness N/m, damping N s/m, rest length m
+        self.velocity_dependent = bool(np.any(c != 0))  # type: ignore[misc]
+
+    def _geometry(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        l = x[:, self.i] - x[:, self.j]  # (d, P)
+        dist = np.sqrt(np.einsum("dp,dp->p", l, l))
+        safe = np.where(dist > 0, dist, 1.0)
+        return l, dist, safe
+
+    def pair_forces(self, x: FloatArray, v: FloatArray) -> FloatArray:
+        """Force on the first particle of each pair, shape (d, P)."""
+        l, dist, safe = self._geometry(x)
+        mag = self.k * (dist - self.r)
+        if self.velocity_dependent:
+            ldot = v[:, self.i] - v[:, self.j]
+            mag = mag + self.c * np.einsum("dp,dp->p", ldot, l) / safe
+        f: FloatArray = -(mag / safe) * l
+        return f
+
+    def accumulate(self, x: FloatArray, v: FloatArray, F: FloatArray) -> None:
+        f = self.pair_forces(x, v)
+        for c in range(F.shape[0]):
+            np.add.at(F[c], self.i, f[c])
+            np.subtract.at(F[c], self.j, f[c])
+
+    def potential(self, x: FloatArray) -> float:
+        _, dist, _ = self._geometry(x)
+        return float(0.5 * np.sum(self.k * (dist - self.r) ** 2))
+
+    def max_frequency(self, m: FloatArray) -> float:
+        """Gershgorin bound on sqrt(eig(M^-1/2 K M^-1/2)) of the linearized springs.
+
+        Exact for one pair (sqrt(k/mu), mu the reduced mass) and for a uniform chain (2 sqrt(k/m)).
+        """
+        mi, mj = m[self.i], m[self.j]
+        cross = self.k / np.sqrt(mi * mj)
+        row = np.bincount(self.i, self.k / mi + cross, len(m))
+        row += np.bincount(self.j, self.k / mj + cross, len(m))
+        return float(np.sqrt(np.max(row))) if len(m) else 0.0
+
+
+class SpringParams(ForceParams):
+    """``{type: spring, pairs: [[0, 1], ...], k: 100, damping: 0.5, rest_length: 1.0}``.
+
+    ``k``, ``damping`` and ``rest_length`` take one value or one per pair; ``rest_length``
+    defaults to the initial distance of each pair.
+    """
+
+    type: Literal["spring"]
+    pairs: list[tuple[int, int]] = Field(min_length=1)
+    k: float | list[float]
+    damping: float | list[float] = 0.0
+    rest_length: float | list[float] | None = None
+
+    @field_validator("k", "damping", "rest_length")
+    @classmethod
+    def _non_negative(cls, v: float | list[float] | None) -> float | list[float] | None:
+        vals = [] if v is None else ([v] if isinstance(v, (int, float)) else v)
+        if any(x < 0 for x in vals):
+            raise ValueError("must not be negative")
+        return v
+
+    def build(self, ctx: BuildContext) -> Force:
+        p = len(self.pairs)
+        ij = np.asarray(self.pairs, dtype=np.int64).reshape(p, 2)
+        for q, (a, b) in enumerate(ij):
+            for s, idx in enumerate((a, b)):
+                if not 0 <= idx < ctx.n:
+                    raise ParamError(
+                        ("pairs", q, s),
+                        f"particle index {int(idx)} out of range (scene has {ctx.n} particles)",
+                    )
+            if a == b:
+                raise ParamError(
+                    ("pairs", q), f"a spring needs two different particles, got [{a}, {b}]"
+                )
+        k = per_item(self.k, p, "k")
+        c = per_item(self.damping, p, "damping")
+        r = per_item(self.rest_length, p, "rest_length")
+        if r is None:
+            d0 = ctx.x0[:, ij[:, 0]] - ctx.x0[:, ij[:, 1]]
+            r = np.sqrt(np.sum(d0 * d0, axis=0))
+        assert k is not None and c is not None
+        return DampedSprings(ij[:, 0].copy(), ij[:, 1].copy(), k, c, r)

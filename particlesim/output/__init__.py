@@ -1,0 +1,1 @@
+"""Writers and readers of run results (HDF5), and the plots drawn from them."""

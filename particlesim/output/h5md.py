@@ -1,0 +1,259 @@
+"""Trajectory files in the H5MD 1.1 layout (de Buyl, Colberg & Höfling, CPC 185 (2014) 1546).
+
+Layout::
+
+    h5md/                       attrs version=[1, 1]; author/ creator/ (name, version)
+    particles/all/position/     value (frames, n, d), step (frames,), time (frames,)
+    particles/all/velocity/     the same
+    particles/all/mass          (n,)
+    particles/all/box/          attrs dimension=d, boundary=["none"] * d
+    observables/<name>/         value, step, time for kinetic, potential and total energy
+    parameters/particlesim/     attrs: scene text, resolved scene, solver, h, versions, status
+
+Datasets are created once, chunked and resizable; frames are buffered and appended in blocks,
+and the file is flushed after each block, so everything up to the last flush is readable even
+if the process is killed. The writer works on ``<name>.partial`` and renames it on close.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from particlesim.state import FloatArray
+
+SCHEMA_VERSION = 1
+_BUFFER_BYTES = 32 << 20
+ENERGY_NAMES = ("kinetic_energy", "potential_energy", "total_energy")
+
+
+def _versions() -> dict[str, str]:
+    import matplotlib
+    import pydantic
+
+    from particlesim import __version__
+
+    return {
+        "particlesim": __version__,
+        "numpy": np.__version__,
+        "h5py": h5py.__version__,
+        "hdf5": h5py.version.hdf5_version,
+        "pydantic": pydantic.__version__,
+        "matplotlib": matplotlib.__version__,
+    }
+
+
+class TrajectoryWriter:
+    """Observer that appends frames (positions, velocities, energies) to an H5MD file.
+
+    ``energy(y) -> (kinetic, potential)`` is evaluated on each recorded frame.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        n: int,
+        d: int,
+        masses: FloatArray,
+        energy: Callable[[FloatArray], tuple[float, float]],
+        parameters: dict[str, Any],
+        flush_frames: int | None = None,
+        flush_seconds: float = 10.0,
+    ):
+        self.path = Path(path)
+        self.partial = self.path.with_name(self.path.name + ".partial")
+        self.n, self.d = n, d
+        self.energy = energy
+        frame_bytes = max(1, 2 * n * d * 8)
+        self.block = flush_frames or int(max(1, min(1024, _BUFFER_BYTES // frame_bytes)))
+        self.flush_seconds = flush_seconds
+        self._last_flush = time.monotonic()
+        self._buf_y: list[FloatArray] = []
+        self._buf_step: list[int] = []
+        self._buf_t: list[float] = []
+        self._buf_e: list[tuple[float, float]] = []
+        self.frames = 0
+        self.energy_initial: float | None = None
+        self.max_abs_energy_error = 0.0
+        self.energy_magnitude = 0.0
+        self.last_energy: float | None = None
+        self._open(masses, parameters)
+
+    # -- file structure ---------------------------------------------------------------------
+    def _open(self, masses: FloatArray, parameters: dict[str, Any]) -> None:
+        from particlesim import __version__
+
+        f = h5py.File(self.partial, "w", libver="latest")
+        self.file = f
+        h5 = f.create_group("h5md")
+        h5.attrs["version"] = np.array([1, 1], dtype=np.int32)
+        h5.create_group("author").attrs["name"] = os.environ.get("USER", "particlesim user")
+        creator = h5.create_group("creator")
+        creator.attrs["name"] = "particlesim"
+        creator.attrs["version"] = __version__
+        part = f.create_group("particles/all")
+        box = part.create_group("box")
+        box.attrs["dimension"] = np.int32(self.d)
+        box.attrs["boundary"] = np.array(["none"] * self.d, dtype=h5py.string_dtype())
+        part.create_dataset("mass", data=np.asarray(masses, dtype=np.float64))
+        chunk_frames = int(max(1, min(256, (1 << 20) // max(1, self.n * self.d * 8))))
+        self.elements: dict[str, h5py.Dataset] = {}
+        for name in ("position", "velocity"):
+            g = part.create_group(name)
+            self.elements[name] = g.create_dataset(
+                "value",
+                shape=(0, self.n, self.d),
+                maxshape=(None, self.n, self.d),
+                chunks=(chunk_frames, self.n, self.d),
+                dtype=np.float64,
+            )
+            self._time_sets(g)
+        obs = f.create_group("observables")
+        for name in ENERGY_NAMES:
+            g = obs.create_group(name)
+            self.elements[name] = g.create_dataset(
+                "value", shape=(0,), maxshape=(None,), chunks=(1024,), dtype="f8"
+            )
+            self._time_sets(g)
+        params = f.create_group("parameters/particlesim")
+        params.attrs["schema_version"] = SCHEMA_VERSION
+        params.attrs["versions"] = json.dumps(_versions())
+        self.params = params
+        self.set_parameters(parameters)
+        self.set_parameters({"status": "running"})
+        f.flush()
+
+    @staticmethod
+    def _time_sets(g: h5py.Group) -> None:
+        g.create_dataset("step", shape=(0,), maxshape=(None,), chunks=(1024,), dtype=np.int64)
+        g.create_dataset("time", shape=(0,), maxshape=(None,), chunks=(1024,), dtype=np.float64)
+
+    def set_parameters(self, values: dict[str, Any]) -> None:
+        """Store values as attributes of ``parameters/particlesim`` (dicts/lists as JSON)."""
+        for key, val in values.items():
+            if isinstance(val, (dict, list, tuple)):
+                val = json.dumps(val, default=str)
+            elif val is None:
+                val = "null"
+            self.params.attrs[key] = val
+
+    @property
+    def max_rel_energy_error(self) -> float:
+        """max |E - E0| / |E0| over the recorded frames.
+
+        When E0 is exactly 0 (a scene that starts at rest at the potentials' zero), the error is
+        taken relative to the largest |kinetic| + |potential| seen in the run instead.
+        """
+        e0 = self.energy_initial or 0.0
+        return float(relative_energy_error(self.max_abs_energy_error, e0, self.energy_magnitude))
+
+    # -- observer ---------------------------------------------------------------------------
+    def record(self, step: int, t: float, y: FloatArray) -> None:
+        ke, pe = self.energy(y)
+        e = ke + pe
+        if self.energy_initial is None:
+            self.energy_initial = e
+        self.max_abs_energy_error = max(self.max_abs_energy_error, abs(e - self.energy_initial))
+        self.energy_magnitude = max(self.energy_magnitude, abs(ke) + abs(pe))
+        self.last_energy = e
+        self._buf_y.append(y.copy())
+        self._buf_step.append(step)
+        self._buf_t.append(t)
+        self._buf_e.append((ke, pe))
+        if (
+            len(self._buf_y) >= self.block
+            or time.monotonic() - self._last_flush > self.flush_seconds
+        ):
+            self.flush()
+
+    def flush(self) -> None:
+        """Append buffered frames and flush the file to disk."""
+        k = len(self._buf_y)
+        if k:
+            start, stop = self.frames, self.frames + k
+            ys = np.stack(self._buf_y)  # (k, 2, d, n)
+            steps = np.asarray(self._buf_step, dtype=np.int64)
+            times = np.asarray(self._buf_t, dtype=np.float64)
+            e = np.asarray(self._buf_e, dtype=np.float64)
+            values = {
+                "position": ys[:, 0].transpose(0, 2, 1),
+                "velocity": ys[:, 1].transpose(0, 2, 1),
+                "kinetic_energy": e[:, 0],
+                "potential_energy": e[:, 1],
+                "total_energy": e[:, 0] + e[:, 1],
+            }
+            for name, ds in self.elements.items():
+                ds.resize(stop, axis=0)
+                ds[start:stop] = values[name]
+                g = ds.parent
+                for key, arr in (("step", steps), ("time", times)):
+                    g[key].resize(stop, axis=0)
+                    g[key][start:stop] = arr
+            self.frames = stop
+            self._buf_y.clear()
+            self._buf_step.clear()
+            self._buf_t.clear()
+            self._buf_e.clear()
+            self.set_parameters({"frames": self.frames})
+        self.file.flush()
+        self._last_flush = time.monotonic()
+
+    def close(self, status: str, extra: dict[str, Any] | None = None) -> Path:
+        """Write what is buffered, set ``status``, close and rename to the final name."""
+        self.flush()
+        self.set_parameters({"status": status, **(extra or {})})
+        self.file.close()
+        os.replace(self.partial, self.path)
+        return self.path
+
+    def abort(self) -> None:
+        """Close without renaming (keeps the ``.partial`` file as it is)."""
+        try:
+            self.file.close()
+        except Exception:  # pragma: no cover - best effort
+            pass
+
+
+def relative_energy_error(
+    abs_error: float | np.ndarray, e0: float, magnitude: float
+) -> float | np.ndarray:
+    """|E - E0| / |E0|, or / magnitude when E0 == 0 (0 when both are 0)."""
+    scale = abs(e0) if e0 != 0 else magnitude
+    if scale == 0:
+        return abs_error * 0.0
+    return abs_error / scale
+
+
+def read_trajectory(path: str | Path) -> dict[str, Any]:
+    """Read a trajectory file into plain arrays (for plots, reports and tests)."""
+    with h5py.File(path, "r") as f:
+        part = f["particles/all"]
+        out: dict[str, Any] = {
+            "position": part["position/value"][()],
+            "velocity": part["velocity/value"][()],
+            "step": part["position/step"][()],
+            "time": part["position/time"][()],
+            "mass": part["mass"][()],
+            "parameters": {k: _attr(v) for k, v in f["parameters/particlesim"].attrs.items()},
+        }
+        for name in f["observables"]:
+            out[name] = f[f"observables/{name}/value"][()]
+    return out
+
+
+def _attr(value: Any) -> Any:
+    if isinstance(value, bytes):
+        value = value.decode()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return value

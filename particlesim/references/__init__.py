@@ -1,0 +1,1 @@
+"""Analytic reference solutions against which runs are judged."""

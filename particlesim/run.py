@@ -1,0 +1,160 @@
+"""One run, end to end: integrate a built scene, write its HDF5 file and plots, summarize."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from particlesim.build import Setup
+from particlesim.engine import Outcome, integrate
+from particlesim.output.h5md import TrajectoryWriter
+
+
+class OutputExistsError(FileExistsError):
+    """The output folder already holds results and overwriting was not asked for."""
+
+
+@dataclass
+class RunSummary:
+    """What ``particlesim run --json`` prints."""
+
+    name: str
+    status: str
+    solver: str
+    h: float
+    duration: float
+    steps: int
+    force_evaluations: int
+    wall_time_s: float
+    setup_time_s: float
+    t_final: float
+    energy_initial: float
+    energy_final: float
+    max_relative_energy_error: float
+    frames: int
+    output: str
+    plots: list[str] = field(default_factory=list)
+    failure: dict[str, Any] | None = None
+    message: str = ""
+    stats: dict[str, int] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict())
+
+
+def default_out_dir(setup: Setup) -> Path:
+    return Path("results") / setup.name
+
+
+def prepare_out_dir(out_dir: Path, force: bool) -> None:
+    """Create ``out_dir``; refuse to reuse a non-empty one unless ``force``."""
+    if out_dir.exists() and any(out_dir.iterdir()):
+        if not force:
+            raise OutputExistsError(
+                f"output folder {out_dir} already holds results; use --force to overwrite or --out DIR"
+            )
+        shutil.rmtree(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+
+def _diagnosis(setup: Setup, outcome: Outcome) -> str:
+    f = outcome.failure
+    if f is None:
+        return ""
+    who = ", ".join(str(p) for p in f.particles) or "?"
+    return (
+        f"diverged at step {f.step} (t = {f.t:.6g} s): {f.reason} of particle(s) {who}; "
+        f"kept {outcome.steps} good steps. Try a smaller h (now {setup.h:g}) or a more stable solver "
+        f"(verlet for conservative scenes, or an implicit one for stiff springs)"
+    )
+
+
+def run(
+    setup: Setup,
+    out_dir: str | Path | None = None,
+    *,
+    plots: bool = True,
+    force: bool = False,
+    progress: Callable[[int, float], None] | None = None,
+    setup_time_s: float = 0.0,
+) -> RunSummary:
+    """Integrate ``setup`` and write ``trajectory.h5`` (and plots) into ``out_dir``."""
+    out = Path(out_dir) if out_dir is not None else default_out_dir(setup)
+    prepare_out_dir(out, force)
+    system = setup.system
+    writer = TrajectoryWriter(
+        out / "trajectory.h5",
+        n=setup.state.n,
+        d=setup.state.d,
+        masses=setup.state.m,
+        energy=lambda y: (system.kinetic_energy(y), system.potential_energy(y)),
+        parameters={
+            "name": setup.name,
+            "scene_file": setup.source.file,
+            "scene_text": setup.source.text,
+            "resolved_scene": setup.scene.model_dump(mode="json"),
+            "solver": setup.solver.name,
+            "solver_order": setup.solver.order,
+            "h": setup.h,
+            "duration": setup.duration,
+            "every": setup.every,
+        },
+    )
+    evals0 = system.evaluations
+    stepper = setup.make_stepper()
+    try:
+        # a diverging run overflows on its way to inf: the engine detects and reports that
+        with np.errstate(over="ignore", invalid="ignore"):
+            outcome = integrate(stepper, setup.every, [writer], progress)
+    except BaseException:
+        writer.close("error")
+        raise
+    message = _diagnosis(setup, outcome)
+    failure = asdict(outcome.failure) if outcome.failure else None
+    path = writer.close(
+        outcome.status,
+        {
+            "steps": outcome.steps,
+            "t_final": outcome.t_final,
+            "force_evaluations": system.evaluations - evals0,
+            "wall_time_s": outcome.wall_time_s,
+            "failure": failure,
+            "message": message,
+        },
+    )
+    plot_files: list[str] = []
+    if plots and writer.frames > 0:
+        from particlesim.output.plots import plot_run
+
+        plot_files = [str(p) for p in plot_run(path, out, setup.name)]
+    assert writer.energy_initial is not None and writer.last_energy is not None
+    return RunSummary(
+        name=setup.name,
+        status=outcome.status,
+        solver=setup.solver.name,
+        h=setup.h,
+        duration=setup.duration,
+        steps=outcome.steps,
+        force_evaluations=system.evaluations - evals0,
+        wall_time_s=outcome.wall_time_s,
+        setup_time_s=setup_time_s,
+        t_final=outcome.t_final,
+        energy_initial=writer.energy_initial,
+        energy_final=writer.last_energy,
+        max_relative_energy_error=writer.max_rel_energy_error,
+        frames=writer.frames,
+        output=str(path),
+        plots=plot_files,
+        failure=failure,
+        message=message,
+        stats=outcome.stats,
+    )

@@ -1,0 +1,152 @@
+"""The solver contract.
+
+A *solver* is a registry entry (:class:`SolverInfo`): its name, order, evaluations per step and
+family, and a factory that makes a :class:`Stepper` for one run. A stepper owns the run's state
+buffer and advances it; the engine only asks it to take up to N steps.
+
+Fixed-step solvers implement :meth:`FixedStepper._step` (the maths, from ``y`` into ``out``);
+:meth:`Stepper.advance` does the bookkeeping: step count, time, the finite-state check after every
+step, and keeping the last finite state when a step fails. A compiled fast path may override
+``advance`` as a whole, as long as it keeps that contract.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from particlesim.state import FloatArray
+from particlesim.system import System
+
+WHOLE_STEP_TOLERANCE = 1e-9
+
+
+def plan_steps(duration: float, h: float) -> tuple[int, float]:
+    """Number of steps and the length of the last one, so the run ends exactly at ``duration``.
+
+    A ratio duration/h within 1e-9 (relative) of a whole number counts as whole:
+    3.0 / 1e-4 is 30000 steps, not 29999 plus a sliver.
+    """
+    if not (duration > 0 and h > 0):
+        raise ValueError("duration and h must be positive")
+    ratio = duration / h
+    nearest = round(ratio)
+    if nearest >= 1 and abs(ratio - nearest) <= WHOLE_STEP_TOLERANCE * max(1.0, ratio):
+        return int(nearest), h
+    n = math.ceil(ratio)
+    return n, duration - (n - 1) * h
+
+
+@dataclass
+class Failure:
+    """Why a run stopped early: the step that produced a non-finite state."""
+
+    step: int  # the step (1-based) that failed; the last good state is after step - 1
+    t: float  # time of the last good state
+    particles: list[int]  # particles whose state went non-finite
+    reason: str = "non-finite state"
+
+
+def first_bad_particles(y: FloatArray, limit: int = 10) -> list[int]:
+    """Indices of particles with any non-finite component in a (2, d, n) buffer."""
+    bad = ~np.isfinite(y).all(axis=(0, 1))
+    return [int(i) for i in np.flatnonzero(bad)[:limit]]
+
+
+def is_finite(y: FloatArray) -> bool:
+    """True when every entry is finite (one pass, no temporary array)."""
+    return math.isfinite(float(np.add.reduce(y, axis=None)))
+
+
+class Stepper(ABC):
+    """Advances one run. ``y`` (2, d, n) is always the latest finite state, at time ``t``."""
+
+    def __init__(self, system: System, y0: FloatArray, t0: float, t_end: float):
+        self.system = system
+        self.y = np.array(y0, dtype=np.float64, order="C")
+        self.t = float(t0)
+        self.t0 = float(t0)
+        self.t_end = float(t_end)
+        self.steps = 0
+        self.failure: Failure | None = None
+        self.stats: dict[str, int] = {}
+
+    @property
+    def done(self) -> bool:
+        return self.failure is not None or self.t >= self.t_end
+
+    @abstractmethod
+    def advance(self, n: int) -> None:
+        """Take up to ``n`` steps; stop early at ``t_end`` or at a non-finite state."""
+
+
+class FixedStepper(Stepper):
+    """Bookkeeping for fixed-step methods: h constant, the last step shortened to end on t_end."""
+
+    def __init__(self, system: System, y0: FloatArray, t0: float, t_end: float, h: float):
+        super().__init__(system, y0, t0, t_end)
+        self.h = float(h)
+        self.n_steps, self.h_last = plan_steps(self.t_end - self.t0, self.h)
+        self.out = np.empty_like(self.y)
+
+    @property
+    def done(self) -> bool:
+        return self.failure is not None or self.steps >= self.n_steps
+
+    def step_size(self, k: int) -> float:
+        """Length of step k (0-based)."""
+        return self.h_last if k == self.n_steps - 1 else self.h
+
+    def time_at(self, k: int) -> float:
+        """Time after k steps, computed from k (no accumulated round-off)."""
+        return self.t_end if k >= self.n_steps else self.t0 + k * self.h
+
+    def advance(self, n: int) -> None:
+        stop = min(self.n_steps, self.steps + n)
+        while self.steps < stop and self.failure is None:
+            k = self.steps
+            self._step(self.y, self.out, self.t, self.step_size(k))
+            if not is_finite(self.out):
+                self.failure = Failure(k + 1, self.t, first_bad_particles(self.out))
+                return
+            self.y, self.out = self.out, self.y
+            self.steps = k + 1
+            self.t = self.time_at(k + 1)
+
+    @abstractmethod
+    def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
+        """One step of length h from ``y`` at time t, into ``out`` (both (2, d, n))."""
+
+
+StepperFactory = Callable[..., Stepper]
+
+
+@dataclass(frozen=True)
+class SolverInfo:
+    """A registry entry: what a solver is and how to make one for a run."""
+
+    name: str
+    order: int
+    evals_per_step: int
+    family: str  # "explicit", "symplectic", "adaptive", "implicit"
+    description: str
+    make: StepperFactory = field(repr=False)
+    symplectic: bool = False
+    adaptive: bool = False
+    implicit: bool = False
+    requires_velocity_independent: bool = False
+    stability_limit_imag: float | None = None  # largest h*omega on the imaginary axis, if bounded
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def kinds(self) -> list[str]:
+        out = ["implicit" if self.implicit else "explicit"]
+        if self.symplectic:
+            out.append("symplectic")
+        if self.adaptive:
+            out.append("adaptive")
+        return out

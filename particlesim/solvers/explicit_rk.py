@@ -1,0 +1,66 @@
+"""One generic stepper that runs any explicit Butcher tableau."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from particlesim.solvers.base import FixedStepper, StepperFactory
+from particlesim.solvers.tableau import ButcherTableau
+from particlesim.state import FloatArray
+from particlesim.system import System
+
+
+class ExplicitRKStepper(FixedStepper):
+    """Fixed-step explicit Runge–Kutta driven by a :class:`ButcherTableau`.
+
+    Stage vectors are preallocated; zero coefficients are skipped, so Euler costs one
+    derivative evaluation and one axpy per step.
+    """
+
+    def __init__(
+        self,
+        tableau: ButcherTableau,
+        system: System,
+        y0: FloatArray,
+        t0: float,
+        t_end: float,
+        h: float,
+    ):
+        super().__init__(system, y0, t0, t_end, h)
+        self.tableau = tableau
+        s = tableau.stages
+        self.k = [np.empty_like(self.y) for _ in range(s)]
+        self.tmp = np.empty_like(self.y)
+        self.scratch = np.empty_like(self.y)
+        self.c = [float(ci) for ci in tableau.c]
+        self.a = [
+            [(j, float(aij)) for j, aij in enumerate(row[:i]) if aij != 0]
+            for i, row in enumerate(tableau.a)
+        ]
+        self.b = [(j, float(bj)) for j, bj in enumerate(tableau.b) if bj != 0]
+
+    def _combine(
+        self, base: FloatArray, terms: list[tuple[int, float]], h: float, out: FloatArray
+    ) -> None:
+        """out = base + h * sum coeff_j k_j."""
+        np.copyto(out, base)
+        for j, coeff in terms:
+            np.multiply(self.k[j], h * coeff, out=self.scratch)
+            out += self.scratch
+
+    def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
+        f = self.system.derive
+        f(t, y, self.k[0])
+        for i in range(1, len(self.k)):
+            self._combine(y, self.a[i], h, self.tmp)
+            f(t + self.c[i] * h, self.tmp, self.k[i])
+        self._combine(y, self.b, h, out)
+
+
+def rk_factory(tableau: ButcherTableau) -> StepperFactory:
+    def make(
+        system: System, y0: FloatArray, t0: float, t_end: float, h: float, **_: object
+    ) -> ExplicitRKStepper:
+        return ExplicitRKStepper(tableau, system, y0, t0, t_end, h)
+
+    return make

@@ -1,0 +1,81 @@
+"""Particle state and its one flat layout.
+
+The state of n particles in d dimensions is stored in a single contiguous buffer ``y`` of
+shape ``(2, d, n)``: ``y[0]`` holds positions and ``y[1]`` velocities, *coordinate-major*
+(one row per coordinate). Solvers see ``y`` as one flat vector (``y.reshape(-1)``, a view);
+forces see the ``(d, n)`` rows, which keeps the inner loops long and contiguous (numpy's fast
+path, and what a compiled SIMD kernel wants). Users see the familiar ``(n, d)`` arrays through
+:attr:`State.x` and :attr:`State.v`, which are transposed views, not copies.
+
+This module is the only place that converts between ``(x, v)`` and the flat vector.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def pack(x: FloatArray, v: FloatArray) -> FloatArray:
+    """Build the ``(2, d, n)`` buffer from positions and velocities of shape ``(n, d)``."""
+    x = np.asarray(x, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    if x.ndim != 2 or x.shape != v.shape:
+        raise ValueError(f"positions {x.shape} and velocities {v.shape} must both be (n, d)")
+    y = np.empty((2, x.shape[1], x.shape[0]), dtype=np.float64)
+    y[0] = x.T
+    y[1] = v.T
+    return y
+
+
+def positions(y: FloatArray) -> FloatArray:
+    """Positions ``(n, d)`` (a view) of a ``(2, d, n)`` buffer."""
+    return y[0].T
+
+
+def velocities(y: FloatArray) -> FloatArray:
+    """Velocities ``(n, d)`` (a view) of a ``(2, d, n)`` buffer."""
+    return y[1].T
+
+
+@dataclass
+class State:
+    """Positions and velocities (n, d), masses (n,), time t (s).
+
+    ``y`` is the packed ``(2, d, n)`` buffer; ``x`` and ``v`` are views into it.
+    """
+
+    y: FloatArray
+    m: FloatArray
+    t: float = 0.0
+
+    @classmethod
+    def from_arrays(cls, x: FloatArray, v: FloatArray, m: FloatArray, t: float = 0.0) -> State:
+        m = np.ascontiguousarray(m, dtype=np.float64)
+        y = pack(x, v)
+        if m.shape != (y.shape[2],):
+            raise ValueError(f"masses {m.shape} do not match {y.shape[2]} particles")
+        return cls(y=y, m=m, t=float(t))
+
+    @property
+    def n(self) -> int:
+        return int(self.y.shape[2])
+
+    @property
+    def d(self) -> int:
+        return int(self.y.shape[1])
+
+    @property
+    def x(self) -> FloatArray:
+        return positions(self.y)
+
+    @property
+    def v(self) -> FloatArray:
+        return velocities(self.y)
+
+    def copy(self) -> State:
+        return State(y=self.y.copy(), m=self.m.copy(), t=self.t)

@@ -1,0 +1,52 @@
+"""Shared helpers for the tests."""
+
+from __future__ import annotations
+
+import os
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "configs"
+
+
+def scene_text(body: str) -> str:
+    return textwrap.dedent(body).strip() + "\n"
+
+
+@pytest.fixture
+def write_scene(tmp_path: Path):
+    """Write YAML text to a scene file in tmp_path and return its path."""
+
+    def _write(body: str, name: str = "scene.yaml") -> Path:
+        p = tmp_path / name
+        p.write_text(scene_text(body))
+        return p
+
+    return _write
+
+
+def kepler_setup_text(
+    e: float = 0.5, orbits: float = 1.0, h: float = 1e-3, solver: str = "rk4"
+) -> str:
+    """Two equal masses (G = M = 1, a = 1) at pericentre; period 2 pi."""
+    r = 1.0 - e
+    v = float(np.sqrt((1 + e) / (1 - e)))
+    return scene_text(
+        f"""
+        duration: {2 * np.pi * orbits!r}
+        h: {h!r}
+        solver: {solver}
+        particles:
+          - {{position: [{-r / 2!r}, 0.0], velocity: [0.0, {-v / 2!r}], mass: 0.5}}
+          - {{position: [{r / 2!r}, 0.0], velocity: [0.0, {v / 2!r}], mass: 0.5}}
+        forces:
+          - {{type: nbody, G: 1.0}}
+        output: {{every: 1000000}}
+        """
+    )
