@@ -6,6 +6,7 @@ A :class:`System` holds only the forces the scene lists. It counts every evaluat
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 
@@ -13,11 +14,25 @@ from particlesim.forces.base import Force
 from particlesim.state import FloatArray
 
 
+class PostStep(Protocol):
+    """An effect that corrects a finished step (y_old at t -> y_new at t + h), in place."""
+
+    def apply(self, y_old: FloatArray, y_new: FloatArray, t: float, h: float) -> None: ...
+
+
 class System:
     """Forces acting on n particles of masses ``m`` (n,), in d dimensions."""
 
-    def __init__(self, forces: Sequence[Force], m: FloatArray, d: int):
+    def __init__(
+        self,
+        forces: Sequence[Force],
+        m: FloatArray,
+        d: int,
+        post_step: Sequence[PostStep] = (),
+    ):
         self.forces: tuple[Force, ...] = tuple(forces)
+        # Effects applied to a finished step (e.g. colliders); empty unless the scene lists one.
+        self.post_step: tuple[PostStep, ...] = tuple(post_step)
         self.m = np.ascontiguousarray(m, dtype=np.float64)
         self.inv_m = 1.0 / self.m
         self.n = len(self.m)

@@ -110,7 +110,10 @@ class FixedStepper(Stepper):
         stop = min(self.n_steps, self.steps + n)
         while self.steps < stop and self.failure is None:
             k = self.steps
-            self._step(self.y, self.out, self.t, self.step_size(k))
+            h = self.step_size(k)
+            self._step(self.y, self.out, self.t, h)
+            for effect in self.system.post_step:
+                effect.apply(self.y, self.out, self.t, h)
             if not is_finite(self.out):
                 self.failure = Failure(k + 1, self.t, first_bad_particles(self.out))
                 return
