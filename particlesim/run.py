@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -110,7 +111,10 @@ def run(
         },
     )
     evals0 = system.evaluations
+    # making the stepper may compile or load compiled kernels: that is set-up, not integration
+    made = time.perf_counter()
     stepper = setup.make_stepper()
+    setup_time_s += time.perf_counter() - made
     try:
         # a diverging run overflows on its way to inf: the engine detects and reports that
         with np.errstate(over="ignore", invalid="ignore"):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from particlesim.solvers.base import FixedStepper, StepperFactory
+from particlesim.solvers.base import FixedStepper, StepperFactory, plan_steps
 from particlesim.solvers.tableau import ButcherTableau
 from particlesim.state import FloatArray
 from particlesim.system import System
@@ -58,9 +58,32 @@ class ExplicitRKStepper(FixedStepper):
 
 
 def rk_factory(tableau: ButcherTableau) -> StepperFactory:
+    """A factory for ``tableau``: the compiled stepper when the system's forces all have kernels
+    (and no options or post-step effects ask for more), else :class:`ExplicitRKStepper`.
+
+    ``fast=True`` takes the compiled path whenever it is supported, ``fast=False`` the numpy one;
+    by default (or ``PARTICLESIM_FAST=auto``) the compiled path is taken when the run is long
+    enough to pay for loading it (see :func:`particlesim.fast.program.force_program`). The
+    environment variable ``PARTICLESIM_FAST=0``/``1`` sets the default.
+    """
+
     def make(
-        system: System, y0: FloatArray, t0: float, t_end: float, h: float, **_: object
-    ) -> ExplicitRKStepper:
+        system: System,
+        y0: FloatArray,
+        t0: float,
+        t_end: float,
+        h: float,
+        fast: bool | None = None,
+        **options: object,
+    ) -> FixedStepper:
+        if not options:
+            from particlesim.fast.program import force_program
+
+            program = force_program(system, fast, tableau.stages * plan_steps(t_end - t0, h)[0])
+            if program is not None:
+                from particlesim.fast.steppers import CompiledRKStepper
+
+                return CompiledRKStepper(tableau, system, program, y0, t0, t_end, h)
         return ExplicitRKStepper(tableau, system, y0, t0, t_end, h)
 
     return make

@@ -17,7 +17,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from particlesim.solvers.base import FixedStepper, StepperFactory
+from particlesim.solvers.base import FixedStepper, StepperFactory, plan_steps
 from particlesim.state import FloatArray
 from particlesim.system import System
 
@@ -64,9 +64,27 @@ VELOCITY_VERLET: list[Op] = [
 
 
 def splitting_factory(ops: Sequence[Op]) -> StepperFactory:
+    """A factory for the splitting ``ops``: the compiled stepper when the system's forces all
+    have kernels (and no options or post-step effects ask for more), else
+    :class:`SplittingStepper`; ``fast`` as in :func:`particlesim.solvers.explicit_rk.rk_factory`."""
+
     def make(
-        system: System, y0: FloatArray, t0: float, t_end: float, h: float, **_: object
-    ) -> SplittingStepper:
+        system: System,
+        y0: FloatArray,
+        t0: float,
+        t_end: float,
+        h: float,
+        fast: bool | None = None,
+        **options: object,
+    ) -> FixedStepper:
+        if not options:
+            from particlesim.fast.program import force_program
+
+            program = force_program(system, fast, sum(k == "kick" for k, _ in ops) * plan_steps(t_end - t0, h)[0])
+            if program is not None:
+                from particlesim.fast.steppers import CompiledSplittingStepper
+
+                return CompiledSplittingStepper(ops, system, program, y0, t0, t_end, h)
         return SplittingStepper(ops, system, y0, t0, t_end, h)
 
     return make

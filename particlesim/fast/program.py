@@ -1,0 +1,234 @@
+"""Which scenes the compiled kernels can run, and the flat arrays they read.
+
+A :class:`ForceProgram` is the System's list of forces re-expressed as a fixed set of flat arrays
+(one group per force kind), so that ONE compiled derivative serves every supported combination.
+It is built per force, from the force objects' own parameter attributes, and only when every force
+of the system is of a kind (exact class) with a kernel *and* carries exactly the attributes that
+kernel knows: a force class that later gains a parameter (a particle selection, say) falls back to
+the numpy path automatically instead of being evaluated wrongly. Nothing here imports numba.
+
+Set the environment variable ``PARTICLESIM_FAST=0`` (or pass ``fast=False`` to a solver
+factory) to force the numpy reference path.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from particlesim.forces.anchor import Anchor
+from particlesim.forces.base import Force
+from particlesim.forces.drag import LinearDrag
+from particlesim.forces.gravity import UniformGravity
+from particlesim.forces.nbody import NBodyGravity
+from particlesim.forces.spring import DampedSprings
+from particlesim.state import FloatArray
+from particlesim.system import System
+
+ENV_VAR = "PARTICLESIM_FAST"
+
+IntArray = np.ndarray
+
+
+# Loading numba and the cached kernels costs about 0.5-1 s per process: a run whose numpy
+# estimate (below) is shorter than this stays on numpy when the choice is automatic.
+AUTO_MIN_SECONDS = 0.5
+
+
+def fast_setting(requested: bool | None = None) -> bool | None:
+    """``requested`` if given, else ``PARTICLESIM_FAST`` from the environment: ``0``/``false``/
+    ``no``/``off`` -> False (numpy), ``1``/``true``/``yes``/``on`` -> True (compiled whenever
+    supported), unset or ``auto`` -> None (compiled when the run is long enough to pay off)."""
+    if requested is not None:
+        return bool(requested)
+    value = os.environ.get(ENV_VAR, "auto").strip().lower()
+    if value in {"0", "false", "no", "off"}:
+        return False
+    if value in {"1", "true", "yes", "on"}:
+        return True
+    return None
+
+
+def fast_enabled(requested: bool | None = None) -> bool:
+    """Whether compiled paths may be used at all (False only when switched off)."""
+    return fast_setting(requested) is not False
+
+
+def numpy_seconds(system: System, evaluations: int) -> float:
+    """Rough time the numpy path needs for ``evaluations`` derivative evaluations (s)."""
+    n, d, nf = system.n, system.d, len(system.forces)
+    per_eval = 5e-6 * (1 + nf) + 2e-9 * n * d * (2 + nf)
+    per_eval += sum(2e-8 * n * n for f in system.forces if isinstance(f, NBodyGravity))
+    return evaluations * per_eval
+
+
+@dataclass
+class ForceProgram:
+    """All supported forces of a system as flat arrays (d = dimension, n = particles).
+
+    * ``g`` (d,): sum of uniform fields (m/s^2); F = m g.
+    * ``drag``: sum of linear drag coefficients (kg/s); F = -drag v.
+    * anchors on all particles, A of them: ``an_pt`` (A, d), ``an_k``, ``an_c``, ``an_r`` (A,).
+    * anchors on listed particles, E entries (one per particle and anchor): ``ai_p`` (E,) int64,
+      ``ai_pt`` (E, d), ``ai_k``, ``ai_c``, ``ai_r`` (E,).
+    * springs, P pairs over all spring forces: ``sp_i``, ``sp_j`` (P,) int64, ``sp_k``, ``sp_c``
+      (damping, 0 where the force is undamped), ``sp_r`` (P,).
+    * n-body terms, Q of them: ``nb_gm`` (Q, n) = G m_j, ``nb_eps2`` (Q,) softening squared.
+    """
+
+    d: int
+    n: int
+    g: FloatArray
+    drag: float = 0.0
+    an_pt: FloatArray = field(default_factory=lambda: np.zeros((0, 1)))
+    an_k: FloatArray = field(default_factory=lambda: np.zeros(0))
+    an_c: FloatArray = field(default_factory=lambda: np.zeros(0))
+    an_r: FloatArray = field(default_factory=lambda: np.zeros(0))
+    ai_p: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
+    ai_pt: FloatArray = field(default_factory=lambda: np.zeros((0, 1)))
+    ai_k: FloatArray = field(default_factory=lambda: np.zeros(0))
+    ai_c: FloatArray = field(default_factory=lambda: np.zeros(0))
+    ai_r: FloatArray = field(default_factory=lambda: np.zeros(0))
+    sp_i: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
+    sp_j: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
+    sp_k: FloatArray = field(default_factory=lambda: np.zeros(0))
+    sp_c: FloatArray = field(default_factory=lambda: np.zeros(0))
+    sp_r: FloatArray = field(default_factory=lambda: np.zeros(0))
+    nb_gm: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
+    nb_eps2: FloatArray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def local(self) -> bool:
+        """True when every force acts on each particle alone (gravity, drag, all-particle
+        anchors): a step can then be computed block by block in cache (the fused kernel)."""
+        return len(self.ai_p) == 0 and len(self.sp_i) == 0 and len(self.nb_eps2) == 0
+
+    def args(self) -> tuple:
+        """The arrays in the order the compiled kernels unpack them (fixed types, contiguous)."""
+        f = np.ascontiguousarray
+        return (
+            f(self.g, np.float64),
+            float(self.drag),
+            f(self.an_pt, np.float64).reshape(-1, self.d),
+            f(self.an_k, np.float64),
+            f(self.an_c, np.float64),
+            f(self.an_r, np.float64),
+            f(self.ai_p, np.int64),
+            f(self.ai_pt, np.float64).reshape(-1, self.d),
+            f(self.ai_k, np.float64),
+            f(self.ai_c, np.float64),
+            f(self.ai_r, np.float64),
+            f(self.sp_i, np.int64),
+            f(self.sp_j, np.int64),
+            f(self.sp_k, np.float64),
+            f(self.sp_c, np.float64),
+            f(self.sp_r, np.float64),
+            f(self.nb_gm, np.float64).reshape(-1, self.n),
+            f(self.nb_eps2, np.float64),
+        )
+
+
+# -- per-force adapters: exact class -> (the attributes it must have, how to add it) ------------
+Adder = Callable[[ForceProgram, Force, System], None]
+
+
+def _add_gravity(p: ForceProgram, f: Force, system: System) -> None:
+    assert isinstance(f, UniformGravity)
+    g = np.asarray(f.g, dtype=np.float64)
+    # the force precomputes m g; accept it only if it is exactly that for this system's masses
+    if g.shape != (p.d,) or not np.array_equal(f.mg, g[:, None] * system.m[None, :]):
+        raise _Unsupported
+    p.g = p.g + g
+
+
+def _add_drag(p: ForceProgram, f: Force, system: System) -> None:
+    assert isinstance(f, LinearDrag)
+    p.drag += float(f.k)
+
+
+def _add_anchor(p: ForceProgram, f: Force, system: System) -> None:
+    assert isinstance(f, Anchor)
+    pt = np.asarray(f.point, dtype=np.float64).reshape(p.d)
+    k, c, r = float(f.k), float(f.c), float(f.r)
+    if f.idx is None:
+        p.an_pt = np.vstack([p.an_pt.reshape(-1, p.d), pt[None, :]])
+        p.an_k, p.an_c, p.an_r = (np.append(a, v) for a, v in ((p.an_k, k), (p.an_c, c), (p.an_r, r)))
+        return
+    idx = np.asarray(f.idx, dtype=np.int64)
+    e = len(idx)
+    p.ai_p = np.concatenate([p.ai_p, idx])
+    p.ai_pt = np.vstack([p.ai_pt.reshape(-1, p.d), np.tile(pt, (e, 1))])
+    p.ai_k = np.concatenate([p.ai_k, np.full(e, k)])
+    p.ai_c = np.concatenate([p.ai_c, np.full(e, c)])
+    p.ai_r = np.concatenate([p.ai_r, np.full(e, r)])
+
+
+def _add_springs(p: ForceProgram, f: Force, system: System) -> None:
+    assert isinstance(f, DampedSprings)
+    count = len(f.i)
+    # the reference adds the damping term only when the force is velocity dependent
+    c = np.asarray(f.c, float) if f.velocity_dependent else np.zeros(count)
+    p.sp_i = np.concatenate([p.sp_i, np.asarray(f.i, np.int64)])
+    p.sp_j = np.concatenate([p.sp_j, np.asarray(f.j, np.int64)])
+    p.sp_k = np.concatenate([p.sp_k, np.broadcast_to(np.asarray(f.k, float), (count,))])
+    p.sp_c = np.concatenate([p.sp_c, np.broadcast_to(c, (count,))])
+    p.sp_r = np.concatenate([p.sp_r, np.broadcast_to(np.asarray(f.r, float), (count,))])
+
+
+def _add_nbody(p: ForceProgram, f: Force, system: System) -> None:
+    assert isinstance(f, NBodyGravity)
+    m = np.asarray(f.m, dtype=np.float64)
+    if m.shape != (p.n,):
+        raise _Unsupported
+    p.nb_gm = np.vstack([p.nb_gm.reshape(-1, p.n), (f.G * m)[None, :]])
+    p.nb_eps2 = np.append(p.nb_eps2, float(f.eps2))
+
+
+ADAPTERS: dict[type, tuple[frozenset[str], Adder]] = {
+    UniformGravity: (frozenset({"g", "mg"}), _add_gravity),
+    LinearDrag: (frozenset({"k"}), _add_drag),
+    Anchor: (frozenset({"idx", "sel", "point", "k", "c", "r", "velocity_dependent"}), _add_anchor),
+    DampedSprings: (frozenset({"i", "j", "k", "c", "r", "velocity_dependent"}), _add_springs),
+    NBodyGravity: (frozenset({"G", "eps2", "m"}), _add_nbody),
+}
+
+
+class _Unsupported(Exception):
+    pass
+
+
+def supported(force: Force) -> bool:
+    """True when ``force`` has a compiled kernel: its exact class is known and it carries exactly
+    the parameter attributes that kernel reads (nothing more, nothing less)."""
+    entry = ADAPTERS.get(type(force))
+    return entry is not None and set(vars(force)) == entry[0]
+
+
+def force_program(
+    system: System, requested: bool | None = None, evaluations: int | None = None
+) -> ForceProgram | None:
+    """The compiled form of ``system``'s forces, or None when the numpy path should run it.
+
+    None when fast paths are switched off (``requested`` False or ``PARTICLESIM_FAST=0``), when
+    the system has post-step effects, or when any force has no kernel (decided per force, see
+    :func:`supported`). In automatic mode (neither forced on nor off) also None when the run's
+    ``evaluations`` would take numpy less than :data:`AUTO_MIN_SECONDS`.
+    """
+    setting = fast_setting(requested)
+    if setting is False or system.post_step:
+        return None
+    if setting is None and evaluations is not None:
+        if numpy_seconds(system, evaluations) < AUTO_MIN_SECONDS:
+            return None
+    if not all(supported(f) for f in system.forces):
+        return None
+    prog = ForceProgram(d=system.d, n=system.n, g=np.zeros(system.d))
+    try:
+        for f in system.forces:
+            ADAPTERS[type(f)][1](prog, f, system)
+    except _Unsupported:
+        return None
+    return prog
