@@ -17,12 +17,13 @@ import math
 import numpy as np
 from numba import njit
 
-# Reassociation lets LLVM vectorize the n-body sums over j (SIMD lanes add partial sums); no
+# error_model="numpy": float division by zero gives inf/nan as in numpy (no Python exception,
+# no zero checks in the inner loops). Reassociation lets LLVM vectorize the n-body sums over j (SIMD lanes add partial sums); no
 # "nnan"/"ninf" flags, so non-finite values propagate exactly as in numpy.
 _REDUCE = {"reassoc", "contract"}
 
 
-@njit(cache=True, fastmath=_REDUCE)
+@njit(cache=True, error_model="numpy", fastmath=_REDUCE)
 def _nbody_row3(x0, x1, x2, gm, eps2, i, lo, hi):  # pragma: no cover - compiled
     xi, yi, zi = x0[i], x1[i], x2[i]
     ax = 0.0
@@ -40,7 +41,7 @@ def _nbody_row3(x0, x1, x2, gm, eps2, i, lo, hi):  # pragma: no cover - compiled
     return ax, ay, az
 
 
-@njit(cache=True, fastmath=_REDUCE)
+@njit(cache=True, error_model="numpy", fastmath=_REDUCE)
 def _nbody_row2(x0, x1, gm, eps2, i, lo, hi):  # pragma: no cover - compiled
     xi, yi = x0[i], x1[i]
     ax = 0.0
@@ -55,7 +56,7 @@ def _nbody_row2(x0, x1, gm, eps2, i, lo, hi):  # pragma: no cover - compiled
     return ax, ay
 
 
-@njit(cache=True, fastmath=_REDUCE)
+@njit(cache=True, error_model="numpy", fastmath=_REDUCE)
 def _nbody_row1(x0, gm, eps2, i, lo, hi):  # pragma: no cover - compiled
     xi = x0[i]
     ax = 0.0
@@ -67,7 +68,7 @@ def _nbody_row1(x0, gm, eps2, i, lo, hi):  # pragma: no cover - compiled
     return ax
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def nbody_accelerations(x, gm, eps2, acc):  # pragma: no cover - compiled
     """acc (d, n) += sum_{j != i} gm_j (x_j - x_i) / (|x_j - x_i|^2 + eps2)^(3/2).
 
@@ -98,7 +99,7 @@ def nbody_accelerations(x, gm, eps2, acc):  # pragma: no cover - compiled
             acc[0, i] += _nbody_row1(x0, gm, eps2, i, 0, i) + _nbody_row1(x0, gm, eps2, i, i + 1, n)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def accelerations(x, v, m, inv_m, off, nb, prog, out):  # pragma: no cover - compiled
     """out[:, :nb] = F/m for particles off .. off+nb-1, F the sum of the program's forces.
 
@@ -213,14 +214,14 @@ def accelerations(x, v, m, inv_m, off, nb, prog, out):  # pragma: no cover - com
         nbody_accelerations(x, nb_gm[q], nb_eps2[q], out)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def derivative(y, m, inv_m, prog, out):  # pragma: no cover - compiled
     """s_dot = [v, F/m] for the whole packed state y (2, d, n) into out (2, d, n)."""
     out[0, :, :] = y[1]
     accelerations(y[0], y[1], m, inv_m, 0, y.shape[2], prog, out[1])
 
 
-@njit(cache=True, fastmath={"reassoc"})
+@njit(cache=True, error_model="numpy", fastmath={"reassoc"})
 def nonfinite(a, nb):  # pragma: no cover - compiled
     """True when any of the first nb columns of a (2, d, B) block is inf or nan.
 

@@ -21,7 +21,7 @@ from numba import njit
 from particlesim.fast.kernels import accelerations, nonfinite
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rk_steps(
     y, out, K, tmp, A, b, c, h, h_last, k0, k1, n_steps, m, inv_m, prog, block
 ):  # pragma: no cover - compiled
@@ -85,7 +85,7 @@ def rk_steps(
     return done, False
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def split_steps(
     y, out, acc, acc_valid, kinds, coefs, h, h_last, k0, k1, n_steps, m, inv_m, prog
 ):  # pragma: no cover - compiled

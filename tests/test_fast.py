@@ -1,0 +1,318 @@
+"""The compiled fast paths agree with the numpy references to round-off, on random inputs.
+
+Kernels: the compiled derivative of a random system (every force kind, 1-3 dimensions, random
+parameters, random state) equals ``System.derive`` to a relative 1e-12 of the largest term; a
+parameter perturbed by 1e-9 must fail that comparison (the tolerance can see a wrong kernel).
+Steppers: every registered fixed-step solver, compiled and numpy, from the same random state,
+agree step for step, take the same number of derivative evaluations, and fail identically.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from particlesim.build import load
+from particlesim.fast import force_program, supported
+from particlesim.fast.kernels import derivative
+from particlesim.fast.steppers import BLOCK, CompiledRKStepper, CompiledSplittingStepper
+from particlesim.forces.anchor import Anchor
+from particlesim.forces.drag import LinearDrag
+from particlesim.forces.gravity import UniformGravity
+from particlesim.forces.nbody import NBodyGravity
+from particlesim.forces.spring import DampedSprings
+from particlesim.solvers import SOLVERS
+from particlesim.solvers.explicit_rk import ExplicitRKStepper
+from particlesim.solvers.symplectic import SplittingStepper
+from particlesim.system import System
+
+RTOL = 1e-12  # relative to the largest entry: a few hundred ulps of summation-order difference
+
+
+def random_system(
+    rng: np.random.Generator, d: int, n: int, kinds: list[str], damped: bool = True
+) -> System:
+    m = rng.uniform(0.5, 2.0, n)
+    forces = []
+    for kind in kinds:
+        if kind == "gravity":
+            forces.append(UniformGravity(rng.normal(size=d), m))
+        elif kind == "drag":
+            forces.append(LinearDrag(float(rng.uniform(0, 1))))
+        elif kind == "anchor_all":
+            forces.append(
+                Anchor(
+                    None,
+                    rng.normal(size=d),
+                    float(rng.uniform(1, 10)),
+                    float(rng.uniform(0, 1)) if damped else 0.0,
+                    float(rng.choice([0.0, rng.uniform(0.1, 1)])),
+                )
+            )
+        elif kind == "anchor_some":
+            idx = rng.choice(n, size=max(1, n // 2), replace=False)
+            forces.append(
+                Anchor(
+                    idx,
+                    rng.normal(size=d),
+                    float(rng.uniform(1, 10)),
+                    float(rng.uniform(0, 1)) if damped else 0.0,
+                    float(rng.choice([0.0, rng.uniform(0.1, 1)])),
+                )
+            )
+        elif kind == "spring":
+            p = max(1, n)
+            i = rng.integers(0, n, p)
+            j = (i + rng.integers(1, n, p)) % n  # j != i
+            c = rng.uniform(0, 1, p) if damped else np.zeros(p)
+            forces.append(DampedSprings(i, j, rng.uniform(1, 50, p), c, rng.uniform(0, 1, p)))
+        elif kind == "nbody":
+            forces.append(NBodyGravity(float(rng.uniform(0.5, 2)), float(rng.uniform(0, 0.1)), m))
+    return System(forces, m, d)
+
+
+def random_state(rng: np.random.Generator, d: int, n: int) -> np.ndarray:
+    return rng.normal(size=(2, d, n))
+
+
+def compiled_derivative(system: System, y: np.ndarray) -> np.ndarray:
+    prog = force_program(system, True)
+    assert prog is not None
+    out = np.empty_like(y)
+    derivative(y, system.m, system.inv_m, prog.args(), out)
+    return out
+
+
+def assert_round_off(got: np.ndarray, want: np.ndarray) -> None:
+    scale = float(np.max(np.abs(want)))
+    np.testing.assert_allclose(got, want, rtol=0, atol=RTOL * scale)
+
+
+KINDS = ["gravity", "drag", "anchor_all", "anchor_some", "spring", "nbody"]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    d=st.integers(1, 3),
+    n=st.integers(2, 40),
+    kinds=st.lists(st.sampled_from(KINDS), min_size=1, max_size=5),
+)
+def test_compiled_derivative_matches_numpy(seed, d, n, kinds):
+    rng = np.random.default_rng(seed)
+    system = random_system(rng, d, n, kinds)
+    y = random_state(rng, d, n)
+    assert_round_off(compiled_derivative(system, y), system(0.0, y))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_each_kernel_alone_matches_numpy(kind, d):
+    rng = np.random.default_rng(3)
+    system = random_system(rng, d, 17, [kind])
+    y = random_state(rng, d, 17)
+    assert_round_off(compiled_derivative(system, y), system(0.0, y))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_perturbed_parameter_fails_the_comparison(kind):
+    """A kernel that is wrong by 1e-9 in one parameter must not pass the round-off check."""
+    rng = np.random.default_rng(5)
+    system = random_system(rng, 3, 17, [kind])
+    y = random_state(rng, 3, 17)
+    prog = force_program(system, True)
+    assert prog is not None
+    for name in ("g", "drag", "an_k", "ai_k", "sp_k", "nb_gm"):
+        value = getattr(prog, name)
+        if np.size(value) and np.any(value != 0):
+            setattr(prog, name, value * (1 + 1e-9))
+    out = np.empty_like(y)
+    derivative(y, system.m, system.inv_m, prog.args(), out)
+    with pytest.raises(AssertionError):
+        assert_round_off(out, system(0.0, y))
+
+
+def test_nbody_coincident_particles_give_nonfinite_like_numpy():
+    m = np.ones(3)
+    system = System([NBodyGravity(1.0, 0.0, m)], m, 2)
+    y = np.zeros((2, 2, 3))
+    y[0, 0] = [0.0, 0.0, 1.0]  # particles 0 and 1 coincide
+    with np.errstate(divide="ignore", invalid="ignore"):
+        want = system(0.0, y)
+        got = compiled_derivative(system, y)
+    np.testing.assert_array_equal(np.isfinite(got), np.isfinite(want))
+
+
+# -- steppers ------------------------------------------------------------------------------------
+FIXED = [name for name, info in SOLVERS.items() if not info.adaptive]
+
+
+def pair(name: str, system_factory, y0: np.ndarray, t_end: float, h: float):
+    """(compiled, numpy) steppers of one solver over two identical systems."""
+    info = SOLVERS[name]
+    s_fast, s_ref = system_factory(), system_factory()
+    fast = info.make(s_fast, y0, 0.0, t_end, h, fast=True)
+    ref = info.make(s_ref, y0, 0.0, t_end, h, fast=False)
+    assert isinstance(fast, (CompiledRKStepper, CompiledSplittingStepper))
+    assert isinstance(ref, (ExplicitRKStepper, SplittingStepper))
+    return fast, ref, s_fast, s_ref
+
+
+def conservative_kinds(name: str, kinds: list[str]) -> list[str]:
+    return [k for k in kinds if k != "drag"] if SOLVERS[name].symplectic else kinds
+
+
+@pytest.mark.parametrize("name", FIXED)
+@pytest.mark.parametrize(
+    "kinds,n",
+    [
+        (["gravity", "drag", "anchor_all"], 2 * BLOCK + 37),  # fused kernel, several blocks
+        (["gravity", "spring", "anchor_some"], 12),
+        (["nbody"], 9),
+        (["gravity", "drag", "nbody", "spring", "anchor_all", "anchor_some"], 7),
+    ],
+)
+def test_compiled_steppers_match_numpy(name, kinds, n):
+    damped = not SOLVERS[name].symplectic
+    kinds = conservative_kinds(name, kinds)
+    d = 3 if n > 20 else 2
+    rng = np.random.default_rng(11)
+    seed = int(rng.integers(2**31))
+    y0 = 0.3 * random_state(rng, d, n)
+    y0[0] += 3 * np.arange(n)  # keep n-body pairs apart
+
+    def make():
+        return random_system(np.random.default_rng(seed), d, n, kinds, damped=damped)
+
+    # 0.0105 / 0.001: 10 steps of h and a shortened last one
+    fast, ref, s_fast, s_ref = pair(name, make, y0, 0.0105, 0.001)
+    for chunk in (1, 3, 100):  # uneven chunks: the loop resumes where it stopped
+        fast.advance(chunk)
+        ref.advance(chunk)
+        assert (fast.steps, fast.t) == (ref.steps, ref.t)
+        assert_round_off(fast.y, ref.y)
+        assert s_fast.evaluations == s_ref.evaluations
+    assert fast.done and ref.done and fast.t == 0.0105 and fast.steps == 11
+
+
+def test_evaluation_counts_on_the_fast_path():
+    setup = load("configs/cluster.yaml")
+    st_ = SOLVERS["verlet"].make(setup.system, setup.state.y, 0.0, 0.05, 0.01, fast=True)
+    st_.advance(2)
+    st_.advance(3)
+    assert setup.system.evaluations == 5 + 1  # steps + 1: the cache spans advance calls
+    setup = load("configs/chain.yaml")
+    st_ = SOLVERS["rk4"].make(setup.system, setup.state.y, 0.0, 0.05, 0.01, fast=True)
+    st_.advance(5)
+    assert setup.system.evaluations == 4 * 5
+
+
+DIVERGING = """
+duration: 1.0
+h: 0.5
+solver: euler
+particles:
+  - {position: [1.0, 0.0], velocity: [0.0, 0.0], mass: 1.0}
+  - {position: [0.0, 1.0], velocity: [0.0, 0.0], mass: 1.0}
+forces:
+  - {type: anchor, particles: [1], point: [0.0, 0.0], k: 1.0e300}
+"""
+
+
+@pytest.mark.parametrize("name", ["euler", "rk4", "verlet"])
+def test_failure_semantics_match_numpy(name):
+    setup = load(DIVERGING, text=True)
+    y0 = setup.state.y
+    fast, ref, s_fast, s_ref = pair(name, lambda: load(DIVERGING, text=True).system, y0, 10.0, 0.5)
+    with np.errstate(over="ignore", invalid="ignore"):
+        fast.advance(20)
+        ref.advance(20)
+    assert ref.failure is not None and fast.failure is not None
+    assert fast.failure == ref.failure
+    assert fast.failure.particles == [1]
+    assert (fast.steps, fast.t) == (ref.steps, ref.t)
+    np.testing.assert_array_equal(fast.y, ref.y)  # the last finite state is kept
+    assert np.isfinite(fast.y).all()
+    assert s_fast.evaluations == s_ref.evaluations
+    steps = fast.steps
+    fast.advance(5)  # a failed stepper stays where it is
+    assert fast.steps == steps
+
+
+def test_single_step_api_matches_numpy():
+    rng = np.random.default_rng(2)
+    system = random_system(rng, 2, 5, ["gravity", "spring", "drag"])
+    y = random_state(rng, 2, 5)
+    fast = SOLVERS["rk4"].make(system, y, 0.0, 1.0, 0.1, fast=True)
+    ref = SOLVERS["rk4"].make(system, y, 0.0, 1.0, 0.1, fast=False)
+    a, b = np.empty_like(y), np.empty_like(y)
+    y_copy = y.copy()
+    fast._step(y, a, 0.0, 0.05)
+    ref._step(y, b, 0.0, 0.05)
+    np.testing.assert_array_equal(y, y_copy)
+    assert_round_off(a, b)
+
+
+# -- when the fast path is (not) taken ------------------------------------------------------------
+class ScaledDrag(LinearDrag):
+    """A subclass: a kernel keyed by exact class must not claim it."""
+
+
+def test_unknown_forces_and_extra_parameters_fall_back_to_numpy():
+    m = np.ones(2)
+    assert supported(LinearDrag(0.1))
+    assert not supported(ScaledDrag(0.1))
+    selective = UniformGravity(np.array([0.0, -1.0]), m)
+    selective.particles = np.array([0])  # a parameter the kernel does not know
+    assert not supported(selective)
+    for forces in ([ScaledDrag(0.1)], [LinearDrag(0.1), selective]):
+        system = System(forces, m, 2)
+        assert force_program(system, True) is None
+        st_ = SOLVERS["rk4"].make(system, np.zeros((2, 2, 2)), 0.0, 1.0, 0.1, fast=True)
+        assert isinstance(st_, ExplicitRKStepper)
+
+
+class Recorder:
+    def apply(self, y_old, y_new, t, h):
+        pass
+
+
+def test_post_step_effects_and_options_fall_back_to_numpy():
+    m = np.ones(1)
+    system = System([LinearDrag(0.1)], m, 1, post_step=[Recorder()])
+    assert force_program(system, True) is None
+    plain = System([LinearDrag(0.1)], m, 1)
+    y = np.zeros((2, 1, 1))
+    assert isinstance(SOLVERS["rk4"].make(plain, y, 0.0, 1.0, 0.1, fast=True), CompiledRKStepper)
+    st_ = SOLVERS["rk4"].make(plain, y, 0.0, 1.0, 0.1, fast=True, compensated=True)
+    assert isinstance(st_, ExplicitRKStepper)
+
+
+def test_environment_switch_and_automatic_choice(monkeypatch):
+    m = np.ones(1)
+    system = System([LinearDrag(0.1)], m, 1)
+    y = np.zeros((2, 1, 1))
+    rk4 = SOLVERS["rk4"].make
+    monkeypatch.setenv("PARTICLESIM_FAST", "0")
+    assert isinstance(rk4(system, y, 0.0, 1e3, 1e-3), ExplicitRKStepper)
+    assert isinstance(rk4(system, y, 0.0, 1e3, 1e-3, fast=True), CompiledRKStepper)
+    monkeypatch.setenv("PARTICLESIM_FAST", "1")
+    assert isinstance(rk4(system, y, 0.0, 0.01, 1e-3), CompiledRKStepper)
+    monkeypatch.delenv("PARTICLESIM_FAST")
+    # automatic: a 10-step run stays on numpy, a 10^6-step run is compiled
+    assert isinstance(rk4(system, y, 0.0, 0.01, 1e-3), ExplicitRKStepper)
+    assert isinstance(rk4(system, y, 0.0, 1e3, 1e-3), CompiledRKStepper)
+
+
+@pytest.mark.parametrize(
+    "scene", ["projectile", "projectile_drag", "harmonic", "spring_pendulum", "kepler", "chain", "cluster"]
+)
+def test_every_bundled_scene_has_kernels(scene):
+    """A canary: if a force class gains a parameter, its kernel stops claiming it (safely) and
+    this test says which scene lost its fast path."""
+    setup = load(f"configs/{scene}.yaml")
+    assert force_program(setup.system, True) is not None, [
+        type(f).__name__ for f in setup.system.forces if not supported(f)
+    ]
