@@ -9,6 +9,8 @@ agree step for step, take the same number of derivative evaluations, and fail id
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -17,15 +19,21 @@ from hypothesis import strategies as st
 from particlesim.build import load
 from particlesim.fast import force_program, supported
 from particlesim.fast.kernels import derivative
-from particlesim.fast.steppers import BLOCK, CompiledRKStepper, CompiledSplittingStepper
+from particlesim.fast.steppers import (
+    BLOCK,
+    FIELD_BLOCK,
+    CompiledRKStepper,
+    CompiledSplittingStepper,
+)
 from particlesim.forces.anchor import Anchor
 from particlesim.forces.drag import LinearDrag
 from particlesim.forces.gravity import UniformGravity
 from particlesim.forces.nbody import NBodyGravity
 from particlesim.forces.spring import DampedSprings
 from particlesim.solvers import SOLVERS
-from particlesim.solvers.explicit_rk import ExplicitRKStepper
+from particlesim.solvers.explicit_rk import ExplicitRKStepper, rk_factory
 from particlesim.solvers.symplectic import SplittingStepper
+from particlesim.solvers.tableau import ButcherTableau
 from particlesim.system import System
 
 RTOL = 1e-12  # relative to the largest entry: a few hundred ulps of summation-order difference
@@ -168,7 +176,8 @@ def conservative_kinds(name: str, kinds: list[str]) -> list[str]:
 @pytest.mark.parametrize(
     "kinds,n",
     [
-        (["gravity", "drag", "anchor_all"], 2 * BLOCK + 37),  # fused kernel, several blocks
+        (["gravity", "drag"], 2 * FIELD_BLOCK + 37),  # the fused field kernel, several blocks
+        (["gravity", "drag", "anchor_all"], 2 * BLOCK + 37),  # blocked general kernel
         (["gravity", "spring", "anchor_some"], 12),
         (["nbody"], 9),
         (["gravity", "drag", "nbody", "spring", "anchor_all", "anchor_some"], 7),
@@ -188,6 +197,8 @@ def test_compiled_steppers_match_numpy(name, kinds, n):
 
     # 0.0105 / 0.001: 10 steps of h and a shortened last one
     fast, ref, s_fast, s_ref = pair(name, make, y0, 0.0105, 0.001)
+    if kinds == ["gravity", "drag"] and isinstance(fast, CompiledRKStepper):
+        assert fast.field  # the fused field-force kernel is the one under test
     for chunk in (1, 3, 100):  # uneven chunks: the loop resumes where it stopped
         fast.advance(chunk)
         ref.advance(chunk)
@@ -253,6 +264,48 @@ def test_single_step_api_matches_numpy():
     ref._step(y, b, 0.0, 0.05)
     np.testing.assert_array_equal(y, y_copy)
     assert_round_off(a, b)
+
+
+def dense_tableau(stages: int) -> ButcherTableau:
+    """A consistent explicit tableau with every coefficient nonzero (more than four terms per
+    stage: the loops' multi-sweep paths). Not of any particular order: only agreement counts."""
+    rng = np.random.default_rng(stages)
+    a = [[Fraction(int(rng.integers(1, 9)), 16) for _ in range(i)] for i in range(stages)]
+    c = [sum(row, Fraction(0)) for row in a]
+    b = [Fraction(int(rng.integers(1, 9)), 16) for _ in range(stages)]
+    return ButcherTableau.from_rows("dense", 1, a, b, c, check=False)
+
+
+@pytest.mark.parametrize("kinds", [["gravity", "drag", "anchor_field"], ["spring", "gravity"]])
+def test_dense_tableau_compiled_matches_numpy(kinds):
+    tab = dense_tableau(7)
+    n = 2 * FIELD_BLOCK + 5 if "drag" in kinds else 6
+    rng = np.random.default_rng(4)
+    y0 = random_state(rng, 3, n)
+
+    def make():
+        r = np.random.default_rng(9)
+        m = r.uniform(0.5, 2.0, n)
+        if "spring" in kinds:
+            return random_system(r, 3, n, ["spring", "gravity"])
+        return System(
+            [
+                UniformGravity(r.normal(size=3), m),
+                LinearDrag(0.3),
+                Anchor(None, r.normal(size=3), 2.0, 0.1, 0.0),
+            ],
+            m,
+            3,
+        )
+
+    s_fast, s_ref = make(), make()
+    fast = rk_factory(tab)(s_fast, y0, 0.0, 0.05, 0.01, fast=True)
+    ref = rk_factory(tab)(s_ref, y0, 0.0, 0.05, 0.01, fast=False)
+    assert isinstance(fast, CompiledRKStepper) and fast.field == ("drag" in kinds)
+    fast.advance(5)
+    ref.advance(5)
+    assert_round_off(fast.y, ref.y)
+    assert s_fast.evaluations == s_ref.evaluations == 7 * 5
 
 
 # -- when the fast path is (not) taken ------------------------------------------------------------

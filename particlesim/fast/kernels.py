@@ -128,15 +128,28 @@ def accelerations(x, v, m, inv_m, off, nb, prog, out):  # pragma: no cover - com
         nb_eps2,
     ) = prog
     d = x.shape[0]
+    mm = m[off : off + nb]
+    im = inv_m[off : off + nb]
+    # without anchors or springs, F/m is formed in the same pass as F (one sweep of the block)
+    field_only = an_k.shape[0] == 0 and ai_p.shape[0] == 0 and sp_i.shape[0] == 0
     # uniform fields and linear drag: F = m g - k v
     for c in range(d):
         gc = g[c]
-        if drag != 0.0:
+        oc = out[c]
+        vc = v[c]
+        if field_only:
+            if drag != 0.0:
+                for p in range(nb):
+                    oc[p] = (gc * mm[p] - drag * vc[p]) * im[p]
+            else:
+                for p in range(nb):
+                    oc[p] = (gc * mm[p]) * im[p]
+        elif drag != 0.0:
             for p in range(nb):
-                out[c, p] = gc * m[off + p] - drag * v[c, p]
+                oc[p] = gc * mm[p] - drag * vc[p]
         else:
             for p in range(nb):
-                out[c, p] = gc * m[off + p]
+                oc[p] = gc * mm[p]
     # anchors on every particle: F = -k (|l| - r) l/|l| - c v, l = x - point
     for a in range(an_k.shape[0]):
         k = an_k[a]
@@ -145,12 +158,15 @@ def accelerations(x, v, m, inv_m, off, nb, prog, out):  # pragma: no cover - com
         if r == 0.0:
             for c in range(d):
                 pc = an_pt[a, c]
+                oc = out[c]
+                xc = x[c]
+                vc = v[c]
                 if ca != 0.0:
                     for p in range(nb):
-                        out[c, p] += -k * (x[c, p] - pc) - ca * v[c, p]
+                        oc[p] += -k * (xc[p] - pc) - ca * vc[p]
                 else:
                     for p in range(nb):
-                        out[c, p] += -k * (x[c, p] - pc)
+                        oc[p] += -k * (xc[p] - pc)
         else:
             for p in range(nb):
                 s2 = 0.0
@@ -206,9 +222,11 @@ def accelerations(x, v, m, inv_m, off, nb, prog, out):  # pragma: no cover - com
             out[c, i] += f
             out[c, j] -= f
     # F -> F/m
-    for c in range(d):
-        for p in range(nb):
-            out[c, p] *= inv_m[off + p]
+    if not field_only:
+        for c in range(d):
+            oc = out[c]
+            for p in range(nb):
+                oc[p] *= im[p]
     # n-body: accelerations directly (F_i / m_i = sum_j G m_j ...)
     for q in range(nb_eps2.shape[0]):
         nbody_accelerations(x, nb_gm[q], nb_eps2[q], out)
@@ -222,16 +240,14 @@ def derivative(y, m, inv_m, prog, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy", fastmath={"reassoc"})
-def nonfinite(a, nb):  # pragma: no cover - compiled
-    """True when any of the first nb columns of a (2, d, B) block is inf or nan.
+def nonfinite(a):  # pragma: no cover - compiled
+    """True when any entry of the 1-D array ``a`` is inf or nan.
 
     a * 0 is 0 for finite a and nan otherwise; summing those never overflows, unlike a plain sum.
     """
     z = 0.0
-    for q in range(a.shape[0]):
-        for c in range(a.shape[1]):
-            for p in range(nb):
-                z += a[q, c, p] * 0.0
+    for e in range(a.shape[0]):
+        z += a[e] * 0.0
     return not (z == 0.0)
 
 

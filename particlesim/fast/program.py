@@ -106,6 +106,23 @@ class ForceProgram:
         anchors): a step can then be computed block by block in cache (the fused kernel)."""
         return len(self.ai_p) == 0 and len(self.sp_i) == 0 and len(self.nb_eps2) == 0
 
+    @property
+    def linear_field(self) -> bool:
+        """True when every force is a per-coordinate affine law F_c = m g_c + kp_c - stiff x_c -
+        damp v_c (fields, drag, rest-length-0 anchors on every particle): the fused kernel."""
+        return self.local and not np.any(self.an_r != 0)
+
+    def field_coefficients(self) -> tuple[FloatArray, FloatArray, float, float]:
+        """(g (d,), kp (d,), damp, stiff) of the summed affine law (see :attr:`linear_field`)."""
+        pt = self.an_pt.reshape(-1, self.d)
+        kp = np.sum(self.an_k[:, None] * pt, axis=0) if len(self.an_k) else np.zeros(self.d)
+        return (
+            np.ascontiguousarray(self.g, np.float64),
+            np.ascontiguousarray(kp, np.float64),
+            float(self.drag + np.sum(self.an_c)),
+            float(np.sum(self.an_k)),
+        )
+
     def args(self) -> tuple:
         """The arrays in the order the compiled kernels unpack them (fixed types, contiguous)."""
         f = np.ascontiguousarray

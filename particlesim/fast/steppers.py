@@ -11,14 +11,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from particlesim.fast.loops import rk_steps, split_steps
+from particlesim.fast.loops import rk_field_steps, rk_steps, split_steps
 from particlesim.fast.program import ForceProgram
 from particlesim.solvers.base import Failure, FixedStepper, first_bad_particles
 from particlesim.solvers.tableau import ButcherTableau
 from particlesim.state import FloatArray
 from particlesim.system import System
 
-BLOCK = 256  # particles per cache block of the fused field-force kernel
+BLOCK = 256  # particles per cache block for the blocked RK loop
+FIELD_BLOCK = 1024  # particles per block (one coordinate row) of the fused field-force kernel
 
 
 class _CompiledFixed(FixedStepper):
@@ -84,21 +85,58 @@ class CompiledRKStepper(_CompiledFixed):
         super().__init__(system, program, y0, t0, t_end, h)
         self.tableau = tableau
         s = tableau.stages
-        self.A = np.array([[float(a) for a in row] for row in tableau.a], dtype=np.float64)
-        self.b = np.array([float(x) for x in tableau.b], dtype=np.float64)
-        self.c = np.array([float(x) for x in tableau.c], dtype=np.float64)
+        # the nonzero coefficients, in the order the numpy stepper adds them
+        self.a_idx = np.zeros((s, max(s, 1)), dtype=np.int64)
+        self.a_cf = np.zeros((s, max(s, 1)))
+        self.a_cnt = np.zeros(s, dtype=np.int64)
+        for i, row in enumerate(tableau.a):
+            terms = [(j, float(a)) for j, a in enumerate(row[:i]) if a != 0]
+            self.a_cnt[i] = len(terms)
+            for t, (j, a) in enumerate(terms):
+                self.a_idx[i, t], self.a_cf[i, t] = j, a
+        terms = [(j, float(bj)) for j, bj in enumerate(tableau.b) if bj != 0]
+        self.b_cnt = len(terms)
+        self.b_idx = np.array([j for j, _ in terms] + [0], dtype=np.int64)
+        self.b_cf = np.array([bj for _, bj in terms] + [0.0])
         n = system.n
-        self.block = min(BLOCK, n) if program.local else n
-        self.K = np.empty((s, 2, system.d, self.block))
-        self.tmp = np.empty((2, system.d, self.block))
+        self.field = program.linear_field
+        if self.field:
+            # padded to sweeps of four terms on the zero row s (see loops.rk_field_steps)
+            self.block = min(FIELD_BLOCK, n)
+            width = 4 * max(1, -(-max(int(self.a_cnt.max()), self.b_cnt) // 4))
+            self.pa_idx = np.full((s, width), s, dtype=np.int64)
+            self.pa_cf = np.zeros((s, width))
+            self.pa_idx[:, : self.a_idx.shape[1]] = np.where(
+                np.arange(self.a_idx.shape[1])[None, :] < self.a_cnt[:, None], self.a_idx, s
+            )
+            self.pa_cf[:, : self.a_cf.shape[1]] = self.a_cf
+            self.pb_idx = np.full(width, s, dtype=np.int64)
+            self.pb_cf = np.zeros(width)
+            self.pb_idx[: self.b_cnt] = self.b_idx[: self.b_cnt]
+            self.pb_cf[: self.b_cnt] = self.b_cf[: self.b_cnt]
+            self.K = np.zeros((s + 1, 2 * self.block))
+            self.xs = np.empty(2 * self.block)
+            self.coefficients = program.field_coefficients()
+        else:
+            self.block = min(BLOCK, n) if program.local else n
+            self.K = np.empty((s, 2 * system.d * self.block))
+            self.xs = np.empty(system.d * self.block)
         self.advance(0)  # compile or load the cached loop now (set-up time)
 
     def _run(
         self, y: FloatArray, out: FloatArray, h: float, h_last: float, k0: int, k1: int, n_steps: int
     ) -> tuple[int, bool, int]:
+        if self.field:
+            g, kp, damp, stiff = self.coefficients
+            done, failed = rk_field_steps(
+                y, out, self.K, self.xs, self.pa_idx, self.pa_cf, self.a_cnt, self.pb_idx,
+                self.pb_cf, self.b_cnt, h, h_last, k0, k1, n_steps, self.m, self.inv_m, g, kp,
+                damp, stiff, self.block,
+            )
+            return done, failed, self.tableau.stages * (done + int(failed))
         done, failed = rk_steps(
-            y, out, self.K, self.tmp, self.A, self.b, self.c, h, h_last, k0, k1, n_steps,
-            self.m, self.inv_m, self.prog, self.block,
+            y, out, self.K, self.xs, self.a_idx, self.a_cf, self.a_cnt, self.b_idx, self.b_cf,
+            self.b_cnt, h, h_last, k0, k1, n_steps, self.m, self.inv_m, self.prog, self.block,
         )
         return done, failed, self.tableau.stages * (done + int(failed))
 
