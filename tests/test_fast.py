@@ -360,7 +360,8 @@ def test_environment_switch_and_automatic_choice(monkeypatch):
 
 
 @pytest.mark.parametrize(
-    "scene", ["projectile", "projectile_drag", "harmonic", "spring_pendulum", "kepler", "chain", "cluster"]
+    "scene",
+    ["projectile", "projectile_drag", "harmonic", "spring_pendulum", "kepler", "chain", "cluster"],
 )
 def test_every_bundled_scene_has_kernels(scene):
     """A canary: if a force class gains a parameter, its kernel stops claiming it (safely) and

@@ -64,8 +64,25 @@ def combine(dst, base, K, col, idx, cf, cnt, hk):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy")
 def rk_steps(
-    y, out, K, xs, a_idx, a_cf, a_cnt, b_idx, b_cf, b_cnt, h, h_last, k0, k1, n_steps, m, inv_m,
-    prog, block,
+    y,
+    out,
+    K,
+    xs,
+    a_idx,
+    a_cf,
+    a_cnt,
+    b_idx,
+    b_cf,
+    b_cnt,
+    h,
+    h_last,
+    k0,
+    k1,
+    n_steps,
+    m,
+    inv_m,
+    prog,
+    block,
 ):  # pragma: no cover - compiled
     """Steps k0 .. k1-1 (0-based; step n_steps-1 has length h_last) of an explicit RK method.
 
@@ -93,22 +110,42 @@ def rk_steps(
                 # stage state y + sum_j (h a_ij) K_j: positions into xs, velocities into K_i[0]
                 for cc in range(d):
                     combine(
-                        xs[cc * nb : (cc + 1) * nb], y[0, cc, b0 : b0 + nb], K, cc * nb,
-                        a_idx[i], a_cf[i], a_cnt[i], hk,
+                        xs[cc * nb : (cc + 1) * nb],
+                        y[0, cc, b0 : b0 + nb],
+                        K,
+                        cc * nb,
+                        a_idx[i],
+                        a_cf[i],
+                        a_cnt[i],
+                        hk,
                     )
                     combine(
-                        K[i, cc * nb : (cc + 1) * nb], y[1, cc, b0 : b0 + nb], K,
-                        (d + cc) * nb, a_idx[i], a_cf[i], a_cnt[i], hk,
+                        K[i, cc * nb : (cc + 1) * nb],
+                        y[1, cc, b0 : b0 + nb],
+                        K,
+                        (d + cc) * nb,
+                        a_idx[i],
+                        a_cf[i],
+                        a_cnt[i],
+                        hk,
                     )
                 accelerations(
-                    x_stage, K[i, :half].reshape((d, nb)), m, inv_m, b0, nb, prog,
+                    x_stage,
+                    K[i, :half].reshape((d, nb)),
+                    m,
+                    inv_m,
+                    b0,
+                    nb,
+                    prog,
                     K[i, half : 2 * half].reshape((d, nb)),
                 )
             # new state y + sum_i (h b_i) K_i, straight into out, then checked while in cache
             for q in range(2):
                 for cc in range(d):
                     row = out[q, cc, b0 : b0 + nb]
-                    combine(row, y[q, cc, b0 : b0 + nb], K, (q * d + cc) * nb, b_idx, b_cf, b_cnt, hk)
+                    combine(
+                        row, y[q, cc, b0 : b0 + nb], K, (q * d + cc) * nb, b_idx, b_cf, b_cnt, hk
+                    )
                     if nonfinite(row):
                         bad = True
         if bad:
@@ -275,8 +312,28 @@ def _sum_terms(dst, base, K, col, j, cf, t0, t1, hk):  # pragma: no cover - comp
 
 @njit(cache=True, error_model="numpy")
 def rk_field_steps(
-    y, out, K, xs, a_idx, a_cf, a_cnt, b_idx, b_cf, b_cnt, h, h_last, k0, k1, n_steps, m, inv_m,
-    g, kp, damp, stiff, block,
+    y,
+    out,
+    K,
+    xs,
+    a_idx,
+    a_cf,
+    a_cnt,
+    b_idx,
+    b_cf,
+    b_cnt,
+    h,
+    h_last,
+    k0,
+    k1,
+    n_steps,
+    m,
+    inv_m,
+    g,
+    kp,
+    damp,
+    stiff,
+    block,
 ):  # pragma: no cover - compiled
     """The fused field-force kernel: RK steps for forces that act on each coordinate of each
     particle alone, F_c = m g_c + kp_c - stiff x_c - damp v_c (uniform fields, linear drag,
@@ -317,8 +374,23 @@ def rk_field_steps(
                         _sum_terms(sv, yv, K, block, a_idx[i], a_cf[i], 0, cnt - 4, hk)
                         bx, bv, t0 = sx, sv, cnt - 4
                     _field_stage(
-                        K[i, :nb], K[i, block : block + nb], bx, bv, K, a_idx[i], a_cf[i], t0,
-                        cnt, hk, mb, ib, gc, kc, stiff, damp, block,
+                        K[i, :nb],
+                        K[i, block : block + nb],
+                        bx,
+                        bv,
+                        K,
+                        a_idx[i],
+                        a_cf[i],
+                        t0,
+                        cnt,
+                        hk,
+                        mb,
+                        ib,
+                        gc,
+                        kc,
+                        stiff,
+                        damp,
+                        block,
                     )
                 ox = of[c * n + b0 : c * n + b0 + nb]
                 ov = of[(d + c) * n + b0 : (d + c) * n + b0 + nb]

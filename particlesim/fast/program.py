@@ -172,7 +172,9 @@ def _add_anchor(p: ForceProgram, f: Force, system: System) -> None:
     k, c, r = float(f.k), float(f.c), float(f.r)
     if f.idx is None:
         p.an_pt = np.vstack([p.an_pt.reshape(-1, p.d), pt[None, :]])
-        p.an_k, p.an_c, p.an_r = (np.append(a, v) for a, v in ((p.an_k, k), (p.an_c, c), (p.an_r, r)))
+        p.an_k, p.an_c, p.an_r = (
+            np.append(a, v) for a, v in ((p.an_k, k), (p.an_c, c), (p.an_r, r))
+        )
         return
     idx = np.asarray(f.idx, dtype=np.int64)
     e = len(idx)

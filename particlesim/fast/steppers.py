@@ -43,7 +43,14 @@ class _CompiledFixed(FixedStepper):
         self.inv_m = np.ascontiguousarray(system.inv_m)
 
     def _run(
-        self, y: FloatArray, out: FloatArray, h: float, h_last: float, k0: int, k1: int, n_steps: int
+        self,
+        y: FloatArray,
+        out: FloatArray,
+        h: float,
+        h_last: float,
+        k0: int,
+        k1: int,
+        n_steps: int,
     ) -> tuple[int, bool, int]:
         """Run the compiled loop for steps k0 .. k1-1: (steps taken, failed, evaluations)."""
         raise NotImplementedError
@@ -124,19 +131,62 @@ class CompiledRKStepper(_CompiledFixed):
         self.advance(0)  # compile or load the cached loop now (set-up time)
 
     def _run(
-        self, y: FloatArray, out: FloatArray, h: float, h_last: float, k0: int, k1: int, n_steps: int
+        self,
+        y: FloatArray,
+        out: FloatArray,
+        h: float,
+        h_last: float,
+        k0: int,
+        k1: int,
+        n_steps: int,
     ) -> tuple[int, bool, int]:
         if self.field:
             g, kp, damp, stiff = self.coefficients
             done, failed = rk_field_steps(
-                y, out, self.K, self.xs, self.pa_idx, self.pa_cf, self.a_cnt, self.pb_idx,
-                self.pb_cf, self.b_cnt, h, h_last, k0, k1, n_steps, self.m, self.inv_m, g, kp,
-                damp, stiff, self.block,
+                y,
+                out,
+                self.K,
+                self.xs,
+                self.pa_idx,
+                self.pa_cf,
+                self.a_cnt,
+                self.pb_idx,
+                self.pb_cf,
+                self.b_cnt,
+                h,
+                h_last,
+                k0,
+                k1,
+                n_steps,
+                self.m,
+                self.inv_m,
+                g,
+                kp,
+                damp,
+                stiff,
+                self.block,
             )
             return done, failed, self.tableau.stages * (done + int(failed))
         done, failed = rk_steps(
-            y, out, self.K, self.xs, self.a_idx, self.a_cf, self.a_cnt, self.b_idx, self.b_cf,
-            self.b_cnt, h, h_last, k0, k1, n_steps, self.m, self.inv_m, self.prog, self.block,
+            y,
+            out,
+            self.K,
+            self.xs,
+            self.a_idx,
+            self.a_cf,
+            self.a_cnt,
+            self.b_idx,
+            self.b_cf,
+            self.b_cnt,
+            h,
+            h_last,
+            k0,
+            k1,
+            n_steps,
+            self.m,
+            self.inv_m,
+            self.prog,
+            self.block,
         )
         return done, failed, self.tableau.stages * (done + int(failed))
 
@@ -166,13 +216,32 @@ class CompiledSplittingStepper(_CompiledFixed):
         self.advance(0)  # compile or load the cached loop now (set-up time)
 
     def _run(
-        self, y: FloatArray, out: FloatArray, h: float, h_last: float, k0: int, k1: int, n_steps: int
+        self,
+        y: FloatArray,
+        out: FloatArray,
+        h: float,
+        h_last: float,
+        k0: int,
+        k1: int,
+        n_steps: int,
     ) -> tuple[int, bool, int]:
         # the acceleration cache describes self.y only
         valid_in = self.acc_valid and y is self.y
         done, failed, evals, valid = split_steps(
-            y, out, self.acc, valid_in, self.kinds, self.coefs, h, h_last, k0, k1, n_steps,
-            self.m, self.inv_m, self.prog,
+            y,
+            out,
+            self.acc,
+            valid_in,
+            self.kinds,
+            self.coefs,
+            h,
+            h_last,
+            k0,
+            k1,
+            n_steps,
+            self.m,
+            self.inv_m,
+            self.prog,
         )
         self.acc_valid = bool(valid) if y is self.y else False
         return done, failed, evals

@@ -80,7 +80,9 @@ def splitting_factory(ops: Sequence[Op]) -> StepperFactory:
         if not options:
             from particlesim.fast.program import force_program
 
-            program = force_program(system, fast, sum(k == "kick" for k, _ in ops) * plan_steps(t_end - t0, h)[0])
+            program = force_program(
+                system, fast, sum(k == "kick" for k, _ in ops) * plan_steps(t_end - t0, h)[0]
+            )
             if program is not None:
                 from particlesim.fast.steppers import CompiledSplittingStepper
 

@@ -1,0 +1,50 @@
+"""Shared helpers: interleaved timing with medians, optional peers, table printing.
+
+Times are CPU seconds of this process (``time.process_time``): the benchmark machine is shared,
+and CPU time does not count the moments another process holds the core. Variants of one
+comparison run in the same process, interleaved round by round, and are compared by the ratio
+of their medians.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import statistics
+import time
+from collections.abc import Callable
+
+
+def have(module: str) -> bool:
+    """Whether an optional peer (scipy, rebound) is installed."""
+    return importlib.util.find_spec(module) is not None
+
+
+def cpu_time(fn: Callable[[], object]) -> float:
+    t0 = time.process_time()
+    fn()
+    return time.process_time() - t0
+
+
+def interleaved(variants: dict[str, Callable[[], object]], rounds: int) -> dict[str, float]:
+    """Median CPU time of each variant over ``rounds`` rounds, the variants taking turns."""
+    for fn in variants.values():  # warm-up (compilation, caches)
+        fn()
+    samples: dict[str, list[float]] = {name: [] for name in variants}
+    for _ in range(rounds):
+        for name, fn in variants.items():
+            samples[name].append(cpu_time(fn))
+    return {name: statistics.median(ts) for name, ts in samples.items()}
+
+
+def table(title: str, headers: list[str], rows: list[list[object]]) -> str:
+    """A Markdown table (also readable in a terminal)."""
+
+    def fmt(x: object) -> str:
+        if isinstance(x, float):
+            return f"{x:.3g}"
+        return str(x)
+
+    lines = [f"### {title}", "", "| " + " | ".join(headers) + " |"]
+    lines.append("|" + "---|" * len(headers))
+    lines += ["| " + " | ".join(fmt(x) for x in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
