@@ -12,6 +12,7 @@ from particlesim.config.errors import ParamError, Problem, SceneError
 from particlesim.config.load import SceneSource, read_scene_file, read_scene_text, validate_scene
 from particlesim.config.scene import GenerateBlock, GenerateSpec, ParticleSpec, Scene
 from particlesim.forces import BuildContext
+from particlesim.profile import Profiler
 from particlesim.solvers import SOLVERS, SolverInfo, Stepper
 from particlesim.state import FloatArray, State
 from particlesim.system import System
@@ -31,6 +32,8 @@ class Setup:
     duration: float
     every: int
     solver_options: dict[str, Any] = field(default_factory=dict)
+    profiler: Profiler | None = None  # set when built with profile=True
+    groups: dict[str, np.ndarray] = field(default_factory=dict)  # name -> particle indices
 
     def make_stepper(self) -> Stepper:
         return self.solver.make(
@@ -137,6 +140,47 @@ def build_particles(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
     return np.concatenate(xs), np.concatenate(vs), np.concatenate(ms)
 
 
+def _entry_count(entry: Any) -> int:
+    return 1 if isinstance(entry, ParticleSpec) else int(entry.generate.count)
+
+
+def build_charges(scene: Scene) -> FloatArray | None:
+    """Charges (n,) in coulombs from the entries' ``charge`` keys; None when all are neutral."""
+    parts = []
+    for entry in scene.particles:
+        q = entry.charge if isinstance(entry, ParticleSpec) else entry.generate.charge
+        parts.append(np.full(_entry_count(entry), float(q)))
+    q_all = np.concatenate(parts)
+    return q_all if np.any(q_all != 0) else None
+
+
+def build_groups(scene: Scene, n: int) -> dict[str, np.ndarray]:
+    """Named groups: the ``groups:`` index lists, plus the entries that joined with ``group:``.
+
+    Each group is the sorted set of its particle indices.
+    """
+    members: dict[str, list[np.ndarray]] = {}
+    for name, idx in scene.groups.items():
+        seen: set[int] = set()
+        for i, p in enumerate(idx):
+            if not 0 <= p < n:
+                raise ParamError(
+                    ("groups", name, i), f"particle index {p} out of range (scene has {n} particles)"
+                )
+            if p in seen:
+                raise ParamError(("groups", name, i), f"particle {p} is listed twice")
+            seen.add(p)
+        members.setdefault(name, []).append(np.asarray(idx, dtype=np.int64))
+    offset = 0
+    for entry in scene.particles:
+        count = _entry_count(entry)
+        names = entry.group if isinstance(entry, ParticleSpec) else entry.generate.group
+        for name in [names] if isinstance(names, str) else names or []:
+            members.setdefault(name, []).append(np.arange(offset, offset + count))
+        offset += count
+    return {name: np.unique(np.concatenate(parts)) for name, parts in members.items()}
+
+
 def _solver(name: str, src: SceneSource) -> SolverInfo:
     if name in SOLVERS:
         return SOLVERS[name]
@@ -147,8 +191,12 @@ def _solver(name: str, src: SceneSource) -> SolverInfo:
     )
 
 
-def build(scene: Scene, src: SceneSource) -> Setup:
-    """Build the run objects; problems raise :class:`SceneError` located in the file."""
+def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
+    """Build the run objects; problems raise :class:`SceneError` located in the file.
+
+    Only the forces and colliders the scene lists are constructed. With ``profile`` each is
+    wrapped in a timer (see :mod:`particlesim.profile`); without it nothing is.
+    """
     problems: list[Problem] = []
     solver = None
     try:
@@ -160,14 +208,36 @@ def build(scene: Scene, src: SceneSource) -> Setup:
     except ParamError as exc:
         raise SceneError(problems + [src.problem(exc.path, exc.message)]) from None
     state = State.from_arrays(x, v, m)
-    ctx = BuildContext(n=state.n, d=state.d, m=state.m, x0=state.y[0].copy(), v0=state.y[1].copy())
+    try:
+        groups = build_groups(scene, state.n)
+    except ParamError as exc:
+        raise SceneError(problems + [src.problem(exc.path, exc.message)]) from None
+    ctx = BuildContext(
+        n=state.n,
+        d=state.d,
+        m=state.m,
+        x0=state.y[0].copy(),
+        v0=state.y[1].copy(),
+        q=build_charges(scene),
+        groups=groups,
+    )
     forces = []
     for i, spec in enumerate(scene.forces):
         try:
             forces.append(spec.build(ctx))
         except ParamError as exc:
             problems.append(src.problem(("forces", i) + tuple(exc.path), exc.message))
-    system = System(forces, state.m, state.d)
+    colliders = []
+    for i, cspec in enumerate(scene.colliders):
+        try:
+            colliders.append(cspec.build(ctx))
+        except ParamError as exc:
+            problems.append(src.problem(("colliders", i) + tuple(exc.path), exc.message))
+    profiler = Profiler() if profile else None
+    if profiler is not None:
+        forces = [profiler.force(f"forces[{i}]", f) for i, f in enumerate(forces)]
+        colliders = [profiler.effect(f"colliders[{i}]", c) for i, c in enumerate(colliders)]
+    system = System(forces, state.m, state.d, post_step=colliders)
     if solver is not None and solver.requires_velocity_independent and system.velocity_dependent:
         culprits = ", ".join(
             f"forces[{i}] ({f.kind})" for i, f in enumerate(forces) if f.velocity_dependent
@@ -193,6 +263,8 @@ def build(scene: Scene, src: SceneSource) -> Setup:
         h=scene.h,
         duration=scene.duration,
         every=scene.output.every,
+        profiler=profiler,
+        groups=groups,
     )
 
 
@@ -214,10 +286,17 @@ def apply_overrides(src: SceneSource, overrides: dict[str, Any]) -> SceneSource:
 
 
 def load(
-    path_or_text: str, *, text: bool = False, overrides: dict[str, Any] | None = None
+    path_or_text: str,
+    *,
+    text: bool = False,
+    overrides: dict[str, Any] | None = None,
+    profile: bool = False,
 ) -> Setup:
-    """Read, validate and build a scene from a file path (or from YAML text with ``text=True``)."""
+    """Read, validate and build a scene from a file path (or from YAML text with ``text=True``).
+
+    ``profile`` times each effect of the run (``particlesim run --profile``).
+    """
     src = read_scene_text(path_or_text) if text else read_scene_file(path_or_text)
     src = apply_overrides(src, overrides or {})
     scene = validate_scene(src)
-    return build(scene, src)
+    return build(scene, src, profile=profile)

@@ -15,9 +15,26 @@ from particlesim.state import FloatArray
 
 
 class PostStep(Protocol):
-    """An effect that corrects a finished step (y_old at t -> y_new at t + h), in place."""
+    """An effect that corrects a finished step (y_old at t -> y_new at t + h), in place.
 
-    def apply(self, y_old: FloatArray, y_new: FloatArray, t: float, h: float) -> None: ...
+    The contract, which every stepper keeps (fixed-step ones through
+    :meth:`particlesim.solvers.base.FixedStepper.advance`; an adaptive or implicit stepper that
+    overrides ``advance`` must do the same):
+
+    * call ``apply(y_old, y_new, t, h)`` once after every *accepted* step, in the order of
+      ``System.post_step``, with y_old the state at t and y_new the state at t + h, both
+      (2, d, n); never for a rejected trial step;
+    * ``apply`` may change ``y_new`` in place and returns True when it did; the stepper must then
+      drop anything it cached about ``y_new`` (e.g. the symplectic stepper's acceleration at
+      the end positions; see ``Stepper.invalidate``);
+    * the effect keeps its own tallies: ``collisions`` (int, impacts so far) and ``dissipated``
+      (float, J of mechanical energy it removed so far), which the run records per frame.
+    """
+
+    collisions: int
+    dissipated: float
+
+    def apply(self, y_old: FloatArray, y_new: FloatArray, t: float, h: float) -> bool: ...
 
 
 class System:
@@ -39,14 +56,39 @@ class System:
         self.d = d
         self.evaluations = 0
         self.velocity_dependent = any(f.velocity_dependent for f in self.forces)
+        # Forces that do non-conservative work (no potential, or a velocity-dependent part).
+        # Only when there are some does an evaluation also compute their power, ``self.power``
+        # (W, at the evaluated state), which steppers integrate into the dissipated energy.
+        self.nonconservative: tuple[Force, ...] = tuple(f for f in self.forces if f.dissipative)
+        self._terms = tuple((f, f.dissipative) for f in self.forces)
+        self.power = 0.0
+        self._scratch: FloatArray | None = None
 
     # -- evaluation -------------------------------------------------------------------------
     def force(self, x: FloatArray, v: FloatArray, out: FloatArray) -> FloatArray:
-        """Total force (d, n) into ``out``."""
+        """Total force (d, n) into ``out``; sets :attr:`power` when some force is dissipative."""
         out.fill(0.0)
-        for f in self.forces:
-            f.accumulate(x, v, out)
+        if not self.nonconservative:
+            for f in self.forces:
+                f.accumulate(x, v, out)
+            return out
+        p = 0.0
+        for f, nc in self._terms:
+            if nc:
+                p += f.accumulate_power(x, v, out)
+            else:
+                f.accumulate(x, v, out)
+        self.power = p
         return out
+
+    def nonconservative_power(self, x: FloatArray, v: FloatArray) -> float:
+        """Power (W) of the non-conservative forces alone at (x, v), each (d, n)."""
+        if not self.nonconservative:
+            return 0.0
+        if self._scratch is None or self._scratch.shape != x.shape:
+            self._scratch = np.empty_like(x)
+        self._scratch.fill(0.0)
+        return float(sum(f.accumulate_power(x, v, self._scratch) for f in self.nonconservative))
 
     def accelerate(self, x: FloatArray, v: FloatArray, out: FloatArray) -> FloatArray:
         """Accelerations F/m, shape (d, n), into ``out``; counts one evaluation."""

@@ -110,6 +110,12 @@ def _collect_known_keys() -> None:
     for model in FORCE_PARAMS.values():
         fk |= set(model.model_fields)
     _KNOWN_KEYS["forces"] = sorted(fk)
+    from particlesim.colliders import COLLIDER_PARAMS
+
+    ck: set[str] = set()
+    for cmodel in COLLIDER_PARAMS.values():
+        ck |= set(cmodel.model_fields)
+    _KNOWN_KEYS["colliders"] = sorted(ck)
 
 
 def validate_scene(src: SceneSource) -> Scene:

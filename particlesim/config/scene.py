@@ -6,6 +6,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, PositiveFloat, PositiveInt, Tag
 
+from particlesim.colliders import COLLIDER_PARAMS
 from particlesim.forces import FORCE_PARAMS
 
 Vector = list[float]
@@ -15,12 +16,17 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+GroupNames = str | list[str] | None  # the groups (under ``groups:``) a particle entry joins
+
+
 class ParticleSpec(_Strict):
-    """One particle: ``{position: [x, y], velocity: [vx, vy], mass: 1}``."""
+    """One particle: ``{position: [x, y], velocity: [vx, vy], mass: 1, charge: 0, group: g}``."""
 
     position: Vector = Field(min_length=1, max_length=3)
     velocity: Vector | None = None
     mass: PositiveFloat = 1.0
+    charge: float = 0.0
+    group: GroupNames = None
 
 
 class Uniform(_Strict):
@@ -79,6 +85,8 @@ class GenerateSpec(_Strict):
         Annotated[PositiveFloat, Tag("list")] | Annotated[UniformScalar, Tag("dict")],
         Discriminator(_list_or_dict),
     ] = 1.0
+    charge: float = 0.0
+    group: GroupNames = None
 
 
 class GenerateBlock(_Strict):
@@ -91,8 +99,8 @@ class OutputSpec(_Strict):
     every: PositiveInt = 1
 
 
-def _force_union() -> Any:
-    models = tuple(FORCE_PARAMS.values())
+def _force_union(registry: dict[str, Any] = FORCE_PARAMS) -> Any:
+    models = tuple(registry.values())
     union: Any = models[0]
     for m in models[1:]:
         union = union | m
@@ -121,6 +129,9 @@ class Scene(_Strict):
     solver: str = "rk4"
     particles: list[ParticleEntry] = Field(min_length=1)
     forces: list[_force_union()] = Field(default_factory=list)  # type: ignore[valid-type]
+    colliders: list[_force_union(COLLIDER_PARAMS)] = Field(default_factory=list)  # type: ignore[valid-type]
+    # name -> particle indices; particle entries may also join groups with ``group:``
+    groups: dict[str, list[int]] = Field(default_factory=dict)
     output: OutputSpec = OutputSpec()
 
 

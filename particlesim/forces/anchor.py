@@ -12,7 +12,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from particlesim.forces._checks import particle_indices, vector
+from particlesim.forces._checks import Selection, select, vector
 from particlesim.forces.base import BuildContext, Force, ForceParams
 from particlesim.state import FloatArray
 
@@ -46,6 +46,13 @@ class Anchor(Force):
         else:
             F[:, self.idx] += f
 
+    def accumulate_power(self, x: FloatArray, v: FloatArray, F: FloatArray) -> float:
+        self.accumulate(x, v, F)
+        if not self.c:
+            return 0.0
+        vs = v[:, self.sel]
+        return -self.c * float(np.einsum("dn,dn->", vs, vs))  # the damping part, -c |v|^2
+
     def potential(self, x: FloatArray) -> float:
         _, s = self._stretch(x)
         return float(0.5 * self.k * np.sum(s * s))
@@ -58,18 +65,18 @@ class Anchor(Force):
 class AnchorParams(ForceParams):
     """``{type: anchor, particles: [0], point: [0, 0], k: 4.0, damping: 0.0, rest_length: 0}``.
 
-    ``particles`` defaults to every particle.
+    ``particles`` (an index list or a group name) defaults to every particle.
     """
 
     type: Literal["anchor"]
-    particles: list[int] | None = None
+    particles: Selection = None
     point: list[float]
     k: float = Field(ge=0)
     damping: float = Field(0.0, ge=0)
     rest_length: float = Field(0.0, ge=0)
 
     def build(self, ctx: BuildContext) -> Force:
-        idx = particle_indices(self.particles, ctx.n, "particles")
+        idx = select(self.particles, ctx)
         return Anchor(
             idx, vector(self.point, ctx.d, "point"), self.k, self.damping, self.rest_length
         )

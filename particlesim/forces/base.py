@@ -15,7 +15,7 @@ the scene lists it; nothing else is constructed or evaluated.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
@@ -33,6 +33,12 @@ class BuildContext:
     m: FloatArray  # (n,)
     x0: FloatArray  # (d, n) initial positions
     v0: FloatArray  # (d, n) initial velocities
+    q: FloatArray | None = None  # (n,) charges (C); None: every particle neutral
+    groups: dict[str, np.ndarray] = field(default_factory=dict)  # name -> particle indices
+
+    def charges(self) -> FloatArray:
+        """Charges (n,) in coulombs (zeros when the scene gives none)."""
+        return np.zeros(self.n) if self.q is None else self.q
 
 
 class Force(ABC):
@@ -53,6 +59,34 @@ class Force(ABC):
     def max_frequency(self, m: FloatArray) -> float:
         """Largest natural angular frequency this force imposes (rad/s); 0 if none/unknown."""
         return 0.0
+
+    @property
+    def dissipative(self) -> bool:
+        """Whether this force does non-conservative work (no potential, or velocity-dependent)."""
+        return self.velocity_dependent or not self.has_potential
+
+    def accumulate_power(self, x: FloatArray, v: FloatArray, F: FloatArray) -> float:
+        """Add the force into ``F`` like :meth:`accumulate`; return its non-conservative power (W).
+
+        The power is sum_i F_nc,i . v_i over the particles, where F_nc is the part of the force
+        without a potential. The default is right for forces without a potential (all of F is
+        non-conservative); a force with a potential *and* a velocity-dependent part (damping)
+        overrides it to return the power of that part only.
+        """
+        if self.has_potential and self.velocity_dependent:
+            raise NotImplementedError(f"{self.kind} must report the power of its damping part")
+        own = getattr(self, "_power_scratch", None)
+        if own is None or own.shape != F.shape:
+            own = np.empty_like(F)
+            self._power_scratch = own
+        own.fill(0.0)
+        self.accumulate(x, v, own)
+        F += own
+        return 0.0 if self.has_potential else float(np.einsum("dn,dn->", own, v))
+
+    def cost_class(self, n: int) -> str:
+        """How the cost of one evaluation grows (for ``particlesim explain``)."""
+        return "O(n)"
 
     def force(self, x: FloatArray, v: FloatArray) -> FloatArray:
         """Convenience: this force alone, shape ``(d, n)``."""

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from typing import Literal
 
+import numpy as np
 from pydantic import Field
 
+from particlesim.forces._checks import Selection, select
 from particlesim.forces.base import BuildContext, Force, ForceParams
 from particlesim.state import FloatArray
 
@@ -14,18 +16,28 @@ class LinearDrag(Force):
     kind = "drag"
     velocity_dependent = True
 
-    def __init__(self, k: float):
+    def __init__(self, k: float, idx: np.ndarray | None = None):
         self.k = k  # kg/s
+        self.idx = idx  # (p,) or None for all particles
 
     def accumulate(self, x: FloatArray, v: FloatArray, F: FloatArray) -> None:
-        F -= self.k * v
+        if self.idx is None:
+            F -= self.k * v
+        else:
+            F[:, self.idx] -= self.k * v[:, self.idx]
+
+    def accumulate_power(self, x: FloatArray, v: FloatArray, F: FloatArray) -> float:
+        self.accumulate(x, v, F)
+        vs = v if self.idx is None else v[:, self.idx]
+        return -self.k * float(np.einsum("dn,dn->", vs, vs))
 
 
 class DragParams(ForceParams):
-    """``{type: drag, k: 0.1}``: drag coefficient k in kg/s, acting on every particle."""
+    """``{type: drag, k: 0.1, particles: all}``: drag coefficient k in kg/s."""
 
     type: Literal["drag"]
     k: float = Field(ge=0)
+    particles: Selection = None
 
     def build(self, ctx: BuildContext) -> Force:
-        return LinearDrag(self.k)
+        return LinearDrag(self.k, select(self.particles, ctx))

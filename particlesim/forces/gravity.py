@@ -1,4 +1,4 @@
-"""Uniform gravitational field: F = m g, U = -m g . x."""
+"""Uniform gravitational field: F = m g, U = -m g . x (on every particle, or on those named)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from typing import Literal
 
 import numpy as np
 
-from particlesim.forces._checks import vector
+from particlesim.forces._checks import Selection, select, vector
 from particlesim.forces.base import BuildContext, Force, ForceParams
 from particlesim.state import FloatArray
 
@@ -15,22 +15,29 @@ class UniformGravity(Force):
     kind = "gravity"
     has_potential = True
 
-    def __init__(self, g: FloatArray, m: FloatArray):
+    def __init__(self, g: FloatArray, m: FloatArray, idx: np.ndarray | None = None):
         self.g = g  # (d,) m/s^2
-        self.mg = g[:, None] * m[None, :]  # (d, n) N: precomputed, masses never change
+        self.idx = idx  # (p,) particles it acts on, or None for all
+        mm = m if idx is None else m[idx]
+        self.mg = g[:, None] * mm[None, :]  # (d, n or p) N: precomputed, masses never change
 
     def accumulate(self, x: FloatArray, v: FloatArray, F: FloatArray) -> None:
-        F += self.mg
+        if self.idx is None:
+            F += self.mg
+        else:
+            F[:, self.idx] += self.mg
 
     def potential(self, x: FloatArray) -> float:
-        return -float(np.sum(self.mg * x))
+        xs = x if self.idx is None else x[:, self.idx]
+        return -float(np.sum(self.mg * xs))
 
 
 class GravityParams(ForceParams):
-    """``{type: gravity, g: [0, -9.81]}``: uniform field g in m/s^2."""
+    """``{type: gravity, g: [0, -9.81], particles: all}``: uniform field g in m/s^2."""
 
     type: Literal["gravity"]
     g: list[float]
+    particles: Selection = None
 
     def build(self, ctx: BuildContext) -> Force:
-        return UniformGravity(vector(self.g, ctx.d, "g"), ctx.m)
+        return UniformGravity(vector(self.g, ctx.d, "g"), ctx.m, select(self.particles, ctx))

@@ -1,10 +1,13 @@
-"""Newtonian gravity between all pairs, softened, in bounded-memory blocks.
+"""Newtonian gravity between particles, softened, in bounded-memory blocks.
 
-F_i = sum_{j != i} G m_i m_j (x_j - x_i) / (|x_j - x_i|^2 + eps^2)^(3/2)
-U   = -sum_{i<j} G m_i m_j / sqrt(|x_j - x_i|^2 + eps^2)
+F_i = sum_{j in S, j != i} G m_i m_j (x_j - x_i) / (|x_j - x_i|^2 + eps^2)^(3/2)   for i in P
+U   = -sum_{pairs {i, j}: i in P, j in S} G m_i m_j / sqrt(|x_j - x_i|^2 + eps^2)
 
-Rows are processed in blocks so that no temporary exceeds about ``_BLOCK_ELEMENTS`` pairs
-(a few MB), whatever n is.
+``particles`` (P, who feels the field) and ``sources`` (S, who attracts) default to every
+particle: mutual gravity of all pairs, O(n^2). With ``sources`` only the listed particles
+attract: test particles feel gravity but exert none, at a cost O(n |S|). Then Newton's third law
+holds only among the sources, and kinetic + potential energy is conserved only in the limit of
+massless test particles (the restricted problem). See :mod:`particlesim.forces._pairwise`.
 """
 
 from __future__ import annotations
@@ -14,56 +17,57 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
+from particlesim.forces._checks import Selection, select
+from particlesim.forces._pairwise import InverseSquarePairs
 from particlesim.forces.base import BuildContext, Force, ForceParams
 from particlesim.state import FloatArray
-
-_BLOCK_ELEMENTS = 1 << 16  # pairs per block: 3 * 65536 * 8 B = 1.5 MB per (d, B, n) temporary
 
 
 class NBodyGravity(Force):
     kind = "nbody"
     has_potential = True
 
-    def __init__(self, G: float, softening: float, m: FloatArray):
+    def __init__(
+        self,
+        G: float,
+        softening: float,
+        m: FloatArray,
+        particles: np.ndarray | None = None,
+        sources: np.ndarray | None = None,
+    ):
         self.G = G
         self.eps2 = softening * softening
         self.m = m
+        self.kernel = InverseSquarePairs(G, m, softening, particles, sources)
 
     def accumulate(self, x: FloatArray, v: FloatArray, F: FloatArray) -> None:
-        n = x.shape[1]
-        step = max(1, _BLOCK_ELEMENTS // max(n, 1))
-        Gm = self.G * self.m
-        for start in range(0, n, step):
-            stop = min(n, start + step)
-            dx = x[:, None, :] - x[:, start:stop, None]  # (d, B, n): x_j - x_i
-            r2 = np.einsum("dbn,dbn->bn", dx, dx) + self.eps2
-            r2[np.arange(stop - start), np.arange(start, stop)] = np.inf  # no self-force
-            inv3 = r2**-1.5
-            inv3 *= Gm[None, :]
-            F[:, start:stop] += self.m[start:stop] * np.einsum("dbn,bn->db", dx, inv3)
+        self.kernel.accumulate(x, F)
 
     def potential(self, x: FloatArray) -> float:
-        n = x.shape[1]
-        step = max(1, _BLOCK_ELEMENTS // max(n, 1))
-        total = 0.0
-        for start in range(0, n, step):
-            stop = min(n, start + step)
-            dx = x[:, None, :] - x[:, start:stop, None]
-            r2 = np.einsum("dbn,dbn->bn", dx, dx) + self.eps2
-            rows = np.arange(stop - start)[:, None]
-            cols = np.arange(n)[None, :]
-            mask = cols > rows + start  # each pair once
-            inv = np.where(mask, 1.0 / np.sqrt(np.where(mask, r2, 1.0)), 0.0)
-            total -= float(self.G * np.einsum("b,bn,n->", self.m[start:stop], inv, self.m))
-        return total
+        return self.kernel.potential(x)
+
+    def cost_class(self, n: int) -> str:
+        return self.kernel.cost_class()
 
 
 class NBodyParams(ForceParams):
-    """``{type: nbody, G: 1.0, softening: 0.0}``: mutual gravity of all particles."""
+    """``{type: nbody, G: 1.0, softening: 0.0, particles: all, sources: all}``.
+
+    Mutual gravity of all particles by default; ``sources`` (an index list or group name) makes
+    only those attract, ``particles`` restricts who feels it.
+    """
 
     type: Literal["nbody"]
     G: float = Field(1.0, gt=0)
     softening: float = Field(0.0, ge=0)
+    particles: Selection = None
+    sources: Selection = None
 
     def build(self, ctx: BuildContext) -> Force:
-        return NBodyGravity(self.G, self.softening, ctx.m)
+        return NBodyGravity(
+            self.G,
+            self.softening,
+            ctx.m,
+            select(self.particles, ctx, "particles"),
+            select(self.sources, ctx, "sources"),
+        )

@@ -52,6 +52,18 @@ class DampedSprings(Force):
             np.add.at(F[c], self.i, f[c])
             np.subtract.at(F[c], self.j, f[c])
 
+    def accumulate_power(self, x: FloatArray, v: FloatArray, F: FloatArray) -> float:
+        """Adds the forces; returns the damping power -sum c (l_dot . l/|l|)^2 (W)."""
+        self.accumulate(x, v, F)
+        if not self.velocity_dependent:
+            return 0.0
+        l, _, safe = self._geometry(x)
+        rate = np.einsum("dp,dp->p", v[:, self.i] - v[:, self.j], l) / safe
+        return -float(np.sum(self.c * rate * rate))
+
+    def cost_class(self, n: int) -> str:
+        return f"O(pairs) = {len(self.i)}"
+
     def potential(self, x: FloatArray) -> float:
         _, dist, _ = self._geometry(x)
         return float(0.5 * np.sum(self.k * (dist - self.r) ** 2))

@@ -75,6 +75,15 @@ class Stepper(ABC):
         self.steps = 0
         self.failure: Failure | None = None
         self.stats: dict[str, int] = {}
+        self.dissipated = 0.0  # J: work the non-conservative forces took out, integrated per step
+
+    @property
+    def energy_dissipated(self) -> float:
+        """Mechanical energy removed so far (J): by forces, plus by post-step effects."""
+        return self.dissipated + sum(e.dissipated for e in self.system.post_step)
+
+    def invalidate(self) -> None:
+        """A post-step effect changed the state: forget anything cached about it."""
 
     @property
     def done(self) -> bool:
@@ -108,15 +117,19 @@ class FixedStepper(Stepper):
 
     def advance(self, n: int) -> None:
         stop = min(self.n_steps, self.steps + n)
+        tracks = bool(self.system.nonconservative)
         while self.steps < stop and self.failure is None:
             k = self.steps
             h = self.step_size(k)
             self._step(self.y, self.out, self.t, h)
+            work = self._dissipated_in_step(self.y, self.out, self.t, h) if tracks else 0.0
             for effect in self.system.post_step:
-                effect.apply(self.y, self.out, self.t, h)
+                if effect.apply(self.y, self.out, self.t, h):
+                    self.invalidate()
             if not is_finite(self.out):
                 self.failure = Failure(k + 1, self.t, first_bad_particles(self.out))
                 return
+            self.dissipated += work
             self.y, self.out = self.out, self.y
             self.steps = k + 1
             self.t = self.time_at(k + 1)
@@ -124,6 +137,17 @@ class FixedStepper(Stepper):
     @abstractmethod
     def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
         """One step of length h from ``y`` at time t, into ``out`` (both (2, d, n))."""
+
+    def _dissipated_in_step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> float:
+        """Energy (J) the non-conservative forces removed during the step just taken.
+
+        The default is the trapezoidal rule on the step's ends (order 2, two evaluations of the
+        non-conservative forces only). A stepper that sees its stages overrides this with its own
+        quadrature of the same order as the method (see ExplicitRKStepper).
+        """
+        p0 = self.system.nonconservative_power(y[0], y[1])
+        p1 = self.system.nonconservative_power(out[0], out[1])
+        return -0.5 * h * (p0 + p1)
 
 
 StepperFactory = Callable[..., Stepper]

@@ -38,6 +38,7 @@ class ExplicitRKStepper(FixedStepper):
             for i, row in enumerate(tableau.a)
         ]
         self.b = [(j, float(bj)) for j, bj in enumerate(tableau.b) if bj != 0]
+        self.stage_power = [0.0] * s  # non-conservative power at each stage (W)
 
     def _combine(
         self, base: FloatArray, terms: list[tuple[int, float]], h: float, out: FloatArray
@@ -50,11 +51,23 @@ class ExplicitRKStepper(FixedStepper):
 
     def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
         f = self.system.derive
+        system = self.system
         f(t, y, self.k[0])
+        power = self.stage_power
+        power[0] = system.power
         for i in range(1, len(self.k)):
             self._combine(y, self.a[i], h, self.tmp)
             f(t + self.c[i] * h, self.tmp, self.k[i])
+            power[i] = system.power
         self._combine(y, self.b, h, out)
+
+    def _dissipated_in_step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> float:
+        """-h sum_i b_i P(stage_i): the method applied to D' = -P, as if D were a state component.
+
+        The stage powers come free with the stage evaluations, and the quadrature has the
+        method's order, so kinetic + potential + dissipated is conserved to the method's error.
+        """
+        return -h * sum(bj * self.stage_power[j] for j, bj in self.b)
 
 
 def rk_factory(tableau: ButcherTableau) -> StepperFactory:

@@ -39,6 +39,9 @@ class SplittingStepper(FixedStepper):
         self.acc = np.empty_like(self.y[1])
         self.acc_valid = False  # acc holds a(x) for the positions of self.y
 
+    def invalidate(self) -> None:
+        self.acc_valid = False  # a post-step effect moved the end positions
+
     def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
         np.copyto(out, y)
         x, v = out[0], out[1]

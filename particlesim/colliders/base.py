@@ -1,0 +1,226 @@
+"""The collider contract: a post-step effect that keeps particles on the allowed side of a surface.
+
+A collider runs after every step (``System.post_step``, see :mod:`particlesim.system`) with the
+step's start state ``y_old`` (time t) and the solver's end state ``y_new`` (time t + h), both
+(2, d, n). For each particle it acts on:
+
+1. **Detection on the step's segment.** A particle is a candidate when its end point is behind
+   the surface, or (for convex obstacles) when the straight segment x0 -> x1 passes through it
+   although both ends are outside: a fast particle cannot tunnel through in one step.
+2. **Hit time.** The path inside the step is the cubic Hermite interpolant of (x0, v0, x1, v1)
+   (third order; exact for the parabola of uniform gravity). Its first crossing is found by
+   regula falsi (Illinois variant) on the bracket the detection gave.
+3. **Response.** At the hit, the normal velocity v_n is reversed and scaled by the restitution
+   e, and Coulomb friction removes tangential velocity by at most mu times the normal impulse
+   (|dv_t| <= mu (1 + e) |v_n|). The impulse dv acts at the hit time, so the end state becomes
+   x1 + dv (h - tau), v1 + dv: the rest of the step keeps the acceleration history the solver
+   computed. This is exact for uniform fields (a ball in gravity bounces to e^2 times its
+   height to round-off) and adds a local error O(|dv| (h - tau)^2 |da/dx| + |dv| (h - tau)
+   |da/dv|) otherwise (drag, springs).
+4. **Resting contact.** An arrival slower than twice the normal speed that the pressing force
+   gives in one step (2 |a_n| h) is not a bounce but a contact (no impulse, no count). Whatever
+   still ends behind the surface is put on it and loses its inward normal velocity, with
+   Coulomb friction limited by that normal impulse. A particle resting on a plane therefore
+   stays on it to round-off, with no jitter and no sinking.
+
+Each collider counts impacts (``collisions``) and the mechanical energy it removed
+(``dissipated``, J): the change of kinetic energy plus the change of potential energy estimated
+to first order in the displacement, -m a . dx with a = (v1 - v0) / h the step's mean
+acceleration (exact for uniform gravity).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from particlesim.forces._checks import Selection
+from particlesim.state import FloatArray
+
+_ROOT_ITERATIONS = 60
+
+
+def hermite(
+    x0: FloatArray, v0: FloatArray, x1: FloatArray, v1: FloatArray, h: float, th: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Cubic Hermite position and velocity at fractions ``th`` (K,) of a step of length h.
+
+    All of x0, v0, x1, v1 are (d, K). Exact for polynomial paths up to degree three.
+    """
+    t2, t3 = th * th, th * th * th
+    h00, h10, h01, h11 = 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + th, -2 * t3 + 3 * t2, t3 - t2
+    x = h00 * x0 + (h * h10) * v0 + h01 * x1 + (h * h11) * v1
+    d00, d10, d01, d11 = 6 * t2 - 6 * th, 3 * t2 - 4 * th + 1, -6 * t2 + 6 * th, 3 * t2 - 2 * th
+    v = (d00 / h) * x0 + d10 * v0 + (d01 / h) * x1 + d11 * v1
+    return x, v
+
+
+class Collider(ABC):
+    """A surface that particles (all, or the ones named) may not cross."""
+
+    kind: ClassVar[str]
+
+    def __init__(self, m: FloatArray, idx: np.ndarray | None, restitution: float, friction: float):
+        self.idx = idx  # (p,) particles it acts on, or None for all
+        self.m = m if idx is None else m[idx]
+        self.e = restitution
+        self.mu = friction
+        self.collisions = 0  # impacts so far
+        self.dissipated = 0.0  # mechanical energy removed so far (J)
+        self.calls = 0
+
+    # -- geometry (the shapes implement these) ----------------------------------------------
+    @abstractmethod
+    def distance(self, x: FloatArray, sel: np.ndarray | slice) -> FloatArray:
+        """Signed distance (K,) of points x (d, K) to the surface, >= 0 on the allowed side.
+
+        ``sel`` says which of the collider's particles the points belong to (for per-particle
+        sides).
+        """
+
+    @abstractmethod
+    def normal(self, x: FloatArray, sel: np.ndarray | slice) -> FloatArray:
+        """Unit normals (d, K) at (or nearest to) points x (d, K), toward the allowed side."""
+
+    def passes_through(self, x0: FloatArray, x1: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """For segments with both ends allowed: (mask (K,), fraction inside where they cross).
+
+        Only convex obstacles can be crossed that way; the default is never.
+        """
+        k = x0.shape[1]
+        return np.zeros(k, dtype=bool), np.ones(k)
+
+    # -- the post-step effect ---------------------------------------------------------------
+    def apply(self, y_old: FloatArray, y_new: FloatArray, t: float, h: float) -> bool:
+        """Correct the finished step in place; True when ``y_new`` was changed."""
+        self.calls += 1
+        if self.idx is None:
+            x0_all, x1_all = y_old[0], y_new[0]
+        else:
+            x0_all, x1_all = y_old[0][:, self.idx], y_new[0][:, self.idx]
+        s1 = self.distance(x1_all, slice(None))
+        behind = s1 < 0
+        cand = behind.copy()
+        hi = np.ones(len(s1))
+        ok = ~behind
+        if ok.any():
+            where = np.flatnonzero(ok)
+            through, frac = self.passes_through(x0_all[:, where], x1_all[:, where])
+            cand[where[through]] = True
+            hi[where[through]] = frac[through]
+        if not cand.any():
+            return False
+        k = np.flatnonzero(cand)  # positions in the collider's selection
+        g = k if self.idx is None else self.idx[k]  # particle indices
+        x0, v0 = y_old[0][:, g], y_old[1][:, g]
+        x1, v1 = y_new[0][:, g], y_new[1][:, g]
+        m = self.m[k]
+        th = self._hit_fraction(x0, v0, x1, v1, h, hi[k], k)
+        xs, vs = hermite(x0, v0, x1, v1, h, th)
+        n = self.normal(xs, k)
+        vn = np.einsum("dk,dk->k", n, vs)
+        acc = (v1 - v0) / h  # the step's mean acceleration (d, K)
+        a_n = np.einsum("dk,dk->k", n, acc)
+        impact = (vn < 0) & (-vn > 2.0 * np.maximum(-a_n, 0.0) * h)
+        dv = np.zeros_like(vs)
+        if impact.any():
+            jn = -(1.0 + self.e) * vn * impact  # normal velocity change (>= 0)
+            dv = n * jn
+            if self.mu:
+                vt = vs - n * vn
+                dv -= vt * _friction_factor(vt, self.mu * jn)
+        rest = h * (1.0 - th)
+        nx1 = x1 + dv * rest
+        nv1 = v1 + dv
+        # contact: anything still behind goes onto the surface and loses its inward velocity
+        s_end = self.distance(nx1, k)
+        under = s_end < 0
+        if under.any():
+            ne = self.normal(nx1[:, under], k[under])
+            nx1[:, under] -= ne * s_end[under]
+            vin = np.einsum("dk,dk->k", ne, nv1[:, under])
+            inward = np.minimum(vin, 0.0)
+            cv = nv1[:, under] - ne * inward
+            if self.mu:
+                vt = cv - ne * np.einsum("dk,dk->k", ne, cv)
+                cv -= vt * _friction_factor(vt, -self.mu * inward)
+            nv1[:, under] = cv
+        ke = 0.5 * np.einsum("k,dk,dk->", m, nv1, nv1) - 0.5 * np.einsum("k,dk,dk->", m, v1, v1)
+        pe = -np.einsum("k,dk,dk->", m, acc, nx1 - x1)
+        self.dissipated -= float(ke + pe)
+        self.collisions += int(impact.sum())
+        y_new[0][:, g] = nx1
+        y_new[1][:, g] = nv1
+        return True
+
+    def _hit_fraction(
+        self,
+        x0: FloatArray,
+        v0: FloatArray,
+        x1: FloatArray,
+        v1: FloatArray,
+        h: float,
+        hi: FloatArray,
+        sel: np.ndarray,
+    ) -> FloatArray:
+        """First crossing (fraction of the step, (K,)) of the Hermite path in [0, hi].
+
+        Where the path is already behind at the start, 0; where the Hermite path does not dip
+        behind at ``hi`` although the straight segment does, the segment's own fraction.
+        """
+        lo = np.zeros_like(hi)
+        f_lo = self.distance(x0, sel)
+        f_hi = self.distance(hermite(x0, v0, x1, v1, h, hi)[0], sel)
+        th = hi.copy()
+        active = (f_lo > 0) & (f_hi < 0)
+        th[f_lo <= 0] = 0.0
+        b = hi.copy()
+        tol = 1e-15 * (np.abs(f_lo) + np.abs(f_hi))
+        for _ in range(_ROOT_ITERATIONS):  # Illinois regula falsi, vectorized
+            if not active.any():
+                break
+            a_idx = np.flatnonzero(active)
+            fa, fb = f_lo[a_idx], f_hi[a_idx]
+            c = b[a_idx] - fb * (b[a_idx] - lo[a_idx]) / (fb - fa)
+            c = np.clip(c, lo[a_idx], b[a_idx])
+            fc = self.distance(
+                hermite(x0[:, a_idx], v0[:, a_idx], x1[:, a_idx], v1[:, a_idx], h, c)[0],
+                sel[a_idx],
+            )
+            left = fc < 0  # root in [lo, c]
+            # root in [lo, c]: b = c, halve f_lo (Illinois); else lo = c, halve f_hi
+            b[a_idx[left]] = c[left]
+            f_hi[a_idx[left]] = fc[left]
+            f_lo[a_idx[left]] *= 0.5
+            lo[a_idx[~left]] = c[~left]
+            f_lo[a_idx[~left]] = fc[~left]
+            f_hi[a_idx[~left]] *= 0.5
+            th[a_idx] = c
+            done = (b[a_idx] - lo[a_idx] <= 1e-15) | (np.abs(fc) <= tol[a_idx])
+            active[a_idx[done]] = False
+        return th
+
+
+def _friction_factor(vt: FloatArray, limit: FloatArray) -> FloatArray:
+    """Fraction (K,) of the tangential velocity vt (d, K) that Coulomb friction removes."""
+    speed = np.sqrt(np.einsum("dk,dk->k", vt, vt))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        factor = np.where(speed > limit, limit / np.where(speed > 0, speed, 1.0), 1.0)
+    return np.asarray(factor)
+
+
+class ColliderParams(BaseModel):
+    """Keys every collider has: ``restitution`` e in [0, 1], ``friction`` mu >= 0, ``particles``."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    type: str
+    restitution: float = Field(1.0, ge=0, le=1)
+    friction: float = Field(0.0, ge=0)
+    particles: Selection = None
+
+    def build(self, ctx: Any) -> Collider:  # pragma: no cover - abstract
+        raise NotImplementedError

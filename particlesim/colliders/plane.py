@@ -1,0 +1,74 @@
+"""An infinite plane through ``point`` with normal ``normal``.
+
+One-sided (default): the allowed side is the one the normal points to; a particle found behind
+is put back on the plane. ``two_sided: true``: a thin sheet, each particle stays on the side it
+starts on (a particle starting exactly on it counts as on the normal's side).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+from particlesim.colliders.base import Collider, ColliderParams
+from particlesim.config.errors import ParamError
+from particlesim.forces._checks import select, vector
+from particlesim.forces.base import BuildContext
+from particlesim.state import FloatArray
+
+
+class Plane(Collider):
+    kind = "plane"
+
+    def __init__(
+        self,
+        point: FloatArray,
+        normal: FloatArray,
+        m: FloatArray,
+        idx: np.ndarray | None,
+        restitution: float,
+        friction: float,
+        side: FloatArray | None = None,
+    ):
+        super().__init__(m, idx, restitution, friction)
+        self.n = (normal / np.linalg.norm(normal))[:, None]  # (d, 1) unit
+        self.offset = float(self.n[:, 0] @ point)
+        self.side = side  # (p,) +1 / -1 per particle (two-sided), or None: all +1
+
+    def _sign(self, sel: np.ndarray | slice) -> FloatArray | float:
+        return 1.0 if self.side is None else self.side[sel]
+
+    def distance(self, x: FloatArray, sel: np.ndarray | slice) -> FloatArray:
+        s: FloatArray = (np.einsum("dk,d->k", x, self.n[:, 0]) - self.offset) * self._sign(sel)
+        return s
+
+    def normal(self, x: FloatArray, sel: np.ndarray | slice) -> FloatArray:
+        out: FloatArray = np.broadcast_to(self.n, x.shape) * self._sign(sel)
+        return np.array(out)
+
+    def cost_class(self, n: int) -> str:
+        return "O(n)"
+
+
+class PlaneParams(ColliderParams):
+    """``{type: plane, point: [0, 0], normal: [0, 1], restitution: 0.8, friction: 0.1}``."""
+
+    type: Literal["plane"]
+    point: list[float]
+    normal: list[float]
+    two_sided: bool = False
+
+    def build(self, ctx: BuildContext) -> Plane:
+        point = vector(self.point, ctx.d, "point")
+        normal = vector(self.normal, ctx.d, "normal")
+        if not np.linalg.norm(normal) > 0:
+            raise ParamError(("normal",), "the normal must not be the zero vector")
+        idx = select(self.particles, ctx)
+        m = ctx.m
+        side = None
+        if self.two_sided:
+            x0 = ctx.x0 if idx is None else ctx.x0[:, idx]
+            s = (normal / np.linalg.norm(normal)) @ (x0 - point[:, None])
+            side = np.where(s < 0, -1.0, 1.0)
+        return Plane(point, normal, m, idx, self.restitution, self.friction, side)

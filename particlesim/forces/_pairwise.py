@@ -1,0 +1,97 @@
+"""Softened inverse-square pair interactions between receivers and sources, in bounded memory.
+
+For receivers i in P and sources j in S (both default to every particle), with strengths s (n,)
+and a coupling constant c:
+
+    F_i = c s_i sum_{j in S, j != i} s_j (x_j - x_i) / (|x_j - x_i|^2 + eps^2)^(3/2)
+    U   = -c sum_{pairs {i, j}: i in P, j in S} s_i s_j / sqrt(|x_j - x_i|^2 + eps^2)
+
+(each unordered pair counted once). Newtonian gravity is c = G, s = m (attractive); Coulomb's
+law is c = -k_e, s = q (like charges repel). Receiver rows are processed in blocks so no
+temporary exceeds about ``BLOCK_ELEMENTS`` pairs, whatever n is; the cost of one evaluation is
+O(|P| |S|), so a few sources among many test particles cost O(n |S|), not O(n^2).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from particlesim.state import FloatArray
+
+BLOCK_ELEMENTS = 1 << 16  # pairs per block: 3 * 65536 * 8 B = 1.5 MB per (d, B, S) temporary
+
+
+class InverseSquarePairs:
+    """The blocked kernel shared by ``nbody`` and ``coulomb``."""
+
+    def __init__(
+        self,
+        c: float,
+        s: FloatArray,
+        softening: float,
+        receivers: np.ndarray | None,
+        sources: np.ndarray | None,
+    ):
+        n = len(s)
+        self.c = c
+        self.s = s
+        self.eps2 = softening * softening
+        self.receivers = receivers  # (P,) or None: all
+        self.sources = sources  # (S,) or None: all
+        self.n_recv = n if receivers is None else len(receivers)
+        self.n_src = n if sources is None else len(sources)
+        self.s_src = s if sources is None else s[sources]
+        # Column (position in S) of each receiver's own particle, -1 if it is not a source.
+        recv = np.arange(n) if receivers is None else receivers
+        col = np.full(n, -1, dtype=np.int64)
+        col[np.arange(n) if sources is None else sources] = np.arange(self.n_src)
+        self.self_col = col[recv]
+        self.step = max(1, BLOCK_ELEMENTS // max(self.n_src, 1))
+        self.blocks = []  # (row slice in P, rows with a self pair, their columns)
+        for start in range(0, self.n_recv, self.step):
+            stop = min(self.n_recv, start + self.step)
+            local = np.flatnonzero(self.self_col[start:stop] >= 0)
+            self.blocks.append((start, stop, local, self.self_col[start:stop][local]))
+
+    def _rows(self, start: int, stop: int) -> slice | np.ndarray:
+        return slice(start, stop) if self.receivers is None else self.receivers[start:stop]
+
+    def accumulate(self, x: FloatArray, F: FloatArray) -> None:
+        if self.n_src == 0:
+            return
+        xs = x if self.sources is None else x[:, self.sources]  # (d, S)
+        for start, stop, local, cols in self.blocks:
+            rows = self._rows(start, stop)
+            dx = xs[:, None, :] - x[:, rows, None]  # (d, B, S): x_j - x_i
+            r2 = np.einsum("dbs,dbs->bs", dx, dx) + self.eps2
+            r2[local, cols] = np.inf  # no self-force
+            inv3 = r2**-1.5
+            inv3 *= self.s_src[None, :]
+            F[:, rows] += (self.c * self.s[rows]) * np.einsum("dbs,bs->db", dx, inv3)
+
+    def potential(self, x: FloatArray) -> float:
+        if self.n_src == 0:
+            return 0.0
+        n = len(self.s)
+        xs = x if self.sources is None else x[:, self.sources]
+        in_src = np.zeros(n, dtype=bool)
+        in_src[slice(None) if self.sources is None else self.sources] = True
+        in_recv = np.zeros(n, dtype=bool)
+        in_recv[slice(None) if self.receivers is None else self.receivers] = True
+        # a pair of two particles that are both receivers and sources appears twice: weight 1/2
+        col_recv = in_recv if self.sources is None else in_recv[self.sources]
+        total = 0.0
+        for start, stop, local, cols in self.blocks:
+            rows = self._rows(start, stop)
+            dx = xs[:, None, :] - x[:, rows, None]
+            r2 = np.einsum("dbs,dbs->bs", dx, dx) + self.eps2
+            r2[local, cols] = np.inf
+            weight = 1.0 - 0.5 * np.outer(in_src[rows], col_recv)
+            inv = weight / np.sqrt(r2)
+            total -= self.c * float(np.einsum("b,bs,s->", self.s[rows], inv, self.s_src))
+        return total
+
+    def cost_class(self) -> str:
+        if self.receivers is None and self.sources is None:
+            return f"O(n²) = {self.n_recv}²"
+        return f"O(n·sources) = {self.n_recv}×{self.n_src}"

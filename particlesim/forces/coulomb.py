@@ -1,0 +1,59 @@
+"""Coulomb's law between charged particles, softened, in bounded-memory blocks.
+
+F_i = k q_i sum_{j != i} q_j (x_i - x_j) / (|x_i - x_j|^2 + eps^2)^(3/2)
+U   = k sum_{i<j} q_i q_j / sqrt(|x_i - x_j|^2 + eps^2)
+
+over the charged particles among ``particles`` (default all): neutral particles neither feel
+nor exert the force and cost nothing. Charges come from the particles' ``charge`` key (coulombs,
+default 0). ``k`` defaults to 1 (natural units, like ``nbody``'s G); SI is 8.9875517923e9
+N m^2/C^2 (CODATA 2018, 1/(4 pi eps0)). Shares its kernel with ``nbody``
+(:mod:`particlesim.forces._pairwise`, with c = -k and strengths q).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from particlesim.forces._checks import Selection, select
+from particlesim.forces._pairwise import InverseSquarePairs
+from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.state import FloatArray
+
+
+class Coulomb(Force):
+    kind = "coulomb"
+    has_potential = True
+
+    def __init__(self, k: float, softening: float, q: FloatArray, idx: np.ndarray | None):
+        self.k = k
+        self.q = q
+        n = len(q)
+        members = np.arange(n) if idx is None else idx
+        charged = members[q[members] != 0]
+        self.idx: np.ndarray | None = None if len(charged) == n else charged
+        self.kernel = InverseSquarePairs(-k, q, softening, self.idx, self.idx)
+
+    def accumulate(self, x: FloatArray, v: FloatArray, F: FloatArray) -> None:
+        self.kernel.accumulate(x, F)
+
+    def potential(self, x: FloatArray) -> float:
+        return self.kernel.potential(x)
+
+    def cost_class(self, n: int) -> str:
+        q = self.kernel.n_recv
+        return f"O(charged²) = {q}²"
+
+
+class CoulombParams(ForceParams):
+    """``{type: coulomb, k: 1.0, softening: 0.0, particles: all}``; charges from ``charge``."""
+
+    type: Literal["coulomb"]
+    k: float = Field(1.0, gt=0)
+    softening: float = Field(0.0, ge=0)
+    particles: Selection = None
+
+    def build(self, ctx: BuildContext) -> Force:
+        return Coulomb(self.k, self.softening, ctx.charges(), select(self.particles, ctx))

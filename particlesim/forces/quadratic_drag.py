@@ -1,0 +1,43 @@
+"""Quadratic (form) drag: F = -c |v| v, c in kg/m (c = rho C_d A / 2 for a body of area A).
+
+No potential; the power -c |v|^3 is always dissipated.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from particlesim.forces._checks import Selection, select
+from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.state import FloatArray
+
+
+class QuadraticDrag(Force):
+    kind = "quadratic_drag"
+    velocity_dependent = True
+
+    def __init__(self, c: float, idx: np.ndarray | None = None):
+        self.c = c  # kg/m
+        self.idx = idx  # (p,) or None for all particles
+
+    def accumulate(self, x: FloatArray, v: FloatArray, F: FloatArray) -> None:
+        vs = v if self.idx is None else v[:, self.idx]
+        f = vs * (-self.c * np.sqrt(np.einsum("dn,dn->n", vs, vs)))
+        if self.idx is None:
+            F += f
+        else:
+            F[:, self.idx] += f
+
+
+class QuadraticDragParams(ForceParams):
+    """``{type: quadratic_drag, c: 0.01, particles: all}``: F = -c |v| v with c in kg/m."""
+
+    type: Literal["quadratic_drag"]
+    c: float = Field(ge=0)
+    particles: Selection = None
+
+    def build(self, ctx: BuildContext) -> Force:
+        return QuadraticDrag(self.c, select(self.particles, ctx))
