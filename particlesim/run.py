@@ -43,6 +43,11 @@ class RunSummary:
     failure: dict[str, Any] | None = None
     message: str = ""
     stats: dict[str, int] = field(default_factory=dict)
+    # kinetic + potential + dissipated bookkeeping (scenes with non-conservative effects)
+    energy_dissipated: float = 0.0
+    max_relative_energy_balance_error: float | None = None
+    collisions: int | None = None  # impacts on colliders over the run (scenes with colliders)
+    profile: dict[str, Any] | None = None  # per-effect cost (run --profile)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -91,6 +96,20 @@ def run(
     out = Path(out_dir) if out_dir is not None else default_out_dir(setup)
     prepare_out_dir(out, force)
     system = setup.system
+    stepper = setup.make_stepper()
+    observables: dict[str, Callable[[], float]] = {}
+    tracks = bool(system.nonconservative) or bool(system.post_step)
+    if tracks:
+        observables["dissipated_energy"] = lambda: stepper.energy_dissipated
+    if system.post_step:
+        counted = [0]
+
+        def collisions_since_last_frame() -> float:
+            total = sum(e.collisions for e in system.post_step)
+            new, counted[0] = total - counted[0], total
+            return new
+
+        observables["collisions"] = collisions_since_last_frame
     writer = TrajectoryWriter(
         out / "trajectory.h5",
         n=setup.state.n,
@@ -108,9 +127,10 @@ def run(
             "duration": setup.duration,
             "every": setup.every,
         },
+        observables=observables,
+        charges=_charges(setup),
     )
     evals0 = system.evaluations
-    stepper = setup.make_stepper()
     try:
         # a diverging run overflows on its way to inf: the engine detects and reports that
         with np.errstate(over="ignore", invalid="ignore"):
@@ -120,17 +140,28 @@ def run(
         raise
     message = _diagnosis(setup, outcome)
     failure = asdict(outcome.failure) if outcome.failure else None
-    path = writer.close(
-        outcome.status,
-        {
-            "steps": outcome.steps,
-            "t_final": outcome.t_final,
-            "force_evaluations": system.evaluations - evals0,
-            "wall_time_s": outcome.wall_time_s,
-            "failure": failure,
-            "message": message,
-        },
+    evaluations = system.evaluations - evals0
+    profile = (
+        setup.profiler.report(outcome.wall_time_s, outcome.steps, evaluations)
+        if setup.profiler is not None
+        else None
     )
+    collisions = sum(e.collisions for e in system.post_step) if system.post_step else None
+    extra: dict[str, Any] = {
+        "steps": outcome.steps,
+        "t_final": outcome.t_final,
+        "force_evaluations": evaluations,
+        "wall_time_s": outcome.wall_time_s,
+        "failure": failure,
+        "message": message,
+    }
+    if tracks:
+        extra["energy_dissipated"] = stepper.energy_dissipated
+    if collisions is not None:
+        extra["collisions"] = collisions
+    if profile is not None:
+        extra["profile"] = profile
+    path = writer.close(outcome.status, extra)
     plot_files: list[str] = []
     if plots and writer.frames > 0:
         from particlesim.output.plots import plot_run
@@ -144,7 +175,7 @@ def run(
         h=setup.h,
         duration=setup.duration,
         steps=outcome.steps,
-        force_evaluations=system.evaluations - evals0,
+        force_evaluations=evaluations,
         wall_time_s=outcome.wall_time_s,
         setup_time_s=setup_time_s,
         t_final=outcome.t_final,
@@ -157,4 +188,14 @@ def run(
         failure=failure,
         message=message,
         stats=outcome.stats,
+        energy_dissipated=stepper.energy_dissipated,
+        max_relative_energy_balance_error=writer.max_rel_balance_error if tracks else None,
+        collisions=collisions,
+        profile=profile,
     )
+
+
+def _charges(setup: Setup) -> np.ndarray | None:
+    from particlesim.build import build_charges
+
+    return build_charges(setup.scene)

@@ -18,6 +18,41 @@ from particlesim.cli.common import (
 )
 
 
+def format_profile(profile: dict[str, Any]) -> str:
+    """The ``--profile`` table as plain text."""
+    rows = [("effect", "kind", "calls", "time [s]", "share", "µs/call")]
+    for e in profile["effects"]:
+        rows.append(
+            (
+                e["name"],
+                e["kind"],
+                str(e["calls"]),
+                f"{e['time_s']:.4f}",
+                f"{100 * e['share']:.1f}%",
+                f"{e['us_per_call']:.2f}",
+            )
+        )
+    rows.append(
+        (
+            "other",
+            "solver, checks, output",
+            "",
+            f"{profile['other_time_s']:.4f}",
+            f"{100 * profile['other_share']:.1f}%",
+            "",
+        )
+    )
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  profile:"]
+    for r in rows:
+        lines.append("    " + "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
+    lines.append(
+        f"    {profile['evaluations_per_step']:.3g} derivative evaluations per step, "
+        f"{profile['us_per_step']:.2f} µs per step"
+    )
+    return "\n".join(lines)
+
+
 def run_command(
     scene: Annotated[Path, typer.Argument(help="Scene file (YAML).")],
     solver: Annotated[
@@ -39,6 +74,13 @@ def run_command(
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite an existing output folder.")
     ] = False,
+    profile: Annotated[
+        bool,
+        typer.Option(
+            "--profile",
+            help="Time each effect: calls, total time, share of the step, evaluations per step.",
+        ),
+    ] = False,
 ) -> None:
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
@@ -53,7 +95,7 @@ def run_command(
     if duration is not None:
         overrides["duration"] = duration
     with scene_errors():
-        setup = load(str(scene), overrides=overrides)
+        setup = load(str(scene), overrides=overrides, profile=profile)
     out_dir = out if out is not None else default_out_dir(setup)
     setup_time = time.perf_counter() - t0
 
@@ -101,6 +143,15 @@ def run_command(
             f"max relative error {summary.max_relative_energy_error:.3e}\n"
             f"  wrote {summary.output}" + "".join(f"\n  wrote {p}" for p in summary.plots)
         )
+        if summary.max_relative_energy_balance_error is not None:
+            typer.echo(
+                f"  dissipated {summary.energy_dissipated:.9g} J; kinetic + potential + dissipated "
+                f"max relative error {summary.max_relative_energy_balance_error:.3e}"
+            )
+        if summary.collisions is not None:
+            typer.echo(f"  {summary.collisions} collisions")
+        if summary.profile is not None:
+            typer.echo(format_profile(summary.profile))
     if summary.status == "diverged":
         typer.echo(f"error: {summary.message}", err=True)
         raise typer.Exit(EXIT_DIVERGED)

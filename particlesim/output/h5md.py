@@ -6,8 +6,12 @@ Layout::
     particles/all/position/     value (frames, n, d), step (frames,), time (frames,)
     particles/all/velocity/     the same
     particles/all/mass          (n,)
+    particles/all/charge        (n,), only when some particle is charged
     particles/all/box/          attrs dimension=d, boundary=["none"] * d
-    observables/<name>/         value, step, time for kinetic, potential and total energy
+    observables/<name>/         value, step, time for kinetic, potential and total energy;
+                                dissipated_energy (J, when the scene has non-conservative
+                                effects) and collisions (impacts since the previous frame, when
+                                it has colliders)
     parameters/particlesim/     attrs: scene text, resolved scene, solver, h, versions, status
 
 Datasets are created once, chunked and resizable; frames are buffered and appended in blocks,
@@ -53,7 +57,10 @@ def _versions() -> dict[str, str]:
 class TrajectoryWriter:
     """Observer that appends frames (positions, velocities, energies) to an H5MD file.
 
-    ``energy(y) -> (kinetic, potential)`` is evaluated on each recorded frame.
+    ``energy(y) -> (kinetic, potential)`` is evaluated on each recorded frame, and so is each
+    of ``observables`` (name -> a function of no arguments giving a number; ``collisions`` is
+    stored as int64, the rest as float64). With a ``dissipated_energy`` observable the writer
+    also tracks the energy balance, max |kinetic + potential + dissipated - E0|.
     """
 
     def __init__(
@@ -67,11 +74,16 @@ class TrajectoryWriter:
         parameters: dict[str, Any],
         flush_frames: int | None = None,
         flush_seconds: float = 10.0,
+        observables: dict[str, Callable[[], float]] | None = None,
+        charges: FloatArray | None = None,
     ):
         self.path = Path(path)
         self.partial = self.path.with_name(self.path.name + ".partial")
         self.n, self.d = n, d
         self.energy = energy
+        self.observables = dict(observables or {})
+        self._buf_obs: dict[str, list[float]] = {name: [] for name in self.observables}
+        self.max_abs_balance_error = 0.0
         frame_bytes = max(1, 2 * n * d * 8)
         self.block = flush_frames or int(max(1, min(1024, _BUFFER_BYTES // frame_bytes)))
         self.flush_seconds = flush_seconds
@@ -85,10 +97,12 @@ class TrajectoryWriter:
         self.max_abs_energy_error = 0.0
         self.energy_magnitude = 0.0
         self.last_energy: float | None = None
-        self._open(masses, parameters)
+        self._open(masses, parameters, charges)
 
     # -- file structure ---------------------------------------------------------------------
-    def _open(self, masses: FloatArray, parameters: dict[str, Any]) -> None:
+    def _open(
+        self, masses: FloatArray, parameters: dict[str, Any], charges: FloatArray | None
+    ) -> None:
         from particlesim import __version__
 
         f = h5py.File(self.partial, "w", libver="latest")
@@ -104,6 +118,8 @@ class TrajectoryWriter:
         box.attrs["dimension"] = np.int32(self.d)
         box.attrs["boundary"] = np.array(["none"] * self.d, dtype=h5py.string_dtype())
         part.create_dataset("mass", data=np.asarray(masses, dtype=np.float64))
+        if charges is not None:
+            part.create_dataset("charge", data=np.asarray(charges, dtype=np.float64))
         chunk_frames = int(max(1, min(256, (1 << 20) // max(1, self.n * self.d * 8))))
         self.elements: dict[str, h5py.Dataset] = {}
         for name in ("position", "velocity"):
@@ -117,10 +133,14 @@ class TrajectoryWriter:
             )
             self._time_sets(g)
         obs = f.create_group("observables")
-        for name in ENERGY_NAMES:
+        for name in (*ENERGY_NAMES, *self.observables):
             g = obs.create_group(name)
             self.elements[name] = g.create_dataset(
-                "value", shape=(0,), maxshape=(None,), chunks=(1024,), dtype="f8"
+                "value",
+                shape=(0,),
+                maxshape=(None,),
+                chunks=(1024,),
+                dtype="i8" if name == "collisions" else "f8",
             )
             self._time_sets(g)
         params = f.create_group("parameters/particlesim")
@@ -155,6 +175,12 @@ class TrajectoryWriter:
         e0 = self.energy_initial or 0.0
         return float(relative_energy_error(self.max_abs_energy_error, e0, self.energy_magnitude))
 
+    @property
+    def max_rel_balance_error(self) -> float:
+        """max |E + dissipated - E0| / |E0| (same scale rule as :attr:`max_rel_energy_error`)."""
+        e0 = self.energy_initial or 0.0
+        return float(relative_energy_error(self.max_abs_balance_error, e0, self.energy_magnitude))
+
     # -- observer ---------------------------------------------------------------------------
     def record(self, step: int, t: float, y: FloatArray) -> None:
         ke, pe = self.energy(y)
@@ -164,6 +190,11 @@ class TrajectoryWriter:
         self.max_abs_energy_error = max(self.max_abs_energy_error, abs(e - self.energy_initial))
         self.energy_magnitude = max(self.energy_magnitude, abs(ke) + abs(pe))
         self.last_energy = e
+        for name, fn in self.observables.items():
+            self._buf_obs[name].append(fn())
+        if "dissipated_energy" in self._buf_obs:
+            balance = e + self._buf_obs["dissipated_energy"][-1] - self.energy_initial
+            self.max_abs_balance_error = max(self.max_abs_balance_error, abs(balance))
         self._buf_y.append(y.copy())
         self._buf_step.append(step)
         self._buf_t.append(t)
@@ -190,6 +221,9 @@ class TrajectoryWriter:
                 "potential_energy": e[:, 1],
                 "total_energy": e[:, 0] + e[:, 1],
             }
+            for name, vals in self._buf_obs.items():
+                values[name] = np.asarray(vals)
+                vals.clear()
             for name, ds in self.elements.items():
                 ds.resize(stop, axis=0)
                 ds[start:stop] = values[name]

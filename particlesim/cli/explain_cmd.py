@@ -1,0 +1,40 @@
+"""``particlesim explain SCENE``: what a run would simulate and cost, without running it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from particlesim.cli.common import scene_errors
+
+
+def explain_command(
+    scene: Annotated[Path, typer.Argument(help="Scene file (YAML).")],
+    solver: Annotated[
+        str | None, typer.Option("--solver", help="Override the scene's solver.")
+    ] = None,
+    h: Annotated[float | None, typer.Option("--h", help="Override the step size h [s].")] = None,
+    duration: Annotated[
+        float | None, typer.Option("--duration", help="Override the duration [s].")
+    ] = None,
+    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Show the effects a scene simulates, whom each acts on, its cost, the output size and
+    the stability verdict for h — without running anything."""
+    from particlesim.build import load
+    from particlesim.explain import explain, format_explain
+
+    overrides: dict[str, Any] = {}
+    if solver is not None:
+        overrides["solver"] = solver
+    if h is not None:
+        overrides["h"] = h
+    if duration is not None:
+        overrides["duration"] = duration
+    with scene_errors():
+        setup = load(str(scene), overrides=overrides)
+    info = explain(setup)
+    typer.echo(json.dumps(info) if json_out else format_explain(info))

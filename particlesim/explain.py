@@ -1,0 +1,169 @@
+"""What a run of a scene will simulate and cost, without running it (``particlesim explain``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from particlesim.build import Setup
+from particlesim.solvers import plan_steps
+
+# Output datasets that hold one number per frame (besides positions and velocities).
+_ENERGY_OBSERVABLES = 3
+_HDF5_OVERHEAD_BYTES = 64 << 10  # groups, attributes (scene text, versions), chunk indices
+
+
+def _acts_on(spec: Any, setup: Setup, key: str = "particles") -> str:
+    n = setup.state.n
+    sel = getattr(spec, key, None)
+    if sel is None:
+        return f"all {n}"
+    if isinstance(sel, str):
+        return f"group {sel!r} ({len(setup.groups.get(sel, ()))})"
+    shown = ", ".join(str(i) for i in sel[:6]) + (", ..." if len(sel) > 6 else "")
+    return f"[{shown}] ({len(sel)})"
+
+
+def _effects(setup: Setup) -> list[dict[str, Any]]:
+    n = setup.state.n
+    out = []
+    for i, (spec, force) in enumerate(zip(setup.scene.forces, setup.system.forces, strict=True)):
+        if spec.type == "spring":
+            acts = f"{len(spec.pairs)} pairs"
+        else:
+            acts = _acts_on(spec, setup)
+            if spec.type == "nbody" and spec.sources is not None:
+                acts += f"; sources {_acts_on(spec, setup, 'sources')}"
+            if spec.type == "coulomb":
+                acts += f"; {force.kernel.n_recv} charged"
+        if not force.dissipative:
+            nature = "conservative"
+        elif force.has_potential:
+            nature = "conservative + damping"
+        else:
+            nature = "non-conservative"
+        out.append(
+            {
+                "name": f"forces[{i}]",
+                "type": spec.type,
+                "acts_on": acts,
+                "cost": force.cost_class(n),
+                "velocity_dependent": bool(force.velocity_dependent),
+                "nature": nature,
+            }
+        )
+    for i, (spec, col) in enumerate(
+        zip(setup.scene.colliders, setup.system.post_step, strict=True)
+    ):
+        out.append(
+            {
+                "name": f"colliders[{i}]",
+                "type": spec.type,
+                "acts_on": _acts_on(spec, setup),
+                "cost": col.cost_class(n),
+                "velocity_dependent": False,
+                "nature": (
+                    "elastic"
+                    if spec.restitution == 1 and spec.friction == 0
+                    else f"e = {spec.restitution:g}, mu = {spec.friction:g}"
+                ),
+            }
+        )
+    return out
+
+
+def output_estimate(setup: Setup, steps: int) -> dict[str, Any]:
+    """Frames and bytes of ``trajectory.h5`` for a run of ``steps`` steps."""
+    every = setup.every
+    frames = steps // every + 1 + (1 if steps % every else 0)
+    n, d = setup.state.n, setup.state.d
+    system = setup.system
+    scalars = _ENERGY_OBSERVABLES
+    if system.nonconservative or system.post_step:
+        scalars += 1  # dissipated_energy
+    if system.post_step:
+        scalars += 1  # collisions
+    per_frame = 2 * (n * d * 8 + 16) + scalars * (8 + 16)  # value + step + time
+    total = frames * per_frame + 16 * n + _HDF5_OVERHEAD_BYTES
+    return {"frames": frames, "every": every, "bytes_per_frame": per_frame, "bytes": total}
+
+
+def stability(setup: Setup) -> dict[str, Any]:
+    """h * omega_max against the solver's imaginary-axis stability limit."""
+    omega = setup.system.max_frequency()
+    limit = setup.solver.stability_limit_imag
+    hw = setup.h * omega
+    if omega == 0:
+        verdict, text = "no-limit", "no oscillatory forces: stiffness sets no limit on h"
+    elif limit is None:
+        verdict = "stable" if setup.solver.implicit else "unknown"
+        text = (
+            "implicit: no step-size limit from stiffness"
+            if setup.solver.implicit
+            else "this solver has no known imaginary-axis limit"
+        )
+    elif hw <= limit:
+        verdict, text = "stable", f"h·ω = {hw:.3g} ≤ {limit:.3g} ({setup.solver.name}'s limit)"
+    else:
+        verdict = "unstable"
+        text = (
+            f"h·ω = {hw:.3g} > {limit:.3g} ({setup.solver.name}'s limit): "
+            f"use h ≤ {limit / omega:.3g} s or another solver"
+        )
+    return {"omega_max": omega, "h_omega": hw, "limit": limit, "verdict": verdict, "text": text}
+
+
+def explain(setup: Setup) -> dict[str, Any]:
+    """Everything ``particlesim explain`` prints, as plain data."""
+    steps, _ = plan_steps(setup.duration, setup.h)
+    s = setup.solver
+    return {
+        "name": setup.name,
+        "file": setup.source.file,
+        "particles": setup.state.n,
+        "dimensions": setup.state.d,
+        "groups": {name: len(idx) for name, idx in setup.groups.items()},
+        "solver": {
+            "name": s.name,
+            "order": s.order,
+            "evaluations_per_step": s.evals_per_step,
+            "family": s.family,
+        },
+        "h": setup.h,
+        "duration": setup.duration,
+        "steps": steps,
+        "evaluations": steps * s.evals_per_step,
+        "effects": _effects(setup),
+        "output": output_estimate(setup, steps),
+        "stability": stability(setup),
+    }
+
+
+def format_explain(info: dict[str, Any]) -> str:
+    """Plain-text rendering of :func:`explain`."""
+    s = info["solver"]
+    groups = ", ".join(f"{k} ({v})" for k, v in info["groups"].items()) or "none"
+    lines = [
+        f"scene {info['name']} ({info['file']}): {info['particles']} particles in "
+        f"{info['dimensions']}-D; groups: {groups}",
+        f"solver {s['name']} ({s['family']}, order {s['order']}, {s['evaluations_per_step']} "
+        f"evaluations per step); h = {info['h']:g} s, {info['steps']} steps to "
+        f"t = {info['duration']:g} s ({info['evaluations']} evaluations)",
+        "effects (nothing else is built or evaluated):",
+    ]
+    rows = [("effect", "type", "acts on", "cost", "kind")]
+    for e in info["effects"]:
+        kind = e["nature"] + (", velocity-dependent" if e["velocity_dependent"] else "")
+        rows.append((e["name"], e["type"], e["acts_on"], e["cost"], kind))
+    if len(rows) == 1:
+        rows.append(("(none)", "", "free motion", "", ""))
+    widths = [max(len(r[i]) for r in rows) for i in range(5)]
+    for r in rows:
+        lines.append("  " + "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
+    o = info["output"]
+    lines.append(
+        f"output: {o['frames']} frames (every {o['every']} steps), about "
+        f"{o['bytes'] / 1e6:.3g} MB in trajectory.h5"
+    )
+    st = info["stability"]
+    lines.append(f"stability: {st['verdict']} — {st['text']}")
+    return "\n".join(lines)
