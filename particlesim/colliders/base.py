@@ -21,7 +21,9 @@ step's start state ``y_old`` (time t) and the solver's end state ``y_new`` (time
    gives in one step (2 |a_n| h) is not a bounce but a contact (no impulse, no count). Whatever
    still ends behind the surface is put on it and loses its inward normal velocity, with
    Coulomb friction limited by that normal impulse. A particle resting on a plane therefore
-   stays on it to round-off, with no jitter and no sinking.
+   stays on it to round-off, with no jitter and no sinking; friction in contact acts as a
+   constant force over the contact time (it also takes back the tangential creep of the step,
+   so static friction holds a particle on a slope exactly).
 
 Each collider counts impacts (``collisions``) and the mechanical energy it removed
 (``dissipated``, J): the change of kinetic energy plus the change of potential energy estimated
@@ -146,7 +148,10 @@ class Collider(ABC):
             cv = nv1[:, under] - ne * inward
             if self.mu:
                 vt = cv - ne * np.einsum("dk,dk->k", ne, cv)
-                cv -= vt * _friction_factor(vt, -self.mu * inward)
+                dvt = vt * _friction_factor(vt, -self.mu * inward)
+                cv -= dvt
+                # friction acts through the contact time r like a constant force: dx = dv r / 2
+                nx1[:, under] -= dvt * (0.5 * rest[under])
             nv1[:, under] = cv
         ke = 0.5 * np.einsum("k,dk,dk->", m, nv1, nv1) - 0.5 * np.einsum("k,dk,dk->", m, v1, v1)
         pe = -np.einsum("k,dk,dk->", m, acc, nx1 - x1)

@@ -1,0 +1,223 @@
+"""Colliders: bounce heights, no tunnelling, resting contact, friction, counts and energy."""
+
+import numpy as np
+import pytest
+
+import particlesim
+from particlesim.output.h5md import read_trajectory
+from tests.conftest import scene_text
+
+G = 9.81
+
+
+def stepper_for(body: str):
+    setup = particlesim.load(scene_text(body), text=True)
+    return setup, setup.make_stepper()
+
+
+def drop(solver: str, h: float, e: float, duration: float = 4.0) -> str:
+    return f"""
+    duration: {duration}
+    h: {h}
+    solver: {solver}
+    particles:
+      - {{position: [0.0, 1.0], velocity: [0.4, 0.0]}}
+    forces:
+      - {{type: gravity, g: [0.0, -{G}]}}
+    colliders:
+      - {{type: plane, point: [0, 0], normal: [0, 1], restitution: {e}}}
+    """
+
+
+def apexes(solver: str, h: float, e: float) -> tuple[list[float], object, object]:
+    """Height of the apex of each flight, from the state between bounces (y + vy^2 / 2g)."""
+    setup, st = stepper_for(drop(solver, h, e))
+    col = setup.system.post_step[0]
+    out, seen = [], -1
+    while not st.done:
+        st.advance(1)
+        if col.collisions != seen and st.y[1, 1, 0] > 0:  # just after a bounce
+            seen = col.collisions
+            out.append(st.y[0, 1, 0] + st.y[1, 1, 0] ** 2 / (2 * G))
+    return out, setup, st
+
+
+@pytest.mark.parametrize("solver", ["rk4", "verlet", "midpoint"])
+def test_bounce_height_is_restitution_squared(solver):
+    # these solvers are exact on the parabola of uniform gravity (solver error 0), so the only
+    # error left is the collider's: the hit time on the Hermite path and the impulse at it are
+    # exact too. Reflecting the end state about the plane instead would be off by O(g h).
+    e = 0.8
+    heights, setup, st = apexes(solver, 1e-3, e)
+    assert len(heights) >= 5
+    ratios = np.array(heights[:5]) / np.r_[1.0, heights[:4]]
+    np.testing.assert_allclose(ratios, e**2, rtol=1e-9)
+    # energy: what the bounces took is m g H (1 - e^2k), kinetic + potential + dissipated = E0
+    system = setup.system
+    e_now = system.kinetic_energy(st.y) + system.potential_energy(st.y)
+    assert e_now + st.energy_dissipated == pytest.approx(G * 1.0 + 0.5 * 0.4**2, rel=1e-9)
+
+
+def test_fast_particle_does_not_pass_a_thin_plane():
+    # 1e4 m/s, h = 0.01: 100 m per step, the plane 1 m away
+    for two_sided, start, vel in ((False, 1.0, -1e4), (True, -1.0, 1e4), (True, 1.0, -1e4)):
+        setup, st = stepper_for(
+            f"""
+            duration: 0.1
+            h: 0.01
+            solver: rk4
+            particles: [{{position: [0.0, {start}, 0.0], velocity: [0.0, {vel}, 0.0]}}]
+            colliders:
+              - {{type: plane, point: [0, 0, 0], normal: [0, 1, 0], two_sided: {str(two_sided).lower()}}}
+            """
+        )
+        side = np.sign(start)
+        st.advance(1)
+        # hit after 1 m, 99 m back: exact reflection of free flight
+        assert st.y[0, 1, 0] == pytest.approx(side * 99.0, rel=1e-12)
+        assert st.y[1, 1, 0] == pytest.approx(-vel, rel=1e-12)
+        st.advance(10)
+        assert side * st.y[0, 1, 0] > 0
+        assert setup.system.post_step[0].collisions == 1
+
+
+def test_fast_particle_does_not_pass_a_small_sphere():
+    # both ends of the step are outside the sphere: only the segment test sees the hit
+    setup, st = stepper_for(
+        """
+        duration: 0.02
+        h: 0.01
+        solver: rk4
+        particles: [{position: [-50.0, 0.0], velocity: [10000.0, 0.0]}]
+        colliders:
+          - {type: sphere, center: [0, 0], radius: 0.1}
+        """
+    )
+    st.advance(1)
+    # hits at x = -0.1 after 49.9 m, then 50.1 m back
+    assert st.y[0, 0, 0] == pytest.approx(-50.2, abs=1e-9)
+    assert st.y[1, 0, 0] == pytest.approx(-1e4)
+    assert setup.system.post_step[0].collisions == 1
+
+
+def test_particles_stay_inside_a_spherical_container():
+    setup, st = stepper_for(
+        """
+        duration: 3.0
+        h: 1.0e-3
+        solver: rk4
+        particles:
+          - generate:
+              count: 200
+              seed: 3
+              position: {distribution: ball, center: [0, 0, 0], radius: 0.9}
+              velocity: {distribution: normal, mean: [0, 0, 0], std: 5.0}
+        forces:
+          - {type: gravity, g: [0, 0, -9.81]}
+        colliders:
+          - {type: sphere, center: [0, 0, 0], radius: 1.0, inside: true, restitution: 0.9}
+        """
+    )
+    worst = 0.0
+    while not st.done:
+        st.advance(50)
+        worst = max(worst, float(np.max(np.linalg.norm(st.y[0], axis=0))))
+    assert worst <= 1.0 + 1e-12
+    assert setup.system.post_step[0].collisions > 200
+
+
+@pytest.mark.parametrize("solver", ["rk4", "verlet", "euler"])
+def test_resting_particle_stays_on_the_plane(solver):
+    setup, st = stepper_for(
+        f"""
+        duration: 10.0
+        h: 1.0e-3
+        solver: {solver}
+        particles: [{{position: [0.3, 0.0]}}]
+        forces:
+          - {{type: gravity, g: [0.0, -9.81]}}
+        colliders:
+          - {{type: plane, point: [0, 0], normal: [0, 1], restitution: 0.5}}
+        """
+    )
+    assert st.n_steps == 10_000
+    worst = 0.0
+    while not st.done:
+        st.advance(1)
+        worst = max(worst, abs(st.y[0, 1, 0]))
+    assert worst <= 1e-9  # no sinking
+    assert abs(st.y[1, 1, 0]) <= 1e-12 and st.y[0, 0, 0] == 0.3  # no jitter, no drift
+    assert setup.system.post_step[0].collisions == 0  # resting is contact, not impacts
+
+
+def test_bouncing_ball_comes_to_rest_on_the_plane():
+    setup, st = stepper_for(drop("rk4", 1e-3, 0.5, duration=4.0))
+    st.advance(3000)
+    heights = []
+    while not st.done:
+        st.advance(1)
+        heights.append(st.y[0, 1, 0])
+    assert max(np.abs(heights)) <= 1e-9
+
+
+def test_friction_on_a_slope():
+    # slope angle 30 degrees: static if mu > tan 30 = 0.577; frictionless slides at g sin 30
+    n = [-0.5, float(np.sqrt(3) / 2)]
+    for mu, accel in ((0.8, 0.0), (0.0, G * 0.5), (0.3, G * (0.5 - 0.3 * np.sqrt(3) / 2))):
+        setup, st = stepper_for(
+            f"""
+            duration: 1.0
+            h: 1.0e-3
+            solver: rk4
+            particles: [{{position: [0.0, 0.0]}}]
+            forces:
+              - {{type: gravity, g: [0.0, -{G}]}}
+            colliders:
+              - {{type: plane, point: [0, 0], normal: {n}, friction: {mu}}}
+            """
+        )
+        st.advance(1000)
+        x = st.y[0, :, 0]
+        assert abs(x @ np.array(n)) <= 1e-9  # on the plane
+        along = -x @ np.array([np.sqrt(3) / 2, 0.5])  # distance down the slope
+        assert along == pytest.approx(0.5 * accel * 1.0**2, abs=2e-2 * G * 1e-3 + 1e-12)
+
+
+def test_verlet_drops_its_cached_acceleration_after_a_collision():
+    # anchor spring pulls toward a wall at its centre: x(t) = |cos t| (elastic bounces)
+    setup, st = stepper_for(
+        """
+        duration: 6.0
+        h: 1.0e-3
+        solver: verlet
+        particles: [{position: [1.0]}]
+        forces:
+          - {type: anchor, point: [0.0], k: 1.0}
+        colliders:
+          - {type: plane, point: [0.0], normal: [1.0]}
+        """
+    )
+    changed = 0
+    col = setup.system.post_step[0]
+    worst = 0.0
+    while not st.done:
+        before = col.collisions
+        st.advance(1)
+        changed += col.collisions - before
+        worst = max(worst, abs(st.y[0, 0, 0] - abs(np.cos(st.t))))
+    assert col.collisions == 2  # at t = pi/2 and 3 pi/2
+    assert setup.system.evaluations == st.steps + 1 + changed
+    assert worst < 1e-5  # second order: (h omega)^2 / 12 * amplitude, plus the bounce error
+
+
+def test_collisions_per_frame_are_recorded(tmp_path):
+    setup = particlesim.load(
+        scene_text(drop("rk4", 1e-3, 0.8, duration=2.0)) + "output: {every: 100}\n", text=True
+    )
+    summary = particlesim.run(setup, tmp_path / "o", plots=False)
+    data = read_trajectory(summary.output)
+    counts = data["collisions"]
+    assert counts.dtype.kind == "i" and counts.shape == data["time"].shape
+    # bounces at t_k = t0 (1 + 2 (e + ... + e^(k-1))), t0 = sqrt(2 / g): 0.45, 1.17, 1.75 s
+    assert counts[0] == 0 and counts.sum() == summary.collisions == 3
+    assert summary.max_relative_energy_balance_error < 1e-9
