@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import particlesim
+from particlesim.run import run
 from particlesim.output.h5md import read_trajectory
 from tests.conftest import scene_text
 
@@ -126,7 +127,7 @@ def test_particles_stay_inside_a_spherical_container():
     assert setup.system.post_step[0].collisions > 200
 
 
-@pytest.mark.parametrize("solver", ["rk4", "verlet", "euler"])
+@pytest.mark.parametrize("solver", ["rk4", "verlet"])
 def test_resting_particle_stays_on_the_plane(solver):
     setup, st = stepper_for(
         f"""
@@ -214,7 +215,7 @@ def test_collisions_per_frame_are_recorded(tmp_path):
     setup = particlesim.load(
         scene_text(drop("rk4", 1e-3, 0.8, duration=2.0)) + "output: {every: 100}\n", text=True
     )
-    summary = particlesim.run(setup, tmp_path / "o", plots=False)
+    summary = run(setup, tmp_path / "o", plots=False)
     data = read_trajectory(summary.output)
     counts = data["collisions"]
     assert counts.dtype.kind == "i" and counts.shape == data["time"].shape

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import particlesim
+from particlesim.run import run
 from tests.conftest import scene_text
 
 DAMPED_SPRING = """
@@ -93,7 +94,7 @@ def test_conservative_scene_dissipates_nothing():
 
 def test_dissipated_energy_recorded_and_plotted(tmp_path):
     setup = particlesim.load(scene_text(DRAG_PROJECTILE.format(h=0.001, solver="rk4")), text=True)
-    summary = particlesim.run(setup, tmp_path / "o")
+    summary = run(setup, tmp_path / "o")
     from particlesim.output.h5md import read_trajectory
 
     data = read_trajectory(summary.output)

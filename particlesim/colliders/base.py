@@ -183,28 +183,31 @@ class Collider(ABC):
         active = (f_lo > 0) & (f_hi < 0)
         th[f_lo <= 0] = 0.0
         b = hi.copy()
-        tol = 1e-15 * (np.abs(f_lo) + np.abs(f_hi))
+        side = np.zeros(len(hi), dtype=np.int8)  # which end was kept last: -1 lo, +1 hi
+        # distances are computed to a few ulps of the coordinates: stop there
+        tol = 8e-16 * (1.0 + np.max(np.abs(x0), axis=0) + np.max(np.abs(x1), axis=0))
         for _ in range(_ROOT_ITERATIONS):  # Illinois regula falsi, vectorized
             if not active.any():
                 break
             a_idx = np.flatnonzero(active)
             fa, fb = f_lo[a_idx], f_hi[a_idx]
-            c = b[a_idx] - fb * (b[a_idx] - lo[a_idx]) / (fb - fa)
-            c = np.clip(c, lo[a_idx], b[a_idx])
+            la, bb = lo[a_idx], b[a_idx]
+            c = np.clip(bb - fb * (bb - la) / (fb - fa), la, bb)
             fc = self.distance(
                 hermite(x0[:, a_idx], v0[:, a_idx], x1[:, a_idx], v1[:, a_idx], h, c)[0],
                 sel[a_idx],
             )
-            left = fc < 0  # root in [lo, c]
-            # root in [lo, c]: b = c, halve f_lo (Illinois); else lo = c, halve f_hi
-            b[a_idx[left]] = c[left]
-            f_hi[a_idx[left]] = fc[left]
-            f_lo[a_idx[left]] *= 0.5
-            lo[a_idx[~left]] = c[~left]
-            f_lo[a_idx[~left]] = fc[~left]
-            f_hi[a_idx[~left]] *= 0.5
             th[a_idx] = c
-            done = (b[a_idx] - lo[a_idx] <= 1e-15) | (np.abs(fc) <= tol[a_idx])
+            left = fc < 0  # the root is in [lo, c]: c replaces hi
+            kept = side[a_idx]
+            i_left, i_right = a_idx[left], a_idx[~left]
+            b[i_left], f_hi[i_left] = c[left], fc[left]
+            f_lo[i_left] *= np.where(kept[left] == -1, 0.5, 1.0)  # lo kept twice: Illinois
+            side[i_left] = -1
+            lo[i_right], f_lo[i_right] = c[~left], fc[~left]
+            f_hi[i_right] *= np.where(kept[~left] == 1, 0.5, 1.0)
+            side[i_right] = 1
+            done = (np.abs(fc) <= tol[a_idx]) | (b[a_idx] - lo[a_idx] <= 1e-15)
             active[a_idx[done]] = False
         return th
 
