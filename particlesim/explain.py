@@ -5,11 +5,12 @@ from __future__ import annotations
 from typing import Any
 
 from particlesim.build import Setup
+from particlesim.output.h5md import SCALAR_CHUNK, frames_per_chunk
 from particlesim.solvers import plan_steps
 
 # Output datasets that hold one number per frame (besides positions and velocities).
 _ENERGY_OBSERVABLES = 3
-_HDF5_OVERHEAD_BYTES = 64 << 10  # groups, attributes (scene text, versions), chunk indices
+_HDF5_OVERHEAD_BYTES = 32 << 10  # groups, attributes (scene text, versions), chunk indices
 
 
 def _acts_on(spec: Any, setup: Setup, key: str = "particles") -> str:
@@ -83,7 +84,16 @@ def output_estimate(setup: Setup, steps: int) -> dict[str, Any]:
     if system.post_step:
         scalars += 1  # collisions
     per_frame = 2 * (n * d * 8 + 16) + scalars * (8 + 16)  # value + step + time
-    total = frames * per_frame + 16 * n + _HDF5_OVERHEAD_BYTES
+    # datasets are stored in whole chunks (see output.h5md)
+    big = frames_per_chunk(n, d)
+    big_frames = -(-frames // big) * big
+    small_frames = -(-frames // SCALAR_CHUNK) * SCALAR_CHUNK
+    total = (
+        2 * big_frames * n * d * 8  # position and velocity values
+        + (2 * 2 + 3 * scalars) * small_frames * 8  # their step/time, observables' value/step/time
+        + 16 * n
+        + _HDF5_OVERHEAD_BYTES
+    )
     return {"frames": frames, "every": every, "bytes_per_frame": per_frame, "bytes": total}
 
 

@@ -38,6 +38,14 @@ _BUFFER_BYTES = 32 << 20
 ENERGY_NAMES = ("kinetic_energy", "potential_energy", "total_energy")
 
 
+SCALAR_CHUNK = 1024  # frames per chunk of the per-frame scalar datasets (step, time, energies)
+
+
+def frames_per_chunk(n: int, d: int) -> int:
+    """Frames per chunk of the (frames, n, d) datasets: about 1 MB, at most 256 frames."""
+    return int(max(1, min(256, (1 << 20) // max(1, n * d * 8))))
+
+
 def _versions() -> dict[str, str]:
     import matplotlib
     import pydantic
@@ -120,7 +128,7 @@ class TrajectoryWriter:
         part.create_dataset("mass", data=np.asarray(masses, dtype=np.float64))
         if charges is not None:
             part.create_dataset("charge", data=np.asarray(charges, dtype=np.float64))
-        chunk_frames = int(max(1, min(256, (1 << 20) // max(1, self.n * self.d * 8))))
+        chunk_frames = frames_per_chunk(self.n, self.d)
         self.elements: dict[str, h5py.Dataset] = {}
         for name in ("position", "velocity"):
             g = part.create_group(name)
@@ -139,7 +147,7 @@ class TrajectoryWriter:
                 "value",
                 shape=(0,),
                 maxshape=(None,),
-                chunks=(1024,),
+                chunks=(SCALAR_CHUNK,),
                 dtype="i8" if name == "collisions" else "f8",
             )
             self._time_sets(g)
@@ -153,8 +161,12 @@ class TrajectoryWriter:
 
     @staticmethod
     def _time_sets(g: h5py.Group) -> None:
-        g.create_dataset("step", shape=(0,), maxshape=(None,), chunks=(1024,), dtype=np.int64)
-        g.create_dataset("time", shape=(0,), maxshape=(None,), chunks=(1024,), dtype=np.float64)
+        g.create_dataset(
+            "step", shape=(0,), maxshape=(None,), chunks=(SCALAR_CHUNK,), dtype=np.int64
+        )
+        g.create_dataset(
+            "time", shape=(0,), maxshape=(None,), chunks=(SCALAR_CHUNK,), dtype=np.float64
+        )
 
     def set_parameters(self, values: dict[str, Any]) -> None:
         """Store values as attributes of ``parameters/particlesim`` (dicts/lists as JSON)."""
