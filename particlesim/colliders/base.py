@@ -180,12 +180,12 @@ class Collider(ABC):
         f_lo = self.distance(x0, sel)
         f_hi = self.distance(hermite(x0, v0, x1, v1, h, hi)[0], sel)
         th = hi.copy()
-        active = (f_lo > 0) & (f_hi < 0)
-        th[f_lo <= 0] = 0.0
-        b = hi.copy()
-        side = np.zeros(len(hi), dtype=np.int8)  # which end was kept last: -1 lo, +1 hi
         # distances are computed to a few ulps of the coordinates: stop there
         tol = 8e-16 * (1.0 + np.max(np.abs(x0), axis=0) + np.max(np.abs(x1), axis=0))
+        active = (f_lo > tol) & (f_hi < 0)
+        th[f_lo <= tol] = 0.0  # already on (or behind) the surface: resting contact
+        b = hi.copy()
+        side = np.zeros(len(hi), dtype=np.int8)  # which end was kept last: -1 lo, +1 hi
         for _ in range(_ROOT_ITERATIONS):  # Illinois regula falsi, vectorized
             if not active.any():
                 break
