@@ -165,7 +165,8 @@ def build_groups(scene: Scene, n: int) -> dict[str, np.ndarray]:
         for i, p in enumerate(idx):
             if not 0 <= p < n:
                 raise ParamError(
-                    ("groups", name, i), f"particle index {p} out of range (scene has {n} particles)"
+                    ("groups", name, i),
+                    f"particle index {p} out of range (scene has {n} particles)",
                 )
             if p in seen:
                 raise ParamError(("groups", name, i), f"particle {p} is listed twice")

@@ -35,7 +35,8 @@ def _effects(setup: Setup) -> list[dict[str, Any]]:
             if spec.type == "nbody" and spec.sources is not None:
                 acts += f"; sources {_acts_on(spec, setup, 'sources')}"
             if spec.type == "coulomb":
-                acts += f"; {force.kernel.n_recv} charged"
+                kernel: Any = force.kernel  # type: ignore[attr-defined]
+                acts += f"; {kernel.n_recv} charged"
         if not force.dissipative:
             nature = "conservative"
         elif force.has_potential:
@@ -60,7 +61,7 @@ def _effects(setup: Setup) -> list[dict[str, Any]]:
                 "name": f"colliders[{i}]",
                 "type": spec.type,
                 "acts_on": _acts_on(spec, setup),
-                "cost": col.cost_class(n),
+                "cost": getattr(col, "cost_class", lambda n: "O(n)")(n),
                 "velocity_dependent": False,
                 "nature": (
                     "elastic"

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import particlesim
-from particlesim.run import run
 from particlesim.output.h5md import read_trajectory
+from particlesim.run import run
 from tests.conftest import scene_text
 
 G = 9.81

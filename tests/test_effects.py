@@ -76,7 +76,9 @@ def test_vortex_profile_direction_and_no_radial_part():
     rho = np.linalg.norm(perp, axis=0)
     np.testing.assert_allclose(np.linalg.norm(F3, axis=0), 1.5 * 0.3 * rho / (rho**2 + 0.09))
     with pytest.raises(ParamError):
-        VortexParams(type="vortex", center=[0.0], strength=1, core=1).build(ctx_for(np.zeros((1, 1))))
+        VortexParams(type="vortex", center=[0.0], strength=1, core=1).build(
+            ctx_for(np.zeros((1, 1)))
+        )
 
 
 def test_coulomb_analytic_and_neutral_particles_cost_nothing():

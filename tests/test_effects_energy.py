@@ -83,7 +83,9 @@ def test_energy_plus_dissipated_converges_at_the_solver_order(name, solver, orde
 
 def test_conservative_scene_dissipates_nothing():
     setup = particlesim.load(
-        scene_text(DAMPED_SPRING.format(h=0.01, solver="rk4")).replace("damping: 0.4", "damping: 0"),
+        scene_text(DAMPED_SPRING.format(h=0.01, solver="rk4")).replace(
+            "damping: 0.4", "damping: 0"
+        ),
         text=True,
     )
     assert setup.system.nonconservative == ()

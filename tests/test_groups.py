@@ -61,12 +61,18 @@ def test_test_particles_feel_the_sources_and_exert_nothing():
     ("edit", "where", "message"),
     [
         (("sources: stars", "sources: starz"), "forces[0].sources", "unknown group 'starz'"),
-        (("particles: dust}\n  - {type: coulomb", "particles: [0, 99]}\n  - {type: coulomb"),
-         "forces[1].particles[1]", "out of range"),
+        (
+            ("particles: dust}\n  - {type: coulomb", "particles: [0, 99]}\n  - {type: coulomb"),
+            "forces[1].particles[1]",
+            "out of range",
+        ),
         (("stars: [0, 1]", "stars: [0, 40]"), "groups.stars[1]", "out of range"),
         (("stars: [0, 1]", "stars: [1, 1]"), "groups.stars[1]", "listed twice"),
-        (("inside: true, particles: dust", "inside: true, particles: dusty"),
-         "colliders[0].particles", "did you mean 'dust'"),
+        (
+            ("inside: true, particles: dust", "inside: true, particles: dusty"),
+            "colliders[0].particles",
+            "did you mean 'dust'",
+        ),
     ],
 )
 def test_bad_selection_is_located(edit, where, message, tmp_path):

@@ -60,8 +60,9 @@ def select(
             raise ParamError((key,), f"unknown group {spec!r} (groups: {known}){hint}")
         idx = np.asarray(ctx.groups[spec], dtype=np.int64)
     else:
-        idx = particle_indices(spec, ctx.n, key)
-        assert idx is not None
+        listed = particle_indices(spec, ctx.n, key)
+        assert listed is not None
+        idx = listed
     if len(idx) == ctx.n and np.array_equal(idx, np.arange(ctx.n)):
         return None
     return idx

@@ -82,7 +82,7 @@ class Stepper(ABC):
         """Mechanical energy removed so far (J): by forces, plus by post-step effects."""
         return self.dissipated + sum(e.dissipated for e in self.system.post_step)
 
-    def invalidate(self) -> None:
+    def invalidate(self) -> None:  # noqa: B027 - a hook: most steppers cache nothing
         """A post-step effect changed the state: forget anything cached about it."""
 
     @property
