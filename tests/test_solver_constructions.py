@@ -85,15 +85,19 @@ def test_evaluation_counts_per_step(case):
         assert setup.system.evaluations - before == 10 * SOLVERS[name].evals_per_step
 
 
+def conservative_setup():
+    """The same scene without drag and damping (symplectic solvers need v-independent forces)."""
+    text = SCENE.replace("  - {type: drag, k: 0.3}\n", "")
+    return load(
+        text.replace("damping: 0.4", "damping: 0.0").replace("damping: 0.1", "damping: 0.0"),
+        text=True,
+    )
+
+
 def test_verlet_costs_one_evaluation_per_step_after_the_first():
     from particlesim.solvers import SOLVERS
 
-    setup = load(
-        SCENE.replace("  - {type: drag, k: 0.3}\n", "")
-        .replace("damping: 0.4", "damping: 0.0")
-        .replace("damping: 0.1", "damping: 0.0"),
-        text=True,
-    )
+    setup = conservative_setup()
     before = setup.system.evaluations
     st = SOLVERS["verlet"].make(setup.system, setup.state.y, 0.0, 1.0, 0.01)
     st.advance(100)
@@ -104,12 +108,7 @@ def test_verlet_costs_one_evaluation_per_step_after_the_first():
 def test_velocity_verlet_matches_its_definition():
     from particlesim.solvers import SOLVERS
 
-    setup = load(
-        SCENE.replace("  - {type: drag, k: 0.3}\n", "")
-        .replace("damping: 0.4", "damping: 0.0")
-        .replace("damping: 0.1", "damping: 0.0"),
-        text=True,
-    )
+    setup = conservative_setup()
     y = setup.state.y
     h = 0.02
     a = lambda x: setup.system(0.0, np.stack([x, np.zeros_like(x)]))[1]  # noqa: E731
