@@ -96,3 +96,21 @@ def test_bad_selection_on_the_cli_is_exit_3(tmp_path):
     res = CliRunner().invoke(app, ["run", str(path), "--out", str(tmp_path / "o")])
     assert res.exit_code == 3 and "forces[0].sources: unknown group 'nope'" in res.stderr
     assert "Traceback" not in res.output and not (tmp_path / "o").exists()
+
+
+def test_binary_star_scene_stars_keep_their_circular_orbit():
+    # test particles exert nothing: the stars move on the two-body circle, omega = sqrt(G M / a^3)
+    from tests.conftest import CONFIGS
+
+    setup = particlesim.load(
+        str(CONFIGS / "binary_star.yaml"), overrides={"solver": "rk4", "h": 0.01, "duration": 2.0}
+    )
+    st = setup.make_stepper()
+    st.advance(200)
+    w = np.sqrt(2.0)
+    want = 0.5 * np.array([np.cos(w * 2.0), np.sin(w * 2.0)])
+    np.testing.assert_allclose(st.y[0][:, 1], want, atol=1e-9)  # rk4: (h w)^4 w t / 120 ~ 1e-10
+    np.testing.assert_allclose(st.y[0][:, 0], -want, atol=1e-9)
+    # a test particle of the outer ring stays near its circle (r = 4) over this time
+    r = np.linalg.norm(st.y[0][:, -1])
+    assert abs(r - 4.0) < 0.05

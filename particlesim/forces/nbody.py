@@ -18,9 +18,12 @@ import numpy as np
 from pydantic import Field
 
 from particlesim.forces._checks import Selection, select
-from particlesim.forces._pairwise import InverseSquarePairs
+from particlesim.forces._pairwise import BLOCK_ELEMENTS, InverseSquarePairs
 from particlesim.forces.base import BuildContext, Force, ForceParams
 from particlesim.state import FloatArray
+
+
+_BLOCK_ELEMENTS = BLOCK_ELEMENTS  # pairs per block (kept under this name for other kernels)
 
 
 class NBodyGravity(Force):
