@@ -102,7 +102,7 @@ def test_pair_forces_are_minus_gradient(d, n, seed):
     ctx = ctx_for(x, m=m, q=q)
     forces = [
         CoulombParams(type="coulomb", k=0.8, softening=0.1).build(ctx),
-        CoulombParams(type="coulomb", particles=list(range(1, n))).build(ctx),
+        CoulombParams(type="coulomb", particles=list(range(1, n)), softening=0.05).build(ctx),
         # all feel, the first two attract, and among themselves they attract each other too
         NBodyParams(type="nbody", softening=0.05, particles=[0, 1], sources=[0, 1]).build(ctx),
     ]

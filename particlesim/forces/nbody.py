@@ -22,7 +22,6 @@ from particlesim.forces._pairwise import BLOCK_ELEMENTS, InverseSquarePairs
 from particlesim.forces.base import BuildContext, Force, ForceParams
 from particlesim.state import FloatArray
 
-
 _BLOCK_ELEMENTS = BLOCK_ELEMENTS  # pairs per block (kept under this name for other kernels)
 
 
