@@ -22,8 +22,11 @@ def explain_command(
     ] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
-    """Show the effects a scene simulates, whom each acts on, its cost, the output size and
-    the stability verdict for h — without running anything."""
+    """Show what a scene would simulate and cost, without running it.
+
+    Lists the effects, the particles each acts on and its cost class, the solver's evaluations
+    per step, the estimated size of trajectory.h5 and the stability verdict for h.
+    """
     from particlesim.build import load
     from particlesim.explain import explain, format_explain
 
