@@ -205,6 +205,10 @@ def test_compiled_steppers_match_numpy(name, kinds, n):
         assert (fast.steps, fast.t) == (ref.steps, ref.t)
         assert_round_off(fast.y, ref.y)
         assert s_fast.evaluations == s_ref.evaluations
+        # the energy the drag and damping took out, by the method's own stage quadrature
+        assert fast.dissipated == pytest.approx(ref.dissipated, rel=1e-10, abs=1e-300)
+    if any(f.dissipative for f in s_ref.forces):
+        assert ref.dissipated > 0
     assert fast.done and ref.done and fast.t == 0.0105 and fast.steps == 11
 
 
@@ -306,6 +310,7 @@ def test_dense_tableau_compiled_matches_numpy(kinds):
     ref.advance(5)
     assert_round_off(fast.y, ref.y)
     assert s_fast.evaluations == s_ref.evaluations == 7 * 5
+    assert fast.dissipated == pytest.approx(ref.dissipated, rel=1e-10, abs=1e-300)
 
 
 # -- when the fast path is (not) taken ------------------------------------------------------------

@@ -101,7 +101,9 @@ def nbody_accelerations(x, gm, eps2, acc):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy")
 def accelerations(x, v, m, inv_m, off, nb, prog, out):  # pragma: no cover - compiled
-    """out[:, :nb] = F/m for particles off .. off+nb-1, F the sum of the program's forces.
+    """out[:, :nb] = F/m for particles off .. off+nb-1, F the sum of the program's forces;
+    returns the power (W) of their non-conservative parts (drag, damping) over these particles,
+    as ``System.power``.
 
     x, v, out: (d, B) with nb <= B valid columns; m, inv_m: (n,) masses and their inverses.
     Coupled forces (listed-particle anchors, springs, n-body) need the whole state: off = 0 and
@@ -128,6 +130,9 @@ def accelerations(x, v, m, inv_m, off, nb, prog, out):  # pragma: no cover - com
         nb_eps2,
     ) = prog
     d = x.shape[0]
+    power = 0.0
+    if drag != 0.0:
+        power -= drag * sumsq(v, nb)
     mm = m[off : off + nb]
     im = inv_m[off : off + nb]
     # without anchors or springs, F/m is formed in the same pass as F (one sweep of the block)
@@ -155,6 +160,8 @@ def accelerations(x, v, m, inv_m, off, nb, prog, out):  # pragma: no cover - com
         k = an_k[a]
         ca = an_c[a]
         r = an_r[a]
+        if ca != 0.0:
+            power -= ca * sumsq(v, nb)
         if r == 0.0:
             for c in range(d):
                 pc = an_pt[a, c]
@@ -199,6 +206,7 @@ def accelerations(x, v, m, inv_m, off, nb, prog, out):  # pragma: no cover - com
             f = -k * (lc * q) if r != 0.0 else -k * lc
             if ca != 0.0:
                 f -= ca * v[c, p]
+                power -= ca * (v[c, p] * v[c, p])
             out[c, p] += f
     # Witkin-Baraff damped springs, pair by pair (F_i += f, F_j -= f)
     for s in range(sp_i.shape[0]):
@@ -216,6 +224,8 @@ def accelerations(x, v, m, inv_m, off, nb, prog, out):  # pragma: no cover - com
             for c in range(d):
                 dot += (v[c, i] - v[c, j]) * (x[c, i] - x[c, j])
             mag = mag + sp_c[s] * dot / safe
+            rate = dot / safe
+            power -= sp_c[s] * rate * rate
         w = -(mag / safe)
         for c in range(d):
             f = w * (x[c, i] - x[c, j])
@@ -230,13 +240,26 @@ def accelerations(x, v, m, inv_m, off, nb, prog, out):  # pragma: no cover - com
     # n-body: accelerations directly (F_i / m_i = sum_j G m_j ...)
     for q in range(nb_eps2.shape[0]):
         nbody_accelerations(x, nb_gm[q], nb_eps2[q], out)
+    return power
 
 
 @njit(cache=True, error_model="numpy")
 def derivative(y, m, inv_m, prog, out):  # pragma: no cover - compiled
-    """s_dot = [v, F/m] for the whole packed state y (2, d, n) into out (2, d, n)."""
+    """s_dot = [v, F/m] for the whole packed state y (2, d, n) into out (2, d, n); returns the
+    non-conservative power (W)."""
     out[0, :, :] = y[1]
-    accelerations(y[0], y[1], m, inv_m, 0, y.shape[2], prog, out[1])
+    return accelerations(y[0], y[1], m, inv_m, 0, y.shape[2], prog, out[1])
+
+
+@njit(cache=True, error_model="numpy", fastmath={"reassoc"})
+def sumsq(v, nb):  # pragma: no cover - compiled
+    """sum of v[c, p]^2 over the rows c of v (d, B) and its first nb columns."""
+    z = 0.0
+    for c in range(v.shape[0]):
+        vc = v[c]
+        for p in range(nb):
+            z += vc[p] * vc[p]
+    return z
 
 
 @njit(cache=True, error_model="numpy", fastmath={"reassoc"})

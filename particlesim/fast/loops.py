@@ -16,9 +16,10 @@ they stop with ``y`` still holding the last finite state and ``out`` the failed 
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
-from particlesim.fast.kernels import accelerations, nonfinite
+from particlesim.fast.kernels import accelerations, nonfinite, sumsq
 
 
 @njit(cache=True, error_model="numpy")
@@ -99,9 +100,12 @@ def rk_steps(
     d = y.shape[1]
     n = y.shape[2]
     done = 0
+    work = 0.0
+    P = np.zeros(s)
     for k in range(k0, k1):
         hk = h_last if k == n_steps - 1 else h
         bad = False
+        P[:] = 0.0
         for b0 in range(0, n, block):
             nb = min(block, n - b0)
             half = d * nb
@@ -129,7 +133,7 @@ def rk_steps(
                         a_cnt[i],
                         hk,
                     )
-                accelerations(
+                P[i] += accelerations(
                     x_stage,
                     K[i, :half].reshape((d, nb)),
                     m,
@@ -149,10 +153,21 @@ def rk_steps(
                     if nonfinite(row):
                         bad = True
         if bad:
-            return done, True
+            return done, True, work
+        work += step_work(P, b_idx, b_cf, b_cnt, hk)
         y, out = out, y
         done += 1
-    return done, False
+    return done, False, work
+
+
+@njit(cache=True, error_model="numpy")
+def step_work(P, b_idx, b_cf, b_cnt, hk):  # pragma: no cover - compiled
+    """Energy the non-conservative forces removed in a step: -h sum_j b_j P_j, the method's own
+    quadrature of the stage powers P (as ExplicitRKStepper._dissipated_in_step)."""
+    z = 0.0
+    for t in range(b_cnt):
+        z += b_cf[t] * P[b_idx[t]]
+    return -hk * z
 
 
 @njit(cache=True, error_model="numpy")
@@ -352,9 +367,12 @@ def rk_field_steps(
     yf = y.reshape(-1)
     of = out.reshape(-1)
     done = 0
+    work = 0.0
+    P = np.zeros(s)
     for k in range(k0, k1):
         hk = h_last if k == n_steps - 1 else h
         bad = False
+        P[:] = 0.0
         for b0 in range(0, n, block):
             nb = min(block, n - b0)
             mb = m[b0 : b0 + nb]
@@ -392,6 +410,8 @@ def rk_field_steps(
                         damp,
                         block,
                     )
+                    if damp != 0.0:  # the damping's power, -damp |v|^2, for the energy balance
+                        P[i] -= damp * sumsq(K[i : i + 1, :nb], nb)
                 ox = of[c * n + b0 : c * n + b0 + nb]
                 ov = of[(d + c) * n + b0 : (d + c) * n + b0 + nb]
                 _sum_terms(ox, yx, K, 0, b_idx, b_cf, 0, b_cnt, hk)
@@ -399,8 +419,9 @@ def rk_field_steps(
                 if nonfinite(ox) or nonfinite(ov):
                     bad = True
         if bad:
-            return done, True
+            return done, True, work
+        work += step_work(P, b_idx, b_cf, b_cnt, hk)
         y, out = out, y
         yf, of = of, yf
         done += 1
-    return done, False
+    return done, False, work

@@ -154,6 +154,8 @@ Adder = Callable[[ForceProgram, Force, System], None]
 
 def _add_gravity(p: ForceProgram, f: Force, system: System) -> None:
     assert isinstance(f, UniformGravity)
+    if f.idx is not None:  # a field on selected particles only: not a kernel of its own (yet)
+        raise _Unsupported
     g = np.asarray(f.g, dtype=np.float64)
     # the force precomputes m g; accept it only if it is exactly that for this system's masses
     if g.shape != (p.d,) or not np.array_equal(f.mg, g[:, None] * system.m[None, :]):
@@ -163,6 +165,8 @@ def _add_gravity(p: ForceProgram, f: Force, system: System) -> None:
 
 def _add_drag(p: ForceProgram, f: Force, system: System) -> None:
     assert isinstance(f, LinearDrag)
+    if f.idx is not None:
+        raise _Unsupported
     p.drag += float(f.k)
 
 
@@ -199,6 +203,9 @@ def _add_springs(p: ForceProgram, f: Force, system: System) -> None:
 
 def _add_nbody(p: ForceProgram, f: Force, system: System) -> None:
     assert isinstance(f, NBodyGravity)
+    # mutual gravity of all pairs only (no ``particles:`` / ``sources:`` selection)
+    if f.kernel.receivers is not None or f.kernel.sources is not None:
+        raise _Unsupported
     m = np.asarray(f.m, dtype=np.float64)
     if m.shape != (p.n,):
         raise _Unsupported
@@ -207,11 +214,11 @@ def _add_nbody(p: ForceProgram, f: Force, system: System) -> None:
 
 
 ADAPTERS: dict[type, tuple[frozenset[str], Adder]] = {
-    UniformGravity: (frozenset({"g", "mg"}), _add_gravity),
-    LinearDrag: (frozenset({"k"}), _add_drag),
+    UniformGravity: (frozenset({"g", "idx", "mg"}), _add_gravity),
+    LinearDrag: (frozenset({"k", "idx"}), _add_drag),
     Anchor: (frozenset({"idx", "sel", "point", "k", "c", "r", "velocity_dependent"}), _add_anchor),
     DampedSprings: (frozenset({"i", "j", "k", "c", "r", "velocity_dependent"}), _add_springs),
-    NBodyGravity: (frozenset({"G", "eps2", "m"}), _add_nbody),
+    NBodyGravity: (frozenset({"G", "eps2", "m", "kernel"}), _add_nbody),
 }
 
 

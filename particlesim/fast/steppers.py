@@ -51,17 +51,19 @@ class _CompiledFixed(FixedStepper):
         k0: int,
         k1: int,
         n_steps: int,
-    ) -> tuple[int, bool, int]:
-        """Run the compiled loop for steps k0 .. k1-1: (steps taken, failed, evaluations)."""
+    ) -> tuple[int, bool, int, float]:
+        """Run the compiled loop for steps k0 .. k1-1: (steps taken, failed, evaluations,
+        energy dissipated by non-conservative forces in the taken steps)."""
         raise NotImplementedError
 
     def advance(self, n: int) -> None:
         if self.failure is not None:
             return
         stop = min(self.n_steps, self.steps + max(n, 0))
-        done, failed, evals = self._run(
+        done, failed, evals, work = self._run(
             self.y, self.out, self.h, self.h_last, self.steps, stop, self.n_steps
         )
+        self.dissipated += work
         if done % 2:  # the loop swaps its two buffers after every good step
             self.y, self.out = self.out, self.y
         self.system.evaluations += evals
@@ -72,7 +74,7 @@ class _CompiledFixed(FixedStepper):
 
     def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
         """One step of length h from ``y`` into ``out`` (the FixedStepper API; y is not changed)."""
-        _, _, evals = self._run(np.ascontiguousarray(y), out, h, h, 0, 1, 1)
+        _, _, evals, _ = self._run(np.ascontiguousarray(y), out, h, h, 0, 1, 1)
         self.system.evaluations += evals
 
 
@@ -139,10 +141,10 @@ class CompiledRKStepper(_CompiledFixed):
         k0: int,
         k1: int,
         n_steps: int,
-    ) -> tuple[int, bool, int]:
+    ) -> tuple[int, bool, int, float]:
         if self.field:
             g, kp, damp, stiff = self.coefficients
-            done, failed = rk_field_steps(
+            done, failed, work = rk_field_steps(
                 y,
                 out,
                 self.K,
@@ -166,8 +168,8 @@ class CompiledRKStepper(_CompiledFixed):
                 stiff,
                 self.block,
             )
-            return done, failed, self.tableau.stages * (done + int(failed))
-        done, failed = rk_steps(
+            return done, failed, self.tableau.stages * (done + int(failed)), work
+        done, failed, work = rk_steps(
             y,
             out,
             self.K,
@@ -188,7 +190,7 @@ class CompiledRKStepper(_CompiledFixed):
             self.prog,
             self.block,
         )
-        return done, failed, self.tableau.stages * (done + int(failed))
+        return done, failed, self.tableau.stages * (done + int(failed)), work
 
 
 class CompiledSplittingStepper(_CompiledFixed):
@@ -224,8 +226,9 @@ class CompiledSplittingStepper(_CompiledFixed):
         k0: int,
         k1: int,
         n_steps: int,
-    ) -> tuple[int, bool, int]:
-        # the acceleration cache describes self.y only
+    ) -> tuple[int, bool, int, float]:
+        # the acceleration cache describes self.y only (and the factory gives only conservative
+        # systems to this stepper: nothing is dissipated)
         valid_in = self.acc_valid and y is self.y
         done, failed, evals, valid = split_steps(
             y,
@@ -244,4 +247,4 @@ class CompiledSplittingStepper(_CompiledFixed):
             self.prog,
         )
         self.acc_valid = bool(valid) if y is self.y else False
-        return done, failed, evals
+        return done, failed, evals, 0.0

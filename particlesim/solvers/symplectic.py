@@ -39,6 +39,9 @@ class SplittingStepper(FixedStepper):
         self.acc = np.empty_like(self.y[1])
         self.acc_valid = False  # acc holds a(x) for the positions of self.y
 
+    def invalidate(self) -> None:
+        self.acc_valid = False  # a post-step effect moved the end positions
+
     def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
         np.copyto(out, y)
         x, v = out[0], out[1]
@@ -77,7 +80,7 @@ def splitting_factory(ops: Sequence[Op]) -> StepperFactory:
         fast: bool | None = None,
         **options: object,
     ) -> FixedStepper:
-        if not options:
+        if not options and not system.nonconservative:  # (the compiled loop tracks no work)
             from particlesim.fast.program import force_program
 
             program = force_program(
