@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import argparse
 import platform
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -26,7 +29,13 @@ def run(smoke: bool = False) -> str:
         f"numpy {np.__version__}, numba {numba.__version__}\n"
     )
     print(header)
-    return header + "\n".join(b.run(smoke) for b in BENCHMARKS)
+    out = header + "\n".join(b.run(smoke) for b in BENCHMARKS)
+    if not smoke:  # issue 5's benchmark: a scene pays only for what it lists
+        script = Path(__file__).with_name("effects_cost.py")
+        done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True)
+        print(done.stdout + done.stderr)
+        out += "\n" + done.stdout
+    return out
 
 
 if __name__ == "__main__":
