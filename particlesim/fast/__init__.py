@@ -2,8 +2,8 @@
 
 * :mod:`particlesim.fast.program`: which systems the kernels support, as flat arrays (no numba);
 * :mod:`particlesim.fast.kernels`: the force kernels (gravity, drag, spring, anchor, nbody) on
-  the coordinate-major (d, n) layout;
-* :mod:`particlesim.fast.loops`: the fused fixed-step loops (any explicit RK tableau; splitting);
+  the coordinate-major (d, n) layout, and the fused fixed-step loops (any explicit RK tableau;
+  splitting), all in one file so that numba's on-disk cache never mixes old and new code;
 * :mod:`particlesim.fast.steppers`: steppers with the numpy steppers' contract.
 
 The numpy formulations in :mod:`particlesim.forces` and :mod:`particlesim.solvers` stay the

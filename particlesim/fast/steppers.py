@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from particlesim.fast.loops import rk_field_steps, rk_steps, split_steps
+from particlesim.fast.kernels import rk_field_steps, rk_steps, rk_steps_direct, split_steps
 from particlesim.fast.program import ForceProgram
 from particlesim.solvers.base import Failure, FixedStepper, first_bad_particles
 from particlesim.solvers.tableau import ButcherTableau
@@ -79,7 +79,7 @@ class _CompiledFixed(FixedStepper):
 
 
 class CompiledRKStepper(_CompiledFixed):
-    """Any explicit Butcher tableau, run by :func:`particlesim.fast.loops.rk_steps`."""
+    """Any explicit Butcher tableau, run by :func:`particlesim.fast.kernels.rk_steps`."""
 
     def __init__(
         self,
@@ -110,7 +110,7 @@ class CompiledRKStepper(_CompiledFixed):
         n = system.n
         self.field = program.linear_field
         if self.field:
-            # padded to sweeps of four terms on the zero row s (see loops.rk_field_steps)
+            # padded to sweeps of four terms on the zero row s (see kernels.rk_field_steps)
             self.block = min(FIELD_BLOCK, n)
             width = 4 * max(1, -(-max(int(self.a_cnt.max()), self.b_cnt) // 4))
             self.pa_idx = np.full((s, width), s, dtype=np.int64)
@@ -128,8 +128,12 @@ class CompiledRKStepper(_CompiledFixed):
             self.coefficients = program.field_coefficients()
         else:
             self.block = min(BLOCK, n) if program.local else n
-            self.K = np.empty((s, 2 * system.d * self.block))
-            self.xs = np.empty(system.d * self.block)
+            if self.block == n:  # one block: the view-free loop (small systems, coupled forces)
+                self.K = np.zeros((s, 2, system.d, n))
+                self.xs = np.empty((system.d, n))
+            else:
+                self.K = np.empty((s, 2 * system.d * self.block))
+                self.xs = np.empty(system.d * self.block)
         self.advance(0)  # compile or load the cached loop now (set-up time)
 
     def _run(
@@ -169,6 +173,28 @@ class CompiledRKStepper(_CompiledFixed):
                 self.block,
             )
             return done, failed, self.tableau.stages * (done + int(failed)), work
+        if self.block == self.system.n:
+            done, failed, work = rk_steps_direct(
+                y,
+                out,
+                self.K,
+                self.xs,
+                self.a_idx,
+                self.a_cf,
+                self.a_cnt,
+                self.b_idx,
+                self.b_cf,
+                self.b_cnt,
+                h,
+                h_last,
+                k0,
+                k1,
+                n_steps,
+                self.m,
+                self.inv_m,
+                self.prog,
+            )
+            return done, failed, self.tableau.stages * (done + int(failed)), work
         done, failed, work = rk_steps(
             y,
             out,
@@ -194,7 +220,7 @@ class CompiledRKStepper(_CompiledFixed):
 
 
 class CompiledSplittingStepper(_CompiledFixed):
-    """Drift/kick splitting methods, run by :func:`particlesim.fast.loops.split_steps`."""
+    """Drift/kick splitting methods, run by :func:`particlesim.fast.kernels.split_steps`."""
 
     def __init__(
         self,
