@@ -20,6 +20,7 @@ from particlesim.system import System
 
 BLOCK = 256  # particles per cache block for the blocked RK loop
 FIELD_BLOCK = 1024  # particles per block (one coordinate row) of the fused field-force kernel
+FIELD_MIN = 256  # fewest particles for which the fused field-force kernel is used
 
 
 class _CompiledFixed(FixedStepper):
@@ -108,7 +109,8 @@ class CompiledRKStepper(_CompiledFixed):
         self.b_idx = np.array([j for j, _ in terms] + [0], dtype=np.int64)
         self.b_cf = np.array([bj for _, bj in terms] + [0.0])
         n = system.n
-        self.field = program.linear_field
+        # the fused field kernel pays off from a few hundred particles; below, the direct loop
+        self.field = program.linear_field and n >= FIELD_MIN
         if self.field:
             # padded to sweeps of four terms on the zero row s (see kernels.rk_field_steps)
             self.block = min(FIELD_BLOCK, n)
