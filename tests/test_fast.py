@@ -198,7 +198,7 @@ def test_compiled_steppers_match_numpy(name, kinds, n):
     # 0.0105 / 0.001: 10 steps of h and a shortened last one
     fast, ref, s_fast, s_ref = pair(name, make, y0, 0.0105, 0.001)
     if kinds == ["gravity", "drag"] and isinstance(fast, CompiledRKStepper):
-        assert fast.field  # the fused field-force kernel is the one under test
+        assert fast.field and fast.generated  # the generated field-force kernel is under test
     for chunk in (1, 3, 100):  # uneven chunks: the loop resumes where it stopped
         fast.advance(chunk)
         ref.advance(chunk)
@@ -256,6 +256,28 @@ def test_failure_semantics_match_numpy(name):
     assert fast.steps == steps
 
 
+@pytest.mark.parametrize("name", ["euler", "rk4"])
+def test_field_kernel_failure_semantics_match_numpy(name):
+    """Drag so strong that explicit steps overflow: same failing step, particles, kept state."""
+    n = FIELD_BLOCK + 11
+    m = np.ones(n)
+    y0 = np.zeros((2, 2, n))
+    y0[1, 0, 5] = 1.0  # only particle 5 moves, so only it diverges
+
+    def make():
+        return System([UniformGravity(np.zeros(2), m), LinearDrag(1e200)], m, 2)
+
+    fast, ref, s_fast, s_ref = pair(name, make, y0, 10.0, 1.0)
+    assert fast.field
+    with np.errstate(over="ignore", invalid="ignore"):
+        fast.advance(10)
+        ref.advance(10)
+    assert fast.failure is not None and fast.failure == ref.failure
+    assert fast.failure.particles == [5]
+    np.testing.assert_array_equal(fast.y, ref.y)
+    assert s_fast.evaluations == s_ref.evaluations
+
+
 def test_single_step_api_matches_numpy():
     rng = np.random.default_rng(2)
     system = random_system(rng, 2, 5, ["gravity", "spring", "drag"])
@@ -311,6 +333,33 @@ def test_dense_tableau_compiled_matches_numpy(kinds):
     assert_round_off(fast.y, ref.y)
     assert s_fast.evaluations == s_ref.evaluations == 7 * 5
     assert fast.dissipated == pytest.approx(ref.dissipated, rel=1e-10, abs=1e-300)
+
+
+@pytest.mark.parametrize("tab", [SOLVERS["rk4"].options["tableau"], dense_tableau(6)])
+def test_generic_field_kernel_when_no_cache_folder_is_writable(tab, tmp_path, monkeypatch):
+    """Without a writable cache folder the generated kernel cannot be stored: the generic fused
+    kernel runs instead, and agrees with numpy as well."""
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    monkeypatch.setenv("PARTICLESIM_CACHE_DIR", str(blocker / "cache"))
+    monkeypatch.setattr("particlesim.fast.fieldgen._LOADED", {})
+    n = 2 * FIELD_BLOCK + 3
+    rng = np.random.default_rng(8)
+    y0 = random_state(rng, 3, n)
+
+    def make():
+        r = np.random.default_rng(1)
+        m = r.uniform(0.5, 2.0, n)
+        return System([UniformGravity(r.normal(size=3), m), LinearDrag(0.2)], m, 3)
+
+    s_fast, s_ref = make(), make()
+    fast = rk_factory(tab)(s_fast, y0, 0.0, 0.03, 0.01, fast=True)
+    ref = rk_factory(tab)(s_ref, y0, 0.0, 0.03, 0.01, fast=False)
+    assert isinstance(fast, CompiledRKStepper) and fast.field and fast.generated is None
+    fast.advance(3)
+    ref.advance(3)
+    assert_round_off(fast.y, ref.y)
+    assert fast.dissipated == pytest.approx(ref.dissipated, rel=1e-10)
 
 
 # -- when the fast path is (not) taken ------------------------------------------------------------

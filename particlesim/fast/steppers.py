@@ -111,6 +111,7 @@ class CompiledRKStepper(_CompiledFixed):
         n = system.n
         # the fused field kernel pays off from a few hundred particles; below, the direct loop
         self.field = program.linear_field and n >= FIELD_MIN
+        self.generated = None
         if self.field:
             # padded to sweeps of four terms on the zero row s (see kernels.rk_field_steps)
             self.block = min(FIELD_BLOCK, n)
@@ -128,6 +129,13 @@ class CompiledRKStepper(_CompiledFixed):
             self.K = np.zeros((s + 1, 2 * self.block))
             self.xs = np.empty(2 * self.block)
             self.coefficients = program.field_coefficients()
+            from particlesim.fast.fieldgen import field_kernel
+
+            # the register-fused kernel generated from this tableau (None: the generic one)
+            self.generated = field_kernel(
+                [[float(x) for x in row] for row in tableau.a], [float(x) for x in tableau.b]
+            )
+            self.bw = np.array([float(x) for x in tableau.b])
         else:
             self.block = min(BLOCK, n) if program.local else n
             if self.block == n:  # one block: the view-free loop (small systems, coupled forces)
@@ -148,6 +156,12 @@ class CompiledRKStepper(_CompiledFixed):
         k1: int,
         n_steps: int,
     ) -> tuple[int, bool, int, float]:
+        if self.field and self.generated is not None:
+            g, kp, damp, stiff = self.coefficients
+            done, failed, work = self.generated(
+                y, out, h, h_last, k0, k1, n_steps, self.inv_m, g, kp, damp, stiff, self.bw
+            )
+            return done, failed, self.tableau.stages * (done + int(failed)), work
         if self.field:
             g, kp, damp, stiff = self.coefficients
             done, failed, work = rk_field_steps(
