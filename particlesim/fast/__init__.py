@@ -4,6 +4,7 @@
 * :mod:`particlesim.fast.kernels`: the force kernels (gravity, drag, spring, anchor, nbody) on
   the coordinate-major (d, n) layout, and the fused fixed-step loops (any explicit RK tableau;
   splitting), all in one file so that numba's on-disk cache never mixes old and new code;
+* :mod:`particlesim.fast.fieldgen`: the register-fused field-force kernel, generated per tableau;
 * :mod:`particlesim.fast.steppers`: steppers with the numpy steppers' contract.
 
 The numpy formulations in :mod:`particlesim.forces` and :mod:`particlesim.solvers` stay the
