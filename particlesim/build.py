@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -10,6 +11,8 @@ import numpy as np
 
 from particlesim.config.errors import ParamError, Problem, SceneError
 from particlesim.config.load import SceneSource, read_scene_file, read_scene_text, validate_scene
+from particlesim.config.overrides import Override
+from particlesim.config.overrides import apply as _apply_overrides
 from particlesim.config.scene import GenerateBlock, GenerateSpec, ParticleSpec, Scene
 from particlesim.forces import BuildContext
 from particlesim.solvers import SOLVERS, SolverInfo, Stepper
@@ -203,21 +206,23 @@ def _stem(file: str) -> str:
     return stem if stem and not stem.startswith("<") else "scene"
 
 
-def apply_overrides(src: SceneSource, overrides: dict[str, Any]) -> SceneSource:
-    """Set top-level keys (``solver``, ``h``, ``duration``) before validation."""
-    if not overrides:
-        return src
-    data = dict(src.data) if isinstance(src.data, dict) else src.data
-    if isinstance(data, dict):
-        data.update(overrides)
-    return SceneSource(src.file, src.text, data, src.positions)
+def apply_overrides(
+    src: SceneSource, overrides: Mapping[str, Any] | Iterable[Override]
+) -> SceneSource:
+    """Apply dotted-key overrides (``solver``, ``h``, ``forces.0.G``, ...) to the scene's plain
+    data before validation, so they are validated like the scene itself; problems under an
+    overridden key are reported where the override was given (see :mod:`config.overrides`)."""
+    return _apply_overrides(src, overrides)
 
 
 def load(
-    path_or_text: str, *, text: bool = False, overrides: dict[str, Any] | None = None
+    path_or_text: str,
+    *,
+    text: bool = False,
+    overrides: Mapping[str, Any] | Iterable[Override] | None = None,
 ) -> Setup:
     """Read, validate and build a scene from a file path (or from YAML text with ``text=True``)."""
     src = read_scene_text(path_or_text) if text else read_scene_file(path_or_text)
-    src = apply_overrides(src, overrides or {})
+    src = apply_overrides(src, overrides or ())
     scene = validate_scene(src)
     return build(scene, src)

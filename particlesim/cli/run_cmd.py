@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 
@@ -39,20 +39,33 @@ def run_command(
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite an existing output folder.")
     ] = False,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            metavar="KEY=VALUE",
+            help="Override any scene key by dotted path, e.g. --set forces.0.G=2 "
+            "(value read as YAML; repeatable).",
+        ),
+    ] = None,
 ) -> None:
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
+    from particlesim.config.overrides import Origin, make_override, parse_assignment
     from particlesim.run import OutputExistsError, default_out_dir, run
 
     t0 = time.perf_counter()
-    overrides: dict[str, Any] = {}
-    if solver is not None:
-        overrides["solver"] = solver
-    if h is not None:
-        overrides["h"] = h
-    if duration is not None:
-        overrides["duration"] = duration
     with scene_errors():
+        overrides = [
+            make_override(key, value, Origin(f"--{option} {value}"))
+            for key, option, value in (
+                ("solver", "solver", solver),
+                ("h", "h", h),
+                ("duration", "duration", duration),
+            )
+            if value is not None
+        ]
+        overrides += [parse_assignment(text) for text in set_ or []]
         setup = load(str(scene), overrides=overrides)
     out_dir = out if out is not None else default_out_dir(setup)
     setup_time = time.perf_counter() - t0
