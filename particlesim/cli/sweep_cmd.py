@@ -1,0 +1,161 @@
+"""``particlesim sweep SWEEP.yaml``: run a grid of scene variants in parallel, check, report."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from particlesim.cli.common import (
+    EXIT_INTERRUPTED,
+    EXIT_SWEEP_FAILED,
+    EXIT_USAGE,
+    fail,
+    is_terminal,
+    scene_errors,
+)
+
+
+def _label(values: dict[str, Any]) -> str:
+    return " ".join(f"{k}={v}" for k, v in values.items())
+
+
+def sweep_command(
+    sweep_file: Annotated[Path, typer.Argument(metavar="SWEEP", help="Sweep file (YAML).")],
+    jobs: Annotated[
+        int | None,
+        typer.Option("--jobs", "-j", min=1, help="Parallel workers (default: number of cores)."),
+    ] = None,
+    executor: Annotated[
+        str, typer.Option("--executor", help="local (process pool) or dask.")
+    ] = "local",
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            metavar="ADDRESS",
+            help="Dask scheduler, e.g. tcp://host:8786 (default: a local cluster).",
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", help="Output folder (default results/sweeps/<name>/)."),
+    ] = None,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print the summary as one JSON object.")
+    ] = False,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Reuse finished members; run only the others.")
+    ] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Remove an earlier sweep in the output folder.")
+    ] = False,
+) -> None:
+    """Run every member of a sweep, write summary.csv/json/md and sweep.png, apply the checks."""
+    import json
+
+    from particlesim.sweep import (
+        ExecutorUnavailable,
+        SweepOutputExists,
+        default_out_dir,
+        load_sweep,
+        open_executor,
+        run_sweep,
+    )
+    from particlesim.sweep.executors import EXECUTORS
+
+    if executor not in EXECUTORS:
+        raise fail(
+            f"error: unknown executor {executor!r} (known: {', '.join(EXECUTORS)})", EXIT_USAGE
+        )
+    if scheduler and executor != "dask":
+        raise fail("error: --scheduler needs --executor dask", EXIT_USAGE)
+    if resume and force:
+        raise fail("error: --resume and --force exclude each other", EXIT_USAGE)
+    with scene_errors():
+        sweep = load_sweep(sweep_file)
+    out_dir = out if out is not None else default_out_dir(sweep)
+    total = len(sweep.members)
+
+    bar = task = None
+    if is_terminal() and not json_out:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+        bar = Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[last]}"),
+            transient=True,
+        )
+        task = bar.add_task(sweep.name, total=total, last="")
+    done = 0
+
+    def on_member(member: Any, row: dict[str, Any], reused: bool) -> None:
+        nonlocal done
+        done += 1
+        note = f"{_label(member.values)}: {row.get('status')}" + (" (reused)" if reused else "")
+        if bar is not None and task is not None:
+            bar.update(task, advance=1, last=note)
+        elif not json_out:
+            typer.echo(f"[{done}/{total}] {member.name} {note}", err=True)
+
+    try:
+        with open_executor(executor, jobs, scheduler) as pool:
+            if bar is not None:
+                bar.start()
+            try:
+                result = run_sweep(
+                    sweep, pool, out_dir, resume=resume, force=force, on_member=on_member
+                )
+            finally:
+                if bar is not None:
+                    bar.stop()
+    except SweepOutputExists as exc:
+        raise fail(f"error: {exc}", EXIT_USAGE) from None
+    except ExecutorUnavailable as exc:
+        raise fail(f"error: {exc}", EXIT_USAGE) from None
+
+    if json_out:
+        typer.echo(json.dumps(result.to_dict(), default=str))
+    else:
+        _print_human(result)
+    if result.interrupted:
+        typer.echo(f"interrupted; finished members are kept in {result.out}", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED)
+    if not result.passed:
+        for r in result.failed_members:
+            values = _label({k: r.get(k) for k in sweep.keys})
+            typer.echo(
+                f"error: member {r['member']} ({values}) {r.get('status')}: {r.get('message', '')}",
+                err=True,
+            )
+        for c in result.checks:
+            for v in c.violations:
+                typer.echo(f"error: check failed: {c.description}: {_violation(v)}", err=True)
+        raise typer.Exit(EXIT_SWEEP_FAILED)
+
+
+def _violation(v: dict[str, Any]) -> str:
+    ident = {
+        k: val
+        for k, val in v.items()
+        if k not in ("value", "reason", "h") and not isinstance(val, list)
+    }
+    return f"{_label(ident)}: {v.get('reason')}".strip(": ")
+
+
+def _print_human(result: Any) -> None:
+    from particlesim.sweep.report import markdown
+
+    rows = result.rows
+    completed = sum(r.get("status") == "completed" for r in rows)
+    typer.echo(markdown(rows, result.sweep.keys, result.checks), nl=False)
+    typer.echo(
+        f"\n{result.sweep.name}: {completed}/{len(rows)} members completed"
+        + (f" ({len(result.reused)} reused)" if result.reused else "")
+        + f", {sum(c.passed for c in result.checks)}/{len(result.checks)} checks passed"
+    )
+    for path in result.files:
+        typer.echo(f"  wrote {path}")

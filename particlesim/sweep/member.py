@@ -1,0 +1,113 @@
+"""One sweep member, run in a worker: a normal ``particlesim run`` into its own folder.
+
+The task is small and picklable (scene text, overrides as plain key/value pairs, output folder),
+so it travels to a process pool or a Dask worker alike; the worker rebuilds the scene, checks
+that it resolves to the member's name, runs it, writes ``summary.json`` beside
+``trajectory.h5`` and returns the summary row. Nothing a member does can stop the others: any
+exception becomes a row with ``status: failed`` and the message.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+FINISHED = ("completed", "diverged")  # deterministic outcomes: --resume keeps these
+SUMMARY = "summary.json"
+
+
+@dataclass(frozen=True)
+class MemberTask:
+    """What a worker needs to run one member."""
+
+    name: str
+    scene_file: str
+    scene_text: str
+    overrides: tuple[tuple[str, Any], ...]
+    out_dir: str
+    plots: bool = False
+
+
+def _write_json(path: Path, obj: dict[str, Any]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1, default=str))
+    os.replace(tmp, path)
+
+
+def reference_metrics(setup: Any, trajectory: Path) -> dict[str, Any]:
+    """Error against the scene's reference solution, when the scene names one.
+
+    Hook for the analytic/numerical references of ``particlesim convergence``: scenes do not
+    yet carry a ``reference`` key, so there is nothing to compare against and no ``error``
+    column is produced.
+    """
+    return {}
+
+
+def run_member(task: MemberTask) -> dict[str, Any]:
+    """Run one member; returns ``{"member", "status", ...run summary..., "error"?}``."""
+    out = Path(task.out_dir)
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {"member": task.name}
+    try:
+        import numpy as np
+
+        from particlesim.build import build
+        from particlesim.config.load import read_scene_text, validate_scene
+        from particlesim.config.overrides import Origin, apply, make_override
+        from particlesim.run import run
+        from particlesim.sweep.spec import scene_hash
+
+        src = read_scene_text(task.scene_text, task.scene_file)
+        src = apply(src, [make_override(k, v, Origin(f"override {k}")) for k, v in task.overrides])
+        scene = validate_scene(src)
+        name = scene_hash(scene.model_dump(mode="json"))
+        if name != task.name:
+            raise RuntimeError(f"member {task.name} resolved to scene {name} on the worker")
+        setup = build(scene, src)
+        summary = run(
+            setup, out, plots=task.plots, force=True, setup_time_s=time.perf_counter() - t0
+        )
+        row.update(summary.to_dict())
+        with np.errstate(all="ignore"):
+            row.update(reference_metrics(setup, Path(summary.output)))
+    except BaseException as exc:  # recorded; the sweep goes on with the other members
+        if isinstance(exc, KeyboardInterrupt):
+            row.update(status="interrupted", message="interrupted")
+        else:
+            row.update(status="failed", message=f"{type(exc).__name__}: {exc}")
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "error.txt").write_text(traceback.format_exc())
+    _write_json(out / SUMMARY, row)
+    return row
+
+
+def finished_row(out_dir: str | Path, name: str) -> dict[str, Any] | None:
+    """The stored row of a member that finished earlier, or None if it must (re)run.
+
+    Finished means: ``summary.json`` names this member with a deterministic outcome
+    (completed or diverged) and ``trajectory.h5`` exists and records the same status (a
+    folder alone, a ``.partial`` file or a failed or interrupted run does not count).
+    """
+    out = Path(out_dir)
+    try:
+        row = json.loads((out / SUMMARY).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(row, dict) or row.get("member") != name or row.get("status") not in FINISHED:
+        return None
+    try:
+        import h5py
+
+        with h5py.File(out / "trajectory.h5", "r") as f:
+            status = f["parameters/particlesim"].attrs.get("status")
+    except (OSError, KeyError):
+        return None
+    if isinstance(status, bytes):
+        status = status.decode()
+    return row if status == row["status"] else None

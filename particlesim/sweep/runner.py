@@ -1,0 +1,156 @@
+"""Run a sweep: submit every unfinished member to an executor, collect rows, check, report."""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable
+from concurrent.futures import Executor, Future, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from particlesim.sweep.checks import CheckResult, evaluate
+from particlesim.sweep.member import MemberTask, finished_row, run_member
+from particlesim.sweep.report import plot_sweep, write_summaries
+from particlesim.sweep.spec import Member, Sweep
+
+MEMBERS_DIR = "members"
+
+
+class SweepOutputExists(FileExistsError):
+    """The output folder holds an earlier sweep and neither --resume nor --force was given."""
+
+
+@dataclass
+class SweepResult:
+    """Every member's row (in grid order), the checks and where the reports went."""
+
+    sweep: Sweep
+    out: Path
+    rows: list[dict[str, Any]]
+    checks: list[CheckResult]
+    reused: list[str] = field(default_factory=list)
+    files: list[Path] = field(default_factory=list)
+    interrupted: bool = False
+
+    @property
+    def failed_members(self) -> list[dict[str, Any]]:
+        return [r for r in self.rows if r.get("status") != "completed"]
+
+    @property
+    def passed(self) -> bool:
+        return (
+            not self.interrupted and not self.failed_members and all(c.passed for c in self.checks)
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.sweep.name,
+            "sweep": self.sweep.file,
+            "scene": self.sweep.scene_source.file,
+            "keys": self.sweep.keys,
+            "out": str(self.out),
+            "passed": self.passed,
+            "interrupted": self.interrupted,
+            "members": self.rows,
+            "failed_members": [r["member"] for r in self.failed_members],
+            "reused": self.reused,
+            "checks": [c.to_dict() for c in self.checks],
+        }
+
+
+def default_out_dir(sweep: Sweep) -> Path:
+    return Path("results") / "sweeps" / sweep.name
+
+
+def prepare(out: Path, *, resume: bool, force: bool) -> None:
+    """Create ``out``; an earlier sweep there needs ``resume`` (keep) or ``force`` (remove)."""
+    if out.exists() and any(out.iterdir()):
+        if force:
+            shutil.rmtree(out)
+        elif not resume:
+            raise SweepOutputExists(
+                f"output folder {out} already holds results; use --resume to run only the "
+                "unfinished members, --force to start over, or --out DIR"
+            )
+    (out / MEMBERS_DIR).mkdir(parents=True, exist_ok=True)
+
+
+def task_for(sweep: Sweep, member: Member, out: Path) -> MemberTask:
+    src = sweep.scene_source
+    return MemberTask(
+        name=member.name,
+        scene_file=src.file,
+        scene_text=src.text,
+        overrides=tuple((ov.key, ov.value) for ov in member.overrides),
+        out_dir=str((out / MEMBERS_DIR / member.name).resolve()),
+        plots=sweep.model.plots,
+    )
+
+
+def _row(member: Member, keys: list[str], result: dict[str, Any]) -> dict[str, Any]:
+    row: dict[str, Any] = {"member": member.name}
+    row.update({k: member.values[k] for k in keys})
+    for k, v in result.items():
+        if k not in row:
+            row[k] = v
+    return row
+
+
+def run_sweep(
+    sweep: Sweep,
+    executor: Executor,
+    out: str | Path,
+    *,
+    resume: bool = False,
+    force: bool = False,
+    on_member: Callable[[Member, dict[str, Any], bool], None] | None = None,
+) -> SweepResult:
+    """Run the members of ``sweep`` on ``executor`` and write the reports into ``out``.
+
+    With ``resume``, members whose folder holds a finished run (see
+    :func:`~particlesim.sweep.member.finished_row`) are reused, not re-run. ``on_member(member,
+    row, reused)`` is called as each member finishes (for progress displays).
+    """
+    out = Path(out)
+    prepare(out, resume=resume, force=force)
+    results: dict[str, dict[str, Any]] = {}
+    reused: list[str] = []
+    pending: dict[Future[dict[str, Any]], Member] = {}
+    interrupted = False
+    for m in sweep.members:
+        task = task_for(sweep, m, out)
+        row = finished_row(task.out_dir, m.name) if resume else None
+        if row is not None:
+            results[m.name] = row
+            reused.append(m.name)
+            if on_member:
+                on_member(m, row, True)
+            continue
+        pending[executor.submit(run_member, task)] = m
+    try:
+        for fut in as_completed(pending):
+            m = pending[fut]
+            try:
+                row = fut.result()
+            except Exception as exc:  # the worker itself died (killed, out of memory, ...)
+                row = {
+                    "member": m.name,
+                    "status": "failed",
+                    "message": f"worker failed: {type(exc).__name__}: {exc}",
+                }
+            results[m.name] = row
+            if on_member:
+                on_member(m, row, False)
+    except KeyboardInterrupt:
+        interrupted = True
+        for fut in pending:
+            fut.cancel()
+    rows = [_row(m, sweep.keys, results.get(m.name, {"status": "not run"})) for m in sweep.members]
+    checks = evaluate(sweep.checks, rows, sweep.keys)
+    result = SweepResult(sweep, out, rows, checks, reused, interrupted=interrupted)
+    result.files = write_summaries(out, result.to_dict(), rows, sweep.keys, checks)
+    png = plot_sweep(out, rows, sweep.name)
+    if png is not None:
+        result.files.append(png)
+    return result

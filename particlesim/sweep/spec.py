@@ -1,0 +1,312 @@
+"""Sweep files: a base scene, a grid of dotted-key overrides, fixed overrides and checks.
+
+A sweep file is read with the same hardened YAML loader as scenes, validated by a pydantic
+model, and every problem is reported as ``file:line:column: key.path: message``. Members are
+the Cartesian product of the grid (in file order, the last key varying fastest); each member's
+overrides are applied to the scene's plain data before validation, so a bad grid value is
+reported at its place in the sweep file, naming the scene key it would have set.
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import itertools
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from particlesim.config.errors import KeyPath, Problem, SceneError
+from particlesim.config.load import SceneSource, _clean_loc, read_scene_file, validate_scene
+from particlesim.config.overrides import Origin, Override, apply, make_override
+from particlesim.config.yaml_loader import Positions, load_yaml
+
+#: numeric member columns a check may test (the keys of ``run --json`` plus ``error``)
+METRICS = (
+    "max_relative_energy_error",
+    "error",
+    "steps",
+    "force_evaluations",
+    "wall_time_s",
+    "setup_time_s",
+    "t_final",
+    "energy_initial",
+    "energy_final",
+    "frames",
+)
+#: a check over groups of members that differ only in h: the slope of log(of) against log(h)
+OBSERVED_ORDER = "observed_order"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class CheckSpec(_Strict):
+    """One gate: ``metric`` of every member matching ``where`` must lie in [min, max].
+
+    ``metric: observed_order`` fits, for each group of matching members that differ only in
+    ``h``, the slope of log(``of``) against log(h) and tests that instead.
+    """
+
+    metric: str
+    min: float | None = None
+    max: float | None = None
+    where: dict[str, Any] = Field(default_factory=dict)
+    of: str | None = None
+
+
+class SweepModel(_Strict):
+    """A whole sweep file."""
+
+    scene: str
+    name: str | None = None
+    description: str | None = None
+    grid: dict[str, list[Any]] = Field(min_length=1)
+    set: dict[str, Any] = Field(default_factory=dict)
+    plots: bool = False
+    checks: list[CheckSpec] = Field(default_factory=list)
+
+
+_KNOWN = {
+    "": list(SweepModel.model_fields),
+    "checks": list(CheckSpec.model_fields),
+}
+
+
+@dataclass(frozen=True)
+class Member:
+    """One run of the sweep: its name (short hash of the resolved scene) and its grid values."""
+
+    name: str
+    index: int
+    values: dict[str, Any]  # grid key -> value
+    overrides: tuple[Override, ...]
+    scene: dict[str, Any]  # the resolved scene, validated (JSON form)
+
+
+@dataclass
+class Sweep:
+    """A validated sweep: the base scene, its members and checks."""
+
+    file: str
+    name: str
+    model: SweepModel
+    scene_source: SceneSource
+    members: list[Member]
+    positions: Positions
+    keys: list[str] = field(default_factory=list)  # grid keys, in file order
+
+    @property
+    def checks(self) -> list[CheckSpec]:
+        return list(self.model.checks)
+
+
+def scene_hash(resolved: dict[str, Any]) -> str:
+    """Short, stable name of a resolved scene: the first 10 hex digits of its SHA-256."""
+    blob = json.dumps(resolved, sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:10]
+
+
+class _Locator:
+    def __init__(self, file: str, positions: Positions):
+        self.file, self.positions = file, positions
+
+    def problem(self, path: KeyPath, message: str) -> Problem:
+        line, col = self.positions.lookup(path)
+        return Problem(self.file, line, col, tuple(path), message)
+
+    def origin(self, path: KeyPath) -> Origin:
+        line, col = self.positions.value.get(path) or self.positions.lookup(path)
+        return Origin(self.file, line, col, path)
+
+
+def _validate_model(data: Any, loc: _Locator) -> SweepModel:
+    if not isinstance(data, dict):
+        raise SceneError([loc.problem((), "a sweep must be a mapping with keys scene, grid, ...")])
+    try:
+        return SweepModel.model_validate(data)
+    except ValidationError as exc:
+        problems = []
+        for err in exc.errors():
+            path = _clean_loc(tuple(err["loc"]), data)
+            if err["type"] == "extra_forbidden":
+                parent = "checks" if "checks" in path[:-1] else ""
+                close = difflib.get_close_matches(str(path[-1]), _KNOWN[parent], n=1)
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                msg = f"unknown key {path[-1]!r}{hint}"
+            elif err["type"] == "missing":
+                msg = "required key is missing"
+            elif err["type"] == "list_type" and len(path) == 2 and path[0] == "grid":
+                msg = (
+                    f"a grid key takes a list of values, got {err['input']!r}; "
+                    f"write [{err['input']!r}] or put a single value under 'set'"
+                )
+            else:
+                shown = repr(err.get("input"))
+                msg = str(err["msg"]) + (f" (got {shown[:37]})" if "input" in err else "")
+            problems.append(loc.problem(path, msg))
+        raise SceneError(list(dict.fromkeys(problems))) from None
+
+
+def _check_checks(model: SweepModel, loc: _Locator) -> list[Problem]:
+    problems: list[Problem] = []
+    grid = model.grid
+    for i, chk in enumerate(model.checks):
+        base = ("checks", i)
+        known = (*METRICS, OBSERVED_ORDER)
+        if chk.metric not in known:
+            close = difflib.get_close_matches(chk.metric, known, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            problems.append(
+                loc.problem(
+                    base + ("metric",),
+                    f"unknown metric {chk.metric!r} (known: {', '.join(known)}){hint}",
+                )
+            )
+        if chk.min is None and chk.max is None:
+            problems.append(loc.problem(base, "a check needs min, max or both"))
+        elif chk.min is not None and chk.max is not None and chk.min > chk.max:
+            problems.append(loc.problem(base + ("max",), f"max {chk.max:g} is below min"))
+        if chk.metric == OBSERVED_ORDER:
+            of = chk.of or "error"
+            if of not in METRICS:
+                problems.append(loc.problem(base + ("of",), f"unknown metric {of!r}"))
+            if len(grid.get("h", [])) < 2:
+                problems.append(
+                    loc.problem(
+                        base + ("metric",),
+                        "observed_order needs at least two step sizes in the grid (grid.h)",
+                    )
+                )
+            if "h" in chk.where:
+                problems.append(
+                    loc.problem(base + ("where", "h"), "observed_order fits over h; drop h here")
+                )
+        elif chk.of is not None:
+            problems.append(loc.problem(base + ("of",), "'of' is only for observed_order"))
+        for key, value in chk.where.items():
+            if key not in grid:
+                close = difflib.get_close_matches(key, list(grid), n=1)
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                problems.append(
+                    loc.problem(base + ("where", key), f"{key!r} is not a grid key{hint}")
+                )
+            elif not any(_same(value, v) for v in grid[key]):
+                problems.append(
+                    loc.problem(
+                        base + ("where", key),
+                        f"{value!r} is not among the grid's values of {key} "
+                        f"({', '.join(map(repr, grid[key]))}): the check would match nothing",
+                    )
+                )
+    return problems
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, bool) or isinstance(b, bool):
+        return a is b
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        return a == b or (isinstance(a, float) and isinstance(b, float) and math.isnan(a * b))
+    return bool(a == b)
+
+
+def matches(values: dict[str, Any], where: dict[str, Any]) -> bool:
+    """True when a member's grid values agree with every ``where`` entry."""
+    return all(k in values and _same(values[k], v) for k, v in where.items())
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and validate a sweep file and every member scene; all problems at once."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SceneError([Problem(str(p), None, None, (), "file not found")]) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError([Problem(str(p), None, None, (), f"cannot read: {exc}")]) from None
+    data, positions = load_yaml(text, str(p))
+    loc = _Locator(str(p), positions)
+    model = _validate_model(data, loc)
+    problems: list[Problem] = []
+    for key, values in model.grid.items():
+        if not values:
+            problems.append(loc.problem(("grid", key), "a grid key needs at least one value"))
+    problems += _check_checks(model, loc)
+
+    fixed: list[Override] = []
+    for key, value in model.set.items():
+        try:
+            fixed.append(make_override(key, value, loc.origin(("set", key))))
+        except SceneError as exc:
+            problems += exc.problems
+    grid_overrides: dict[str, list[Override]] = {}
+    for key, values in model.grid.items():
+        try:
+            grid_overrides[key] = [
+                make_override(key, v, loc.origin(("grid", key, i))) for i, v in enumerate(values)
+            ]
+        except SceneError as exc:
+            problems += exc.problems
+    if problems:
+        raise SceneError(list(dict.fromkeys(problems)))
+
+    scene_path = (
+        (p.parent / model.scene) if not Path(model.scene).is_absolute() else Path(model.scene)
+    )
+    try:
+        base = read_scene_file(scene_path)
+    except SceneError as exc:
+        if exc.problems and exc.problems[0].message == "file not found":
+            raise SceneError(
+                [loc.problem(("scene",), f"scene file {scene_path} not found")]
+            ) from None
+        raise
+
+    from particlesim.build import build
+
+    keys = list(model.grid)
+    members: list[Member] = []
+    seen: dict[str, int] = {}
+    for index, combo in enumerate(itertools.product(*(grid_overrides[k] for k in keys))):
+        overrides = (*fixed, *combo)
+        try:
+            src = apply(base, overrides)
+            scene = validate_scene(src)
+            build(scene, src)
+        except SceneError as exc:
+            problems += exc.problems
+            continue
+        resolved = scene.model_dump(mode="json")
+        name = scene_hash(resolved)
+        chosen = {ov.key: ov.value for ov in combo}
+        if name in seen:
+            first = members[seen[name]].values
+            problems.append(
+                Problem(
+                    combo[-1].origin.file,
+                    combo[-1].origin.line,
+                    combo[-1].origin.column,
+                    ("grid",),
+                    f"members {first} and {chosen} resolve to the same scene; "
+                    "remove the duplicate value",
+                )
+            )
+            continue
+        seen[name] = len(members)
+        members.append(Member(name, index, chosen, overrides, resolved))
+    if problems:
+        raise SceneError(list(dict.fromkeys(problems)))
+    return Sweep(
+        file=str(p),
+        name=model.name or p.stem,
+        model=model,
+        scene_source=base,
+        members=members,
+        positions=positions,
+        keys=keys,
+    )
