@@ -102,6 +102,7 @@ def plot_sweep(out: Path, rows: Sequence[dict[str, Any]], title: str) -> Path | 
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
 
     has_error = any(isinstance(r.get("error"), (int, float)) for r in rows)
     panels = [
@@ -132,6 +133,7 @@ def plot_sweep(out: Path, rows: Sequence[dict[str, Any]], title: str) -> Path | 
                 xs, ys = zip(*pts, strict=True)
                 ax.loglog(xs, ys, "o-", label=solver)
                 drawn += 1
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel(xl)
         ax.set_ylabel(yl)
         ax.grid(True, which="both", alpha=0.3)

@@ -2,7 +2,8 @@
 
 A sweep file is read with the same hardened YAML loader as scenes, validated by a pydantic
 model, and every problem is reported as ``file:line:column: key.path: message``. Members are
-the Cartesian product of the grid (in file order, the last key varying fastest); each member's
+the Cartesian product of the grid (in file order, the last key varying fastest), or the union of
+the products of a list of grids (so each solver can get its own step sizes); each member's
 overrides are applied to the scene's plain data before validation, so a bad grid value is
 reported at its place in the sweep file, naming the scene key it would have set.
 """
@@ -16,9 +17,9 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError
 
 from particlesim.config.errors import KeyPath, Problem, SceneError
 from particlesim.config.load import SceneSource, _clean_loc, read_scene_file, validate_scene
@@ -60,13 +61,21 @@ class CheckSpec(_Strict):
     of: str | None = None
 
 
+def _dict_or_list(value: Any) -> str:
+    return "list" if isinstance(value, list) else "dict"
+
+
 class SweepModel(_Strict):
     """A whole sweep file."""
 
     scene: str
     name: str | None = None
     description: str | None = None
-    grid: dict[str, list[Any]] = Field(min_length=1)
+    grid: Annotated[
+        Annotated[dict[str, list[Any]], Tag("dict")]
+        | Annotated[list[dict[str, list[Any]]], Tag("list")],
+        Discriminator(_dict_or_list),
+    ]
     set: dict[str, Any] = Field(default_factory=dict)
     plots: bool = False
     checks: list[CheckSpec] = Field(default_factory=list)
@@ -106,6 +115,22 @@ class Sweep:
         return list(self.model.checks)
 
 
+def grid_blocks(model: SweepModel) -> list[tuple[KeyPath, dict[str, list[Any]]]]:
+    """The grid as (key path in the file, block) pairs: one block, or one per list entry."""
+    if isinstance(model.grid, dict):
+        return [(("grid",), model.grid)]
+    return [(("grid", j), block) for j, block in enumerate(model.grid)]
+
+
+def grid_values(model: SweepModel) -> dict[str, list[Any]]:
+    """Every grid key (in order of first appearance) with the values any block gives it."""
+    out: dict[str, list[Any]] = {}
+    for _, block in grid_blocks(model):
+        for key, values in block.items():
+            out.setdefault(key, []).extend(values)
+    return out
+
+
 def scene_hash(resolved: dict[str, Any]) -> str:
     """Short, stable name of a resolved scene: the first 10 hex digits of its SHA-256."""
     blob = json.dumps(resolved, sort_keys=True, separators=(",", ":"), allow_nan=True)
@@ -141,7 +166,7 @@ def _validate_model(data: Any, loc: _Locator) -> SweepModel:
                 msg = f"unknown key {path[-1]!r}{hint}"
             elif err["type"] == "missing":
                 msg = "required key is missing"
-            elif err["type"] == "list_type" and len(path) == 2 and path[0] == "grid":
+            elif err["type"] == "list_type" and path[:1] == ("grid",) and len(path) in (2, 3):
                 msg = (
                     f"a grid key takes a list of values, got {err['input']!r}; "
                     f"write [{err['input']!r}] or put a single value under 'set'"
@@ -155,7 +180,7 @@ def _validate_model(data: Any, loc: _Locator) -> SweepModel:
 
 def _check_checks(model: SweepModel, loc: _Locator) -> list[Problem]:
     problems: list[Problem] = []
-    grid = model.grid
+    grid = grid_values(model)
     for i, chk in enumerate(model.checks):
         base = ("checks", i)
         known = (*METRICS, OBSERVED_ORDER)
@@ -176,7 +201,7 @@ def _check_checks(model: SweepModel, loc: _Locator) -> list[Problem]:
             of = chk.of or "error"
             if of not in METRICS:
                 problems.append(loc.problem(base + ("of",), f"unknown metric {of!r}"))
-            if len(grid.get("h", [])) < 2:
+            if not any(len(b.get("h", [])) >= 2 for _, b in grid_blocks(model)):
                 problems.append(
                     loc.problem(
                         base + ("metric",),
@@ -233,9 +258,13 @@ def load_sweep(path: str | Path) -> Sweep:
     loc = _Locator(str(p), positions)
     model = _validate_model(data, loc)
     problems: list[Problem] = []
-    for key, values in model.grid.items():
-        if not values:
-            problems.append(loc.problem(("grid", key), "a grid key needs at least one value"))
+    blocks = grid_blocks(model)
+    if not blocks or any(not b for _, b in blocks):
+        problems.append(loc.problem(("grid",), "the grid needs at least one key with values"))
+    for where, block in blocks:
+        for key, values in block.items():
+            if not values:
+                problems.append(loc.problem(where + (key,), "a grid key needs at least one value"))
     problems += _check_checks(model, loc)
 
     fixed: list[Override] = []
@@ -244,14 +273,20 @@ def load_sweep(path: str | Path) -> Sweep:
             fixed.append(make_override(key, value, loc.origin(("set", key))))
         except SceneError as exc:
             problems += exc.problems
-    grid_overrides: dict[str, list[Override]] = {}
-    for key, values in model.grid.items():
-        try:
-            grid_overrides[key] = [
-                make_override(key, v, loc.origin(("grid", key, i))) for i, v in enumerate(values)
-            ]
-        except SceneError as exc:
-            problems += exc.problems
+    block_overrides: list[list[list[Override]]] = []
+    for where, block in blocks:
+        per_key = []
+        for key, values in block.items():
+            try:
+                per_key.append(
+                    [
+                        make_override(key, v, loc.origin(where + (key, i)))
+                        for i, v in enumerate(values)
+                    ]
+                )
+            except SceneError as exc:
+                problems += exc.problems
+        block_overrides.append(per_key)
     if problems:
         raise SceneError(list(dict.fromkeys(problems)))
 
@@ -269,10 +304,11 @@ def load_sweep(path: str | Path) -> Sweep:
 
     from particlesim.build import build
 
-    keys = list(model.grid)
+    keys = list(grid_values(model))
     members: list[Member] = []
     seen: dict[str, int] = {}
-    for index, combo in enumerate(itertools.product(*(grid_overrides[k] for k in keys))):
+    combos = itertools.chain.from_iterable(itertools.product(*per) for per in block_overrides)
+    for index, combo in enumerate(combos):
         overrides = (*fixed, *combo)
         try:
             src = apply(base, overrides)
