@@ -351,3 +351,29 @@ def test_usage_errors(tmp_path):
     assert invoke("sweep", path, "--executor", "slurm").exit_code == 2
     assert invoke("sweep", path, "--scheduler", "tcp://x:1").exit_code == 2
     assert invoke("sweep", path, "--resume", "--force").exit_code == 2
+
+
+def test_ci_sweep_gate_catches_a_solver_that_lost_its_order(tmp_path, monkeypatch):
+    """The rk4 gates of the CI sweep pass for rk4 and fail when rk4 is secretly Kutta's rk3."""
+    import dataclasses
+
+    from particlesim import solvers
+    from particlesim.solvers.explicit_rk import rk_factory
+    from particlesim.solvers.tableau import RK3
+
+    sweep = load_sweep(CONFIGS / "sweeps" / "solvers_kepler.yaml")
+    sweep.members = [m for m in sweep.members if m.values["solver"] == "rk4"]
+
+    def rk4_checks(out):
+        # threads of this process, so the patched registry is what the members use
+        with open_executor("dask", 2, processes=False) as ex:
+            res = run_sweep(sweep, ex, out)
+        return {c.description: c.passed for c in res.checks if "solver=rk4" in c.description}
+
+    good = rk4_checks(tmp_path / "good")
+    assert len(good) == 3 and all(good.values()), good
+    broken = dataclasses.replace(solvers.SOLVERS["rk4"], make=rk_factory(RK3))
+    monkeypatch.setitem(solvers.SOLVERS, "rk4", broken)
+    bad = rk4_checks(tmp_path / "bad")
+    assert not bad["observed_order(max_relative_energy_error) >= 3.8 where solver=rk4"]
+    assert not bad["max_relative_energy_error <= 4e-11 where solver=rk4, h=0.002"]
