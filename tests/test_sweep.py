@@ -75,7 +75,9 @@ def test_members_are_the_grid_product_named_by_the_resolved_scene(tmp_path):
     names = [m.name for m in sweep.members]
     assert len(set(names)) == 4 and all(len(n) == 10 for n in names)
     # reproducible: another file with the same members in another order gives the same names
-    other = SMALL.replace("[rk4, verlet]", "[verlet, rk4]").replace("[0.02, 0.01]", "[1.0e-2, 2.0e-2]")
+    other = SMALL.replace("[rk4, verlet]", "[verlet, rk4]").replace(
+        "[0.02, 0.01]", "[1.0e-2, 2.0e-2]"
+    )
     again = load_sweep(write_sweep(tmp_path, other, "other.yaml"))
     by_values = {(m.values["solver"], m.values["h"]): m.name for m in again.members}
     assert {(m.values["solver"], m.values["h"]): m.name for m in sweep.members} == by_values
@@ -167,7 +169,14 @@ def test_bad_grid_value_is_located_in_the_sweep_file_naming_the_scene_key(tmp_pa
             "SWEEP:2:18: grid: members {'h': 0.01} and {'h': 0.01} resolve to the same scene",
         ),
         ("scene: nowhere.yaml\ngrid: {{h: [0.1]}}", "SWEEP:1:1: scene: scene file"),
-        ("scene: {scene}\ngrid: {{forces.9.k: [1.0]}}", "SWEEP:2:21: grid.forces.9.k[0]: forces[9]: index 9"),
+        (
+            "scene: {scene}\nset: {{h: 0.1}}\ngrid: {{h: [0.1]}}",
+            "SWEEP:2:7: set.h: 'h' is also a grid key; give it in one place",
+        ),
+        (
+            "scene: {scene}\ngrid: {{forces.9.k: [1.0]}}",
+            "SWEEP:2:21: grid.forces.9.k[0]: forces[9]: index 9",
+        ),
     ],
 )
 def test_sweep_file_problems(tmp_path, body, expected):
@@ -209,7 +218,14 @@ def test_observed_order_recovers_the_slope():
 def test_checks_select_members_and_test_bounds():
     keys = ["solver", "h"]
     rows = [
-        {"member": f"m{i}", "solver": s, "h": h, "status": "completed", "steps": 1, "error": 2.0 * h**p}
+        {
+            "member": f"m{i}",
+            "solver": s,
+            "h": h,
+            "status": "completed",
+            "steps": 1,
+            "error": 2.0 * h**p,
+        }
         for i, (s, p, h) in enumerate(
             (s, p, h) for s, p in (("a", 2), ("b", 1)) for h in (0.1, 0.05, 0.025)
         )

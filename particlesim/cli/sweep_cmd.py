@@ -141,9 +141,9 @@ def _violation(v: dict[str, Any]) -> str:
     ident = {
         k: val
         for k, val in v.items()
-        if k not in ("value", "reason", "h") and not isinstance(val, list)
+        if k not in ("value", "reason") and not isinstance(val, list) and val is not None
     }
-    return f"{_label(ident)}: {v.get('reason')}".strip(": ")
+    return f"{_label(ident)}: {v.get('reason')}" if ident else str(v.get("reason"))
 
 
 def _print_human(result: Any) -> None:

@@ -268,6 +268,11 @@ def load_sweep(path: str | Path) -> Sweep:
     problems += _check_checks(model, loc)
 
     fixed: list[Override] = []
+    for key in model.set:
+        if key in grid_values(model):
+            problems.append(
+                loc.problem(("set", key), f"{key!r} is also a grid key; give it in one place")
+            )
     for key, value in model.set.items():
         try:
             fixed.append(make_override(key, value, loc.origin(("set", key))))
