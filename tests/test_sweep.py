@@ -3,7 +3,12 @@
 import csv
 import json
 import os
+import signal
+import subprocess
+import sys
 import textwrap
+from concurrent.futures import Executor, Future
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import h5py
@@ -393,3 +398,69 @@ def test_ci_sweep_gate_catches_a_solver_that_lost_its_order(tmp_path, monkeypatc
     bad = rk4_checks(tmp_path / "bad")
     assert not bad["observed_order(max_relative_energy_error) >= 3.8 where solver=rk4"]
     assert not bad["max_relative_energy_error <= 4e-11 where solver=rk4, h=0.002"]
+
+
+class _DeadWorkers(Executor):
+    """An executor whose workers all die: every future fails (as with BrokenProcessPool)."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        fut: Future = Future()
+        fut.set_exception(BrokenProcessPool("a worker process died"))
+        return fut
+
+
+def test_a_dead_worker_is_recorded_as_a_failed_member(tmp_path):
+    sweep = load_sweep(write_sweep(tmp_path, SMALL))
+    res = run_sweep(sweep, _DeadWorkers(), tmp_path / "out")
+    assert not res.passed
+    assert {r["status"] for r in res.rows} == {"failed"}
+    assert "worker failed: BrokenProcessPool" in res.rows[0]["message"]
+    assert not res.checks[0].passed  # the check's members did not complete
+    doc = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert len(doc["failed_members"]) == 4
+
+
+def test_member_plots_when_asked(tmp_path):
+    body = f"""
+    scene: {CONFIGS / "harmonic.yaml"}
+    grid: {{h: [0.05]}}
+    plots: true
+    """
+    sweep = load_sweep(write_sweep(tmp_path, body))
+    with open_executor("dask", 1, processes=False) as ex:
+        res = run_sweep(sweep, ex, tmp_path / "out")
+    (row,) = res.rows
+    folder = tmp_path / "out" / "members" / row["member"]
+    assert sorted(p.name for p in folder.glob("*.png")) == ["energy.png", "trajectory.png"]
+
+
+def test_interrupted_sweep_keeps_finished_members_and_resumes(tmp_path):
+    # six members of ~2 000 steps each; Ctrl-C (SIGINT to the process group) after the first
+    body = f"""
+    scene: {CONFIGS / "harmonic.yaml"}
+    set: {{duration: 2.0, output.every: 1000}}
+    grid:
+      solver: [rk4, verlet, midpoint]
+      h: [1.0e-3, 9.0e-4]
+    """
+    path = write_sweep(tmp_path, body)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "particlesim", "sweep", str(path), "--out", str(out), "-j", "2"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
+                            start_new_session=True)  # fmt: skip
+    assert proc.stderr is not None
+    first = proc.stderr.readline()
+    assert first.startswith("[1/6]"), first
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["interrupted"] and not doc["passed"]
+    done = [r["member"] for r in doc["members"] if r["status"] == "completed"]
+    assert 1 <= len(done) < 6
+    res = invoke("sweep", path, "--out", out, "--resume", "--json")
+    assert res.exit_code == 0, res.output
+    again = json.loads(res.stdout)
+    assert set(done) <= set(again["reused"]) and len(again["reused"]) < 6
+    assert all(r["status"] == "completed" for r in again["members"])

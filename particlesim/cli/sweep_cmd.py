@@ -10,6 +10,7 @@ import typer
 from particlesim.cli.common import (
     EXIT_INTERRUPTED,
     EXIT_SWEEP_FAILED,
+    EXIT_TERMINATED,
     EXIT_USAGE,
     fail,
     is_terminal,
@@ -54,6 +55,7 @@ def sweep_command(
 ) -> None:
     """Run every member of a sweep, write summary.csv/json/md and sweep.png, apply the checks."""
     import json
+    import signal
 
     from particlesim.sweep import (
         ExecutorUnavailable,
@@ -64,6 +66,7 @@ def sweep_command(
         run_sweep,
     )
     from particlesim.sweep.executors import EXECUTORS
+    from particlesim.sweep.runner import StopRequest
 
     if executor not in EXECUTORS:
         raise fail(
@@ -73,8 +76,11 @@ def sweep_command(
         raise fail("error: --scheduler needs --executor dask", EXIT_USAGE)
     if resume and force:
         raise fail("error: --resume and --force exclude each other", EXIT_USAGE)
-    with scene_errors():
-        sweep = load_sweep(sweep_file)
+    try:
+        with scene_errors():
+            sweep = load_sweep(sweep_file)
+    except KeyboardInterrupt:
+        raise typer.Exit(EXIT_INTERRUPTED) from None
     out_dir = out if out is not None else default_out_dir(sweep)
     total = len(sweep.members)
 
@@ -101,13 +107,23 @@ def sweep_command(
         elif not json_out:
             typer.echo(f"[{done}/{total}] {member.name} {note}", err=True)
 
+    stop = StopRequest()
+    handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    for sig in handlers:
+        signal.signal(sig, lambda signum, frame: stop.request(signum))
     try:
         with open_executor(executor, jobs, scheduler) as pool:
             if bar is not None:
                 bar.start()
             try:
                 result = run_sweep(
-                    sweep, pool, out_dir, resume=resume, force=force, on_member=on_member
+                    sweep,
+                    pool,
+                    out_dir,
+                    resume=resume,
+                    force=force,
+                    on_member=on_member,
+                    stop=stop,
                 )
             finally:
                 if bar is not None:
@@ -116,14 +132,20 @@ def sweep_command(
         raise fail(f"error: {exc}", EXIT_USAGE) from None
     except ExecutorUnavailable as exc:
         raise fail(f"error: {exc}", EXIT_USAGE) from None
+    finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
 
     if json_out:
         typer.echo(json.dumps(result.to_dict(), default=str))
     else:
         _print_human(result)
     if result.interrupted:
-        typer.echo(f"interrupted; finished members are kept in {result.out}", err=True)
-        raise typer.Exit(EXIT_INTERRUPTED)
+        typer.echo(
+            f"interrupted; finished members are kept in {result.out} (continue with --resume)",
+            err=True,
+        )
+        raise typer.Exit(EXIT_TERMINATED if stop.signum == signal.SIGTERM else EXIT_INTERRUPTED)
     if not result.passed:
         for r in result.failed_members:
             values = _label({k: r.get(k) for k in sweep.keys})

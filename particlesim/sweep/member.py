@@ -11,8 +11,12 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import threading
 import time
 import traceback
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -51,6 +55,28 @@ def reference_metrics(setup: Any, trajectory: Path) -> dict[str, Any]:
 
 def run_member(task: MemberTask) -> dict[str, Any]:
     """Run one member; returns ``{"member", "status", ...run summary..., "error"?}``."""
+    with _listening_to_ctrl_c():
+        return _run_member(task)
+
+
+@contextmanager
+def _listening_to_ctrl_c() -> Iterator[None]:
+    """In a worker process that ignores SIGINT (it inherits that from the sweep while idle),
+    turn Ctrl-C into KeyboardInterrupt while a member runs: the run stops and keeps its data."""
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.SIG_IGN
+    ):
+        yield
+        return
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_member(task: MemberTask) -> dict[str, Any]:
     out = Path(task.out_dir)
     t0 = time.perf_counter()
     row: dict[str, Any] = {"member": task.name}

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import shutil
-from collections.abc import Callable
-from concurrent.futures import Executor, Future, as_completed
+import signal
+import threading
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -97,6 +100,38 @@ def _row(member: Member, keys: list[str], result: dict[str, Any]) -> dict[str, A
     return row
 
 
+class StopRequest:
+    """Set by a signal handler: the sweep stops submitting and cancels queued members.
+
+    The first request lets running members finish (on a terminal, Ctrl-C reaches the worker
+    processes too, so their runs stop at once and keep their data as ``interrupted``); a second
+    request stops waiting for them.
+    """
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.signum: int | None = None
+
+    def request(self, signum: int | None = None) -> None:
+        self.count += 1
+        self.signum = signum if self.signum is None else self.signum
+
+
+@contextmanager
+def _workers_ignore_sigint() -> Iterator[None]:
+    """Ignore SIGINT while submitting: worker processes started now inherit SIG_IGN and only
+    listen to Ctrl-C while they run a member (see :func:`member.run_member`), so an idle or
+    starting worker never dies with a traceback."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def run_sweep(
     sweep: Sweep,
     executor: Executor,
@@ -105,12 +140,15 @@ def run_sweep(
     resume: bool = False,
     force: bool = False,
     on_member: Callable[[Member, dict[str, Any], bool], None] | None = None,
+    stop: StopRequest | None = None,
 ) -> SweepResult:
     """Run the members of ``sweep`` on ``executor`` and write the reports into ``out``.
 
     With ``resume``, members whose folder holds a finished run (see
     :func:`~particlesim.sweep.member.finished_row`) are reused, not re-run. ``on_member(member,
-    row, reused)`` is called as each member finishes (for progress displays).
+    row, reused)`` is called as each member finishes (for progress displays). ``stop`` is
+    polled a few times a second; once requested, queued members are cancelled and the
+    summaries say ``interrupted``.
     """
     out = Path(out)
     prepare(out, resume=resume, force=force)
@@ -118,6 +156,7 @@ def run_sweep(
     reused: list[str] = []
     pending: dict[Future[dict[str, Any]], Member] = {}
     interrupted = False
+    todo: list[tuple[Member, MemberTask]] = []
     for m in sweep.members:
         task = task_for(sweep, m, out)
         row = finished_row(task.out_dir, m.name) if resume else None
@@ -127,9 +166,16 @@ def run_sweep(
             if on_member:
                 on_member(m, row, True)
             continue
-        pending[executor.submit(run_member, task)] = m
-    try:
-        for fut in as_completed(pending):
+        todo.append((m, task))
+    with _workers_ignore_sigint():
+        for m, task in todo:
+            pending[executor.submit(run_member, task)] = m
+    not_done: set[Future[dict[str, Any]]] = set(pending)
+    while not_done:
+        done, not_done = wait(not_done, timeout=0.2, return_when=FIRST_COMPLETED)
+        for fut in done:
+            if fut.cancelled():
+                continue
             m = pending[fut]
             try:
                 row = fut.result()
@@ -142,10 +188,14 @@ def run_sweep(
             results[m.name] = row
             if on_member:
                 on_member(m, row, False)
-    except KeyboardInterrupt:
-        interrupted = True
-        for fut in pending:
-            fut.cancel()
+        if stop is not None and stop.count:
+            if not interrupted:
+                interrupted = True
+                for fut in not_done:
+                    fut.cancel()
+                not_done = {f for f in not_done if not f.cancelled()}
+            if stop.count > 1:
+                break
     rows = [_row(m, sweep.keys, results.get(m.name, {"status": "not run"})) for m in sweep.members]
     checks = evaluate(sweep.checks, rows, sweep.keys)
     result = SweepResult(sweep, out, rows, checks, reused, interrupted=interrupted)
