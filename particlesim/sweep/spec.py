@@ -26,19 +26,24 @@ from particlesim.config.load import SceneSource, _clean_loc, read_scene_file, va
 from particlesim.config.overrides import Origin, Override, apply, make_override
 from particlesim.config.yaml_loader import Positions, load_yaml
 
-#: numeric member columns a check may test (the keys of ``run --json`` plus ``error``)
-METRICS = (
-    "max_relative_energy_error",
-    "error",
-    "steps",
-    "force_evaluations",
-    "wall_time_s",
-    "setup_time_s",
-    "t_final",
-    "energy_initial",
-    "energy_final",
-    "frames",
-)
+
+def _numeric_summary_keys() -> tuple[str, ...]:
+    """The numeric keys of ``run --json`` (fields of :class:`~particlesim.run.RunSummary`)."""
+    import dataclasses
+
+    from particlesim.run import RunSummary
+
+    out = []
+    for f in dataclasses.fields(RunSummary):
+        kind = str(f.type)
+        if ("float" in kind or "int" in kind) and "dict" not in kind and "list" not in kind:
+            out.append(f.name)
+    return tuple(out)
+
+
+#: numeric member columns a check may test: the numeric keys of ``run --json`` plus ``error``
+#: (the error against the scene's reference, when it has one)
+METRICS = ("error", *_numeric_summary_keys())
 #: a check over groups of members that differ only in h: the slope of log(of) against log(h)
 OBSERVED_ORDER = "observed_order"
 
