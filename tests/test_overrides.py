@@ -5,6 +5,8 @@ import math
 
 import h5py
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from particlesim.build import load
@@ -139,3 +141,32 @@ def test_set_values_are_yaml_1_2(tmp_path):
     assert ov.value == 1e-3 and isinstance(ov.value, float)
     assert parse_assignment("forces.0.g=[0, -9.81]").value == [0, -9.81]
     assert parse_assignment("name=kepler two").value == "kepler two"
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    key=st.text(alphabet="forcesparticlesh.[]0123456789xG_", min_size=0, max_size=20),
+    value=st.text(max_size=20),
+)
+def test_any_set_is_a_valid_scene_or_a_scene_error(key, value):
+    """Whatever --set says, loading gives a Setup or a SceneError naming the option."""
+    try:
+        ov = parse_assignment(f"{key}={value}")
+        load(str(CONFIGS / "harmonic.yaml"), overrides=[ov])
+    except SceneError as exc:
+        assert exc.problems
+        assert all(p.file == f"--set {key}={value}" or p.file.endswith("harmonic.yaml")
+                   for p in exc.problems)  # fmt: skip
+
+
+def test_a_control_character_is_a_located_error_not_a_traceback(tmp_path):
+    scene = tmp_path / "ctl.yaml"
+    scene.write_text("duration: 1.0\nh: 0.1\x01\n")
+    res = invoke("run", scene, "--out", tmp_path / "o")
+    assert res.exit_code == 3
+    assert res.stderr.startswith(
+        f"error: {scene}:2:7: <scene>: YAML syntax error: character #x0001"
+    )
+    res = invoke("run", CONFIGS / "harmonic.yaml", "--set", "h=0.1\x01", "--out", tmp_path / "o")
+    assert res.exit_code == 3
+    assert res.stderr.startswith("error: --set h=0.1\x01: h: YAML syntax error: character #x0001")

@@ -78,7 +78,13 @@ def load_yaml(text: str, filename: str) -> tuple[Any, Positions]:
     """
     pos = Positions()
     problems: list[Problem] = []
-    loader = _Loader(text)
+    try:
+        loader = _Loader(text)
+    except yaml.reader.ReaderError as exc:  # a control character: the reader refuses the text
+        at = int(exc.position)
+        row, column = text.count("\n", 0, at) + 1, at - text.rfind("\n", 0, at)
+        msg = f"YAML syntax error: character #x{exc.character:04x} is not allowed ({exc.reason})"
+        raise SceneError([Problem(filename, row, column, (), msg)]) from None
     try:
         root = loader.get_single_node()
     except yaml.YAMLError as exc:
