@@ -83,11 +83,15 @@ def run(
     out_dir: str | Path | None = None,
     *,
     plots: bool = True,
+    animate: bool = False,
     force: bool = False,
     progress: Callable[[int, float], None] | None = None,
     setup_time_s: float = 0.0,
 ) -> RunSummary:
-    """Integrate ``setup`` and write ``trajectory.h5`` (and plots) into ``out_dir``."""
+    """Integrate ``setup`` and write ``trajectory.h5`` (and plots) into ``out_dir``.
+
+    ``animate``: also write ``animation.gif`` (``particlesim.output.animation``), from the file.
+    """
     out = Path(out_dir) if out_dir is not None else default_out_dir(setup)
     prepare_out_dir(out, force)
     system = setup.system
@@ -136,6 +140,10 @@ def run(
         from particlesim.output.plots import plot_run
 
         plot_files = [str(p) for p in plot_run(path, out, setup.name)]
+    if animate and writer.frames > 0:
+        from particlesim.output.animation import animate as animate_file
+
+        plot_files.append(str(animate_file(path, out / "animation.gif").path))
     assert writer.energy_initial is not None and writer.last_energy is not None
     return RunSummary(
         name=setup.name,

@@ -39,6 +39,9 @@ def run_command(
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite an existing output folder.")
     ] = False,
+    animate: Annotated[
+        bool, typer.Option("--animate", help="Also write animation.gif (see `animate`).")
+    ] = False,
 ) -> None:
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
@@ -80,6 +83,7 @@ def run_command(
             setup,
             out_dir,
             plots=not no_plots,
+            animate=animate,
             force=force,
             progress=progress_cb,
             setup_time_s=setup_time,
