@@ -92,24 +92,18 @@ def resolve_trajectory(path: str | Path) -> Path:
 class TrajectoryReader:
     """Frame-at-a-time access to an H5MD trajectory written by ``TrajectoryWriter``.
 
-    Works on a finished file and on a ``.partial`` one: the usable frame count is the length
-    common to ``position/value``, ``position/step`` and ``position/time`` (a run killed between
-    two of their resizes leaves them unequal). A file still open for writing by a running
-    process is opened without HDF5's file lock.
+    Works on a finished file and on a ``.partial`` one that was closed (an interrupted or
+    failed run): the usable frame count is the length common to ``position/value``,
+    ``position/step`` and ``position/time``, which a run stopped between two of their resizes
+    leaves unequal. A file that a live writer holds open, or that a killed process never
+    closed, has HDF5's file-consistency flags set and cannot be opened (unless it was written
+    in SWMR mode); the error says so and names ``h5clear -s``, which clears the flags.
     """
 
     def __init__(self, path: str | Path):
         self.path = resolve_trajectory(path)
         self.partial = self.path.name.endswith(".partial")
-        try:
-            self.file = h5py.File(self.path, "r")
-        except OSError as exc:
-            if not h5py.is_hdf5(self.path):
-                raise AnimationError(f"{self.path}: not an HDF5 file") from None
-            try:  # held open by a running writer: read what it has flushed
-                self.file = h5py.File(self.path, "r", locking=False)
-            except OSError:
-                raise AnimationError(f"{self.path}: cannot open: {exc}") from None
+        self.file = _open_h5(self.path)
         try:
             self._load_metadata()
         except BaseException:
@@ -173,6 +167,25 @@ class TrajectoryReader:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _open_h5(path: Path) -> h5py.File:
+    try:
+        return h5py.File(path, "r")
+    except OSError as exc:
+        if not h5py.is_hdf5(path):
+            raise AnimationError(f"{path}: not an HDF5 file") from None
+        first = str(exc)
+    try:  # a writer in SWMR mode lets readers in while it runs
+        return h5py.File(path, "r", swmr=True)
+    except OSError:
+        pass
+    if "lock" in first or "already open" in first:
+        raise AnimationError(
+            f"{path}: still open for writing, or its writer was killed without closing it "
+            f"(HDF5 file-consistency flags are set; `h5clear -s {path}` clears them)"
+        ) from None
+    raise AnimationError(f"{path}: cannot open: {first}") from None
 
 
 def _text(value: Any) -> Any:
@@ -469,21 +482,25 @@ class Renderer:
 
         lw = float(np.clip(1.2 * scale, 0.6, 3.0))
         self.colors = particle_colors(mass)
-        self.trail_lines = LineCollection(
-            np.zeros((0, 2, 2)), linewidths=lw, zorder=3, capstyle="round"
-        )
-        self.spring_lines = LineCollection(
-            np.zeros((0, 2, 2)), colors=SPRING, linewidths=lw, zorder=2
-        )
-        self.anchor_lines = LineCollection(
-            np.zeros((0, 2, 2)), colors=SPRING, linewidths=0.6 * lw, linestyles="dashed", zorder=2
+        self.trail_lines: Any = LineCollection([], linewidths=lw, zorder=3, capstyle="round")
+        self.spring_lines: Any = LineCollection([], colors=SPRING, linewidths=lw, zorder=2)
+        self.anchor_lines: Any = LineCollection(
+            [], colors=SPRING, linewidths=0.6 * lw, linestyles="dashed", zorder=2
         )
         for coll in (self.trail_lines, self.spring_lines, self.anchor_lines):
             ax.add_collection(coll, autolim=False)
         sizes = (self.diam * 72.0 / _DPI) ** 2  # marker area in points²
         self.sizes = sizes
-        self.scatter = ax.scatter(
-            np.zeros(self.n), np.zeros(self.n), s=sizes, c=self.colors, linewidths=0, zorder=4
+        self.scatter: Any = ax.scatter(
+            np.zeros(self.n),
+            np.zeros(self.n),
+            s=sizes,
+            c=self.colors,
+            # two line widths (both 0) keep Matplotlib off its one-marker fast path, which stamps
+            # markers at whole pixels: positions stay sub-pixel, slow particles glide
+            linewidths=[0.0, 0.0],
+            zorder=4,
+            snap=False,
         )
         anchor_pts = np.array([P @ a for a, _ in geometry.anchors]).reshape(-1, 2)
         self.anchor_marks = ax.scatter(
@@ -496,13 +513,13 @@ class Renderer:
             fontsize=font, family="monospace",
             bbox={"boxstyle": "round,pad=0.25", "fc": "white", "ec": "none", "alpha": 0.8},
         )  # fmt: skip
-        self.moving = [
+        self.moving = [  # drawn in this order: particles pass over the time stamp
+            self.stamp,
             self.trail_lines,
             self.spring_lines,
             self.anchor_lines,
             self.scatter,
             self.anchor_marks,
-            self.stamp,
         ]
         for a in self.moving:
             a.set_animated(True)
@@ -592,7 +609,8 @@ class Renderer:
                 "", xy=tuple(origin + v), xytext=tuple(origin), xycoords="axes fraction",
                 arrowprops={"arrowstyle": "->", "color": "#444444", "lw": 1.0},
             )  # fmt: skip
-            ax.text(*(origin + v * 1.45), name, transform=ax.transAxes, fontsize=font * 0.85,
+            lx, ly = origin + v * 1.45
+            ax.text(float(lx), float(ly), name, transform=ax.transAxes, fontsize=font * 0.85,
                     ha="center", va="center", color="#444444")  # fmt: skip
 
     def data_to_pixel(self, xy: FloatArray) -> FloatArray:
