@@ -439,7 +439,7 @@ class Renderer:
         self.time_digits = time_digits
         self.n = len(mass)
         scale = min(self.width, self.height) / 480.0
-        font = float(np.clip(9.0 * scale, 5.0, 18.0))
+        font = float(np.clip(9.0 * scale, 6.5, 18.0))
 
         fig = Figure(
             figsize=(self.width / _DPI, self.height / _DPI), dpi=_DPI, facecolor=BACKGROUND
@@ -447,17 +447,7 @@ class Renderer:
         self.fig = fig
         self.canvas = FigureCanvasAgg(fig)
         ticks = view in ("xy", "xz", "yz", "x")
-        k = float(np.clip(scale, 0.5, 1.5))  # margins in pixels, scaled with the image
-        left_px, bottom_px = (62 * k, 42 * k) if ticks else (10 * k, 10 * k)
-        top_px, right_px = 26 * k, 12 * k
-        ax = fig.add_axes(
-            (
-                left_px / self.width,
-                bottom_px / self.height,
-                1 - (left_px + right_px) / self.width,
-                1 - (bottom_px + top_px) / self.height,
-            )
-        )
+        ax = fig.add_subplot()
         self.ax = ax
         ax.set_facecolor(BACKGROUND)
         ax.set_title(title, fontsize=font)
@@ -475,6 +465,11 @@ class Renderer:
             ax.axhline(0.0, color="#dddddd", lw=0.8, zorder=0)
 
         self.diam = marker_diameters(mass, size)
+        # the margins fit the labels of these limits, and the limits fit the box the margins
+        # leave: settle the two by alternating (twice is plenty)
+        for _ in range(3):
+            self._set_limits(lo, hi, float(self.diam.max()))
+            fig.tight_layout(pad=0.4)
         self._set_limits(lo, hi, float(self.diam.max()))
         self._draw_colliders(raw_lo, raw_hi)
         if view == "iso":
