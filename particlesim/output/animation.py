@@ -21,7 +21,7 @@ What is drawn, per frame:
 −(1, 1, 1)/√3 with z up (the standard isometric projection: the three axes at 120°). Particles
 are drawn far to near.
 
-Cost: the bounds are found by streaming the position dataset in chunks (about 16 MB at a time);
+Cost: the bounds are found by streaming the position dataset in chunks (about 4 MB at a time);
 frames are then read one at a time with h5py slicing, so particle data in memory is one frame
 (plus ``trail`` projected frames), never the run. Runs with more recorded frames than the frame
 budget (``max_frames``, default 300) are subsampled evenly, so rendering time depends on the
@@ -56,7 +56,7 @@ MIN_SIZE, MAX_SIZE = 64, 4096
 MAX_GIF_FPS = 50  # GIF delays are whole hundredths of a second; viewers slow down faster ones
 ANCHOR_LINES_MAX = 200  # anchored particles per anchor joined to it by a line
 FINAL_HOLD_S = 1.0  # a GIF holds its last frame this long before it loops
-_CHUNK_BYTES = 16 << 20
+_CHUNK_BYTES = 4 << 20
 _DPI = 100
 
 BACKGROUND = "#ffffff"
@@ -127,7 +127,7 @@ class TrajectoryReader:
         if "step" in pos:
             lengths.append(pos["step"].shape[0])
         self.frames = int(min(lengths))
-        self.time: FloatArray = np.asarray(pos["time"][: self.frames], dtype=np.float64)  # (F,) s
+        self._time: h5py.Dataset = pos["time"]
         if "particles/all/mass" in f:
             self.mass: FloatArray = np.asarray(f["particles/all/mass"][()], dtype=np.float64)
         else:
@@ -144,6 +144,15 @@ class TrajectoryReader:
                 scene = None
             if isinstance(scene, dict):
                 self.resolved_scene = scene
+
+    def times(self, indices: np.ndarray) -> FloatArray:
+        """Recorded times [s] of the frames ``indices`` (increasing), shape (len(indices),)."""
+        if len(indices) == 0:
+            return np.zeros(0)
+        idx = np.asarray(indices, dtype=np.int64)
+        if len(idx) > 4096:  # long selections: one contiguous read beats point selection
+            return np.asarray(self._time[: self.frames], dtype=np.float64)[idx]
+        return np.asarray(self._time[idx], dtype=np.float64)
 
     def frame(self, i: int) -> FloatArray:
         """Positions of recorded frame ``i``, shape (n, d), in m."""
@@ -349,14 +358,24 @@ def run_bounds(
     """
     lo2, hi2 = np.full(2, np.inf), np.full(2, -np.inf)
     lo, hi = np.full(reader.d, np.inf), np.full(reader.d, -np.inf)
+    axis_aligned = bool(np.all(np.count_nonzero(P, axis=1) <= 1))  # xy, xz, yz, 1-D, 2-D
     for block in reader.chunks():  # (k, n, d)
-        finite = np.all(np.isfinite(block), axis=2)
-        if not finite.any():
-            continue
-        pts = block[finite]  # (m, d)
-        lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
-        proj = pts @ P.T
-        lo2, hi2 = np.minimum(lo2, proj.min(axis=0)), np.maximum(hi2, proj.max(axis=0))
+        bmin, bmax = block.min(axis=(0, 1)), block.max(axis=(0, 1))
+        pts: FloatArray = block
+        if not (np.all(np.isfinite(bmin)) and np.all(np.isfinite(bmax))):  # rare: mask
+            finite = np.all(np.isfinite(block), axis=2)
+            if not finite.any():
+                continue
+            pts = block[finite][None]  # (1, m, d)
+            bmin, bmax = pts.min(axis=(0, 1)), pts.max(axis=(0, 1))
+        lo, hi = np.minimum(lo, bmin), np.maximum(hi, bmax)
+        if axis_aligned:
+            pmin, pmax = P @ bmin, P @ bmax
+            pmin, pmax = np.minimum(pmin, pmax), np.maximum(pmin, pmax)
+        else:
+            proj = pts @ P.T  # (k, n, 2)
+            pmin, pmax = proj.min(axis=(0, 1)), proj.max(axis=(0, 1))
+        lo2, hi2 = np.minimum(lo2, pmin), np.maximum(hi2, pmax)
     if not np.all(np.isfinite(lo2)):
         lo2, hi2 = np.full(2, -0.5), np.full(2, 0.5)
         lo, hi = np.full(reader.d, -0.5), np.full(reader.d, 0.5)
@@ -859,7 +878,7 @@ def animate(
         view = view or default_view(reader.d)
         P, toward = projection(view, reader.d)
         indices = select_frames(reader.frames, every, max_frames)
-        times = reader.time[indices]
+        times = reader.times(indices)
         lo, hi, raw_lo, raw_hi = run_bounds(reader, P)
         geometry = scene_geometry(reader.resolved_scene, reader.n, reader.d)
         for point, _ in geometry.anchors:
