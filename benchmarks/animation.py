@@ -65,17 +65,18 @@ def main() -> None:
         rows = []
         for frames, n in cases:
             src = synthetic(root / f"r{frames}_{n}.h5", frames, n)
-            wall, peak, drawn = measure(src, root / "a.gif")
-            rows.append((frames, n, drawn, wall, peak, frames * n * 2 * 8 / 2**20))
-        base_wall, base_peak = rows[0][3], rows[0][4]
+            wall, cpu, peak, drawn = measure(src, root / "a.gif")
+            rows.append((frames, n, drawn, wall, cpu, peak, frames * n * 2 * 8 / 2**20))
+        base_cpu, base_peak = rows[0][4], rows[0][5]
         print(
-            "| recorded frames | particles | drawn | wall s | × shortest | peak traced MB | × shortest | full array MB |"
+            "| recorded frames | particles | drawn | wall s | CPU s | CPU × shortest "
+            "| peak traced MB | × shortest | full array MB |"
         )
-        print("|---:|---:|---:|---:|---:|---:|---:|---:|")
-        for frames, n, drawn, wall, peak, full in rows:
+        print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+        for frames, n, drawn, wall, cpu, peak, full in rows:
             print(
-                f"| {frames:,} | {n:,} | {drawn} | {wall:.2f} | {wall / base_wall:.2f} | "
-                f"{peak:.1f} | {peak / base_peak:.2f} | {full:.1f} |"
+                f"| {frames:,} | {n:,} | {drawn} | {wall:.2f} | {cpu:.2f} | {cpu / base_cpu:.2f} "
+                f"| {peak:.1f} | {peak / base_peak:.2f} | {full:.1f} |"
             )
 
 
