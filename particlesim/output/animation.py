@@ -386,11 +386,11 @@ def marker_diameters(mass: FloatArray, size_px: tuple[int, int]) -> FloatArray:
     """Marker diameters in pixels, (n,): ∝ m^(1/3), the heaviest one largest.
 
     The largest diameter is 5 % of the shorter image side for up to 4 particles and shrinks
-    like 1/√n beyond (so a crowd does not become a blot), but not below 3 px; no marker is
+    like n^(-1/4) beyond (so a crowd does not become a blot), but not below 3 px; no marker is
     drawn smaller than a quarter of the largest or 2 px.
     """
     n = len(mass)
-    top = max(3.0, 0.05 * min(size_px) * math.sqrt(min(1.0, 4.0 / max(n, 1))))
+    top = max(3.0, 0.05 * min(size_px) * min(1.0, 4.0 / max(n, 1)) ** 0.25)
     m = np.where(np.isfinite(mass) & (mass > 0), mass, 0.0)
     mmax = float(m.max()) if n and m.max() > 0 else 1.0
     diam = top * np.cbrt(m / mmax)
@@ -485,7 +485,7 @@ class Renderer:
 
         self.diam = marker_diameters(mass, size)
         # the margins fit the labels of these limits, and the limits fit the box the margins
-        # leave: settle the two by alternating (twice is plenty)
+        # leave: settle the two by alternating
         for _ in range(3):
             self._set_limits(lo, hi, float(self.diam.max()))
             fig.tight_layout(pad=0.4)
