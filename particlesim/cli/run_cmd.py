@@ -90,6 +90,9 @@ def run_command(
             help="Time each effect: calls, total time, share of the step, evaluations per step.",
         ),
     ] = False,
+    animate: Annotated[
+        bool, typer.Option("--animate", help="Also write animation.gif (see `animate`).")
+    ] = False,
 ) -> None:
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
@@ -135,6 +138,7 @@ def run_command(
             setup,
             out_dir,
             plots=not no_plots,
+            animate=animate,
             force=force,
             progress=progress_cb,
             setup_time_s=setup_time,
