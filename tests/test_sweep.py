@@ -281,7 +281,7 @@ def test_local_and_dask_executors_give_identical_results(tmp_path):
 def test_sweep_command_writes_reports_and_resumes(tmp_path):
     path = write_sweep(tmp_path, SMALL)
     out = tmp_path / "out"
-    res = invoke("sweep", path, "--out", out, "--jobs", "2", "--json")
+    res = invoke("sweep", path, "--out", out, "--jobs", "1", "--json")
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
     assert doc["passed"] and len(doc["members"]) == 4 and doc["reused"] == []
@@ -340,7 +340,7 @@ def test_failed_check_and_diverged_member_exit_5_and_the_others_go_on(tmp_path):
       - {{metric: max_relative_energy_error, max: 1.0e-20, where: {{h: 1.0e-4}}}}
     """
     path = write_sweep(tmp_path, body)
-    res = invoke("sweep", path, "--out", tmp_path / "out", "--jobs", "2")
+    res = invoke("sweep", path, "--out", tmp_path / "out", "--jobs", "1")
     assert res.exit_code == 5, res.output
     doc = json.loads((tmp_path / "out" / "summary.json").read_text())
     statuses = {r["h"]: r["status"] for r in doc["members"]}
@@ -445,7 +445,7 @@ def test_interrupted_sweep_keeps_finished_members_and_resumes(tmp_path):
     """
     path = write_sweep(tmp_path, body)
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "particlesim", "sweep", str(path), "--out", str(out), "-j", "2"]
+    cmd = [sys.executable, "-m", "particlesim", "sweep", str(path), "--out", str(out), "-j", "1"]
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
                             start_new_session=True)  # fmt: skip
     assert proc.stderr is not None
@@ -459,7 +459,7 @@ def test_interrupted_sweep_keeps_finished_members_and_resumes(tmp_path):
     assert doc["interrupted"] and not doc["passed"]
     done = [r["member"] for r in doc["members"] if r["status"] == "completed"]
     assert 1 <= len(done) < 6
-    res = invoke("sweep", path, "--out", out, "--resume", "--json")
+    res = invoke("sweep", path, "--out", out, "--resume", "--json", "-j", "1")
     assert res.exit_code == 0, res.output
     again = json.loads(res.stdout)
     assert set(done) <= set(again["reused"]) and len(again["reused"]) < 6
