@@ -7,6 +7,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, PositiveFloat, PositiveInt, Tag
 
 from particlesim.forces import FORCE_PARAMS
+from particlesim.references import REFERENCE_PARAMS
 
 Vector = list[float]
 
@@ -111,6 +112,14 @@ ParticleEntry = Annotated[
 ]
 
 
+def _reference_union() -> Any:
+    models = tuple(REFERENCE_PARAMS.values())
+    union: Any = models[0]
+    for m in models[1:]:
+        union = union | m
+    return Annotated[union, Field(discriminator="type")]
+
+
 class Scene(_Strict):
     """A whole scene file."""
 
@@ -122,6 +131,8 @@ class Scene(_Strict):
     particles: list[ParticleEntry] = Field(min_length=1)
     forces: list[_force_union()] = Field(default_factory=list)  # type: ignore[valid-type]
     output: OutputSpec = OutputSpec()
+    # what `particlesim convergence` judges runs against (kepler, projectile, harmonic, numerical)
+    reference: _reference_union() | None = None  # type: ignore[valid-type]
 
 
 __all__ = ["GenerateBlock", "GenerateSpec", "OutputSpec", "ParticleSpec", "Scene"]

@@ -1,0 +1,1 @@
+"""Measuring solvers: convergence sweeps, observed orders, local errors and their cost."""

@@ -1,0 +1,454 @@
+"""Convergence sweeps: error and cost of each solver as the step size halves.
+
+For every solver and step size h_i = h0 / 2^i (i < levels) one run of the whole scene gives the
+global error at the end (largest position / velocity error over particles against the
+reference), its cost (steps, derivative evaluations, median wall time of the stepping alone) and,
+from a single step of h_i from the initial state, the local error. Orders are fitted by
+:func:`particlesim.analysis.order.fit_order` on the asymptotic range only.
+
+Adaptive solvers (``SolverInfo.adaptive``) have no step size to halve: they are swept over the
+tolerance, rtol_i = 10^-(3 + i) with atol = rtol, and their order is fitted against the mean step
+size duration / steps. Their orders are reported, not checked (a controller's tolerance
+proportionality is not the method's order); they have no local error row.
+
+A solver that refuses the scene (a symplectic one on velocity-dependent forces) is reported as
+``refused`` with the reason; it does not stop the others.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from particlesim.analysis.errors import series_error, solution_scale, state_error
+from particlesim.analysis.order import OrderFit, fit_order
+from particlesim.analysis.timing import median_time
+from particlesim.build import Setup, apply_overrides, build
+from particlesim.config.errors import SceneError
+from particlesim.config.load import validate_scene
+from particlesim.references import Reference, ReferenceParams, make_reference
+from particlesim.references.numerical import NumericalReference
+from particlesim.solvers import SOLVERS, SolverInfo, Stepper, plan_steps
+from particlesim.state import FloatArray
+
+ORDER_TOLERANCE = 0.2  # flag an observed order more than this below the declared one
+RTOL0 = 1e-3
+SAMPLES = 200  # points of the error-over-time series
+_ALL = 1 << 62
+
+
+@dataclass
+class Row:
+    """One step size (or tolerance) of one solver."""
+
+    h: float  # the step size (s); for adaptive solvers the mean step duration / steps
+    steps: int
+    force_evaluations: int
+    wall_time_s: float  # median over ``repeats`` runs
+    repeats: int
+    error: float | None  # largest position error at the end (m); None: diverged
+    velocity_error: float | None  # (m/s)
+    error_per_second: float | None  # error / simulated duration (m/s)
+    local_error: float | None  # one step of h from the initial state (m)
+    local_velocity_error: float | None
+    status: str = "completed"  # or "diverged"
+    role: str = ""  # role in the global-order fit (see analysis.order)
+    local_role: str = ""
+    rtol: float | None = None  # adaptive solvers only
+
+
+@dataclass
+class SolverResult:
+    solver: str
+    order: int
+    family: str
+    kinds: list[str]
+    status: str  # "measured", "refused", "failed", "interrupted"
+    note: str = ""
+    observed_order: float | None = None
+    observed_local_order: float | None = None
+    expected_local_order: int | None = None
+    best_h: float | None = None
+    best_error: float | None = None
+    check: str = "not checked"  # "pass", "fail", "undetermined", "not checked"
+    fit_note: str = ""
+    local_fit_note: str = ""
+    fit_h_range: list[float] | None = None
+    rows: list[Row] = field(default_factory=list)
+    error_over_time: dict[str, Any] | None = None
+
+
+@dataclass
+class ConvergenceResult:
+    scene: str
+    scene_file: str
+    duration: float
+    t0: float
+    h0: float
+    levels: int
+    reference: dict[str, Any]
+    solvers: list[SolverResult]
+    interrupted: bool = False
+    notes: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return _clean(asdict(self))
+
+    @property
+    def failed_check(self) -> list[SolverResult]:
+        return [s for s in self.solvers if s.check in ("fail", "undetermined")]
+
+
+def _clean(obj: Any) -> Any:
+    """JSON-safe: non-finite floats become None."""
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, np.floating):
+        return _clean(float(obj))
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def step_times(t0: float, duration: float, h: float, stride: int) -> list[float]:
+    """Times after every ``stride``-th step of a fixed-step run (and its end), as the steppers
+    compute them (t0 + k h, the end exactly t0 + duration)."""
+    n, _ = plan_steps(duration, h)
+    ks = list(range(0, n, stride)) + [n]
+    t_end = t0 + duration
+    return [t_end if k >= n else t0 + k * h for k in ks]
+
+
+class _Ref:
+    """The reference with every state that will be asked for computed in one pass."""
+
+    def __init__(self, reference: Reference):
+        self.reference = reference
+        self.cache: dict[float, tuple[FloatArray, float]] = {}
+
+    def prefetch(self, times: Sequence[float]) -> None:
+        ts = np.array(sorted(set(float(t) for t in times)))
+        if isinstance(self.reference, NumericalReference):
+            states, est, _ = self.reference.evaluate(ts)
+        else:
+            states, est = self.reference.states(ts), np.zeros(len(ts))
+        for t, y, e in zip(ts, states, est, strict=True):
+            self.cache[float(t)] = (y, float(e))
+
+    def get(self, times: Sequence[float]) -> tuple[FloatArray, FloatArray]:
+        missing = [t for t in times if float(t) not in self.cache]
+        if missing:
+            self.prefetch(missing)
+        rows = [self.cache[float(t)] for t in times]
+        return np.stack([r[0] for r in rows]), np.array([r[1] for r in rows])
+
+
+def _setup_for(setup: Setup, name: str) -> Setup:
+    """The scene built for solver ``name`` (raises SceneError when the solver refuses it)."""
+    src = apply_overrides(setup.source, {"solver": name})
+    return build(validate_scene(src), src)
+
+
+def _make(setup: Setup, info: SolverInfo, t_end: float, h: float, **options: Any) -> Stepper:
+    return info.make(
+        setup.system, setup.state.y, setup.state.t, t_end, h, **{**setup.solver_options, **options}
+    )
+
+
+def _run_to_end(
+    setup: Setup, info: SolverInfo, h: float, options: dict[str, Any]
+) -> tuple[Stepper, float, int]:
+    """One run to the end: the stepper, the wall time of the stepping, evaluations used."""
+    st = _make(setup, info, setup.state.t + setup.duration, h, **options)
+    e0 = setup.system.evaluations
+    with np.errstate(over="ignore", invalid="ignore"):
+        start = time.perf_counter()
+        while not st.done:
+            st.advance(_ALL)
+        wall = time.perf_counter() - start
+    return st, wall, setup.system.evaluations - e0
+
+
+def _check(info: SolverInfo, fit: OrderFit) -> str:
+    if info.adaptive:
+        return "not checked"
+    if fit.order is None:
+        return "pass" if fit.exact else "undetermined"
+    return "fail" if fit.order < info.order - ORDER_TOLERANCE else "pass"
+
+
+def measure(
+    setup: Setup,
+    solvers: Sequence[str],
+    *,
+    levels: int = 8,
+    h0: float | None = None,
+    reference: ReferenceParams | None = None,
+    repeats: int | None = None,
+    samples: int = SAMPLES,
+    progress: Callable[[str], None] | None = None,
+) -> ConvergenceResult:
+    """Sweep each named solver over ``levels`` step sizes h0 / 2^i on ``setup``.
+
+    Raises :class:`SceneError` when the reference does not fit the scene, ValueError for bad
+    arguments. Ctrl-C stops the sweep and returns what was measured (``interrupted``).
+    """
+    if levels < 2:
+        raise ValueError("levels must be at least 2")
+    h0 = float(h0 if h0 is not None else setup.h)
+    if not (h0 > 0 and math.isfinite(h0)):
+        raise ValueError("h0 must be a positive number")
+    if h0 > setup.duration:
+        raise ValueError(f"h0 = {h0:g} s is longer than the scene's duration {setup.duration:g} s")
+    for name in solvers:
+        if name not in SOLVERS:
+            raise ValueError(f"unknown solver {name!r} (known: {', '.join(SOLVERS)})")
+    say = progress or (lambda _msg: None)
+    t0, duration = float(setup.state.t), float(setup.duration)
+    t_end = t0 + duration
+    hs = [h0 / 2**i for i in range(levels)]
+    ref = _Ref(make_reference(setup, reference, finest_h=hs[-1]))
+    h_plot = hs[levels // 2]
+    n_plot, _ = plan_steps(duration, h_plot)
+    plot_stride = max(1, n_plot // samples)
+    plot_times = step_times(t0, duration, h_plot, plot_stride)
+    needs_fixed = any(not SOLVERS[s].adaptive for s in solvers)
+    wanted = [t_end] + ([t0 + h for h in hs] + plot_times if needs_fixed else [])
+    say(f"reference: {ref.reference.type}")
+    ref.prefetch(wanted)
+    y_ref_end, est_end = ref.get([t_end])
+    scale = solution_scale(np.stack([setup.state.y, y_ref_end[0]]))
+    result = ConvergenceResult(
+        scene=setup.name,
+        scene_file=setup.source.file,
+        duration=duration,
+        t0=t0,
+        h0=h0,
+        levels=levels,
+        reference=ref.reference.describe(),
+        solvers=[],
+    )
+    try:
+        for name in solvers:
+            info = SOLVERS[name]
+            entry = SolverResult(name, info.order, info.family, info.kinds(), "measured")
+            result.solvers.append(entry)
+            try:
+                s_setup = _setup_for(setup, name)
+            except SceneError as exc:
+                entry.status = "refused"
+                entry.check = "not checked"
+                entry.note = "; ".join(p.message for p in exc.problems)
+                continue
+            try:
+                if info.adaptive:
+                    _adaptive(entry, info, s_setup, ref, levels, repeats, samples, scale, say)
+                else:
+                    _fixed(
+                        entry, info, s_setup, ref, hs, h_plot, plot_stride, plot_times, repeats, scale, say
+                    )
+            except (KeyboardInterrupt, SceneError):
+                raise
+            except Exception as exc:  # a solver that breaks must not hide the others
+                entry.status = "failed"
+                entry.check = "undetermined"
+                entry.note = f"{type(exc).__name__}: {exc}"
+    except KeyboardInterrupt:
+        result.interrupted = True
+        if result.solvers and result.solvers[-1].status == "measured":
+            result.solvers[-1].status = "interrupted"
+            result.solvers[-1].check = "not checked"
+    result.reference = ref.reference.describe()
+    if isinstance(ref.reference, NumericalReference):
+        result.notes.append(
+            "no analytic reference: errors are measured against "
+            + ref.reference.description()
+            + "; errors within 10x of that estimate are marked reference-limited"
+        )
+    return result
+
+
+def _fill_fit(entry: SolverResult, info: SolverInfo, fit: OrderFit, local: OrderFit | None) -> None:
+    rows = entry.rows
+    for row, role in zip(rows, fit.roles, strict=True):
+        row.role = role
+    if local is not None:
+        for row, role in zip(rows, local.roles, strict=True):
+            row.local_role = role
+        entry.observed_local_order = local.order
+        entry.local_fit_note = local.note
+    entry.observed_order = fit.order
+    entry.fit_note = fit.note
+    if fit.best_index is not None:
+        entry.best_h = rows[fit.best_index].h
+        entry.best_error = rows[fit.best_index].error
+    if fit.fit_range is not None:
+        entry.fit_h_range = [rows[fit.fit_range[0]].h, rows[fit.fit_range[1]].h]
+    entry.check = _check(info, fit)
+
+
+def _fixed(
+    entry: SolverResult,
+    info: SolverInfo,
+    setup: Setup,
+    ref: _Ref,
+    hs: list[float],
+    h_plot: float,
+    stride: int,
+    plot_times: list[float],
+    repeats: int | None,
+    scale: float,
+    say: Callable[[str], None],
+) -> None:
+    t0, duration = float(setup.state.t), float(setup.duration)
+    t_end = t0 + duration
+    y_end, est_end = ref.get([t_end])
+    entry.expected_local_order = info.order + 1
+    local_est: list[float | None] = []
+    for h in hs:
+        say(f"{info.name}: h = {h:.4g} s")
+        st, wall, evals = _run_to_end(setup, info, h, {})
+        diverged = st.failure is not None
+        err, verr = (None, None) if diverged else state_error(st.y, y_end[0])
+
+        def again(h: float = h) -> float:
+            return _run_to_end(setup, info, h, {})[1]
+
+        wall_med, count = median_time(again, first=wall, repeats=repeats)
+        one = _make(setup, info, t0 + h, h)
+        with np.errstate(over="ignore", invalid="ignore"):
+            one.advance(1)
+        y_one, est_one = ref.get([t0 + h])
+        local_est.append(float(est_one[0]))
+        lerr, lverr = (None, None) if one.failure else state_error(one.y, y_one[0])
+        entry.rows.append(
+            Row(
+                h=h,
+                steps=st.steps,
+                force_evaluations=evals,
+                wall_time_s=wall_med,
+                repeats=count,
+                error=err,
+                velocity_error=verr,
+                error_per_second=None if err is None else err / duration,
+                local_error=lerr,
+                local_velocity_error=lverr,
+                status="diverged" if diverged else "completed",
+            )
+        )
+    fit = fit_order(
+        hs,
+        [r.error for r in entry.rows],
+        steps=[r.steps for r in entry.rows],
+        scale=scale,
+        reference_error=[float(est_end[0])] * len(hs),
+    )
+    local = fit_order(
+        hs, [r.local_error for r in entry.rows], steps=[1] * len(hs), scale=scale,
+        reference_error=local_est,
+    )
+    _fill_fit(entry, info, fit, local)
+    # error over time at one common h
+    say(f"{info.name}: error over time at h = {h_plot:.4g} s")
+    st = _make(setup, info, t_end, h_plot)
+    ys = [st.y.copy()]
+    with np.errstate(over="ignore", invalid="ignore"):
+        while not st.done:
+            st.advance(stride)
+            if st.failure is not None:
+                break
+            ys.append(st.y.copy())
+    times = plot_times[: len(ys)]
+    y_ref, _ = ref.get(times)
+    pos, vel = series_error(np.stack(ys), y_ref)
+    entry.error_over_time = {
+        "h": h_plot,
+        "t": list(times),
+        "error": pos.tolist(),
+        "velocity_error": vel.tolist(),
+    }
+
+
+def _adaptive(
+    entry: SolverResult,
+    info: SolverInfo,
+    setup: Setup,
+    ref: _Ref,
+    levels: int,
+    repeats: int | None,
+    samples: int,
+    scale: float,
+    say: Callable[[str], None],
+) -> None:
+    t0, duration = float(setup.state.t), float(setup.duration)
+    t_end = t0 + duration
+    y_end, est_end = ref.get([t_end])
+    rtols = [RTOL0 * 10.0**-i for i in range(levels)]
+    for rtol in rtols:
+        say(f"{info.name}: rtol = {rtol:.0e}")
+        opts = {"rtol": rtol, "atol": rtol}
+        st, wall, evals = _run_to_end(setup, info, setup.h, opts)
+        diverged = st.failure is not None
+        err, verr = (None, None) if diverged else state_error(st.y, y_end[0])
+
+        def again(opts: dict[str, Any] = opts) -> float:
+            return _run_to_end(setup, info, setup.h, opts)[1]
+
+        wall_med, count = median_time(again, first=wall, repeats=repeats)
+        entry.rows.append(
+            Row(
+                h=duration / max(1, st.steps),
+                steps=st.steps,
+                force_evaluations=evals,
+                wall_time_s=wall_med,
+                repeats=count,
+                error=err,
+                velocity_error=verr,
+                error_per_second=None if err is None else err / duration,
+                local_error=None,
+                local_velocity_error=None,
+                status="diverged" if diverged else "completed",
+                rtol=rtol,
+            )
+        )
+    fit = fit_order(
+        [r.h for r in entry.rows],
+        [r.error for r in entry.rows],
+        steps=[r.steps for r in entry.rows],
+        scale=scale,
+        reference_error=[float(est_end[0])] * levels,
+    )
+    _fill_fit(entry, info, fit, None)
+    entry.note = "adaptive: swept over rtol = atol; order fitted against the mean step size, not checked"
+    if isinstance(ref.reference, NumericalReference):
+        entry.note += "; no error-over-time series (a numerical reference has no dense output)"
+        return
+    mid = entry.rows[levels // 2]
+    assert mid.rtol is not None
+    stride = max(1, mid.steps // samples)
+    st = _make(setup, info, t_end, setup.h, rtol=mid.rtol, atol=mid.rtol)
+    ts, ys = [st.t], [st.y.copy()]
+    with np.errstate(over="ignore", invalid="ignore"):
+        while not st.done:
+            st.advance(stride)
+            if st.failure is not None:
+                break
+            ts.append(st.t)
+            ys.append(st.y.copy())
+    pos, vel = series_error(np.stack(ys), ref.reference.states(np.array(ts)))
+    entry.error_over_time = {
+        "h": mid.h,
+        "rtol": mid.rtol,
+        "t": ts,
+        "error": pos.tolist(),
+        "velocity_error": vel.tolist(),
+    }

@@ -1,0 +1,82 @@
+"""The reference contract: the exact (or a much more accurate) state of a scene at given times.
+
+A reference type has a pydantic ``Params`` model (its keys under the scene's ``reference:``,
+``type`` the discriminator) and a :class:`Reference` class. ``Reference.applicable(setup)``
+lists why the scene does not match the closed form (empty when it does); ``make_reference``
+turns those reasons into a :class:`~particlesim.config.errors.SceneError` located in the file.
+
+States are returned in the engine's layout: ``(times, 2, d, n)`` with ``[:, 0]`` positions (m)
+and ``[:, 1]`` velocities (m/s), coordinate-major like :mod:`particlesim.state`.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from particlesim.config.errors import KeyPath
+from particlesim.state import FloatArray
+
+if TYPE_CHECKING:
+    from particlesim.build import Setup
+
+# (key path in the scene, message): why a reference does not fit a scene
+Mismatch = tuple[KeyPath, str]
+
+
+class ReferenceParams(BaseModel):
+    """Base of every reference's scene keys (``reference: {type: ..., ...}``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    type: str
+
+
+class Reference(ABC):
+    """The state of one scene at any requested time."""
+
+    type: ClassVar[str]
+    analytic: ClassVar[bool] = True
+    params_model: ClassVar[type[ReferenceParams]]
+
+    def __init__(self, setup: Setup, params: ReferenceParams):
+        self.setup = setup
+        self.params = params
+        self.t0 = float(setup.state.t)
+
+    @classmethod
+    def applicable(cls, setup: Setup) -> list[Mismatch]:
+        """Reasons this reference cannot describe ``setup`` (empty: it can)."""
+        problems: list[Mismatch] = []
+        if setup.system.post_step:
+            problems.append(
+                (
+                    ("reference", "type"),
+                    f"the {cls.type} reference has no post-step effects (colliders), "
+                    "but the scene has some",
+                )
+            )
+        return problems
+
+    @abstractmethod
+    def states(self, times: FloatArray) -> FloatArray:
+        """States at ``times`` (k,) in s: shape (k, 2, d, n)."""
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-ready summary for reports."""
+        return {"type": self.type, "analytic": self.analytic, "description": self.description()}
+
+    def description(self) -> str:
+        return self.type
+
+
+def forces_of(setup: Setup) -> list[tuple[int, Any]]:
+    """(index, params) of the scene's forces."""
+    return list(enumerate(setup.scene.forces))
+
+
+def as_times(times: FloatArray | float) -> FloatArray:
+    return np.atleast_1d(np.asarray(times, dtype=np.float64))

@@ -1,0 +1,113 @@
+"""Projectile in uniform gravity, with or without linear drag, in closed form.
+
+Each particle moves independently: m v' = m g - k v. With gamma = k/m (1/s),
+
+    v(t) = v0 e^{-gamma t} + g (1 - e^{-gamma t}) / gamma
+    x(t) = x0 + v0 phi1(t) + g phi2(t),
+    phi1 = (1 - e^{-gamma t}) / gamma,  phi2 = (gamma t - 1 + e^{-gamma t}) / gamma^2,
+
+which tend to t and t^2/2 as gamma -> 0 (no drag: x = x0 + v0 t + g t^2/2). phi1 and phi2 are
+evaluated by their Taylor series for small gamma t, so there is no cancellation
+(Taylor & Thornton, *Classical Mechanics*, 2.4).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+
+from particlesim.references.base import Mismatch, Reference, ReferenceParams, as_times
+from particlesim.state import FloatArray
+
+if TYPE_CHECKING:
+    from particlesim.build import Setup
+
+_SERIES_BELOW = 0.5  # |gamma t| below which the Taylor series is used
+_TERMS = 30
+
+
+def phi(z: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """phi1/t = (1 - e^-z)/z and phi2/t^2 = (z - 1 + e^-z)/z^2 for z = gamma t (any shape)."""
+    z = np.asarray(z, dtype=np.float64)
+    small = np.abs(z) < _SERIES_BELOW
+    zs = np.where(small, z, 0.0)
+    # (1 - e^-z)/z = sum_k (-z)^k / (k+1)!, (z - 1 + e^-z)/z^2 = sum_k (-z)^k / (k+2)!
+    s1 = np.zeros_like(z)
+    s2 = np.zeros_like(z)
+    term = np.ones_like(z)  # (-z)^k
+    for k in range(_TERMS):
+        s1 += term / math.factorial(k + 1)
+        s2 += term / math.factorial(k + 2)
+        term = term * -zs
+    zb = np.where(small, 1.0, z)
+    em = np.exp(-zb)
+    b1 = -np.expm1(-zb) / zb
+    b2 = (zb - 1 + em) / (zb * zb)
+    return np.where(small, s1, b1), np.where(small, s2, b2)
+
+
+class ProjectileParams(ReferenceParams):
+    """``reference: {type: projectile}``: uniform gravity and (optionally) linear drag only."""
+
+    type: Literal["projectile"]
+
+
+class ProjectileReference(Reference):
+    """Independent particles in uniform gravity g (summed over gravity forces) with linear
+    drag k (summed over drag forces)."""
+
+    type = "projectile"
+    params_model = ProjectileParams
+
+    @classmethod
+    def applicable(cls, setup: Setup) -> list[Mismatch]:
+        problems = super().applicable(setup)
+        for i, f in enumerate(setup.scene.forces):
+            if f.type not in ("gravity", "drag"):
+                problems.append(
+                    (
+                        ("forces", i, "type"),
+                        f"the projectile reference allows only gravity and drag forces, not {f.type}",
+                    )
+                )
+        if not any(f.type == "gravity" for f in setup.scene.forces):
+            problems.append(
+                (("reference", "type"), "the projectile reference needs a gravity force")
+            )
+        return problems
+
+    def __init__(self, setup: Setup, params: ReferenceParams):
+        super().__init__(setup, params)
+        d = setup.state.d
+        g = np.zeros(d)
+        k = 0.0
+        for f in setup.scene.forces:
+            if f.type == "gravity":
+                g += np.asarray(f.g, float)  # type: ignore[union-attr]
+            elif f.type == "drag":
+                k += float(f.k)  # type: ignore[union-attr]
+        self.g = g  # (d,) m/s^2
+        self.k = k  # kg/s
+        self.gamma = k / setup.state.m  # (n,) 1/s
+        self.x0 = setup.state.y[0].copy()  # (d, n)
+        self.v0 = setup.state.y[1].copy()
+
+    def states(self, times: FloatArray) -> FloatArray:
+        ts = as_times(times) - self.t0  # (k,)
+        z = ts[:, None] * self.gamma[None, :]  # (k, n)
+        p1, p2 = phi(z)
+        t = ts[:, None]
+        phi1 = (p1 * t)[:, None, :]  # (k, 1, n)
+        phi2 = (p2 * t * t)[:, None, :]
+        decay = np.exp(-z)[:, None, :]
+        g = self.g[None, :, None]
+        out = np.empty((len(ts), 2) + self.x0.shape)
+        out[:, 0] = self.x0[None] + self.v0[None] * phi1 + g * phi2
+        out[:, 1] = self.v0[None] * decay + g * phi1
+        return out
+
+    def description(self) -> str:
+        drag = f", linear drag k = {self.k:g} kg/s" if self.k else ", no drag"
+        return f"analytic projectile (g = {self.g.tolist()} m/s^2{drag})"
