@@ -13,7 +13,7 @@ Given errors e_i at step sizes h_i (largest first), the points are sorted into r
   estimated error, so it measures the reference, not the solver.
 * **asymptotic**: the longest run of consecutive halvings whose local slopes
   log(e_i / e_{i+1}) / log(h_i / h_{i+1}) all agree with their median to within
-  0.1 + 0.05 |median| (ties: the finer run). Coarser points are **pre-asymptotic**, finer ones
+  0.1 + 0.05 |median| (ties: the tighter run, then the finer). Coarser points are **pre-asymptotic**, finer ones
   that do not follow the trend (but are above the floor) are **off-trend**.
 * **diverged**: no finite error.
 
@@ -71,15 +71,20 @@ def _tolerance(median: float) -> float:
 
 
 def _best_window(slopes: Sequence[float]) -> tuple[int, int]:
-    """[start, stop) of the longest run of mutually consistent slopes (ties: the finer run)."""
+    """[start, stop) of the longest run of mutually consistent slopes.
+
+    Ties go to the tighter run (smaller spread of its slopes), then to the finer one.
+    """
     best = (len(slopes) - 1, len(slopes))
+    best_key = (1, 0.0, len(slopes))
     for a in range(len(slopes)):
         for b in range(a + 1, len(slopes) + 1):
             window = slopes[a:b]
             med = float(np.median(window))
             if all(abs(s - med) <= _tolerance(med) for s in window):
-                if (b - a, b) > (best[1] - best[0], best[1]):
-                    best = (a, b)
+                key = (b - a, -(max(window) - min(window)), b)
+                if key > best_key:
+                    best, best_key = (a, b), key
     return best
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from particlesim import __version__
+from particlesim.cli.convergence_cmd import convergence_command
 from particlesim.cli.run_cmd import run_command
 
 app = typer.Typer(
@@ -16,6 +17,7 @@ app = typer.Typer(
 )
 
 app.command("run")(run_command)
+app.command("convergence")(convergence_command)
 
 
 def _version(value: bool) -> None:

@@ -1,0 +1,253 @@
+"""``particlesim convergence [SCENE]``: how accurate each solver is, and what that costs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+
+from particlesim.cli.common import (
+    EXIT_INTERRUPTED,
+    EXIT_INVALID,
+    EXIT_ORDER_CHECK,
+    EXIT_USAGE,
+    fail,
+    is_terminal,
+    scene_errors,
+)
+
+if TYPE_CHECKING:
+    from particlesim.analysis.convergence import ConvergenceResult
+
+DEFAULT_SCENE = "kepler_orbit.yaml"
+
+
+def bundled_scene(name: str = DEFAULT_SCENE) -> Path:
+    """The bundled scene ``configs/<name>`` next to the installed package (fails clearly)."""
+    import particlesim
+
+    path = Path(particlesim.__file__).resolve().parents[1] / "configs" / name
+    if not path.is_file():
+        raise fail(
+            f"error: the bundled scene {path} is not there (is particlesim installed from its "
+            "repository, with configs/?); pass a SCENE file",
+            EXIT_USAGE,
+        )
+    return path
+
+
+def _fmt(x: float | None, spec: str = ".3e") -> str:
+    return "—" if x is None else format(x, spec)
+
+
+def print_tables(result: ConvergenceResult) -> None:
+    """The rich tables: one per solver, then the summary."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(highlight=False, width=None if is_terminal() else 140)
+    console.print(f"[bold]{result.scene}[/bold] ({result.scene_file}), t = {result.duration:g} s")
+    console.print(f"reference: {result.reference.get('description', result.reference['type'])}")
+    for note in result.notes:
+        console.print(f"note: {note}")
+    for s in result.solvers:
+        if not s.rows:
+            continue
+        adaptive = any(r.rtol is not None for r in s.rows)
+        t = Table(title=f"{s.solver} (declared order {s.order}, {', '.join(s.kinds)})")
+        if adaptive:
+            t.add_column("rtol", justify="right")
+        t.add_column("mean h [s]" if adaptive else "h [s]", justify="right")
+        for col in ("steps", "evals", "wall [s]", "error [m]", "error/s [m/s]"):
+            t.add_column(col, justify="right")
+        if not adaptive:
+            t.add_column("local error [m]", justify="right")
+        t.add_column("fit", justify="left")
+        for r in s.rows:
+            cells = [f"{r.rtol:.0e}"] if adaptive else []
+            cells += [
+                f"{r.h:.4g}",
+                str(r.steps),
+                str(r.force_evaluations),
+                f"{r.wall_time_s:.3g}",
+                _fmt(r.error),
+                _fmt(r.error_per_second),
+            ]
+            if not adaptive:
+                cells.append(_fmt(r.local_error))
+            cells.append(r.role if r.status == "completed" else r.status)
+            t.add_row(*cells)
+        console.print(t)
+    summary = Table(title="observed orders (fitted on the asymptotic range)")
+    for col in ("solver", "declared", "observed", "local (expected)", "best h [s]", "best error [m]"):
+        summary.add_column(col, justify="right" if col != "solver" else "left")
+    summary.add_column("check")
+    summary.add_column("notes", overflow="fold")
+    for s in result.solvers:
+        local = (
+            f"{_fmt(s.observed_local_order, '.2f')} ({s.expected_local_order})"
+            if s.expected_local_order is not None
+            else "—"
+        )
+        check = {"fail": "[red]FAIL[/red]", "undetermined": "[yellow]?[/yellow]"}.get(
+            s.check, s.check
+        )
+        notes = "; ".join(x for x in (s.note, s.fit_note) if x)
+        summary.add_row(
+            s.solver,
+            str(s.order),
+            _fmt(s.observed_order, ".2f"),
+            local,
+            _fmt(s.best_h, ".4g"),
+            _fmt(s.best_error),
+            check if s.status == "measured" else s.status,
+            notes,
+        )
+    console.print(summary)
+
+
+def convergence_command(
+    scene: Annotated[
+        Path | None,
+        typer.Argument(help=f"Scene file (YAML); default the bundled configs/{DEFAULT_SCENE}."),
+    ] = None,
+    solver: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--solver", help="Solver to measure (repeatable); 'all' for the whole registry."
+        ),
+    ] = None,
+    levels: Annotated[
+        int, typer.Option("--levels", help="Number of step sizes (h halves each time).")
+    ] = 8,
+    h0: Annotated[
+        float | None, typer.Option("--h0", help="Largest step size [s] (default: the scene's h).")
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", help="Output folder (default results/<name>/convergence/)."),
+    ] = None,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object instead of the tables.")
+    ] = False,
+    check: Annotated[
+        bool,
+        typer.Option(
+            "--check", help="Exit 6 when an observed order is more than 0.2 below the declared one."
+        ),
+    ] = False,
+    repeats: Annotated[
+        int | None,
+        typer.Option(
+            "--repeats", help="Timed runs per step size (default: repeat short runs up to 0.5 s)."
+        ),
+    ] = None,
+    reference: Annotated[
+        str | None,
+        typer.Option(
+            "--reference",
+            help="Override the scene's reference: kepler, projectile, harmonic or numerical.",
+        ),
+    ] = None,
+    no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")] = False,
+) -> None:
+    """Measure observed orders, errors and cost of solvers as h halves; write tables and plots."""
+    from particlesim.analysis.convergence import measure
+    from particlesim.build import load
+    from particlesim.references import REFERENCE_PARAMS
+    from particlesim.solvers import SOLVERS
+
+    if levels < 2:
+        raise fail("error: --levels must be at least 2", EXIT_USAGE)
+    if h0 is not None and not h0 > 0:
+        raise fail("error: --h0 must be positive", EXIT_USAGE)
+    if repeats is not None and repeats < 1:
+        raise fail("error: --repeats must be at least 1", EXIT_USAGE)
+    ref_params = None
+    if reference is not None:
+        if reference not in REFERENCE_PARAMS:
+            raise fail(
+                f"error: unknown reference {reference!r} (known: {', '.join(REFERENCE_PARAMS)})",
+                EXIT_USAGE,
+            )
+        ref_params = REFERENCE_PARAMS[reference](type=reference)
+    scene_path = scene if scene is not None else bundled_scene()
+    with scene_errors():
+        setup = load(str(scene_path))
+    names: list[str] = []
+    for name in solver or [setup.solver.name]:
+        chosen = list(SOLVERS) if name == "all" else [name]
+        for n in chosen:
+            if n not in SOLVERS:
+                import difflib
+
+                close = difflib.get_close_matches(n, list(SOLVERS), n=1)
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                raise fail(
+                    f"error: unknown solver {n!r} (known: {', '.join(SOLVERS)}, all){hint}",
+                    EXIT_USAGE,
+                )
+            if n not in names:
+                names.append(n)
+
+    status = None
+    progress = None
+    if is_terminal() and not json_out:
+        from rich.console import Console
+
+        status = Console(stderr=True).status("measuring ...")
+        status.start()
+
+        def progress(msg: str) -> None:
+            assert status is not None
+            status.update(f"measuring: {msg}")
+
+    try:
+        with scene_errors():
+            result = measure(
+                setup,
+                names,
+                levels=levels,
+                h0=h0,
+                reference=ref_params,
+                repeats=repeats,
+                progress=progress,
+            )
+    except ValueError as exc:
+        raise fail(f"error: {exc}", EXIT_USAGE) from None
+    except FloatingPointError as exc:
+        raise fail(f"error: {exc}", EXIT_INVALID) from None
+    finally:
+        if status is not None:
+            status.stop()
+
+    out_dir = out if out is not None else Path("results") / setup.name / "convergence"
+    data = result.to_dict()
+    files: list[Any] = []
+    from particlesim.output.convergence_files import write_results
+
+    files += write_results(data, out_dir)
+    if not no_plots and any(s["rows"] for s in data["solvers"]):
+        from particlesim.output.convergence_plots import plot_convergence
+
+        files += list(plot_convergence(data, out_dir))
+    if json_out:
+        typer.echo(json.dumps(data))
+    else:
+        print_tables(result)
+        for f in files:
+            typer.echo(f"wrote {f}")
+    if result.interrupted:
+        typer.echo("interrupted: kept the solvers measured so far", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED)
+    if not any(s.rows for s in result.solvers):
+        reasons = "; ".join(f"{s.solver}: {s.note}" for s in result.solvers)
+        raise fail(f"error: no solver could be measured on this scene ({reasons})", EXIT_INVALID)
+    if check and result.failed_check:
+        bad = ", ".join(
+            f"{s.solver} (declared {s.order}, observed {_fmt(s.observed_order, '.2f')})"
+            for s in result.failed_check
+        )
+        raise fail(f"order check failed: {bad}", EXIT_ORDER_CHECK)
