@@ -9,3 +9,4 @@ forces:
   - {type: anchor, point: [0.0], k: 4.0}
 output:
   every: 1
+reference: {type: harmonic}

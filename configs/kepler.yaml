@@ -12,3 +12,4 @@ forces:
   - {type: nbody, G: 1.0}
 output:
   every: 50
+reference: {type: kepler}

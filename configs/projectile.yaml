@@ -9,3 +9,4 @@ forces:
   - {type: gravity, g: [0.0, -9.81]}
 output:
   every: 10
+reference: {type: projectile}

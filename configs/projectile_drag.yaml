@@ -10,3 +10,4 @@ forces:
   - {type: drag, k: 0.5}
 output:
   every: 10
+reference: {type: projectile}

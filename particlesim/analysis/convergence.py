@@ -254,7 +254,17 @@ def measure(
                     _adaptive(entry, info, s_setup, ref, levels, repeats, samples, scale, say)
                 else:
                     _fixed(
-                        entry, info, s_setup, ref, hs, h_plot, plot_stride, plot_times, repeats, scale, say
+                        entry,
+                        info,
+                        s_setup,
+                        ref,
+                        hs,
+                        h_plot,
+                        plot_stride,
+                        plot_times,
+                        repeats,
+                        scale,
+                        say,
                     )
             except (KeyboardInterrupt, SceneError):
                 raise
@@ -353,7 +363,10 @@ def _fixed(
         reference_error=[float(est_end[0])] * len(hs),
     )
     local = fit_order(
-        hs, [r.local_error for r in entry.rows], steps=[1] * len(hs), scale=scale,
+        hs,
+        [r.local_error for r in entry.rows],
+        steps=[1] * len(hs),
+        scale=scale,
         reference_error=local_est,
     )
     _fill_fit(entry, info, fit, local)
@@ -428,7 +441,9 @@ def _adaptive(
         reference_error=[float(est_end[0])] * levels,
     )
     _fill_fit(entry, info, fit, None)
-    entry.note = "adaptive: swept over rtol = atol; order fitted against the mean step size, not checked"
+    entry.note = (
+        "adaptive: swept over rtol = atol; order fitted against the mean step size, not checked"
+    )
     if isinstance(ref.reference, NumericalReference):
         entry.note += "; no error-over-time series (a numerical reference has no dense output)"
         return

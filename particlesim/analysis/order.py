@@ -180,11 +180,15 @@ def fit_order(
     order = float(coef[0])
     notes = []
     if len(fitted) == 2 and len(cand) > 2:
-        notes.append("no two consecutive halvings agree: fitted on the two finest consistent points")
+        notes.append(
+            "no two consecutive halvings agree: fitted on the two finest consistent points"
+        )
     elif len(fitted) == 2:
         notes.append("only two points in the fit")
     if order < FLAT_SLOPE:
-        notes.append("the error does not fall as h shrinks (unstable or pre-asymptotic at every h?)")
+        notes.append(
+            "the error does not fall as h shrinks (unstable or pre-asymptotic at every h?)"
+        )
     if floor_start is not None:
         notes.append(f"round-off floor near {floor_level:.1e}")
     return OrderFit(order, roles, best, "; ".join(notes), floor_level=floor_level, fitted=fitted)

@@ -81,7 +81,14 @@ def print_tables(result: ConvergenceResult) -> None:
             t.add_row(*cells)
         console.print(t)
     summary = Table(title="observed orders (fitted on the asymptotic range)")
-    for col in ("solver", "declared", "observed", "local (expected)", "best h [s]", "best error [m]"):
+    for col in (
+        "solver",
+        "declared",
+        "observed",
+        "local (expected)",
+        "best h [s]",
+        "best error [m]",
+    ):
         summary.add_column(col, justify="right" if col != "solver" else "left")
     summary.add_column("check")
     summary.add_column("notes", overflow="fold")

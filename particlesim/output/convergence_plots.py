@@ -80,9 +80,7 @@ def plot_error_per_second(data: dict[str, Any], path: Path) -> list[Series]:
         fit = [i for i, j in enumerate(keep) if rows[j]["role"] == "asymptotic"]
         other = [i for i in range(len(h)) if i not in fit]
         ax.loglog([h[i] for i in fit], [e[i] for i in fit], "o", color=color, ms=5)
-        ax.loglog(
-            [h[i] for i in other], [e[i] for i in other], "o", mfc="none", color=color, ms=5
-        )
+        ax.loglog([h[i] for i in other], [e[i] for i in other], "o", mfc="none", color=color, ms=5)
         drawn.append({"solver": s["solver"], "label": label, "x": h, "y": e})
         all_h += h
         all_e += e
@@ -98,7 +96,9 @@ def plot_error_per_second(data: dict[str, Any], path: Path) -> list[Series]:
         ax.set_ylim(min(all_e) / 10, max(all_e) * 10)
     ax.set_xlabel("step size h [s] (adaptive solvers: mean step)")
     ax.set_ylabel("global position error per simulated second [m/s]")
-    ax.set_title(f"{_title(data)}\nfilled: fitted (asymptotic) points; hollow: excluded", fontsize=9)
+    ax.set_title(
+        f"{_title(data)}\nfilled: fitted (asymptotic) points; hollow: excluded", fontsize=9
+    )
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()

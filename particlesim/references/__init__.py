@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from particlesim.references.base import Reference, ReferenceParams
+from particlesim.references.base import Mismatch, Reference, ReferenceParams
 from particlesim.references.harmonic import HarmonicReference
 from particlesim.references.kepler import KeplerReference
 from particlesim.references.numerical import NumericalParams, NumericalReference
@@ -48,7 +48,7 @@ def make_reference(
         from particlesim.references.numerical import reference_solver
 
         found = reference_solver(setup, params.solver)
-        mismatches = [] if not isinstance(found, str) else [(("reference",), found)]
+        mismatches: list[Mismatch] = [] if not isinstance(found, str) else [(("reference",), found)]
     else:
         mismatches = cls.applicable(setup)
     if mismatches:

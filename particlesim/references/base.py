@@ -11,6 +11,7 @@ and ``[:, 1]`` velocities (m/s), coordinate-major like :mod:`particlesim.state`.
 
 from __future__ import annotations
 
+import builtins
 from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -40,7 +41,7 @@ class Reference(ABC):
 
     type: ClassVar[str]
     analytic: ClassVar[bool] = True
-    params_model: ClassVar[type[ReferenceParams]]
+    params_model: ClassVar[builtins.type[ReferenceParams]]
 
     def __init__(self, setup: Setup, params: ReferenceParams):
         self.setup = setup

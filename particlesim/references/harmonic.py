@@ -74,7 +74,7 @@ class HarmonicReference(Reference):
                         f"the harmonic reference allows only anchor forces, not {f.type}",
                     )
                 )
-            elif f.rest_length != 0:  # type: ignore[union-attr]
+            elif f.rest_length != 0:
                 problems.append(
                     (
                         ("forces", i, "rest_length"),
@@ -95,10 +95,10 @@ class HarmonicReference(Reference):
         Kp = np.zeros((d, n))
         C = np.zeros(n)
         for f in setup.scene.forces:
-            idx = np.arange(n) if f.particles is None else np.asarray(f.particles)  # type: ignore[union-attr]
-            K[idx] += f.k  # type: ignore[union-attr]
-            C[idx] += f.damping  # type: ignore[union-attr]
-            Kp[:, idx] += f.k * np.asarray(f.point, float)[:, None]  # type: ignore[union-attr]
+            idx = np.arange(n) if f.particles is None else np.asarray(f.particles)
+            K[idx] += f.k
+            C[idx] += f.damping
+            Kp[:, idx] += f.k * np.asarray(f.point, float)[:, None]
         m = setup.state.m
         self.point = np.where(K > 0, Kp / np.where(K > 0, K, 1.0), 0.0)  # (d, n)
         self.gamma = C / (2 * m)  # (n,) 1/s

@@ -152,15 +152,23 @@ class KeplerReference(Reference):
         where = ("reference", "type")
         if setup.state.n != 2:
             problems.append(
-                (where, f"the kepler reference needs exactly 2 particles, the scene has {setup.state.n}")
+                (
+                    where,
+                    f"the kepler reference needs exactly 2 particles, the scene has {setup.state.n}",
+                )
             )
         if setup.state.d < 2:
-            problems.append((where, "the kepler reference needs a 2-D or 3-D scene (1-D is a radial fall)"))
+            problems.append(
+                (where, "the kepler reference needs a 2-D or 3-D scene (1-D is a radial fall)")
+            )
         forces = setup.scene.forces
         if len(forces) != 1 or forces[0].type != "nbody":
             kinds = ", ".join(f.type for f in forces) or "none"
             problems.append(
-                (where, f"the kepler reference needs exactly one force of type nbody, the scene has: {kinds}")
+                (
+                    where,
+                    f"the kepler reference needs exactly one force of type nbody, the scene has: {kinds}",
+                )
             )
         elif getattr(forces[0], "softening", 0.0) != 0:
             problems.append(
@@ -180,7 +188,7 @@ class KeplerReference(Reference):
     @staticmethod
     def _relative(setup: Setup) -> tuple[FloatArray, FloatArray, float]:
         x, v = setup.state.x, setup.state.v  # (n, d)
-        G = float(setup.scene.forces[0].G)  # type: ignore[union-attr]
+        G = float(setup.scene.forces[0].G)
         m = setup.state.m
         return x[1] - x[0], v[1] - v[0], G * float(m[0] + m[1])
 

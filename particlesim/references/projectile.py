@@ -85,9 +85,9 @@ class ProjectileReference(Reference):
         k = 0.0
         for f in setup.scene.forces:
             if f.type == "gravity":
-                g += np.asarray(f.g, float)  # type: ignore[union-attr]
+                g += np.asarray(f.g, float)
             elif f.type == "drag":
-                k += float(f.k)  # type: ignore[union-attr]
+                k += float(f.k)
         self.g = g  # (d,) m/s^2
         self.k = k  # kg/s
         self.gamma = k / setup.state.m  # (n,) 1/s
