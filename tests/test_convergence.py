@@ -334,3 +334,32 @@ def test_interrupt_keeps_the_solvers_measured_so_far():
     assert res.interrupted
     assert res.solvers[0].status == "measured" and len(res.solvers[0].rows) == 3
     assert res.solvers[1].status == "interrupted"
+
+
+def test_exact_solutions_are_recognised_not_flagged():
+    # a parabola is integrated exactly by every RK method of order >= 2: errors are round-off
+    text = (CONFIGS / "projectile.yaml").read_text().replace("duration: 2.0", "duration: 0.5")
+    res = measure(load(text, text=True), ["midpoint", "euler"], levels=4, h0=0.0625, repeats=1)
+    mid, eul = res.solvers
+    assert mid.observed_order is None and mid.check == "pass" and "exact" in mid.fit_note
+    assert all(r.role == FLOOR for r in mid.rows) and max(r.error for r in mid.rows) < 1e-13
+    assert eul.observed_order == pytest.approx(1.0, abs=0.02)  # Euler's error is g h t / 2
+
+
+def test_median_time_repeats_short_runs_only():
+    from particlesim.analysis.timing import median_time
+
+    calls = []
+
+    def fake(duration):
+        def run():
+            calls.append(duration)
+            return duration
+
+        return run
+
+    assert median_time(fake(0.01), min_total_s=0.5, max_repeats=25) == (0.01, 25)
+    calls.clear()
+    assert median_time(fake(0.2), min_total_s=0.5) == (0.2, 3)
+    assert median_time(fake(2.0), first=1.0, min_total_s=0.5) == (1.0, 1)
+    assert median_time(fake(2.0), first=1.0, repeats=3) == (2.0, 3)

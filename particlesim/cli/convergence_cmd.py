@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from particlesim.cli.common import (
+    EXIT_DIVERGED,
     EXIT_INTERRUPTED,
     EXIT_INVALID,
     EXIT_ORDER_CHECK,
@@ -224,8 +225,8 @@ def convergence_command(
             )
     except ValueError as exc:
         raise fail(f"error: {exc}", EXIT_USAGE) from None
-    except FloatingPointError as exc:
-        raise fail(f"error: {exc}", EXIT_INVALID) from None
+    except FloatingPointError as exc:  # the numerical reference diverged
+        raise fail(f"error: {exc}; use a smaller --h0", EXIT_DIVERGED) from None
     finally:
         if status is not None:
             status.stop()

@@ -85,15 +85,21 @@ def plot_error_per_second(data: dict[str, Any], path: Path) -> list[Series]:
         all_h += h
         all_e += e
     if all_h:
+        # guides fan out from the bottom-left corner of the data (clipped to the axes)
         h_hi, h_lo = max(all_h), min(all_h)
-        anchor = math.sqrt(max(all_e) * min(all_e)) if all_e else 1.0
+        low = min(all_e)
         for p in (1, 2, 3, 4):
             xs = [h_lo, h_hi]
-            ys = [anchor * (x / h_hi) ** p for x in xs]
+            ys = [low, low * (h_hi / h_lo) ** p]
             ax.loglog(xs, ys, "--", color="0.6", lw=0.8)
-            ax.annotate(f"h{SUPERSCRIPT[p]}", (h_lo, ys[0]), fontsize=8, color="0.4")
             drawn.append({"slope": p, "label": f"h{SUPERSCRIPT[p]}", "x": xs, "y": ys})
-        ax.set_ylim(min(all_e) / 10, max(all_e) * 10)
+        ax.set_xlim(h_lo / 1.3, h_hi * 1.3)
+        ax.set_ylim(low / 10, max(all_e) * 10)
+        for g in drawn[-4:]:
+            # label each guide where it leaves the plot or at its right end
+            x_end = min(h_hi, h_lo * (max(all_e) * 10 / low) ** (1 / g["slope"]) / 1.5)
+            y_end = low * (x_end / h_lo) ** g["slope"]
+            ax.annotate(g["label"], (x_end, y_end), fontsize=9, color="0.35")
     ax.set_xlabel("step size h [s] (adaptive solvers: mean step)")
     ax.set_ylabel("global position error per simulated second [m/s]")
     ax.set_title(
