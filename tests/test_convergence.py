@@ -321,6 +321,10 @@ def test_default_scene_and_usage_errors(tmp_path):
         assert res.exit_code == 2, (bad, res.output)
         assert res.stderr.startswith("error:") and "Traceback" not in res.output
     assert "did you mean 'rk4'" in invoke("convergence", "--solver", "rk5").stderr
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    res = invoke("convergence", "--levels", 2, "--repeats", 1, "--out", blocker, "--no-plots")
+    assert res.exit_code == 2 and res.stderr.startswith("error: cannot write to")
 
 
 def test_interrupt_keeps_the_solvers_measured_so_far():

@@ -88,9 +88,11 @@ def test_kepler_reference_with_moving_centre_of_mass_matches_a_fine_run():
     )
     setup, ref = ref_for(text)
     y = ref.states(np.array([setup.duration]))[0]
-    # RK4 with 2^14 steps: error ~ 1e-12 here; 2^11 steps ~ 4^6 times larger
-    assert np.max(np.abs(fine_run(setup, 2**14) - y)) < 1e-9
-    assert np.max(np.abs(fine_run(setup, 2**8) - y)) > 1e-9  # the comparison can fail
+    # RK4's error against it falls 16-fold per halving of h: the reference is right to far
+    # below that error (a reference off by d would make the ratio tend to 1 once err ~ d)
+    e1, e2 = (np.max(np.abs(fine_run(setup, n) - y)) for n in (1024, 2048))
+    assert e2 < 1e-8
+    assert math.log2(e1 / e2) == pytest.approx(4, abs=0.25)
 
 
 # -- projectile --------------------------------------------------------------------------------

@@ -236,11 +236,14 @@ def convergence_command(
     files: list[Any] = []
     from particlesim.output.convergence_files import write_results
 
-    files += write_results(data, out_dir)
-    if not no_plots and any(s["rows"] for s in data["solvers"]):
-        from particlesim.output.convergence_plots import plot_convergence
+    try:
+        files += write_results(data, out_dir)
+        if not no_plots and any(s["rows"] for s in data["solvers"]):
+            from particlesim.output.convergence_plots import plot_convergence
 
-        files += list(plot_convergence(data, out_dir))
+            files += list(plot_convergence(data, out_dir))
+    except OSError as exc:
+        raise fail(f"error: cannot write to {out_dir}: {exc}", EXIT_USAGE) from None
     if json_out:
         typer.echo(json.dumps(data))
     else:
