@@ -126,7 +126,8 @@ def fit_order(
             None,
             roles,
             best,
-            "every error is at round-off level: the method is exact for this problem",
+            "every error is at round-off level: the method is exact for this problem, or the "
+            "steps are too small to show its truncation error (try a larger --h0)",
             floor_level=float(np.median([es[i] for i in valid])),
             exact=True,
         )

@@ -46,13 +46,19 @@ def _fmt(x: float | None, spec: str = ".3e") -> str:
 def print_tables(result: ConvergenceResult) -> None:
     """The rich tables: one per solver, then the summary."""
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     console = Console(highlight=False, width=None if is_terminal() else 140)
-    console.print(f"[bold]{result.scene}[/bold] ({result.scene_file}), t = {result.duration:g} s")
-    console.print(f"reference: {result.reference.get('description', result.reference['type'])}")
+    console.print(
+        f"[bold]{escape(result.scene)}[/bold] ({escape(result.scene_file)}), "
+        f"t = {result.duration:g} s"
+    )
+    console.print(
+        escape(f"reference: {result.reference.get('description', result.reference['type'])}")
+    )
     for note in result.notes:
-        console.print(f"note: {note}")
+        console.print(escape(f"note: {note}"))
     for s in result.solvers:
         if not s.rows:
             continue
@@ -60,11 +66,11 @@ def print_tables(result: ConvergenceResult) -> None:
         t = Table(title=f"{s.solver} (declared order {s.order}, {', '.join(s.kinds)})")
         if adaptive:
             t.add_column("rtol", justify="right")
-        t.add_column("mean h [s]" if adaptive else "h [s]", justify="right")
+        t.add_column(escape("mean h [s]" if adaptive else "h [s]"), justify="right")
         for col in ("steps", "evals", "wall [s]", "error [m]", "error/s [m/s]"):
-            t.add_column(col, justify="right")
+            t.add_column(escape(col), justify="right")
         if not adaptive:
-            t.add_column("local error [m]", justify="right")
+            t.add_column(escape("local error [m]"), justify="right")
         t.add_column("fit", justify="left")
         for r in s.rows:
             cells = [f"{r.rtol:.0e}"] if adaptive else []
@@ -90,7 +96,7 @@ def print_tables(result: ConvergenceResult) -> None:
         "best h [s]",
         "best error [m]",
     ):
-        summary.add_column(col, justify="right" if col != "solver" else "left")
+        summary.add_column(escape(col), justify="right" if col != "solver" else "left")
     summary.add_column("check")
     summary.add_column("notes", overflow="fold")
     for s in result.solvers:
@@ -102,7 +108,7 @@ def print_tables(result: ConvergenceResult) -> None:
         check = {"fail": "[red]FAIL[/red]", "undetermined": "[yellow]?[/yellow]"}.get(
             s.check, s.check
         )
-        notes = "; ".join(x for x in (s.note, s.fit_note) if x)
+        notes = escape("; ".join(x for x in (s.note, s.fit_note) if x))
         summary.add_row(
             s.solver,
             str(s.order),
