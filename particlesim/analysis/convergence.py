@@ -7,7 +7,7 @@ from a single step of h_i from the initial state, the local error. Orders are fi
 :func:`particlesim.analysis.order.fit_order` on the asymptotic range only.
 
 Adaptive solvers (``SolverInfo.adaptive``) have no step size to halve: they are swept over the
-tolerance, rtol_i = 10^-(3 + i) with atol = rtol, and their order is fitted against the mean step
+tolerance, rtol_i = 10^-(3 + i) with atol = rtol (down to 1e-13), and their order is fitted against the mean step
 size duration / steps. Their orders are reported, not checked (a controller's tolerance
 proportionality is not the method's order); they have no local error row.
 
@@ -38,6 +38,7 @@ from particlesim.state import FloatArray
 
 ORDER_TOLERANCE = 0.2  # flag an observed order more than this below the declared one
 RTOL0 = 1e-3
+RTOL_MIN = 1e-13  # tighter tolerances are below what double precision can control
 SAMPLES = 200  # points of the error-over-time series
 _ALL = 1 << 62
 
@@ -405,7 +406,7 @@ def _adaptive(
     t0, duration = float(setup.state.t), float(setup.duration)
     t_end = t0 + duration
     y_end, est_end = ref.get([t_end])
-    rtols = [RTOL0 * 10.0**-i for i in range(levels)]
+    rtols = [r for r in (RTOL0 * 10.0**-i for i in range(levels)) if r >= RTOL_MIN * (1 - 1e-9)]
     for rtol in rtols:
         say(f"{info.name}: rtol = {rtol:.0e}")
         opts = {"rtol": rtol, "atol": rtol}
@@ -438,7 +439,7 @@ def _adaptive(
         [r.error for r in entry.rows],
         steps=[r.steps for r in entry.rows],
         scale=scale,
-        reference_error=[float(est_end[0])] * levels,
+        reference_error=[float(est_end[0])] * len(rtols),
     )
     _fill_fit(entry, info, fit, None)
     entry.note = (
@@ -447,7 +448,7 @@ def _adaptive(
     if isinstance(ref.reference, NumericalReference):
         entry.note += "; no error-over-time series (a numerical reference has no dense output)"
         return
-    mid = entry.rows[levels // 2]
+    mid = entry.rows[len(rtols) // 2]
     assert mid.rtol is not None
     stride = max(1, mid.steps // samples)
     st = _make(setup, info, t_end, setup.h, rtol=mid.rtol, atol=mid.rtol)
