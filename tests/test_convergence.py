@@ -320,7 +320,7 @@ def test_default_scene_and_usage_errors(tmp_path):
         res = invoke("convergence", *bad, "--out", tmp_path / "x")
         assert res.exit_code == 2, (bad, res.output)
         assert res.stderr.startswith("error:") and "Traceback" not in res.output
-    assert "did you mean 'rk4'" in invoke("convergence", "--solver", "rk5").stderr
+    assert "did you mean 'verlet'" in invoke("convergence", "--solver", "verlett").stderr
     blocker = tmp_path / "file"
     blocker.write_text("x")
     res = invoke("convergence", "--levels", 2, "--repeats", 1, "--out", blocker, "--no-plots")
