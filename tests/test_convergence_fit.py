@@ -78,3 +78,23 @@ def test_diverged_and_reference_limited_points():
 def test_too_few_points_gives_no_order():
     fit = fit_order(H[:3], [1e-3, 1e-16, 1e-16], steps=STEPS[:3])
     assert fit.order is None and "fewer than two" in fit.note
+
+
+def test_fit_on_the_committed_kepler_sweep_down_to_round_off():
+    # the README's sweep (docs/convergence, 256 ... 131072 steps): RK4 is on its round-off floor
+    # for the finest steps; refitting the recorded errors finds the floor and still gives 4
+    import json
+    from pathlib import Path
+
+    data = json.loads(
+        (Path(__file__).resolve().parents[1] / "docs/convergence/convergence.json").read_text()
+    )
+    rk4 = next(s for s in data["solvers"] if s["solver"] == "rk4")
+    rows = rk4["rows"]
+    assert rows[-1]["steps"] >= 2**15
+    h = [r["h"] for r in rows]
+    e = [r["error"] for r in rows]
+    fit = fit_order(h, e, steps=[r["steps"] for r in rows], scale=0.75)
+    assert fit.roles[-1] == FLOOR and fit.roles.count(FLOOR) >= 3
+    assert fit.order == pytest.approx(4, abs=0.2)
+    assert abs(naive(h, e) - 4) > 1  # without the floor detection the fit is useless
