@@ -283,3 +283,46 @@ def test_cli_refuses_a_mismatched_reference_with_a_located_line(tmp_path):
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"error: {scene}:8:") and "kepler" in lines[0]
     assert "Traceback" not in res.output and not (tmp_path / "o").exists()
+
+
+def test_selections_per_particle_and_groups():
+    # gravity on particle 0 only, drag on the group 'slow' (particle 1): each moves by its own law
+    text = scene_text(
+        """
+        duration: 1.5
+        h: 0.01
+        particles:
+          - {position: [0.0, 1.0], velocity: [3.0, 2.0], mass: 1.0}
+          - {position: [1.0, 0.0], velocity: [-2.0, 3.0], mass: 0.5, group: slow}
+        forces:
+          - {type: gravity, g: [0.0, -9.81], particles: [0]}
+          - {type: drag, k: 0.4, particles: slow}
+        reference: {type: projectile}
+        """
+    )
+    setup, ref = ref_for(text)
+    y = ref.states(np.array([1.5]))[0]
+    np.testing.assert_allclose(y[0, :, 0], [0 + 3 * 1.5, 1 + 2 * 1.5 - 0.5 * 9.81 * 1.5**2])
+    decay = math.exp(-0.8 * 1.5)
+    np.testing.assert_allclose(y[1, :, 1], np.array([-2.0, 3.0]) * decay)
+    assert np.max(np.abs(fine_run(setup, 2048) - y)) < 1e-10
+    text = harmonic_text(4.0, 1.0).replace(
+        "{type: anchor, point: [0.2, 0.1], k: 4.0, damping: 1.0}",
+        "{type: anchor, point: [0.2, 0.1], k: 4.0, damping: 1.0, particles: [0]}",
+    )
+    setup, ref = ref_for(text)
+    assert np.max(np.abs(fine_run(setup, 4096) - ref.states(np.array([2.5]))[0])) < 1e-11
+
+
+def test_kepler_refuses_a_sources_selection_and_references_refuse_colliders():
+    text = kepler_setup_text().replace(
+        "{type: nbody, G: 1.0}", "{type: nbody, G: 1.0, sources: [1]}"
+    )
+    (p,) = problems_of(text + "reference: {type: kepler}\n")
+    assert p.path == ("forces", 0, "sources")
+    text = PROJECTILE + "colliders:\n  - {type: plane, point: [0, -5], normal: [0, 1]}\n"
+    (p,) = problems_of(text + "reference: {type: projectile}\n")
+    assert "colliders" in p.message
+    # the numerical reference runs the scene itself, colliders included
+    setup, ref = ref_for(text + "reference: {type: numerical}\n")
+    assert ref.type == "numerical"

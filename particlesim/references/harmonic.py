@@ -94,11 +94,14 @@ class HarmonicReference(Reference):
         K = np.zeros(n)
         Kp = np.zeros((d, n))
         C = np.zeros(n)
-        for f in setup.scene.forces:
-            idx = np.arange(n) if f.particles is None else np.asarray(f.particles)
-            K[idx] += f.k
-            C[idx] += f.damping
-            Kp[:, idx] += f.k * np.asarray(f.point, float)[:, None]
+        for force in setup.system.forces:  # anchors only (checked); idx resolves groups
+            idx = getattr(force, "idx", None)
+            sel = slice(None) if idx is None else idx
+            k, c = float(getattr(force, "k")), float(getattr(force, "c"))  # noqa: B009
+            K[sel] += k
+            C[sel] += c
+            point = np.asarray(getattr(force, "point"), dtype=np.float64)  # noqa: B009
+            Kp[:, sel] += k * point.reshape(d, 1)
         m = setup.state.m
         self.point = np.where(K > 0, Kp / np.where(K > 0, K, 1.0), 0.0)  # (d, n)
         self.gamma = C / (2 * m)  # (n,) 1/s

@@ -170,13 +170,24 @@ class KeplerReference(Reference):
                     f"the kepler reference needs exactly one force of type nbody, the scene has: {kinds}",
                 )
             )
-        elif getattr(forces[0], "softening", 0.0) != 0:
-            problems.append(
-                (
-                    ("forces", 0, "softening"),
-                    "the kepler reference needs unsoftened gravity (softening: 0)",
+        else:
+            if getattr(forces[0], "softening", 0.0) != 0:
+                problems.append(
+                    (
+                        ("forces", 0, "softening"),
+                        "the kepler reference needs unsoftened gravity (softening: 0)",
+                    )
                 )
-            )
+            for key in ("particles", "sources"):
+                sel = getattr(forces[0], key, None)
+                if sel is not None and not (isinstance(sel, list) and sorted(sel) == [0, 1]):
+                    problems.append(
+                        (
+                            ("forces", 0, key),
+                            "the kepler reference needs both bodies to attract each other "
+                            f"(no {key} selection)",
+                        )
+                    )
         if not problems:
             r0, v0, mu = cls._relative(setup)
             try:

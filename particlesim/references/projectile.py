@@ -55,8 +55,8 @@ class ProjectileParams(ReferenceParams):
 
 
 class ProjectileReference(Reference):
-    """Independent particles in uniform gravity g (summed over gravity forces) with linear
-    drag k (summed over drag forces)."""
+    """Independent particles in uniform gravity g with linear drag k, each summed per particle
+    over the gravity (drag) forces that act on it."""
 
     type = "projectile"
     params_model = ProjectileParams
@@ -80,16 +80,19 @@ class ProjectileReference(Reference):
 
     def __init__(self, setup: Setup, params: ReferenceParams):
         super().__init__(setup, params)
-        d = setup.state.d
-        g = np.zeros(d)
-        k = 0.0
-        for f in setup.scene.forces:
-            if f.type == "gravity":
-                g += np.asarray(f.g, float)
-            elif f.type == "drag":
-                k += float(f.k)
-        self.g = g  # (d,) m/s^2
-        self.k = k  # kg/s
+        n, d = setup.state.n, setup.state.d
+        g = np.zeros((d, n))  # per particle: forces may act on a selection only
+        k = np.zeros(n)
+        for force in setup.system.forces:
+            idx = getattr(force, "idx", None)
+            sel = slice(None) if idx is None else idx
+            if force.kind == "gravity":
+                gvec = np.asarray(getattr(force, "g"), dtype=np.float64)  # noqa: B009
+                g[:, sel] += gvec[:, None]
+            elif force.kind == "drag":
+                k[sel] += float(getattr(force, "k"))  # noqa: B009
+        self.g = g  # (d, n) m/s^2
+        self.k = k  # (n,) kg/s
         self.gamma = k / setup.state.m  # (n,) 1/s
         self.x0 = setup.state.y[0].copy()  # (d, n)
         self.v0 = setup.state.y[1].copy()
@@ -102,12 +105,20 @@ class ProjectileReference(Reference):
         phi1 = (p1 * t)[:, None, :]  # (k, 1, n)
         phi2 = (p2 * t * t)[:, None, :]
         decay = np.exp(-z)[:, None, :]
-        g = self.g[None, :, None]
+        g = self.g[None]  # (1, d, n)
         out = np.empty((len(ts), 2) + self.x0.shape)
         out[:, 0] = self.x0[None] + self.v0[None] * phi1 + g * phi2
         out[:, 1] = self.v0[None] * decay + g * phi1
         return out
 
     def description(self) -> str:
-        drag = f", linear drag k = {self.k:g} kg/s" if self.k else ", no drag"
-        return f"analytic projectile (g = {self.g.tolist()} m/s^2{drag})"
+        gs = {tuple(col) for col in self.g.T.tolist()}
+        ks = sorted(set(self.k.tolist()))
+        g = f"g = {list(gs.pop())} m/s^2" if len(gs) == 1 else "g per particle"
+        if ks == [0.0]:
+            drag = ", no drag"
+        elif len(ks) == 1:
+            drag = f", linear drag k = {ks[0]:g} kg/s"
+        else:
+            drag = ", linear drag per particle"
+        return f"analytic projectile ({g}{drag})"
