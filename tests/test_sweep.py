@@ -212,6 +212,38 @@ def test_every_bundled_sweep_is_valid():
     assert {m.values["solver"] for m in ci.members} == set(SOLVERS)
 
 
+def test_error_against_the_scene_reference(tmp_path):
+    """harmonic.yaml names its closed form: x(t) = cos(2 t), v(t) = -2 sin(2 t)."""
+    sweep = load_sweep(write_sweep(tmp_path, SMALL))
+    with open_executor("dask", 2, processes=False) as ex:
+        res = run_sweep(sweep, ex, tmp_path / "out")
+    for r in res.rows:
+        with h5py.File(tmp_path / "out" / "members" / r["member"] / "trajectory.h5") as f:
+            x = f["particles/all/position/value"][-1, 0, 0]
+            v = f["particles/all/velocity/value"][-1, 0, 0]
+            t = f["particles/all/position/time"][-1]
+        assert r["reference"] == "harmonic"
+        assert r["error"] == pytest.approx(abs(x - np.cos(2 * t)), rel=1e-9, abs=1e-300)
+        assert r["velocity_error"] == pytest.approx(abs(v + 2 * np.sin(2 * t)), rel=1e-9)
+    err = {(r["solver"], r["h"]): r["error"] for r in res.rows}
+    # halving h: rk4's error falls ~16x, verlet's ~4x
+    assert 12 < err[("rk4", 0.02)] / err[("rk4", 0.01)] < 20
+    assert 3.5 < err[("verlet", 0.02)] / err[("verlet", 0.01)] < 4.5
+    assert "| error |" in (tmp_path / "out" / "summary.md").read_text().splitlines()[2]
+
+
+def test_a_member_the_reference_does_not_fit_is_a_sweep_error(tmp_path):
+    body = f"""
+    scene: {CONFIGS / "harmonic.yaml"}
+    grid:
+      forces.0.rest_length: [0.0, 0.5]
+    """
+    assert problems_of(tmp_path, body) == [
+        "SWEEP:3:31: grid.forces.0.rest_length[1]: forces[0].rest_length: the harmonic "
+        "reference needs anchors with rest_length 0 (a linear spring to the point)"
+    ]
+
+
 # -- checks --------------------------------------------------------------------------------
 
 
@@ -392,11 +424,13 @@ def test_ci_sweep_gate_catches_a_solver_that_lost_its_order(tmp_path, monkeypatc
         return {c.description: c.passed for c in res.checks if "solver=rk4" in c.description}
 
     good = rk4_checks(tmp_path / "good")
-    assert len(good) == 3 and all(good.values()), good
+    assert len(good) == 5 and all(good.values()), good
     broken = dataclasses.replace(solvers.SOLVERS["rk4"], make=rk_factory(RK3))
     monkeypatch.setitem(solvers.SOLVERS, "rk4", broken)
     bad = rk4_checks(tmp_path / "bad")
+    assert not bad["observed_order(error) >= 3.8 where solver=rk4"]
     assert not bad["observed_order(max_relative_energy_error) >= 3.8 where solver=rk4"]
+    assert not bad["error <= 2.7e-10 where solver=rk4, h=0.002"]
     assert not bad["max_relative_energy_error <= 4e-11 where solver=rk4, h=0.002"]
 
 

@@ -44,13 +44,32 @@ def _write_json(path: Path, obj: dict[str, Any]) -> None:
 
 
 def reference_metrics(setup: Any, trajectory: Path) -> dict[str, Any]:
-    """Error against the scene's reference solution, when the scene names one.
+    """Error of the final recorded state against the scene's ``reference:`` solution.
 
-    Hook for the analytic/numerical references of ``particlesim convergence``: scenes do not
-    yet carry a ``reference`` key, so there is nothing to compare against and no ``error``
-    column is produced.
+    ``error`` is the largest position error over particles (m) and ``velocity_error`` the
+    largest velocity error (m/s), both at the last recorded time, measured as in
+    ``particlesim convergence`` (:func:`particlesim.analysis.errors.state_error`). Scenes
+    without a ``reference`` key give no columns (a numerical reference is a run of its own and
+    is only computed when the scene asks for it).
     """
-    return {}
+    params = getattr(setup.scene, "reference", None)
+    if params is None:
+        return {}
+    import h5py
+    import numpy as np
+
+    from particlesim.analysis.errors import state_error
+    from particlesim.references import make_reference
+
+    with h5py.File(trajectory, "r") as f:
+        x = f["particles/all/position/value"][-1]  # (n, d)
+        v = f["particles/all/velocity/value"][-1]
+        t = float(f["particles/all/position/time"][-1])
+    y = np.stack([x.T, v.T])  # (2, d, n), the engine's layout
+    ref = make_reference(setup, finest_h=setup.h)
+    y_ref = ref.states(np.array([t]))[0]
+    err, verr = state_error(y, y_ref)
+    return {"reference": params.type, "error": err, "velocity_error": verr}
 
 
 def run_member(task: MemberTask) -> dict[str, Any]:
@@ -100,8 +119,12 @@ def _run_member(task: MemberTask) -> dict[str, Any]:
             setup, out, plots=task.plots, force=True, setup_time_s=time.perf_counter() - t0
         )
         row.update(summary.to_dict())
-        with np.errstate(all="ignore"):
-            row.update(reference_metrics(setup, Path(summary.output)))
+        if summary.status == "completed":
+            try:
+                with np.errstate(all="ignore"):
+                    row.update(reference_metrics(setup, Path(summary.output)))
+            except Exception as exc:  # the run stands; only its error is unknown
+                row["message"] = f"no error against the reference: {type(exc).__name__}: {exc}"
     except BaseException as exc:  # recorded; the sweep goes on with the other members
         if isinstance(exc, KeyboardInterrupt):
             row.update(status="interrupted", message="interrupted")

@@ -250,6 +250,17 @@ def matches(values: dict[str, Any], where: dict[str, Any]) -> bool:
     return all(k in values and _same(values[k], v) for k, v in where.items())
 
 
+def _reference_problems(setup: Any) -> list[Problem]:
+    """Why the scene's closed-form ``reference:`` does not fit this member (empty: it does)."""
+    params = getattr(setup.scene, "reference", None)
+    if params is None or params.type == "numerical":
+        return []
+    from particlesim.references import REFERENCES
+
+    mismatches = REFERENCES[params.type].applicable(setup)
+    return [setup.source.problem(path, msg) for path, msg in mismatches]
+
+
 def load_sweep(path: str | Path) -> Sweep:
     """Read and validate a sweep file and every member scene; all problems at once."""
     p = Path(path)
@@ -323,7 +334,8 @@ def load_sweep(path: str | Path) -> Sweep:
         try:
             src = apply(base, overrides)
             scene = validate_scene(src)
-            build(scene, src)
+            setup = build(scene, src)
+            problems += _reference_problems(setup)
         except SceneError as exc:
             problems += exc.problems
             continue
