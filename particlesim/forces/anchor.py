@@ -54,6 +54,10 @@ class Anchor(Force):
         mm = m[self.sel]
         return float(np.sqrt(self.k / np.min(mm))) if mm.size else 0.0
 
+    def max_damping_rate(self, m: FloatArray) -> float:
+        mm = m[self.sel]
+        return float(self.c / np.min(mm)) if mm.size else 0.0
+
 
 class AnchorParams(ForceParams):
     """``{type: anchor, particles: [0], point: [0, 0], k: 4.0, damping: 0.0, rest_length: 0}``.

@@ -54,6 +54,14 @@ class Force(ABC):
         """Largest natural angular frequency this force imposes (rad/s); 0 if none/unknown."""
         return 0.0
 
+    def max_damping_rate(self, m: FloatArray) -> float:
+        """Largest damping rate gamma (1/s) of the linearized velocity terms, -df/dv / m (a bound).
+
+        Used by the stability diagnosis with :meth:`max_frequency`: the stiffest mode is taken
+        as x'' = -omega^2 x - gamma x'. 0 for forces that do not depend on velocity.
+        """
+        return 0.0
+
     def force(self, x: FloatArray, v: FloatArray) -> FloatArray:
         """Convenience: this force alone, shape ``(d, n)``."""
         F = np.zeros_like(x)

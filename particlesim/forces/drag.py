@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
+import numpy as np
 from pydantic import Field
 
 from particlesim.forces.base import BuildContext, Force, ForceParams
@@ -19,6 +20,9 @@ class LinearDrag(Force):
 
     def accumulate(self, x: FloatArray, v: FloatArray, F: FloatArray) -> None:
         F -= self.k * v
+
+    def max_damping_rate(self, m: FloatArray) -> float:
+        return float(self.k / np.min(m)) if len(m) else 0.0
 
 
 class DragParams(ForceParams):

@@ -56,16 +56,30 @@ class DampedSprings(Force):
         _, dist, _ = self._geometry(x)
         return float(0.5 * np.sum(self.k * (dist - self.r) ** 2))
 
+    def _gershgorin(self, coef: FloatArray, m: FloatArray) -> float:
+        """Gershgorin bound on the largest eigenvalue of M^-1/2 C M^-1/2 for per-pair ``coef``.
+
+        The pair structure: each spring adds coef/m_i on the diagonal and coef/sqrt(m_i m_j)
+        off it (for one direction; the transverse directions only lower the bound).
+        """
+        if not len(m):
+            return 0.0
+        mi, mj = m[self.i], m[self.j]
+        cross = coef / np.sqrt(mi * mj)
+        row = np.bincount(self.i, coef / mi + cross, len(m))
+        row += np.bincount(self.j, coef / mj + cross, len(m))
+        return float(np.max(row))
+
     def max_frequency(self, m: FloatArray) -> float:
         """Gershgorin bound on sqrt(eig(M^-1/2 K M^-1/2)) of the linearized springs.
 
         Exact for one pair (sqrt(k/mu), mu the reduced mass) and for a uniform chain (2 sqrt(k/m)).
         """
-        mi, mj = m[self.i], m[self.j]
-        cross = self.k / np.sqrt(mi * mj)
-        row = np.bincount(self.i, self.k / mi + cross, len(m))
-        row += np.bincount(self.j, self.k / mj + cross, len(m))
-        return float(np.sqrt(np.max(row))) if len(m) else 0.0
+        return float(np.sqrt(self._gershgorin(self.k, m)))
+
+    def max_damping_rate(self, m: FloatArray) -> float:
+        """Gershgorin bound on eig(M^-1/2 C M^-1/2) of the spring dampers (1/s)."""
+        return self._gershgorin(self.c, m) if self.velocity_dependent else 0.0
 
 
 class SpringParams(ForceParams):

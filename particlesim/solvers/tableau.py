@@ -142,14 +142,27 @@ class ButcherTableau:
         return np.array(coeffs)
 
     def imaginary_stability_limit(self) -> float:
-        """Largest y such that |R(i w)| <= 1 for all 0 <= w <= y (0 if none), numerically."""
-        p = np.polynomial.Polynomial(self.stability_polynomial())
-        w = np.linspace(0, 6, 60001)[1:]
-        ok = np.abs(p(1j * w)) <= 1 + 1e-15
-        bad = np.flatnonzero(~ok)
-        return (
-            float(w[bad[0] - 1]) if len(bad) and bad[0] > 0 else (0.0 if len(bad) else float("inf"))
-        )
+        """Largest y with |R(i w)| <= 1 for all 0 <= w <= y: 0 if none, inf if unbounded.
+
+        Exact up to root finding: P(y) = |R(i y)|^2 - 1 is a real polynomial; the limit is 0 when
+        its lowest non-vanishing coefficient is positive (Euler, explicit midpoint: unstable for
+        every h on an undamped oscillator), else its smallest positive real root
+        (rk4: 2 sqrt 2, rk3: sqrt 3).
+        """
+        c = self.stability_polynomial()
+        r = np.array([c[j] * (1j**j) for j in range(len(c))])  # R(i y) as a polynomial in y
+        P = np.polynomial.polynomial.polymul(r, np.conj(r)).real
+        P[0] -= 1.0
+        scale = np.max(np.abs(P))
+        P[np.abs(P) < 1e-13 * scale] = 0.0
+        nonzero = np.flatnonzero(P)
+        if len(nonzero) == 0:
+            return float("inf")
+        if P[nonzero[0]] > 0:
+            return 0.0
+        roots = np.polynomial.polynomial.polyroots(P[nonzero[0] :])
+        positive = [z.real for z in roots if abs(z.imag) < 1e-9 and z.real > 1e-12]
+        return float(min(positive)) if positive else float("inf")
 
 
 # -- the classic methods ------------------------------------------------------------------------
