@@ -142,17 +142,51 @@ def _solver(name: str, src: SceneSource) -> SolverInfo:
         return SOLVERS[name]
     close = difflib.get_close_matches(name, list(SOLVERS), n=1)
     hint = f"; did you mean {close[0]!r}?" if close else ""
-    raise SceneError(
-        [src.problem(("solver",), f"unknown solver {name!r} (known: {', '.join(SOLVERS)}){hint}")]
+    where: tuple[str, ...] = (
+        ("solver", "name")
+        if isinstance(src.data, dict) and isinstance(src.data.get("solver"), dict)
+        else ("solver",)
     )
+    raise SceneError(
+        [src.problem(where, f"unknown solver {name!r} (known: {', '.join(SOLVERS)}){hint}")]
+    )
+
+
+def _solver_options(scene: Scene, solver: SolverInfo, src: SceneSource) -> dict[str, Any]:
+    """The solver's options from a ``solver:`` mapping, validated by the solver's own model."""
+    from pydantic import ValidationError
+
+    given = scene.solver_options
+    try:
+        return solver.params.model_validate(given).model_dump()
+    except ValidationError as exc:
+        known = ", ".join(solver.params.model_fields) or "none"
+        problems = []
+        for err in exc.errors():
+            loc = tuple(err["loc"])
+            key = str(loc[0]) if loc else ""
+            if err["type"] == "extra_forbidden":
+                close = difflib.get_close_matches(key, list(solver.params.model_fields), n=1)
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                msg = (
+                    f"unknown option {key!r} for solver {solver.name} (its options: {known}){hint}"
+                )
+            else:
+                msg = str(err["msg"])
+                if "input" in err:
+                    msg += f" (got {err['input']!r})"
+            problems.append(src.problem(("solver",) + loc, msg))
+        raise SceneError(problems) from None
 
 
 def build(scene: Scene, src: SceneSource) -> Setup:
     """Build the run objects; problems raise :class:`SceneError` located in the file."""
     problems: list[Problem] = []
     solver = None
+    options: dict[str, Any] = {}
     try:
-        solver = _solver(scene.solver, src)
+        solver = _solver(scene.solver_name, src)
+        options = _solver_options(scene, solver, src)
     except SceneError as exc:
         problems += exc.problems
     try:
@@ -193,6 +227,7 @@ def build(scene: Scene, src: SceneSource) -> Setup:
         h=scene.h,
         duration=scene.duration,
         every=scene.output.every,
+        solver_options=options,
     )
 
 

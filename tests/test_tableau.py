@@ -52,7 +52,7 @@ def test_typo_fails_at_construction():
 def test_imaginary_stability_limits():
     # |R(iy)| <= 1: none for Euler and midpoint, sqrt(3) for RK3, 2 sqrt(2) for RK4
     assert SOLVERS["euler"].stability_limit_imag == 0.0
-    assert SOLVERS["midpoint"].stability_limit_imag < 0.01
+    assert SOLVERS["midpoint"].stability_limit_imag == 0.0
     assert SOLVERS["rk3"].stability_limit_imag == pytest.approx(3**0.5, abs=1e-3)
     assert SOLVERS["rk4"].stability_limit_imag == pytest.approx(8**0.5, abs=1e-3)
 
@@ -62,5 +62,9 @@ def test_registry_entries_are_consistent():
         assert info.name == name
         assert info.order >= 1 and info.evals_per_step >= 1
         tab = info.options.get("tableau")
-        if tab is not None:
+        pair = info.options.get("pair")
+        if pair is not None:  # an embedded pair: FSAL saves the last stage of each step
+            assert pair.tableau is tab and pair.order == info.order
+            assert info.evals_per_step == tab.stages - (1 if pair.fsal else 0)
+        elif tab is not None:
             assert tab.order == info.order and tab.stages == info.evals_per_step

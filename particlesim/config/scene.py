@@ -91,6 +91,32 @@ class OutputSpec(_Strict):
     every: PositiveInt = 1
 
 
+class SolverSpec(BaseModel):
+    """``solver: {name: rk45, rtol: 1.0e-9, atol: 1.0e-12}``: a solver with its options.
+
+    The options are checked against the named solver's own option model when the scene is
+    built (unknown or invalid options are located scene errors).
+    """
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    name: str
+
+    @property
+    def options(self) -> dict[str, Any]:
+        return dict(self.model_extra or {})
+
+
+def _solver_kind(value: Any) -> str:
+    return "spec" if isinstance(value, (dict, SolverSpec)) else "name"
+
+
+SolverEntry = Annotated[
+    Annotated[str, Tag("name")] | Annotated[SolverSpec, Tag("spec")],
+    Discriminator(_solver_kind),
+]
+
+
 def _force_union() -> Any:
     models = tuple(FORCE_PARAMS.values())
     union: Any = models[0]
@@ -118,10 +144,19 @@ class Scene(_Strict):
     description: str | None = None
     duration: PositiveFloat
     h: PositiveFloat
-    solver: str = "rk4"
+    solver: SolverEntry = "rk4"
     particles: list[ParticleEntry] = Field(min_length=1)
     forces: list[_force_union()] = Field(default_factory=list)  # type: ignore[valid-type]
     output: OutputSpec = OutputSpec()
 
+    @property
+    def solver_name(self) -> str:
+        return self.solver if isinstance(self.solver, str) else self.solver.name
 
-__all__ = ["GenerateBlock", "GenerateSpec", "OutputSpec", "ParticleSpec", "Scene"]
+    @property
+    def solver_options(self) -> dict[str, Any]:
+        """The options given in a ``solver:`` mapping (empty for a plain name)."""
+        return {} if isinstance(self.solver, str) else self.solver.options
+
+
+__all__ = ["GenerateBlock", "GenerateSpec", "OutputSpec", "ParticleSpec", "Scene", "SolverSpec"]

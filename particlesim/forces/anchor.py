@@ -46,6 +46,27 @@ class Anchor(Force):
         else:
             F[:, self.idx] += f
 
+    def jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        """dF = -k [(1 - r/|l|) dx + (r/|l|) l^ (l^ . dx)] - c dv, l^ = l/|l| (r = 0: -k dx - c dv)."""
+        ddx = dx[:, self.sel]
+        if self.r == 0:
+            df = -self.k * ddx
+        else:
+            l = x[:, self.sel] - self.point
+            dist = np.sqrt(np.sum(l * l, axis=0))
+            safe = np.where(dist > 0, dist, 1.0)
+            u = l / safe
+            ratio = self.r / safe
+            df = -self.k * ((1 - ratio) * ddx + ratio * u * np.sum(u * ddx, axis=0))
+        if self.c:
+            df -= self.c * dv[:, self.sel]
+        if self.idx is None:
+            out += df
+        else:
+            out[:, self.idx] += df
+
     def potential(self, x: FloatArray) -> float:
         _, s = self._stretch(x)
         return float(0.5 * self.k * np.sum(s * s))

@@ -23,6 +23,8 @@ from pydantic import BaseModel, ConfigDict
 
 from particlesim.state import FloatArray
 
+FD_STEP = float(np.finfo(np.float64).eps) ** (1 / 3)  # central differences: balances h^2 and eps/h
+
 
 @dataclass(frozen=True)
 class BuildContext:
@@ -61,6 +63,29 @@ class Force(ABC):
         as x'' = -omega^2 x - gamma x'. 0 for forces that do not depend on velocity.
         """
         return 0.0
+
+    def jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        """Add the Jacobian–vector product (dF/dx) dx + (dF/dv) dv, shape (d, n) in N, into out.
+
+        Implicit solvers call this. The default is a central finite difference of
+        :meth:`accumulate` (two force evaluations, error O(eps^(2/3)) relative), so every force
+        works with them; forces override it with the analytic product where they can.
+        """
+        scale = max(float(np.max(np.abs(dx), initial=0.0)), float(np.max(np.abs(dv), initial=0.0)))
+        if scale == 0.0:
+            return
+        size = max(
+            1.0, float(np.max(np.abs(x), initial=0.0)), float(np.max(np.abs(v), initial=0.0))
+        )
+        eps = FD_STEP * size / scale
+        plus = np.zeros_like(out)
+        minus = np.zeros_like(out)
+        self.accumulate(x + eps * dx, v + eps * dv, plus)
+        self.accumulate(x - eps * dx, v - eps * dv, minus)
+        plus -= minus
+        out += plus / (2 * eps)
 
     def force(self, x: FloatArray, v: FloatArray) -> FloatArray:
         """Convenience: this force alone, shape ``(d, n)``."""

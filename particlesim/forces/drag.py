@@ -21,6 +21,12 @@ class LinearDrag(Force):
     def accumulate(self, x: FloatArray, v: FloatArray, F: FloatArray) -> None:
         F -= self.k * v
 
+    def jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        """dF = -k dv."""
+        out -= self.k * dv
+
     def max_damping_rate(self, m: FloatArray) -> float:
         return float(self.k / np.min(m)) if len(m) else 0.0
 

@@ -25,6 +25,11 @@ class UniformGravity(Force):
     def potential(self, x: FloatArray) -> float:
         return -float(np.sum(self.mg * x))
 
+    def jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        """A uniform field does not depend on x or v: nothing to add."""
+
 
 class GravityParams(ForceParams):
     """``{type: gravity, g: [0, -9.81]}``: uniform field g in m/s^2."""

@@ -52,6 +52,34 @@ class DampedSprings(Force):
             np.add.at(F[c], self.i, f[c])
             np.subtract.at(F[c], self.j, f[c])
 
+    def jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        """Analytic (dF/dx) dx + (dF/dv) dv of the damped springs (Baraff & Witkin 1998, sec. 5).
+
+        With u = l/|l|, dl = dx_a - dx_b, dl_dot = dv_a - dv_b and du = (dl - u (u . dl))/|l|:
+        df_a = -k [(1 - r/|l|) dl + (r/|l|) u (u . dl)]
+               - c [u (u . dl_dot) + du (u . l_dot) + u (du . l_dot)],   df_b = -df_a.
+        """
+        l, dist, safe = self._geometry(x)
+        u = l / safe
+        dl = dx[:, self.i] - dx[:, self.j]
+        u_dl = np.einsum("dp,dp->p", u, dl)
+        ratio = self.r / safe
+        df = -self.k * ((1 - ratio) * dl + ratio * u * u_dl)
+        if self.velocity_dependent:
+            ldot = v[:, self.i] - v[:, self.j]
+            dldot = dv[:, self.i] - dv[:, self.j]
+            du = (dl - u * u_dl) / safe
+            df -= self.c * (
+                u * np.einsum("dp,dp->p", u, dldot)
+                + du * np.einsum("dp,dp->p", u, ldot)
+                + u * np.einsum("dp,dp->p", du, ldot)
+            )
+        for c in range(out.shape[0]):
+            np.add.at(out[c], self.i, df[c])
+            np.subtract.at(out[c], self.j, df[c])
+
     def potential(self, x: FloatArray) -> float:
         _, dist, _ = self._geometry(x)
         return float(0.5 * np.sum(self.k * (dist - self.r) ** 2))

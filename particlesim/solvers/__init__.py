@@ -2,9 +2,24 @@
 
 from __future__ import annotations
 
-from particlesim.solvers.base import FixedStepper, SolverInfo, Stepper, plan_steps
+from particlesim.solvers.adaptive import DORMAND_PRINCE_54, AdaptiveOptions, adaptive_factory
+from particlesim.solvers.base import FixedStepper, SolverInfo, SolverOptions, Stepper, plan_steps
 from particlesim.solvers.explicit_rk import rk_factory
-from particlesim.solvers.symplectic import SYMPLECTIC_EULER, VELOCITY_VERLET, splitting_factory
+from particlesim.solvers.implicit import (
+    ImplicitOptions,
+    MidpointOptions,
+    backward_euler_factory,
+    implicit_midpoint_factory,
+)
+from particlesim.solvers.symplectic import (
+    SYMPLECTIC_EULER,
+    VELOCITY_VERLET,
+    YOSHIDA4,
+    Op,
+    force_evaluations_per_step,
+    splitting_factory,
+    splitting_stability_limit,
+)
 from particlesim.solvers.tableau import EULER, MIDPOINT, RK3, RK4, ButcherTableau
 
 SOLVERS: dict[str, SolverInfo] = {}
@@ -36,30 +51,77 @@ _register_tableau(EULER, "explicit Euler")
 _register_tableau(MIDPOINT, "explicit midpoint (RK2)")
 _register_tableau(RK3, "Kutta's third-order Runge-Kutta")
 _register_tableau(RK4, "classic fourth-order Runge-Kutta")
+
+
+def _register_splitting(name: str, order: int, ops: list[Op], description: str) -> None:
+    register(
+        SolverInfo(
+            name=name,
+            order=order,
+            evals_per_step=force_evaluations_per_step(ops),
+            family="symplectic",
+            description=description,
+            make=splitting_factory(ops),
+            symplectic=True,
+            requires_velocity_independent=True,
+            stability_limit_imag=splitting_stability_limit(ops),
+            options={"ops": ops},
+        )
+    )
+
+
+_register_splitting("symplectic_euler", 1, SYMPLECTIC_EULER, "symplectic Euler (kick, then drift)")
+_register_splitting(
+    "verlet",
+    2,
+    VELOCITY_VERLET,
+    "velocity Verlet (half kick, drift, half kick; one force evaluation per step)",
+)
+_register_splitting(
+    "yoshida4",
+    4,
+    YOSHIDA4,
+    "Yoshida's 4th-order symplectic composition of three Verlet steps (w1, w0, w1)",
+)
 register(
     SolverInfo(
-        name="symplectic_euler",
-        order=1,
-        evals_per_step=1,
-        family="symplectic",
-        description="symplectic Euler (kick, then drift)",
-        make=splitting_factory(SYMPLECTIC_EULER),
-        symplectic=True,
-        requires_velocity_independent=True,
-        stability_limit_imag=2.0,
+        name="rk45",
+        order=DORMAND_PRINCE_54.order,
+        evals_per_step=DORMAND_PRINCE_54.evals_per_step,
+        family="adaptive",
+        description="Dormand-Prince 5(4), error control (rtol, atol), PI step controller, FSAL",
+        make=adaptive_factory(DORMAND_PRINCE_54),
+        adaptive=True,
+        stability_limit_imag=DORMAND_PRINCE_54.tableau.imaginary_stability_limit(),
+        options={"tableau": DORMAND_PRINCE_54.tableau, "pair": DORMAND_PRINCE_54},
+        params=AdaptiveOptions,
     )
 )
 register(
     SolverInfo(
-        name="verlet",
-        order=2,
+        name="backward_euler",
+        order=1,
         evals_per_step=1,
-        family="symplectic",
-        description="velocity Verlet (half kick, drift, half kick; one force evaluation per step)",
-        make=splitting_factory(VELOCITY_VERLET),
+        family="implicit",
+        description="linearized implicit Euler (Baraff-Witkin), matrix-free CG; damps numerically",
+        make=backward_euler_factory(),
+        implicit=True,
+        stability_limit_imag=None,
+        params=ImplicitOptions,
+    )
+)
+register(
+    SolverInfo(
+        name="implicit_midpoint",
+        order=2,
+        evals_per_step=3,
+        family="implicit",
+        description="implicit midpoint rule (symplectic, A-stable), Newton + CG to tol 1e-12",
+        make=implicit_midpoint_factory(),
+        implicit=True,
         symplectic=True,
-        requires_velocity_independent=True,
-        stability_limit_imag=2.0,
+        stability_limit_imag=None,
+        params=MidpointOptions,
     )
 )
 
@@ -75,6 +137,7 @@ __all__ = [
     "SOLVERS",
     "FixedStepper",
     "SolverInfo",
+    "SolverOptions",
     "Stepper",
     "get_solver",
     "plan_steps",

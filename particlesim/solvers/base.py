@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict
 
 from particlesim.state import FloatArray
 from particlesim.system import System
@@ -85,14 +86,60 @@ class Stepper(ABC):
         """Take up to ``n`` steps; stop early at ``t_end`` or at a non-finite state."""
 
 
-class FixedStepper(Stepper):
-    """Bookkeeping for fixed-step methods: h constant, the last step shortened to end on t_end."""
+def kahan_add(s: FloatArray, incr: FloatArray, comp: FloatArray, tmp: FloatArray) -> None:
+    """s += incr with compensated (Kahan) summation, in place.
 
-    def __init__(self, system: System, y0: FloatArray, t0: float, t_end: float, h: float):
+    ``comp`` carries the low-order part lost by earlier additions (start with zeros) and is
+    updated; ``incr`` is overwritten; ``tmp`` is scratch; all have the same shape. The running
+    sum's round-off then stays O(eps) instead of growing with the number of additions
+    (Kahan, CACM 8 (1965) 40; Higham, *Accuracy and Stability of Numerical Algorithms*, 4.3).
+    """
+    np.add(incr, comp, out=incr)  # y_k = increment + carried low part
+    np.add(s, incr, out=tmp)  # t = s + y_k (rounded)
+    np.subtract(s, tmp, out=comp)  # (s - t) + y_k: what the rounding lost
+    comp += incr
+    np.copyto(s, tmp)
+
+
+class FixedStepper(Stepper):
+    """Bookkeeping for fixed-step methods: h constant, the last step shortened to end on t_end.
+
+    With ``compensated=True`` the state updates that :meth:`_update` and :meth:`_add` perform
+    use Kahan summation: the running state keeps its low-order bits in ``self.comp`` (2, d, n),
+    which lowers the round-off floor at tiny h at the price of a few extra array operations.
+    """
+
+    def __init__(
+        self,
+        system: System,
+        y0: FloatArray,
+        t0: float,
+        t_end: float,
+        h: float,
+        compensated: bool = False,
+    ):
         super().__init__(system, y0, t0, t_end)
         self.h = float(h)
         self.n_steps, self.h_last = plan_steps(self.t_end - self.t0, self.h)
         self.out = np.empty_like(self.y)
+        self.compensated = bool(compensated)
+        self.comp = np.zeros_like(self.y)
+        self._kahan_tmp = np.empty_like(self.y)
+
+    def _update(self, y: FloatArray, delta: FloatArray, out: FloatArray) -> None:
+        """out = y + delta (all (2, d, n)); ``delta`` may be overwritten. Compensated if asked."""
+        if self.compensated:
+            np.copyto(out, y)
+            kahan_add(out, delta, self.comp, self._kahan_tmp)
+        else:
+            np.add(y, delta, out=out)
+
+    def _add(self, part: int, target: FloatArray, incr: FloatArray) -> None:
+        """target += incr for ``target`` = positions (part 0) or velocities (part 1), (d, n)."""
+        if self.compensated:
+            kahan_add(target, incr, self.comp[part], self._kahan_tmp[part])
+        else:
+            target += incr
 
     @property
     def done(self) -> bool:
@@ -129,6 +176,18 @@ class FixedStepper(Stepper):
 StepperFactory = Callable[..., Stepper]
 
 
+class SolverOptions(BaseModel):
+    """Options a solver takes from the scene's ``solver:`` mapping (unknown keys are errors)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class FixedStepOptions(SolverOptions):
+    """Options of every fixed-step solver."""
+
+    compensated: bool = False  # Kahan-compensated state update (lower round-off floor)
+
+
 @dataclass(frozen=True)
 class SolverInfo:
     """A registry entry: what a solver is and how to make one for a run."""
@@ -144,7 +203,8 @@ class SolverInfo:
     implicit: bool = False
     requires_velocity_independent: bool = False
     stability_limit_imag: float | None = None  # largest h*omega on the imaginary axis, if bounded
-    options: dict[str, Any] = field(default_factory=dict)
+    options: dict[str, Any] = field(default_factory=dict)  # method data (tableau, ops, ...)
+    params: type[SolverOptions] = FixedStepOptions  # the scene options, passed to ``make``
 
     def kinds(self) -> list[str]:
         out = ["implicit" if self.implicit else "explicit"]

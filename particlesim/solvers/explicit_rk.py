@@ -25,8 +25,9 @@ class ExplicitRKStepper(FixedStepper):
         t0: float,
         t_end: float,
         h: float,
+        compensated: bool = False,
     ):
-        super().__init__(system, y0, t0, t_end, h)
+        super().__init__(system, y0, t0, t_end, h, compensated)
         self.tableau = tableau
         s = tableau.stages
         self.k = [np.empty_like(self.y) for _ in range(s)]
@@ -54,13 +55,25 @@ class ExplicitRKStepper(FixedStepper):
         for i in range(1, len(self.k)):
             self._combine(y, self.a[i], h, self.tmp)
             f(t + self.c[i] * h, self.tmp, self.k[i])
-        self._combine(y, self.b, h, out)
+        # the increment h sum b_j k_j, then one (optionally compensated) update of the state
+        delta = self.tmp
+        delta.fill(0.0)
+        for j, coeff in self.b:
+            np.multiply(self.k[j], h * coeff, out=self.scratch)
+            delta += self.scratch
+        self._update(y, delta, out)
 
 
 def rk_factory(tableau: ButcherTableau) -> StepperFactory:
     def make(
-        system: System, y0: FloatArray, t0: float, t_end: float, h: float, **_: object
+        system: System,
+        y0: FloatArray,
+        t0: float,
+        t_end: float,
+        h: float,
+        compensated: bool = False,
+        **_: object,
     ) -> ExplicitRKStepper:
-        return ExplicitRKStepper(tableau, system, y0, t0, t_end, h)
+        return ExplicitRKStepper(tableau, system, y0, t0, t_end, h, compensated)
 
     return make

@@ -8,11 +8,19 @@ For H = T(v) + U(x) a step is a sequence of
 The acceleration at the current positions is cached, so a kick right after a kick (the last
 kick of one velocity-Verlet step and the first of the next) reuses it: velocity Verlet costs one
 force evaluation per step after the first. These methods require forces that do not depend on v.
+
+``yoshida4`` is Yoshida's fourth-order symmetric composition of three Verlet steps of lengths
+w1 h, w0 h, w1 h with w1 = 1/(2 - 2^(1/3)), w0 = -2^(1/3)/(2 - 2^(1/3)) (H. Yoshida,
+"Construction of higher order symplectic integrators", Phys. Lett. A 150 (1990) 262, eq. (4.4)
+and (4.5) with k = 1; also Forest & Ruth 1990). Adjacent half kicks merge, so a step is four
+kicks and three drifts: three force evaluations per step after the first.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from decimal import Decimal, getcontext
 from fractions import Fraction
 
 import numpy as np
@@ -21,7 +29,7 @@ from particlesim.solvers.base import FixedStepper, StepperFactory
 from particlesim.state import FloatArray
 from particlesim.system import System
 
-Op = tuple[str, Fraction]
+Op = tuple[str, Fraction | float]
 
 
 class SplittingStepper(FixedStepper):
@@ -33,10 +41,12 @@ class SplittingStepper(FixedStepper):
         t0: float,
         t_end: float,
         h: float,
+        compensated: bool = False,
     ):
-        super().__init__(system, y0, t0, t_end, h)
+        super().__init__(system, y0, t0, t_end, h, compensated)
         self.ops = [(kind, float(c)) for kind, c in ops]
         self.acc = np.empty_like(self.y[1])
+        self.incr = np.empty_like(self.y[1])
         self.acc_valid = False  # acc holds a(x) for the positions of self.y
 
     def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
@@ -45,13 +55,15 @@ class SplittingStepper(FixedStepper):
         valid = self.acc_valid
         for kind, c in self.ops:
             if kind == "drift":
-                x += (c * h) * v
+                np.multiply(v, c * h, out=self.incr)
+                self._add(0, x, self.incr)
                 valid = False
             else:
                 if not valid:
                     self.system.accelerate(x, v, self.acc)
                     valid = True
-                v += (c * h) * self.acc
+                np.multiply(self.acc, c * h, out=self.incr)
+                self._add(1, v, self.incr)
         self.acc_valid = valid  # describes ``out``, which becomes self.y on success
 
 
@@ -63,10 +75,84 @@ VELOCITY_VERLET: list[Op] = [
 ]
 
 
+def _yoshida_weights() -> tuple[float, float]:
+    """w1 = 1/(2 - 2^(1/3)), w0 = -2^(1/3)/(2 - 2^(1/3)), correctly rounded to double."""
+    getcontext().prec = 50
+    cbrt2 = Decimal(2) ** (Decimal(1) / Decimal(3))
+    w1 = Decimal(1) / (2 - cbrt2)
+    w0 = -cbrt2 / (2 - cbrt2)
+    return float(w1), float(w0)
+
+
+YOSHIDA_W1, YOSHIDA_W0 = _yoshida_weights()
+YOSHIDA4: list[Op] = [
+    ("kick", YOSHIDA_W1 / 2),
+    ("drift", YOSHIDA_W1),
+    ("kick", (YOSHIDA_W1 + YOSHIDA_W0) / 2),
+    ("drift", YOSHIDA_W0),
+    ("kick", (YOSHIDA_W0 + YOSHIDA_W1) / 2),
+    ("drift", YOSHIDA_W1),
+    ("kick", YOSHIDA_W1 / 2),
+]
+
+
+def force_evaluations_per_step(ops: Sequence[Op]) -> int:
+    """Kicks that follow a drift (a kick after a kick reuses the cached acceleration)."""
+    count = 0
+    valid = ops[-1][0] == "kick"  # a leading kick reuses the previous step's last kick
+    for kind, _ in ops:
+        if kind == "drift":
+            valid = False
+        elif not valid:
+            count, valid = count + 1, True
+    return count
+
+
+def transfer_trace(ops: Sequence[Op], z: float) -> float:
+    """Trace of one step's linear map on the oscillator x'' = -omega^2 x, for z = h omega.
+
+    In the variables (x, v/omega) a drift(c) is [[1, c z], [0, 1]] and a kick(c)
+    [[1, 0], [-c z, 1]]; the map has determinant 1 and is stable iff |trace| <= 2.
+    """
+    M = np.eye(2)
+    for kind, c in ops:
+        cz = float(c) * z
+        step = (
+            np.array([[1.0, cz], [0.0, 1.0]])
+            if kind == "drift"
+            else np.array([[1.0, 0.0], [-cz, 1.0]])
+        )
+        M = step @ M
+    return float(np.trace(M))
+
+
+def splitting_stability_limit(ops: Sequence[Op], z_max: float = 10.0) -> float:
+    """Largest z = h omega with |trace| <= 2 on all of [0, z] (Verlet: 2), by scan and bisection."""
+    grid = np.linspace(0.0, z_max, 20001)[1:]
+    bad = [z for z in grid if abs(transfer_trace(ops, z)) > 2.0 + 1e-12]
+    if not bad:
+        return math.inf
+    hi = float(bad[0])
+    lo = hi - (grid[1] - grid[0])
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if abs(transfer_trace(ops, mid)) > 2.0 + 1e-12:
+            hi = mid
+        else:
+            lo = mid
+    return round(lo, 10)
+
+
 def splitting_factory(ops: Sequence[Op]) -> StepperFactory:
     def make(
-        system: System, y0: FloatArray, t0: float, t_end: float, h: float, **_: object
+        system: System,
+        y0: FloatArray,
+        t0: float,
+        t_end: float,
+        h: float,
+        compensated: bool = False,
+        **_: object,
     ) -> SplittingStepper:
-        return SplittingStepper(ops, system, y0, t0, t_end, h)
+        return SplittingStepper(ops, system, y0, t0, t_end, h, compensated)
 
     return make

@@ -1,0 +1,348 @@
+"""Adaptive step size: one generic stepper for any embedded explicit Runge–Kutta pair.
+
+An embedded pair p(q) shares the stages k_i of an explicit tableau (a, c) between two weight
+vectors: ``b`` (order p, the solution that is propagated: local extrapolation) and ``b_hat``
+(order q, used only for the error estimate). After a trial step of length h
+
+    y1  = y0 + h sum b_i k_i,      err = h sum (b_i - b_hat_i) k_i      (shape (2, d, n))
+
+the scaled error norm (Hairer, Nørsett & Wanner, *Solving ODEs I*, II.4, eq. (4.11))
+
+    ||err|| = sqrt( mean( (err / (atol + rtol max(|y0|, |y1|)))^2 ) )
+
+decides: the step is accepted when ||err|| <= 1. The next step comes from the PI controller of
+Gustafsson (ACM TOMS 17 (1991) 533; Hairer & Wanner, *Solving ODEs II*, IV.2, eq. (2.43c)):
+
+    h_new = h * clamp(safety * ||err_n||^(-alpha) * ||err_{n-1}||^(beta), fac_min, fac_max)
+
+with k = min(p, q) + 1, alpha = 0.7 / k, beta = 0.4 / k; after a rejection the step only shrinks,
+by safety * ||err||^(-1/k) (at least fac_min). A non-finite trial step counts as a rejection
+with the largest cut.
+
+FSAL ("first same as last"): when the last row of ``a`` equals ``b`` (and c_s = 1) the last stage
+is f(t + h, y1), the first stage of the next step, so an accepted step costs s - 1 evaluations.
+
+Guards: ``max_step`` caps h; the step never passes ``t_end`` (the last one lands on it exactly);
+when the controller asks for h below ``min_step`` (default 1e-12 times the duration, and never
+below a few units in the last place of t) the run stops with a :class:`Failure` that says at
+which time, for which particles, and what to try. ``self.stats`` counts accepted and rejected
+steps; ``self.steps`` is the number of accepted steps, so output ``every: N`` counts those.
+
+New pairs are data: build an :class:`EmbeddedPair` from rows (exact fractions or decimal strings)
+and register it with :func:`adaptive_factory`; the order conditions are checked up to order 5
+(pairs of higher order, e.g. DOP853, are checked up to 5; test their full order by convergence).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from fractions import Fraction
+
+import numpy as np
+from pydantic import Field, field_validator
+
+from particlesim.solvers.base import Failure, SolverOptions, Stepper, StepperFactory
+from particlesim.solvers.tableau import ButcherTableau, Number, order_conditions
+from particlesim.state import FloatArray
+from particlesim.system import System
+
+EPS = float(np.finfo(np.float64).eps)
+DEFAULT_MIN_STEP_FRACTION = 1e-12  # of the duration
+
+
+@dataclass(frozen=True)
+class EmbeddedPair:
+    """An embedded explicit RK pair: ``tableau`` (a, c, b: order p) and ``b_hat`` (order q)."""
+
+    tableau: ButcherTableau
+    b_hat: tuple[Fraction, ...]
+    error_order: int  # q
+    source: str = ""
+
+    @classmethod
+    def from_rows(
+        cls,
+        name: str,
+        order: int,
+        error_order: int,
+        a: Sequence[Sequence[Number | str]],
+        b: Sequence[Number | str],
+        b_hat: Sequence[Number | str],
+        c: Sequence[Number | str],
+        source: str = "",
+        check: bool = True,
+    ) -> EmbeddedPair:
+        # the tableau checks shape, explicitness and c = row sums; order conditions up to 5 here
+        tab = ButcherTableau.from_rows(name, min(order, 5), a, b, c, source, check=check)
+        if order > 5:
+            tab = ButcherTableau(tab.name, order, tab.a, tab.b, tab.c, source, check=False)
+        pair = cls(tab, tuple(Fraction(x) for x in b_hat), error_order, source)
+        if check:
+            if len(pair.b_hat) != tab.stages:
+                raise ValueError(f"{name}: b_hat has {len(pair.b_hat)} entries, need {tab.stages}")
+            for cond, value, required in order_conditions(
+                tab.a, pair.b_hat, tab.c, min(error_order, 5)
+            ):
+                if value != required:
+                    raise ValueError(
+                        f"{name}: embedded order condition {cond} = {value}, needs {required}"
+                    )
+            if pair.b_hat == tab.b:
+                raise ValueError(f"{name}: b_hat equals b, so there is no error estimate")
+        return pair
+
+    @property
+    def name(self) -> str:
+        return self.tableau.name
+
+    @property
+    def order(self) -> int:
+        return self.tableau.order
+
+    @property
+    def stages(self) -> int:
+        return self.tableau.stages
+
+    @property
+    def fsal(self) -> bool:
+        """Last stage evaluated at the new solution: row s of a equals b and c_s = 1."""
+        t = self.tableau
+        return t.a[-1][:-1] == t.b[:-1] and t.b[-1] == 0 and t.c[-1] == 1
+
+    @property
+    def evals_per_step(self) -> int:
+        """Derivative evaluations per accepted step (without rejections)."""
+        return self.stages - 1 if self.fsal else self.stages
+
+
+# Dormand & Prince, "A family of embedded Runge-Kutta formulae", J. Comput. Appl. Math. 6 (1980)
+# 19-26; Hairer, Norsett & Wanner, Solving ODEs I, Table II.5.2 (DOPRI5): 7 stages, FSAL.
+DORMAND_PRINCE_54 = EmbeddedPair.from_rows(
+    "rk45",
+    5,
+    4,
+    a=[
+        [],
+        ["1/5"],
+        ["3/40", "9/40"],
+        ["44/45", "-56/15", "32/9"],
+        ["19372/6561", "-25360/2187", "64448/6561", "-212/729"],
+        ["9017/3168", "-355/33", "46732/5247", "49/176", "-5103/18656"],
+        ["35/384", 0, "500/1113", "125/192", "-2187/6784", "11/84"],
+    ],
+    b=["35/384", 0, "500/1113", "125/192", "-2187/6784", "11/84", 0],
+    b_hat=["5179/57600", 0, "7571/16695", "393/640", "-92097/339200", "187/2100", "1/40"],
+    c=[0, "1/5", "3/10", "4/5", "8/9", 1, 1],
+    source="Dormand & Prince (1980), DOPRI5; Hairer-Norsett-Wanner I, Table II.5.2",
+)
+
+
+class AdaptiveOptions(SolverOptions):
+    """Scene options of an adaptive solver (``solver: {name: rk45, rtol: 1e-9, ...}``)."""
+
+    rtol: float = Field(1e-6, gt=0, description="relative tolerance")
+    atol: float = Field(1e-9, ge=0, description="absolute tolerance (m and m/s)")
+    min_step: float | None = Field(
+        None, ge=0, description="smallest step before the run stops (default 1e-12 x duration)"
+    )
+    max_step: float | None = Field(None, gt=0, description="largest step (default: no limit)")
+
+    @field_validator("rtol")
+    @classmethod
+    def _reachable(cls, v: float) -> float:
+        if v < 100 * EPS:
+            raise ValueError(
+                f"must be at least {100 * EPS:.2g} (100 x machine epsilon); below that, "
+                "round-off swamps the error estimate"
+            )
+        return v
+
+
+class AdaptiveRKStepper(Stepper):
+    """Error-controlled stepping with an :class:`EmbeddedPair` (see the module docstring).
+
+    The scene's ``h`` is the first trial step. ``advance(n)`` takes up to n *accepted* steps.
+    """
+
+    safety = 0.9
+    fac_min = 0.2
+    fac_max = 10.0
+
+    def __init__(
+        self,
+        pair: EmbeddedPair,
+        system: System,
+        y0: FloatArray,
+        t0: float,
+        t_end: float,
+        h: float,
+        rtol: float = 1e-6,
+        atol: float = 1e-9,
+        min_step: float | None = None,
+        max_step: float | None = None,
+    ):
+        super().__init__(system, y0, t0, t_end)
+        if not h > 0:
+            raise ValueError("the first step h must be positive")
+        self.pair = pair
+        self.rtol, self.atol = float(rtol), float(atol)
+        duration = self.t_end - self.t0
+        self.min_step = (
+            DEFAULT_MIN_STEP_FRACTION * duration if min_step is None else float(min_step)
+        )
+        self.max_step = math.inf if max_step is None else float(max_step)
+        self.h = min(float(h), self.max_step)  # the next trial step
+        tab = pair.tableau
+        s = tab.stages
+        self.c = [float(ci) for ci in tab.c]
+        self.a = [
+            [(j, float(aij)) for j, aij in enumerate(row[:i]) if aij != 0]
+            for i, row in enumerate(tab.a)
+        ]
+        self.b = [(j, float(bj)) for j, bj in enumerate(tab.b) if bj != 0]
+        self.e = [
+            (j, float(bj - bhj))
+            for j, (bj, bhj) in enumerate(zip(tab.b, pair.b_hat, strict=True))
+            if bj != bhj
+        ]
+        self.fsal = pair.fsal
+        self.k = [np.empty_like(self.y) for _ in range(s)]
+        self.y_new = np.empty_like(self.y)
+        self.tmp = np.empty_like(self.y)
+        self.err = np.empty_like(self.y)
+        self.scale = np.empty_like(self.y)
+        self.k1_valid = False  # k[0] holds f(t, y)
+        k = min(pair.order, pair.error_order) + 1
+        self.alpha, self.beta, self.k_exp = 0.7 / k, 0.4 / k, 1.0 / k
+        self.err_old = 1e-4  # Hairer's DOPRI5 start value: the first step is a plain I step
+        self.rejected_last = False
+        self.last_h = 0.0  # length of the last accepted step
+        self.stats = {"accepted": 0, "rejected": 0}
+
+    # -- one trial step ---------------------------------------------------------------------
+    def _combine(self, terms: list[tuple[int, float]], h: float, out: FloatArray) -> None:
+        """out = y + h sum coeff_j k_j."""
+        np.copyto(out, self.y)
+        for j, coeff in terms:
+            out += (h * coeff) * self.k[j]
+
+    def _trial(self, h: float) -> float:
+        """Stages, y_new and the scaled error norm for a step of length h (inf if non-finite)."""
+        f = self.system.derive
+        t = self.t
+        if not self.k1_valid:
+            f(t, self.y, self.k[0])
+            self.k1_valid = True
+        last = len(self.k) - 1
+        for i in range(1, len(self.k)):
+            if self.fsal and i == last:
+                self._combine(self.b, h, self.y_new)
+                f(t + h, self.y_new, self.k[i])
+            else:
+                self._combine(self.a[i], h, self.tmp)
+                f(t + self.c[i] * h, self.tmp, self.k[i])
+        if not self.fsal:
+            self._combine(self.b, h, self.y_new)
+        self.err.fill(0.0)
+        for j, coeff in self.e:
+            self.err += (h * coeff) * self.k[j]
+        np.maximum(np.abs(self.y), np.abs(self.y_new), out=self.scale)
+        self.scale *= self.rtol
+        self.scale += self.atol
+        self.err /= self.scale
+        norm = math.sqrt(float(np.mean(self.err * self.err)))
+        return norm if math.isfinite(norm) else math.inf
+
+    def _h_floor(self) -> float:
+        """The smallest step allowed at the current time."""
+        return max(self.min_step, 4 * EPS * max(abs(self.t), abs(self.t_end)))
+
+    def _fail(self, h: float, nonfinite: bool) -> None:
+        ratio = np.abs(self.err).max(axis=(0, 1))  # per particle, (n,)
+        if nonfinite:
+            bad = ~np.isfinite(self.y_new).all(axis=(0, 1))
+            worst = [int(i) for i in np.flatnonzero(bad)[:10]]
+        else:
+            worst = [int(i) for i in np.argsort(-np.nan_to_num(ratio, nan=np.inf))[:3]]
+        what = (
+            "every trial step down to it is non-finite"
+            if nonfinite
+            else f"the error estimate still exceeds rtol = {self.rtol:g}, atol = {self.atol:g}"
+        )
+        self.failure = Failure(
+            step=self.steps + 1,
+            t=self.t,
+            particles=worst,
+            reason=(
+                f"step size {h:.3g} s fell below min_step {self._h_floor():.3g} s ({what}); the "
+                "scene may be singular (a collision: add softening) or stiff (try backward_euler "
+                "or implicit_midpoint), or loosen the tolerances"
+            ),
+        )
+
+    def advance(self, n: int) -> None:
+        taken = 0
+        while taken < n and not self.done:
+            remaining = self.t_end - self.t
+            h = min(self.h, self.max_step)
+            last = h >= remaining * (1 - 1e-12)
+            if last:
+                h = remaining
+            elif h < self._h_floor():
+                self._fail(h, nonfinite=False)
+                return
+            norm = self._trial(h)
+            if norm <= 1.0:
+                for effect in self.system.post_step:
+                    effect.apply(self.y, self.y_new, self.t, h)
+                    self.k1_valid = False  # the state changed after the last stage
+                self.y, self.y_new = self.y_new, self.y
+                if self.fsal and self.k1_valid:
+                    self.k[0], self.k[-1] = self.k[-1], self.k[0]
+                else:
+                    self.k1_valid = False
+                self.t = self.t_end if last else self.t + h
+                self.steps += 1
+                self.stats["accepted"] += 1
+                taken += 1
+                self.last_h = h
+                fac = self.safety * max(norm, 1e-10) ** (-self.alpha) * self.err_old**self.beta
+                fac = min(self.fac_max, max(self.fac_min, fac))
+                if self.rejected_last:
+                    fac = min(fac, 1.0)
+                self.err_old = max(norm, 1e-4)
+                self.rejected_last = False
+                if not last or h >= self.h:  # a step cut short to land on t_end sets no trend
+                    self.h = h * fac
+            else:
+                self.stats["rejected"] += 1
+                self.rejected_last = True
+                fac = (
+                    self.fac_min
+                    if math.isinf(norm)
+                    else max(self.fac_min, self.safety * norm ** (-self.k_exp))
+                )
+                self.h = h * fac
+                if self.h < self._h_floor():
+                    self._fail(self.h, nonfinite=math.isinf(norm))
+                    return
+
+
+def adaptive_factory(pair: EmbeddedPair) -> StepperFactory:
+    def make(
+        system: System,
+        y0: FloatArray,
+        t0: float,
+        t_end: float,
+        h: float,
+        rtol: float = 1e-6,
+        atol: float = 1e-9,
+        min_step: float | None = None,
+        max_step: float | None = None,
+        **_: object,
+    ) -> AdaptiveRKStepper:
+        return AdaptiveRKStepper(pair, system, y0, t0, t_end, h, rtol, atol, min_step, max_step)
+
+    return make

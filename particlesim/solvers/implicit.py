@@ -1,0 +1,270 @@
+"""Implicit solvers for stiff scenes: backward Euler (Baraff–Witkin) and the implicit midpoint rule.
+
+Both reduce each step to linear systems with the same matrix-free operator
+
+    A(tau) p = M p - tau D p - tau^2 K p,      K = dF/dx, D = dF/dv at the linearization point
+
+(M the diagonal mass matrix), applied through the forces' Jacobian–vector products
+(:meth:`Force.jvp`: analytic for the built-in forces, a central difference otherwise) as
+A(tau) p = M p - tau J(tau p, p) with J(dx, dv) = K dx + D dv. For conservative forces K is
+symmetric (minus a Hessian), and the spring and drag dampers give a symmetric D, so A is
+symmetric and, for a stable linearization, positive definite: it is solved by conjugate gradients
+preconditioned with M^-1 (Hestenes & Stiefel 1952; Saad, *Iterative Methods*, alg. 9.1), to a
+relative residual ``cg_tol``. No matrix is stored; no scipy.
+
+* ``backward_euler``: the linearized implicit Euler step of Baraff & Witkin, "Large steps in cloth
+  simulation", SIGGRAPH 1998, eq. (6)-(7):
+
+      (M - h D - h^2 K) dv = h (F0 + h K v0),   v1 = v0 + dv,   x1 = x0 + h v1
+
+  Exact backward Euler for linear forces, one Newton step of it otherwise; order 1. It is
+  L-stable and damps numerically: an undamped oscillator's amplitude shrinks by
+  1/sqrt(1 + (h omega)^2) per step (energy by 1/(1 + (h omega)^2)), so stiff modes die out
+  and slow ones lose energy at a rate ~ h omega^2. Use it to stay stable, not to conserve energy.
+
+* ``implicit_midpoint``: y1 = y0 + h f((y0 + y1)/2), symplectic, symmetric (time-reversible),
+  A-stable, order 2, no numerical damping (|R(i w)| = 1). In (x, v) form the unknown is the
+  midpoint velocity v_m, with x_m = x0 + h/2 v_m:
+
+      G(v_m) = M (v_m - v0) - h/2 F(x_m, v_m) = 0,   x1 = x0 + h v_m,   v1 = 2 v_m - v0
+
+  solved by Newton's method (Jacobian A(h/2) at the current iterate, via CG) or, with
+  ``iteration: fixed_point``, by v_m <- v0 + h/2 a(x_m, v_m) (converges only for h omega < 2).
+  The iteration stops when max |delta v_m| <= tol * max(|v_m|, |v0|) (default tol = 1e-12), or
+  fails the step after ``max_iter`` iterations with a diagnosis.
+
+A step whose linear or nonlinear solve does not converge stops the run like a non-finite state
+(status "diverged", the last good state kept). ``self.stats`` counts Newton iterations,
+CG iterations and Jacobian–vector products.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from particlesim.solvers.base import Failure, FixedStepOptions, FixedStepper, StepperFactory
+from particlesim.state import FloatArray
+from particlesim.system import System
+
+
+class SolveError(RuntimeError):
+    """A linear or nonlinear solve inside a step did not converge."""
+
+
+class ImplicitOptions(FixedStepOptions):
+    """Options of the implicit solvers."""
+
+    cg_tol: float = Field(1e-10, gt=0, lt=1, description="CG relative residual tolerance")
+    cg_max_iter: int | None = Field(
+        None, gt=0, description="CG iteration limit (default 2 d n + 20)"
+    )
+
+
+class MidpointOptions(ImplicitOptions):
+    tol: float = Field(1e-12, gt=0, lt=1, description="Newton / fixed-point tolerance (relative)")
+    max_iter: int = Field(50, gt=0, description="Newton / fixed-point iteration limit")
+    iteration: Literal["newton", "fixed_point"] = "newton"
+
+
+class ImplicitStepper(FixedStepper):
+    """Shared machinery: the operator A(tau), preconditioned CG, failure bookkeeping."""
+
+    def __init__(
+        self,
+        system: System,
+        y0: FloatArray,
+        t0: float,
+        t_end: float,
+        h: float,
+        compensated: bool = False,
+        cg_tol: float = 1e-10,
+        cg_max_iter: int | None = None,
+    ):
+        super().__init__(system, y0, t0, t_end, h, compensated)
+        d, n = self.y.shape[1], self.y.shape[2]
+        self.m = system.m[None, :]  # (1, n) broadcasts over coordinates
+        self.cg_tol = float(cg_tol)
+        self.cg_max_iter = int(cg_max_iter) if cg_max_iter is not None else 2 * d * n + 20
+        self.acc = np.empty((d, n))
+        self.delta = np.empty_like(self.y)
+        self.stats = {"newton_iterations": 0, "cg_iterations": 0, "jacobian_products": 0}
+
+    # -- linear algebra ---------------------------------------------------------------------
+    def jvp(self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray) -> FloatArray:
+        """J(dx, dv) = K dx + D dv summed over the forces, (d, n) in N."""
+        out = np.zeros_like(dx)
+        for f in self.system.forces:
+            f.jvp(x, v, dx, dv, out)
+        self.stats["jacobian_products"] += 1
+        return out
+
+    def apply_A(self, x: FloatArray, v: FloatArray, tau: float, p: FloatArray) -> FloatArray:
+        """A(tau) p = M p - tau (K tau p + D p)."""
+        out: FloatArray = self.m * p - tau * self.jvp(x, v, tau * p, p)
+        return out
+
+    def solve(self, x: FloatArray, v: FloatArray, tau: float, b: FloatArray) -> FloatArray:
+        """Solve A(tau) z = b by CG preconditioned with M^-1; raise SolveError if it fails."""
+        z = np.zeros_like(b)
+        b_norm = math.sqrt(float(np.vdot(b, b)))
+        if b_norm == 0.0:
+            return z
+        r = b.copy()
+        s = r / self.m
+        p = s.copy()
+        rs = float(np.vdot(r, s))
+        for _ in range(self.cg_max_iter):
+            Ap = self.apply_A(x, v, tau, p)
+            pAp = float(np.vdot(p, Ap))
+            if not (pAp > 0 and math.isfinite(pAp)):
+                raise SolveError(
+                    f"conjugate gradients broke down (p.Ap = {pAp:.3g}): the linearized system "
+                    "is not positive definite (a strongly compressed spring, or a non-symmetric "
+                    "force Jacobian)"
+                )
+            alpha = rs / pAp
+            z += alpha * p
+            r -= alpha * Ap
+            self.stats["cg_iterations"] += 1
+            if math.sqrt(float(np.vdot(r, r))) <= self.cg_tol * b_norm:
+                return z
+            s = r / self.m
+            rs_new = float(np.vdot(r, s))
+            p *= rs_new / rs
+            p += s
+            rs = rs_new
+        raise SolveError(
+            f"conjugate gradients did not reach the relative residual {self.cg_tol:g} in "
+            f"{self.cg_max_iter} iterations"
+        )
+
+    # -- bookkeeping ------------------------------------------------------------------------
+    def advance(self, n: int) -> None:
+        try:
+            super().advance(n)
+        except SolveError as exc:
+            k = self.steps
+            self.failure = Failure(
+                k + 1,
+                self.t,
+                [],
+                reason=f"{exc} at h = {self.step_size(k):g} s; try a smaller h",
+            )
+
+    def _finish(self, y: FloatArray, out: FloatArray, h: float, v_new: FloatArray) -> None:
+        """out = (x0 + h v_dot_x, v_new): the position update uses ``h * v_drift`` in delta[0]."""
+        self.delta[1] = v_new - y[1]
+        self._update(y, self.delta, out)
+
+
+class BackwardEulerStepper(ImplicitStepper):
+    """Linearized implicit Euler (Baraff & Witkin 1998); see the module docstring."""
+
+    def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
+        x0, v0 = y[0], y[1]
+        self.system.accelerate(x0, v0, self.acc)
+        f0 = self.m * self.acc
+        zero = np.zeros_like(v0)
+        b = h * (f0 + self.jvp(x0, v0, h * v0, zero))
+        dv = self.solve(x0, v0, h, b)
+        self.stats["newton_iterations"] += 1
+        v1 = v0 + dv
+        self.delta[0] = h * v1
+        self._finish(y, out, h, v1)
+
+
+class ImplicitMidpointStepper(ImplicitStepper):
+    """The implicit midpoint rule with Newton (or fixed-point) iteration; see the module docstring."""
+
+    def __init__(
+        self,
+        system: System,
+        y0: FloatArray,
+        t0: float,
+        t_end: float,
+        h: float,
+        compensated: bool = False,
+        cg_tol: float = 1e-10,
+        cg_max_iter: int | None = None,
+        tol: float = 1e-12,
+        max_iter: int = 50,
+        iteration: str = "newton",
+    ):
+        super().__init__(system, y0, t0, t_end, h, compensated, cg_tol, cg_max_iter)
+        self.tol, self.max_iter, self.iteration = float(tol), int(max_iter), iteration
+
+    def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
+        x0, v0 = y[0], y[1]
+        half = 0.5 * h
+        vm = v0.copy()  # initial guess: the current velocity
+        v_scale = float(np.max(np.abs(v0), initial=0.0))
+        for _ in range(self.max_iter):
+            xm = x0 + half * vm
+            self.system.accelerate(xm, vm, self.acc)
+            self.stats["newton_iterations"] += 1
+            if self.iteration == "newton":
+                residual = self.m * (vm - v0) - half * (self.m * self.acc)  # G(v_m)
+                step = self.solve(xm, vm, half, -residual)
+            else:
+                step = v0 + half * self.acc - vm
+            vm += step
+            size = float(np.max(np.abs(step), initial=0.0))
+            scale = max(float(np.max(np.abs(vm), initial=0.0)), v_scale)
+            if not math.isfinite(size):
+                break
+            if size <= self.tol * scale or size == 0.0:
+                self.delta[0] = h * vm
+                self._finish(y, out, h, 2.0 * vm - v0)
+                return
+        raise SolveError(
+            f"{self.iteration.replace('_', '-')} iteration of the implicit midpoint rule did not "
+            f"converge to tol = {self.tol:g} in {self.max_iter} iterations"
+            + (
+                " (fixed-point needs h*omega < 2: use iteration: newton)"
+                if self.iteration != "newton"
+                else ""
+            )
+        )
+
+
+def backward_euler_factory() -> StepperFactory:
+    def make(
+        system: System,
+        y0: FloatArray,
+        t0: float,
+        t_end: float,
+        h: float,
+        compensated: bool = False,
+        cg_tol: float = 1e-10,
+        cg_max_iter: int | None = None,
+        **_: object,
+    ) -> BackwardEulerStepper:
+        return BackwardEulerStepper(system, y0, t0, t_end, h, compensated, cg_tol, cg_max_iter)
+
+    return make
+
+
+def implicit_midpoint_factory() -> StepperFactory:
+    def make(
+        system: System,
+        y0: FloatArray,
+        t0: float,
+        t_end: float,
+        h: float,
+        compensated: bool = False,
+        cg_tol: float = 1e-10,
+        cg_max_iter: int | None = None,
+        tol: float = 1e-12,
+        max_iter: int = 50,
+        iteration: str = "newton",
+        **_: object,
+    ) -> ImplicitMidpointStepper:
+        return ImplicitMidpointStepper(
+            system, y0, t0, t_end, h, compensated, cg_tol, cg_max_iter, tol, max_iter, iteration
+        )
+
+    return make
