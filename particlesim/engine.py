@@ -34,12 +34,15 @@ def integrate(
     every: int,
     observers: Sequence[Observer] = (),
     progress: Callable[[int, float], None] | None = None,
+    guard: Callable[[Stepper], Failure | None] | None = None,
 ) -> Outcome:
     """Run ``stepper`` to its end time, recording every ``every``-th step.
 
     On a non-finite state the run stops at once; the last finite state is recorded as the final
     frame. On KeyboardInterrupt the current (always consistent) state is recorded and the
-    outcome says "interrupted".
+    outcome says "interrupted". ``guard`` (optional) is asked after each block of steps (every
+    ``every`` steps) whether the finite state is still acceptable (e.g. an energy-growth check);
+    a :class:`Failure` it returns stops the run as "diverged", recording that state.
     """
     frames = 0
     last_recorded = -1
@@ -59,6 +62,8 @@ def integrate(
     try:
         while not stepper.done:
             stepper.advance(every - stepper.steps % every)
+            if stepper.failure is None and guard is not None:
+                stepper.failure = guard(stepper)
             if stepper.failure is not None:
                 status = "diverged"
                 break

@@ -14,6 +14,9 @@ import numpy as np
 from particlesim.build import Setup
 from particlesim.engine import Outcome, integrate
 from particlesim.output.h5md import TrajectoryWriter
+from particlesim.solvers.base import Failure, Stepper
+from particlesim.stability import StabilityReport, diagnose
+from particlesim.state import FloatArray
 
 
 class OutputExistsError(FileExistsError):
@@ -42,7 +45,10 @@ class RunSummary:
     plots: list[str] = field(default_factory=list)
     failure: dict[str, Any] | None = None
     message: str = ""
-    stats: dict[str, int] = field(default_factory=dict)
+    stats: dict[str, int] = field(default_factory=dict)  # rk45: accepted / rejected steps
+    solver_options: dict[str, Any] = field(default_factory=dict)
+    stability: dict[str, Any] | None = None  # the pre-run StabilityReport
+    warnings: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -71,11 +77,50 @@ def _diagnosis(setup: Setup, outcome: Outcome) -> str:
     if f is None:
         return ""
     who = ", ".join(str(p) for p in f.particles) or "?"
+    if f.reason == "non-finite state":
+        return (
+            f"diverged at step {f.step} (t = {f.t:.6g} s): {f.reason} of particle(s) {who}; "
+            f"kept {outcome.steps} good steps. Try a smaller h (now {setup.h:g}) or a more stable "
+            f"solver (verlet for conservative scenes, or an implicit one for stiff springs)"
+        )
+    # solvers and guards with their own diagnosis (step-size underflow, solve failure, energy)
     return (
-        f"diverged at step {f.step} (t = {f.t:.6g} s): {f.reason} of particle(s) {who}; "
-        f"kept {outcome.steps} good steps. Try a smaller h (now {setup.h:g}) or a more stable solver "
-        f"(verlet for conservative scenes, or an implicit one for stiff springs)"
+        f"diverged at step {f.step} (t = {f.t:.6g} s), particle(s) {who}: {f.reason}; "
+        f"kept {outcome.steps} good steps"
     )
+
+
+def energy_guard(setup: Setup, factor: float) -> Callable[[Stepper], Failure | None]:
+    """A guard for :func:`integrate`: fail when |K| + |U| exceeds ``factor`` x its initial value.
+
+    The mechanical energy scale |K| + |U| (J) is used rather than K + U, so that scenes with
+    E0 = 0 or E0 < 0 (bound orbits) are covered; it is checked at every recorded block of steps.
+    """
+    system = setup.system
+
+    def scale(y: FloatArray) -> float:
+        return abs(system.kinetic_energy(y)) + abs(system.potential_energy(y))
+
+    e0 = scale(setup.state.y)
+
+    def check(stepper: Stepper) -> Failure | None:
+        e = scale(stepper.y)
+        if e <= factor * e0 or (e0 == 0 and e == 0):
+            return None
+        ke = 0.5 * system.m * np.einsum("dn,dn->n", stepper.y[1], stepper.y[1])
+        top = [int(i) for i in np.argsort(-ke)[:3]]
+        grown = f"{e / e0:.3g}x" if e0 > 0 else f"from 0 to {e:.3g} J"
+        return Failure(
+            stepper.steps,
+            stepper.t,
+            top,
+            reason=(
+                f"energy scale |K| + |U| grew {grown} (limit {factor:g}x): the integration is "
+                f"unstable; try a smaller h (now {setup.h:g}) or a more stable solver"
+            ),
+        )
+
+    return check
 
 
 def run(
@@ -86,8 +131,19 @@ def run(
     force: bool = False,
     progress: Callable[[int, float], None] | None = None,
     setup_time_s: float = 0.0,
+    max_energy_growth: float | None = None,
+    stability: StabilityReport | None = None,
 ) -> RunSummary:
-    """Integrate ``setup`` and write ``trajectory.h5`` (and plots) into ``out_dir``."""
+    """Integrate ``setup`` and write ``trajectory.h5`` (and plots) into ``out_dir``.
+
+    ``max_energy_growth``: stop as "diverged" when |K| + |U| exceeds that factor of its initial
+    value (see :func:`energy_guard`). ``stability``: the pre-run report (computed when None);
+    an unstable verdict becomes a warning in the summary (``particlesim run --strict`` refuses
+    such a run before calling this).
+    """
+    if stability is None:
+        stability = diagnose(setup)
+    warnings = [] if stability.ok else [f"stability: {stability.message}"]
     out = Path(out_dir) if out_dir is not None else default_out_dir(setup)
     prepare_out_dir(out, force)
     system = setup.system
@@ -107,6 +163,8 @@ def run(
             "h": setup.h,
             "duration": setup.duration,
             "every": setup.every,
+            "solver_options": setup.solver_options,
+            "stability": stability.to_dict(),
         },
     )
     evals0 = system.evaluations
@@ -114,7 +172,8 @@ def run(
     try:
         # a diverging run overflows on its way to inf: the engine detects and reports that
         with np.errstate(over="ignore", invalid="ignore"):
-            outcome = integrate(stepper, setup.every, [writer], progress)
+            guard = energy_guard(setup, max_energy_growth) if max_energy_growth else None
+            outcome = integrate(stepper, setup.every, [writer], progress, guard)
     except BaseException:
         writer.close("error")
         raise
@@ -129,6 +188,8 @@ def run(
             "wall_time_s": outcome.wall_time_s,
             "failure": failure,
             "message": message,
+            "stats": outcome.stats,
+            "warnings": warnings,
         },
     )
     plot_files: list[str] = []
@@ -157,4 +218,7 @@ def run(
         failure=failure,
         message=message,
         stats=outcome.stats,
+        solver_options=setup.solver_options,
+        stability=stability.to_dict(),
+        warnings=warnings,
     )

@@ -41,6 +41,11 @@ KEPLER_STEPS = {
     4: [2**9, 2**10, 2**11],
 }
 
+# per-solver grids where the default for its order would be needlessly slow: backward_euler is
+# already asymptotic (fitted order 1.05) from 2^10 steps on Kepler, and each of its steps costs
+# a CG solve with finite-difference Jacobian products of the n-body force
+KEPLER_STEPS_BY_SOLVER = {"backward_euler": [2**10, 2**11, 2**12]}
+
 
 def final_state(text, make, n_steps):
     setup = load(text, text=True)
@@ -87,7 +92,7 @@ def test_observed_order_harmonic(name):
 @pytest.mark.parametrize("name", FIXED)
 def test_observed_order_kepler(name):
     info = SOLVERS[name]
-    steps = KEPLER_STEPS[min(info.order, 4)]
+    steps = KEPLER_STEPS_BY_SOLVER.get(name, KEPLER_STEPS[min(info.order, 4)])
     errs = kepler_errors(info.make, steps)
     assert min(errs) > 1e-11
     assert fitted_order(errs, steps) == pytest.approx(info.order, abs=0.2)

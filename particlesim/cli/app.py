@@ -6,6 +6,7 @@ import typer
 
 from particlesim import __version__
 from particlesim.cli.run_cmd import run_command
+from particlesim.cli.solvers_cmd import solvers_command
 
 app = typer.Typer(
     name="particlesim",
@@ -16,6 +17,7 @@ app = typer.Typer(
 )
 
 app.command("run")(run_command)
+app.command("solvers")(solvers_command)
 
 
 def _version(value: bool) -> None:

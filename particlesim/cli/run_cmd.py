@@ -11,6 +11,7 @@ import typer
 from particlesim.cli.common import (
     EXIT_DIVERGED,
     EXIT_INTERRUPTED,
+    EXIT_INVALID,
     EXIT_USAGE,
     fail,
     is_terminal,
@@ -39,10 +40,26 @@ def run_command(
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite an existing output folder.")
     ] = False,
+    strict: Annotated[
+        bool,
+        typer.Option(
+            "--strict",
+            help="Refuse (exit 3) a scene whose h is unstable for its solver on the stiffest mode.",
+        ),
+    ] = False,
+    max_energy_growth: Annotated[
+        float | None,
+        typer.Option(
+            "--max-energy-growth",
+            min=1.0,
+            help="Stop as diverged (exit 4) when |K| + |U| exceeds this factor of its initial value.",
+        ),
+    ] = None,
 ) -> None:
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
     from particlesim.run import OutputExistsError, default_out_dir, run
+    from particlesim.stability import diagnose
 
     t0 = time.perf_counter()
     overrides: dict[str, Any] = {}
@@ -54,6 +71,13 @@ def run_command(
         overrides["duration"] = duration
     with scene_errors():
         setup = load(str(scene), overrides=overrides)
+    stability = diagnose(setup)
+    if not stability.ok:
+        where = setup.source.problem(("solver",), "")
+        loc = str(where).rsplit(": ", 1)[0]
+        if strict:
+            raise fail(f"error: {loc}: {stability.message} (--strict)", EXIT_INVALID)
+        typer.echo(f"warning: {loc}: {stability.message}", err=True)
     out_dir = out if out is not None else default_out_dir(setup)
     setup_time = time.perf_counter() - t0
 
@@ -83,6 +107,8 @@ def run_command(
             force=force,
             progress=progress_cb,
             setup_time_s=setup_time,
+            max_energy_growth=max_energy_growth,
+            stability=stability,
         )
     except OutputExistsError as exc:
         raise fail(f"error: {exc}", EXIT_USAGE) from None
@@ -96,7 +122,13 @@ def run_command(
         typer.echo(
             f"{summary.name}: {summary.status} — {summary.steps} steps of {summary.solver} (h = {summary.h:g} s) "
             f"to t = {summary.t_final:.6g} s, {summary.force_evaluations} force evaluations, "
-            f"{summary.wall_time_s:.3f} s\n"
+            f"{summary.wall_time_s:.3f} s"
+            + (
+                f" ({summary.stats['accepted']} accepted, {summary.stats['rejected']} rejected steps)"
+                if "accepted" in summary.stats
+                else ""
+            )
+            + "\n"
             f"  energy {summary.energy_initial:.9g} -> {summary.energy_final:.9g} J, "
             f"max relative error {summary.max_relative_energy_error:.3e}\n"
             f"  wrote {summary.output}" + "".join(f"\n  wrote {p}" for p in summary.plots)
