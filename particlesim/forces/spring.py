@@ -85,23 +85,28 @@ class DampedSprings(Force):
         return float(0.5 * np.sum(self.k * (dist - self.r) ** 2))
 
     def _gershgorin(self, coef: FloatArray, m: FloatArray) -> float:
-        """Gershgorin bound on the largest eigenvalue of M^-1/2 C M^-1/2 for per-pair ``coef``.
+        """Upper bound on the largest eigenvalue of M^-1/2 C M^-1/2, C = sum_p coef_p u u^T.
 
-        The pair structure: each spring adds coef/m_i on the diagonal and coef/sqrt(m_i m_j)
-        off it (for one direction; the transverse directions only lower the bound).
+        Written as B B^T with one column sqrt(coef_p) (e_i/sqrt(m_i) - e_j/sqrt(m_j)) per pair,
+        the eigenvalue is that of the pair-space matrix B^T B, whose diagonal is coef_p / mu_p
+        (mu_p the reduced mass) and whose off-diagonal entries couple pairs sharing a particle
+        by sqrt(coef_p coef_q) / m_shared. Gershgorin's bound on B^T B is exact for one pair
+        (coef/mu) and for a uniform chain gives 4 coef/m (the long-chain limit).
         """
-        if not len(m):
+        if not len(self.i):
             return 0.0
         mi, mj = m[self.i], m[self.j]
-        cross = coef / np.sqrt(mi * mj)
-        row = np.bincount(self.i, coef / mi + cross, len(m))
-        row += np.bincount(self.j, coef / mj + cross, len(m))
+        root = np.sqrt(coef)
+        node = np.bincount(self.i, root, len(m)) + np.bincount(self.j, root, len(m))
+        row = coef * (1 / mi + 1 / mj) + root * (
+            (node[self.i] - root) / mi + (node[self.j] - root) / mj
+        )
         return float(np.max(row))
 
     def max_frequency(self, m: FloatArray) -> float:
-        """Gershgorin bound on sqrt(eig(M^-1/2 K M^-1/2)) of the linearized springs.
+        """Upper bound on sqrt(eig(M^-1/2 K M^-1/2)) of the linearized springs (see _gershgorin).
 
-        Exact for one pair (sqrt(k/mu), mu the reduced mass) and for a uniform chain (2 sqrt(k/m)).
+        Exact for one pair (sqrt(k/mu), mu the reduced mass); 2 sqrt(k/m) for a uniform chain.
         """
         return float(np.sqrt(self._gershgorin(self.k, m)))
 

@@ -65,7 +65,9 @@ class ImplicitOptions(FixedStepOptions):
 
 
 class MidpointOptions(ImplicitOptions):
-    tol: float = Field(1e-12, ge=1e-14, lt=1, description="Newton / fixed-point tolerance (relative)")
+    tol: float = Field(
+        1e-12, ge=1e-14, lt=1, description="Newton / fixed-point tolerance (relative)"
+    )
     max_iter: int = Field(50, gt=0, description="Newton / fixed-point iteration limit")
     iteration: Literal["newton", "fixed_point"] = "newton"
 

@@ -1,0 +1,190 @@
+"""The generic embedded-pair adaptive stepper (rk45 = Dormand-Prince 5(4)) and its contract."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from particlesim.build import load
+from particlesim.cli.app import app
+from particlesim.config.errors import SceneError
+from particlesim.solvers import SOLVERS
+from particlesim.solvers.adaptive import DORMAND_PRINCE_54, EmbeddedPair
+from tests.conftest import scene_text
+
+ADAPTIVE = [name for name, info in SOLVERS.items() if info.adaptive]
+runner = CliRunner()
+
+HARMONIC = scene_text(
+    """
+    duration: 3.0
+    h: 0.01
+    solver: rk45
+    particles:
+      - {position: [1.0], velocity: [0.0], mass: 1.0}
+    forces:
+      - {type: anchor, point: [0.0], k: 4.0}
+    """
+)
+
+
+def harmonic_run(name, rtol, **extra):
+    setup = load(HARMONIC, text=True)
+    evals = setup.system.evaluations
+    st = SOLVERS[name].make(
+        setup.system, setup.state.y, 0.0, setup.duration, setup.h, rtol=rtol, atol=rtol, **extra
+    )
+    st.advance(10**9)
+    assert st.failure is None and st.t == setup.duration  # lands exactly on t_end
+    err = max(abs(st.y[0, 0, 0] - np.cos(6.0)), abs(st.y[1, 0, 0] + 2 * np.sin(6.0)) / 2)
+    return err, st, setup.system.evaluations - evals
+
+
+def test_dormand_prince_pair_is_checked_and_fsal():
+    pair = DORMAND_PRINCE_54
+    assert (pair.order, pair.error_order, pair.stages) == (5, 4, 7)
+    assert pair.fsal and pair.evals_per_step == 6
+    # a one-digit typo in the embedded weights breaks its 4th-order conditions
+    bad = list(pair.b_hat)
+    bad[2] = bad[2] + 1 / 10**4
+    with pytest.raises(ValueError, match="embedded order condition"):
+        EmbeddedPair.from_rows(
+            "bad",
+            5,
+            4,
+            [list(r) for r in pair.tableau.a],
+            list(pair.tableau.b),
+            bad,
+            list(pair.tableau.c),
+        )
+
+
+@pytest.mark.parametrize("name", ADAPTIVE)
+def test_error_is_proportional_to_tolerance(name):
+    """Tolerance proportionality: with local extrapolation and a controller exponent 1/(q+1),
+    the global error of a p(q) pair scales like tol^(p/(q+1)) (= tol for 5(4)); the fitted slope
+    over four decades must be within 0.25 of that, and each error within 100x of its rtol."""
+    info = SOLVERS[name]
+    pair = info.options["pair"]
+    tols = [1e-5, 1e-7, 1e-9, 1e-11]
+    errs = [harmonic_run(name, tol)[0] for tol in tols]
+    slope = np.polyfit(np.log(tols), np.log(errs), 1)[0]
+    assert slope == pytest.approx(pair.order / (pair.error_order + 1), abs=0.25)
+    for tol, err in zip(tols, errs, strict=True):
+        assert err < 100 * tol
+
+
+@pytest.mark.parametrize("name", ADAPTIVE)
+def test_observed_order_against_mean_step(name):
+    """Error against the mean accepted step h = T / steps follows h^p (the propagated order)
+    within 0.5 (the step sizes vary along the run, so the fit is looser than for fixed steps)."""
+    info = SOLVERS[name]
+    hs, errs = [], []
+    for tol in [1e-6, 1e-8, 1e-10]:
+        err, st, _ = harmonic_run(name, tol)
+        hs.append(3.0 / st.stats["accepted"])
+        errs.append(err)
+    order = np.polyfit(np.log(hs), np.log(errs), 1)[0]
+    assert order == pytest.approx(info.order, abs=0.5)
+
+
+def test_fsal_costs_six_evaluations_per_accepted_step():
+    err, st, evals = harmonic_run("rk45", 1e-8)
+    assert st.stats["rejected"] == 0
+    assert evals == 1 + 6 * st.stats["accepted"]
+
+
+def test_advance_takes_accepted_steps_and_rejections_are_counted():
+    # h = 1 s is far too large for rtol = 1e-9 on omega = 2 rad/s: the first trials are rejected
+    setup = load(HARMONIC, text=True)
+    st = SOLVERS["rk45"].make(setup.system, setup.state.y, 0.0, 3.0, 1.0, rtol=1e-9, atol=1e-12)
+    st.advance(5)
+    assert st.steps == 5 and st.stats["accepted"] == 5 and st.stats["rejected"] >= 1
+
+
+def test_max_step_is_respected():
+    setup = load(HARMONIC, text=True)
+    st = SOLVERS["rk45"].make(
+        setup.system, setup.state.y, 0.0, 3.0, 0.01, rtol=1e-3, atol=1e-3, max_step=0.05
+    )
+    while not st.done:
+        st.advance(1)
+        assert st.last_h <= 0.05 * (1 + 1e-12)
+    assert st.steps >= 60 and st.t == 3.0
+
+
+def test_min_step_guard_stops_a_collision_with_a_diagnosis(tmp_path):
+    """Two bodies released at rest fall straight into each other (no softening): the force is
+    singular at contact, so rk45 must shrink h without end. The guard stops it with status
+    "diverged", a one-line reason, exit code 4 and a valid file."""
+    scene = tmp_path / "collide.yaml"
+    scene.write_text(
+        scene_text(
+            """
+            duration: 2.0
+            h: 0.01
+            solver: {name: rk45, rtol: 1.0e-8, atol: 1.0e-10}
+            particles:
+              - {position: [-0.5, 0.0], mass: 1.0}
+              - {position: [0.5, 0.0], mass: 1.0}
+            forces:
+              - {type: nbody, G: 1.0}
+            output: {every: 10}
+            """
+        )
+    )
+    out = tmp_path / "o"
+    res = runner.invoke(app, ["run", str(scene), "--out", str(out), "--json", "--no-plots"])
+    assert res.exit_code == 4, res.output
+    summary = json.loads(res.stdout)
+    assert summary["status"] == "diverged"
+    assert "fell below min_step" in summary["failure"]["reason"]
+    assert "softening" in res.stderr and "\n" not in res.stderr.strip()
+    # the collision time of two unit masses from rest at distance 1 is pi / (2 sqrt(2 G M / d^3))
+    # ... = pi/4 s; the run stops just before it
+    assert summary["t_final"] == pytest.approx(np.pi / 4, abs=1e-3)
+    with h5py.File(out / "trajectory.h5") as f:
+        assert f["parameters/particlesim"].attrs["status"] == "diverged"
+        assert np.isfinite(f["particles/all/position/value"][()]).all()
+
+
+def test_output_every_counts_accepted_steps(tmp_path):
+    scene = tmp_path / "h.yaml"
+    scene.write_text(
+        HARMONIC.replace("solver: rk45", "solver: {name: rk45, rtol: 1.0e-8}")
+        + "output: {every: 7}\n"
+    )
+    res = runner.invoke(
+        app, ["run", str(scene), "--out", str(tmp_path / "o"), "--json", "--no-plots"]
+    )
+    assert res.exit_code == 0, res.output
+    s = json.loads(res.stdout)
+    accepted = s["stats"]["accepted"]
+    assert s["steps"] == accepted and s["solver_options"]["rtol"] == 1e-8
+    assert s["frames"] == 1 + accepted // 7 + (1 if accepted % 7 else 0)
+    with h5py.File(s["output"]) as f:
+        steps = f["particles/all/position/step"][()]
+        assert list(steps[:-1]) == list(range(0, 7 * (len(steps) - 1), 7))
+        assert f["particles/all/position/time"][-1] == 3.0
+
+
+@pytest.mark.parametrize(
+    ("options", "key", "message"),
+    [
+        ("{name: rk45, rtol: 1.0e-20}", "rtol", "machine epsilon"),
+        ("{name: rk45, atl: 1.0e-9}", "atl", "did you mean 'atol'"),
+        ("{name: rk4, rtol: 1.0e-9}", "rtol", "unknown option 'rtol' for solver rk4"),
+        ("{name: rk45, compensated: true}", "compensated", "unknown option"),
+        ("{name: rk45, max_step: 0}", "max_step", "greater than 0"),
+        ("{name: rk99}", "name", "unknown solver 'rk99'"),
+    ],
+)
+def test_solver_options_are_validated_per_solver(options, key, message):
+    text = HARMONIC.replace("solver: rk45", f"solver: {options}")
+    with pytest.raises(SceneError) as exc:
+        load(text, text=True)
+    (problem,) = exc.value.problems
+    assert problem.path[-1] == key and problem.path[0] == "solver"
+    assert problem.line == 3 and message in problem.message
