@@ -28,7 +28,10 @@ def test_every_bundled_scene_runs_a_few_steps(scene, tmp_path):
     assert res.exit_code == 0, res.output
     summary = json.loads(res.stdout)
     assert summary["status"] == "completed"
-    assert summary["steps"] == 5
+    if setup.solver.adaptive:  # its h is only the first trial step
+        assert summary["steps"] == summary["stats"]["accepted"] >= 1
+    else:
+        assert summary["steps"] == 5
     assert summary["t_final"] == pytest.approx(5 * h, rel=1e-12)
 
 

@@ -38,15 +38,35 @@ def test_analytic_jacobian_products_match_finite_differences():
     dx, dv = rng.standard_normal(x.shape), rng.standard_normal(x.shape)
     kinds = []
     for f in setup.system.forces:
-        if type(f).jvp is Force.jvp:
-            continue  # n-body uses the finite-difference default itself
+        assert type(f).jvp is not Force.jvp  # every built-in force has its analytic product
         got, want = np.zeros_like(x), np.zeros_like(x)
         f.jvp(x, v, dx, dv, got)
         Force.jvp(f, x, v, dx, dv, want)
         scale = max(1.0, float(np.max(np.abs(want))))
         np.testing.assert_allclose(got, want, atol=1e-7 * scale)
         kinds.append(f.kind)
-    assert kinds == ["gravity", "drag", "spring", "anchor", "anchor"]
+    assert kinds == ["gravity", "drag", "spring", "anchor", "anchor", "nbody"]
+
+
+def test_finite_difference_default_serves_forces_without_a_product():
+    """A force added later without jvp still works with the implicit solvers: the default
+    central difference matches the analytic product of a spring to ~1e-7."""
+
+    from particlesim.forces.spring import DampedSprings
+
+    class PlainSprings(DampedSprings):
+        jvp = Force.jvp  # as if the force had no analytic product
+
+    setup = load(SCENE, text=True)
+    spring = setup.system.forces[2]
+    plain = PlainSprings(spring.i, spring.j, spring.k, spring.c, spring.r)
+    rng = np.random.default_rng(5)
+    x, v = setup.state.y[0], setup.state.y[1]
+    dx, dv = rng.standard_normal(x.shape), rng.standard_normal(x.shape)
+    a, b = np.zeros_like(x), np.zeros_like(x)
+    spring.jvp(x, v, dx, dv, a)
+    plain.jvp(x, v, dx, dv, b)
+    np.testing.assert_allclose(b, a, rtol=1e-6, atol=1e-6)
 
 
 def test_jacobian_products_are_linear_and_not_trivial():
