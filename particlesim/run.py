@@ -84,8 +84,9 @@ def _diagnosis(setup: Setup, outcome: Outcome) -> str:
             f"solver (verlet for conservative scenes, or an implicit one for stiff springs)"
         )
     # solvers and guards with their own diagnosis (step-size underflow, solve failure, energy)
+    where = f", particle(s) {who}" if f.particles else ""
     return (
-        f"diverged at step {f.step} (t = {f.t:.6g} s), particle(s) {who}: {f.reason}; "
+        f"diverged at step {f.step} (t = {f.t:.6g} s){where}: {f.reason}; "
         f"kept {outcome.steps} good steps"
     )
 

@@ -158,7 +158,8 @@ class ImplicitStepper(FixedStepper):
             )
 
     def _finish(self, y: FloatArray, out: FloatArray, h: float, v_new: FloatArray) -> None:
-        """out = (x0 + h v_dot_x, v_new): the position update uses ``h * v_drift`` in delta[0]."""
+        """out = y + (delta[0], v_new - v0): the caller has put the position increment in
+        delta[0]; one (optionally compensated) update writes the new state."""
         self.delta[1] = v_new - y[1]
         self._update(y, self.delta, out)
 
