@@ -245,6 +245,13 @@ class AdaptiveRKStepper(Stepper):
                 f(t + self.c[i] * h, self.tmp, self.k[i])
         if not self.fsal:
             self._combine(self.b, h, self.y_new)
+        norm = self.error_norm(h)
+        return norm if math.isfinite(norm) else math.inf
+
+    def error_norm(self, h: float) -> float:
+        """Scaled RMS norm of the error estimate h sum (b_i - b_hat_i) k_i; leaves the scaled
+        error in ``self.err`` (2, d, n) for the diagnosis. Pairs with another estimator (DOP853
+        combines a 5th- and a 3rd-order one) override this method."""
         self.err.fill(0.0)
         for j, coeff in self.e:
             self.err += (h * coeff) * self.k[j]
@@ -252,8 +259,7 @@ class AdaptiveRKStepper(Stepper):
         self.scale *= self.rtol
         self.scale += self.atol
         self.err /= self.scale
-        norm = math.sqrt(float(np.mean(self.err * self.err)))
-        return norm if math.isfinite(norm) else math.inf
+        return math.sqrt(float(np.mean(self.err * self.err)))
 
     def _h_floor(self) -> float:
         """The smallest step allowed at the current time."""
@@ -287,7 +293,8 @@ class AdaptiveRKStepper(Stepper):
         while taken < n and not self.done:
             remaining = self.t_end - self.t
             h = min(self.h, self.max_step)
-            last = h >= remaining * (1 - 1e-12)
+            # stretch the step by up to 1% rather than leave a sliver before t_end (as DOPRI5)
+            last = 1.01 * h >= remaining and remaining <= self.max_step
             if last:
                 h = remaining
             elif h < self._h_floor():
@@ -330,7 +337,12 @@ class AdaptiveRKStepper(Stepper):
                     return
 
 
-def adaptive_factory(pair: EmbeddedPair) -> StepperFactory:
+def adaptive_factory(
+    pair: EmbeddedPair, stepper: type[AdaptiveRKStepper] | None = None
+) -> StepperFactory:
+    """The registry's ``make`` for ``pair`` (``stepper``: a subclass, e.g. another error norm)."""
+    cls = stepper or AdaptiveRKStepper
+
     def make(
         system: System,
         y0: FloatArray,

@@ -161,6 +161,8 @@ class FixedStepper(Stepper):
             self._step(self.y, self.out, self.t, h)
             for effect in self.system.post_step:
                 effect.apply(self.y, self.out, self.t, h)
+                if self.compensated:  # the effect moved the state: the carried bits are stale
+                    self.comp.fill(0.0)
             if not is_finite(self.out):
                 self.failure = Failure(k + 1, self.t, first_bad_particles(self.out))
                 return
