@@ -355,6 +355,6 @@ def adaptive_factory(
         max_step: float | None = None,
         **_: object,
     ) -> AdaptiveRKStepper:
-        return AdaptiveRKStepper(pair, system, y0, t0, t_end, h, rtol, atol, min_step, max_step)
+        return cls(pair, system, y0, t0, t_end, h, rtol, atol, min_step, max_step)
 
     return make
