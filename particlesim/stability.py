@@ -4,9 +4,10 @@ The stiffest mode of the linearized scene is modelled as the damped oscillator
 
     x'' = -omega^2 x - gamma x',    eigenvalues  lambda = -gamma/2 +- sqrt(gamma^2/4 - omega^2)
 
-with omega from :meth:`System.max_frequency` (springs: a Gershgorin bound over the pair structure
-with the masses, exact sqrt(k/mu) for one pair, mu the reduced mass, and 2 sqrt(k/m) for a
-uniform chain; anchors: sqrt(k/m)) and gamma the largest damping rate the forces report
+with omega^2 bounded by the sum over the forces of their :meth:`Force.max_frequency` squared
+(stiffness matrices add; springs: a Gershgorin bound over the pair structure with the masses,
+exact sqrt(k/mu) for one pair, mu the reduced mass, and 2 sqrt(k/m) for a uniform chain;
+anchors: sqrt(k/m)) and gamma the largest damping rate a force reports
 (:meth:`Force.max_damping_rate`). A solver is stable on that mode when its amplification factor
 satisfies |R(h lambda)| <= 1:
 
@@ -101,7 +102,7 @@ def _stable(info: SolverInfo, h: float, lams: list[complex]) -> tuple[bool, floa
     return worst <= 1.0 + 1e-14, worst
 
 
-def largest_stable_h(info: SolverInfo, lams: list[complex], h_hint: float = 0.0) -> float | None:
+def largest_stable_h(info: SolverInfo, lams: list[complex]) -> float | None:
     """The largest h with |R(h lambda)| <= 1 on the mode, by bracketing and bisection.
 
     Stability regions of the methods here contain [0, h*] on each ray h lambda (they may have
@@ -162,7 +163,7 @@ def verdict(info: SolverInfo, h: float, omega: float, gamma: float = 0.0) -> Sta
             message=f"h*omega = {h_omega:.3g} ({mode}); {info.name} is A-stable, any h is stable",
         )
     if info.adaptive:
-        h_star = largest_stable_h(info, lams, h)
+        h_star = largest_stable_h(info, lams)
         note = (
             f"; error control will hold steps near {h_star:.3g} s or below (stiff: consider "
             f"{IMPLICIT_ALTERNATIVES})"
@@ -188,7 +189,7 @@ def verdict(info: SolverInfo, h: float, omega: float, gamma: float = 0.0) -> Sta
             amplification=amp,
             message=f"h*omega = {h_omega:.3g} ({mode}) is {where}",
         )
-    h_star = largest_stable_h(info, lams, h)
+    h_star = largest_stable_h(info, lams)
     if h_star is None:
         return StabilityReport(
             **base,
@@ -223,7 +224,9 @@ def _alternative(info: SolverInfo) -> str:
 def diagnose(setup: Setup) -> StabilityReport:
     """The stability verdict for a built scene (its solver, h, forces and masses)."""
     system = setup.system
-    omega = system.max_frequency()
+    # stiffness matrices add, so lambda_max(sum K_f) <= sum lambda_max(K_f) (Weyl): an upper bound
+    # on omega^2 over all forces together (an anchor and springs on the same bead stiffen it)
+    omega = math.sqrt(sum(f.max_frequency(system.m) ** 2 for f in system.forces))
     gamma = max((f.max_damping_rate(system.m) for f in system.forces), default=0.0)
     return verdict(setup.solver, setup.h, omega, gamma)
 

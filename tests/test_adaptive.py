@@ -142,8 +142,8 @@ def test_min_step_guard_stops_a_collision_with_a_diagnosis(tmp_path):
     assert summary["status"] == "diverged"
     assert "fell below min_step" in summary["failure"]["reason"]
     assert "softening" in res.stderr and "\n" not in res.stderr.strip()
-    # the collision time of two unit masses from rest at distance 1 is pi / (2 sqrt(2 G M / d^3))
-    # ... = pi/4 s; the run stops just before it
+    # radial free fall of two unit masses from rest at distance d = 1 (G = 1, M = m1 + m2 = 2)
+    # hits at t = pi/2 sqrt(d^3 / (2 G M)) = pi/4 s; the run stops just before it
     assert summary["t_final"] == pytest.approx(np.pi / 4, abs=1e-3)
     with h5py.File(out / "trajectory.h5") as f:
         assert f["parameters/particlesim"].attrs["status"] == "diverged"
