@@ -56,8 +56,8 @@ def main() -> None:
             ours_evals = setup.system.evaluations - ev0
             ours_err = float(np.max(np.abs(st.y[0] - y0[0])))
 
-            def f(t: float, y: np.ndarray) -> np.ndarray:
-                return setup.system(t, y.reshape(y0.shape)).ravel()
+            def f(t: float, y: np.ndarray, system=setup.system, shape=y0.shape) -> np.ndarray:
+                return system(t, y.reshape(shape)).ravel()
 
             t0 = time.perf_counter()
             sol = solve_ivp(
