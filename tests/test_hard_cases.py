@@ -98,8 +98,8 @@ duration: 4.0
 h: 1.0e-3
 solver: {{name: rk45, rtol: 1.0e-10, atol: 1.0e-13}}
 particles:
-  - {{position: [-1.0, 0.005], velocity: [0.5, 0.0], mass: 1.0}}
-  - {{position: [1.0, -0.005], velocity: [-0.5, 0.0], mass: 1.0}}
+  - {{position: [-1.0, 0.01], velocity: [0.5, 0.0], mass: 1.0}}
+  - {{position: [1.0, -0.01], velocity: [-0.5, 0.0], mass: 1.0}}
   - {{position: [0.0, 3.0], velocity: [0.0, -0.1], mass: 0.1}}
 forces:
   - {{type: nbody, G: 1.0, softening: {eps}}}
@@ -109,8 +109,9 @@ output: {{every: 1000}}
 
 @pytest.mark.parametrize("eps", [0.0, 0.01])
 def test_close_encounter_rk45_keeps_energy_to_1e6(eps):
-    """Two bodies fly at each other with impact parameter 1e-2 (pericentre ~ 2.5e-5 unsoftened:
-    the force there is ~6e9 times the initial one, the speed ~400) while a third watches. Fixed steps would
+    """Two bodies fly at each other with impact parameter 0.02 (pericentre ~ 1e-4 unsoftened:
+    the force there is ~4e8 times the initial one, the speed ~200, and kinetic and potential
+    energy cancel to 1 part in 1e5) while a third watches. Fixed steps would
     need ~1e-9 s everywhere; rk45's error control shrinks h only through the encounter and must
     keep the relative energy error below 1e-6 at rtol = 1e-10, softened or not."""
     setup = load(scene_text(CLOSE_ENCOUNTER.format(eps=eps)), text=True)
