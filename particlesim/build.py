@@ -239,12 +239,31 @@ def _stem(file: str) -> str:
 
 
 def apply_overrides(src: SceneSource, overrides: dict[str, Any]) -> SceneSource:
-    """Set top-level keys (``solver``, ``h``, ``duration``) before validation."""
+    """Set top-level keys (``solver``, ``h``, ``duration``) before validation.
+
+    ``solver`` given as a name keeps the scene's solver options when the name is the scene's
+    own (``solver: {name: rk45, rtol: ..}`` stays, only the name is restated) and drops them
+    otherwise (they belong to another solver). ``solver_options`` (a mapping) is merged into the
+    resulting solver's options.
+    """
     if not overrides:
         return src
     data = dict(src.data) if isinstance(src.data, dict) else src.data
     if isinstance(data, dict):
+        overrides = dict(overrides)
+        extra = overrides.pop("solver_options", None) or {}
+        current = data.get("solver", "rk4")
+        spec: Any = current
+        if "solver" in overrides:
+            name = overrides.pop("solver")
+            same = isinstance(current, dict) and current.get("name") == name
+            spec = current if same or not isinstance(name, str) else name
+        if extra:
+            spec = dict(spec) if isinstance(spec, dict) else {"name": spec}
+            spec.update(extra)
         data.update(overrides)
+        if spec is not current or "solver" in data:
+            data["solver"] = spec
     return SceneSource(src.file, src.text, data, src.positions)
 
 

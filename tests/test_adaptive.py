@@ -188,3 +188,40 @@ def test_solver_options_are_validated_per_solver(options, key, message):
     (problem,) = exc.value.problems
     assert problem.path[-1] == key and problem.path[0] == "solver"
     assert problem.line == 3 and message in problem.message
+
+
+def test_solver_options_from_the_command_line(tmp_path):
+    """-O KEY=VALUE merges into the solver mapping; restating the scene's own solver with
+    --solver keeps its options, naming another one drops them."""
+    scene = tmp_path / "h.yaml"
+    scene.write_text(HARMONIC.replace("solver: rk45", "solver: {name: rk45, rtol: 1.0e-8}"))
+
+    def summary(*args):
+        res = runner.invoke(
+            app,
+            [
+                "run",
+                str(scene),
+                "--out",
+                str(tmp_path / "o"),
+                "--force",
+                "--json",
+                "--no-plots",
+                *args,
+            ],
+        )
+        assert res.exit_code == 0, res.output
+        return json.loads(res.stdout)
+
+    assert summary("-O", "atol=1e-12")["solver_options"] == {
+        "rtol": 1e-8,
+        "atol": 1e-12,
+        "min_step": None,
+        "max_step": None,
+    }
+    assert summary("--solver", "rk45")["solver_options"]["rtol"] == 1e-8
+    assert summary("--solver", "rk4", "-O", "compensated=true")["solver_options"] == {
+        "compensated": True
+    }
+    res = runner.invoke(app, ["run", str(scene), "--out", str(tmp_path / "p"), "-O", "rtol"])
+    assert res.exit_code == 2 and "KEY=VALUE" in res.stderr

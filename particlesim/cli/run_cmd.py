@@ -19,6 +19,24 @@ from particlesim.cli.common import (
 )
 
 
+def _parse_options(items: list[str]) -> dict[str, Any]:
+    """``["rtol=1e-10", "compensated=true"]`` -> {"rtol": 1e-10, "compensated": True} (YAML values)."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise fail(f"error: --solver-option expects KEY=VALUE, got {item!r}", EXIT_USAGE)
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise fail(
+                f"error: --solver-option {item!r}: cannot read the value", EXIT_USAGE
+            ) from None
+    return out
+
+
 def run_command(
     scene: Annotated[Path, typer.Argument(help="Scene file (YAML).")],
     solver: Annotated[
@@ -40,6 +58,14 @@ def run_command(
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite an existing output folder.")
     ] = False,
+    solver_option: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--solver-option",
+            "-O",
+            help="Set a solver option, KEY=VALUE (repeatable), e.g. -O rtol=1e-10 -O atol=1e-13.",
+        ),
+    ] = None,
     strict: Annotated[
         bool,
         typer.Option(
@@ -69,6 +95,8 @@ def run_command(
         overrides["h"] = h
     if duration is not None:
         overrides["duration"] = duration
+    if solver_option:
+        overrides["solver_options"] = _parse_options(solver_option)
     with scene_errors():
         setup = load(str(scene), overrides=overrides)
     stability = diagnose(setup)
