@@ -214,6 +214,7 @@ class AdaptiveRKStepper(Stepper):
         self.err = np.empty_like(self.y)
         self.scale = np.empty_like(self.y)
         self.k1_valid = False  # k[0] holds f(t, y)
+        self.stage_power = [0.0] * s  # non-conservative power at each stage (W)
         k = min(pair.order, pair.error_order) + 1
         self.alpha, self.beta, self.k_exp = 0.7 / k, 0.4 / k, 1.0 / k
         self.err_old = 1e-4  # Hairer's DOPRI5 start value: the first step is a plain I step
@@ -232,8 +233,10 @@ class AdaptiveRKStepper(Stepper):
         """Stages, y_new and the scaled error norm for a step of length h (inf if non-finite)."""
         f = self.system.derive
         t = self.t
+        power = self.stage_power
         if not self.k1_valid:
             f(t, self.y, self.k[0])
+            power[0] = self.system.power
             self.k1_valid = True
         last = len(self.k) - 1
         for i in range(1, len(self.k)):
@@ -243,6 +246,7 @@ class AdaptiveRKStepper(Stepper):
             else:
                 self._combine(self.a[i], h, self.tmp)
                 f(t + self.c[i] * h, self.tmp, self.k[i])
+            power[i] = self.system.power
         if not self.fsal:
             self._combine(self.b, h, self.y_new)
         norm = self.error_norm(h)
@@ -260,6 +264,9 @@ class AdaptiveRKStepper(Stepper):
         self.scale += self.atol
         self.err /= self.scale
         return math.sqrt(float(np.mean(self.err * self.err)))
+
+    def invalidate(self) -> None:
+        self.k1_valid = False  # a post-step effect moved the state: the FSAL stage is stale
 
     def _h_floor(self) -> float:
         """The smallest step allowed at the current time."""
@@ -302,12 +309,19 @@ class AdaptiveRKStepper(Stepper):
                 return
             norm = self._trial(h)
             if norm <= 1.0:
-                for effect in self.system.post_step:
-                    effect.apply(self.y, self.y_new, self.t, h)
-                    self.k1_valid = False  # the state changed after the last stage
+                if self.system.nonconservative:
+                    # the pair's b-quadrature of D' = -P, as in ExplicitRKStepper (order p)
+                    self.dissipated -= h * sum(bj * self.stage_power[j] for j, bj in self.b)
+                moved = False
+                for effect in self.system.post_step:  # the PostStep contract (system.py)
+                    if effect.apply(self.y, self.y_new, self.t, h):
+                        moved = True
+                if moved:
+                    self.invalidate()
                 self.y, self.y_new = self.y_new, self.y
-                if self.fsal and self.k1_valid:
+                if self.fsal and not moved:
                     self.k[0], self.k[-1] = self.k[-1], self.k[0]
+                    self.stage_power[0] = self.stage_power[-1]
                 else:
                     self.k1_valid = False
                 self.t = self.t_end if last else self.t + h

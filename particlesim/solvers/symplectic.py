@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from decimal import Decimal, getcontext
+from decimal import Decimal, localcontext
 from fractions import Fraction
 
 import numpy as np
@@ -48,6 +48,9 @@ class SplittingStepper(FixedStepper):
         self.acc = np.empty_like(self.y[1])
         self.incr = np.empty_like(self.y[1])
         self.acc_valid = False  # acc holds a(x) for the positions of self.y
+
+    def invalidate(self) -> None:
+        self.acc_valid = False  # a post-step effect moved the end positions
 
     def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
         np.copyto(out, y)
@@ -77,10 +80,11 @@ VELOCITY_VERLET: list[Op] = [
 
 def _yoshida_weights() -> tuple[float, float]:
     """w1 = 1/(2 - 2^(1/3)), w0 = -2^(1/3)/(2 - 2^(1/3)), correctly rounded to double."""
-    getcontext().prec = 50
-    cbrt2 = Decimal(2) ** (Decimal(1) / Decimal(3))
-    w1 = Decimal(1) / (2 - cbrt2)
-    w0 = -cbrt2 / (2 - cbrt2)
+    with localcontext() as ctx:
+        ctx.prec = 50
+        cbrt2 = Decimal(2) ** (Decimal(1) / Decimal(3))
+        w1 = Decimal(1) / (2 - cbrt2)
+        w0 = -cbrt2 / (2 - cbrt2)
     return float(w1), float(w0)
 
 
