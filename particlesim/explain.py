@@ -99,28 +99,27 @@ def output_estimate(setup: Setup, steps: int) -> dict[str, Any]:
 
 
 def stability(setup: Setup) -> dict[str, Any]:
-    """h * omega_max against the solver's imaginary-axis stability limit."""
-    omega = setup.system.max_frequency()
-    limit = setup.solver.stability_limit_imag
-    hw = setup.h * omega
-    if omega == 0:
-        verdict, text = "no-limit", "no oscillatory forces: stiffness sets no limit on h"
-    elif limit is None:
-        verdict = "stable" if setup.solver.implicit else "unknown"
-        text = (
-            "implicit: no step-size limit from stiffness"
-            if setup.solver.implicit
-            else "this solver has no known imaginary-axis limit"
-        )
-    elif hw <= limit:
-        verdict, text = "stable", f"h·ω = {hw:.3g} ≤ {limit:.3g} ({setup.solver.name}'s limit)"
+    """The pre-run stability verdict (:func:`particlesim.stability.diagnose`, as ``run`` uses).
+
+    ``verdict``: "stable", "unstable" or "no-limit" (no force oscillates or damps); ``text``
+    the report's message; ``suggested_h`` a stable step for this solver when h is not.
+    """
+    from particlesim.stability import diagnose
+
+    report = diagnose(setup)
+    if report.omega == 0 and report.gamma == 0:
+        verdict = "no-limit"
     else:
-        verdict = "unstable"
-        text = (
-            f"h·ω = {hw:.3g} > {limit:.3g} ({setup.solver.name}'s limit): "
-            f"use h ≤ {limit / omega:.3g} s or another solver"
-        )
-    return {"omega_max": omega, "h_omega": hw, "limit": limit, "verdict": verdict, "text": text}
+        verdict = "stable" if report.ok else "unstable"
+    return {
+        "omega_max": report.omega,
+        "gamma": report.gamma,
+        "h_omega": report.h_omega,
+        "limit": report.limit,
+        "verdict": verdict,
+        "text": report.message,
+        "suggested_h": report.suggested_h,
+    }
 
 
 def explain(setup: Setup) -> dict[str, Any]:

@@ -128,12 +128,13 @@ def test_explain_lists_effects_cost_output_and_stability(tmp_path):
     assert "O(n·sources) = 42×2" in text and "sources group 'stars' (2)" in text
     assert "[0] (1)" in text and "e = 0.5" in text
     assert "rk4" in text and "100 steps" in text and "11 frames" in text
-    # omega = sqrt(400 / 1) = 20, h omega = 0.2 <= 2.83
-    assert "stable — h·ω = 0.2 ≤ 2.83" in text
+    # omega = sqrt(400 / 1) = 20, h omega = 0.2 <= 2.83 (the verdict of particlesim.stability)
+    assert "stable — h*omega = 0.2 (omega = 20 rad/s) is within rk4's stability limit 2.828" in text
     unstable = runner.invoke(app, ["explain", str(scene), "--h", "0.2", "--json"])
     st = json.loads(unstable.stdout)["stability"]
     assert st["verdict"] == "unstable" and st["h_omega"] == pytest.approx(4.0)
-    assert "h ≤ 0.141" in st["text"]
+    assert "h <= 0.127" in st["text"]  # 0.9 x the largest stable h, 2 sqrt(2) / 20 = 0.141
+    assert st["suggested_h"] == pytest.approx(0.9 * 8**0.5 / 20)
     bad = runner.invoke(app, ["explain", str(tmp_path / "missing.yaml")])
     assert bad.exit_code == 3
 
