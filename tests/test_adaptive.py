@@ -225,3 +225,31 @@ def test_solver_options_from_the_command_line(tmp_path):
     }
     res = runner.invoke(app, ["run", str(scene), "--out", str(tmp_path / "p"), "-O", "rtol"])
     assert res.exit_code == 2 and "KEY=VALUE" in res.stderr
+
+
+def test_dissipated_energy_balance_to_the_tolerance():
+    """A damped spring with rk45: kinetic + potential + dissipated stays at E0 to ~ the tolerance
+    (the dissipated work uses the pair's own b-quadrature of the stage powers, order 5), and the
+    loss itself is real (about half of E0 over the run)."""
+    setup = load(
+        scene_text(
+            """
+            duration: 6.0
+            h: 0.01
+            solver: {name: rk45, rtol: 1.0e-9, atol: 1.0e-12}
+            particles:
+              - {position: [1.0, 0.0], velocity: [0.0, 1.0], mass: 1.0}
+            forces:
+              - {type: anchor, point: [0, 0], k: 4.0, damping: 0.4, rest_length: 0.3}
+            """
+        ),
+        text=True,
+    )
+    st, system = setup.make_stepper(), setup.system
+    e = lambda y: system.kinetic_energy(y) + system.potential_energy(y)  # noqa: E731
+    e0, worst = e(st.y), 0.0
+    while not st.done:
+        st.advance(1)
+        worst = max(worst, abs(e(st.y) + st.energy_dissipated - e0))
+    assert st.energy_dissipated > 0.3 * e0
+    assert worst < 1e-7 * e0

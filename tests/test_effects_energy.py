@@ -64,6 +64,9 @@ def balance_error(template: str, solver: str, h: float) -> tuple[float, float]:
         ("swirl", "symplectic_euler", 1),  # velocity-independent but non-conservative
         ("swirl", "verlet", 2),
         ("swirl", "rk4", 4),
+        ("damped_spring", "backward_euler", 1),  # implicit: trapezoidal quadrature of the power
+        ("damped_spring", "implicit_midpoint", 2),
+        ("drag_projectile", "implicit_midpoint", 2),
     ],
 )
 def test_energy_plus_dissipated_converges_at_the_solver_order(name, solver, order):
