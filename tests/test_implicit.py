@@ -180,3 +180,61 @@ def test_implicit_solvers_accept_velocity_dependent_forces():
         ref.advance(1000)
         err = float(np.max(np.abs(st.y - ref.y)))
         assert err < (0.2 if solver == "backward_euler" else 5e-3)
+
+
+def test_definite_jacobian_of_compressed_springs():
+    """A spring compressed below its rest length has negative transverse stiffness, so
+    dx.(dF/dx)dx > 0 for a sideways dx: A = M - h^2 K is indefinite at large h and CG breaks
+    down. The definite approximation clamps that stiffness at 0: dx.J dx <= 0 for every dx."""
+    setup = load(
+        scene_text(
+            """
+            duration: 1.0
+            h: 0.1
+            particles:
+              - {position: [0.0, 0.0], mass: 1.0}
+              - {position: [0.5, 0.0], mass: 1.0}
+              - {position: [0.2, 0.9], mass: 1.0}
+            forces:
+              - {type: spring, pairs: [[0, 1], [1, 2]], k: 100.0, rest_length: 1.0, damping: 0.5}
+              - {type: anchor, particles: [2], point: [0.0, 0.0], k: 10.0, rest_length: 2.0}
+            """
+        ),
+        text=True,
+    )
+    x, v = setup.state.y[0], np.ones_like(setup.state.y[0])
+    sideways = np.zeros_like(x)
+    sideways[1, 1] = 1.0  # particle 1 moves perpendicular to the compressed spring 0-1
+    zero = np.zeros_like(x)
+    rng = np.random.default_rng(6)
+    for f in setup.system.forces:
+        exact, definite = np.zeros_like(x), np.zeros_like(x)
+        f.jvp(x, v, sideways, zero, exact)
+        f.definite_jvp(x, v, sideways, zero, definite)
+        if f.kind == "spring":
+            assert np.vdot(sideways, exact) > 0  # the exact Jacobian is indefinite here
+        for _ in range(20):
+            dx = rng.standard_normal(x.shape)
+            out = np.zeros_like(x)
+            f.definite_jvp(x, v, dx, zero, out)
+            assert np.vdot(dx, out) <= 1e-12
+            # symmetric: a.(J b) == b.(J a)
+            b = rng.standard_normal(x.shape)
+            jb = np.zeros_like(x)
+            f.definite_jvp(x, v, b, zero, jb)
+            assert np.vdot(dx, jb) == pytest.approx(np.vdot(b, out), rel=1e-9, abs=1e-9)
+
+
+def test_large_steps_on_a_stiff_chain_fall_back_to_the_definite_jacobian():
+    """configs/stiff_chain.yaml at h = 0.5 s (h omega = 100): the swinging chain compresses
+    springs, CG meets negative curvature, and the solver retries with the definite Jacobian
+    instead of stopping; both implicit solvers finish."""
+    from tests.conftest import CONFIGS
+
+    for solver in ("backward_euler", "implicit_midpoint"):
+        setup = load(str(CONFIGS / "stiff_chain.yaml"), overrides={"solver": solver, "h": 0.5})
+        st = setup.make_stepper()
+        st.advance(10)
+        assert st.failure is None and st.t == setup.duration
+        assert st.stats["definite_retries"] >= 1
+        assert np.isfinite(st.y).all()

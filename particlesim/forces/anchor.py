@@ -50,6 +50,23 @@ class Anchor(Force):
         self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
     ) -> None:
         """dF = -k [(1 - r/|l|) dx + (r/|l|) l^ (l^ . dx)] - c dv, l^ = l/|l| (r = 0: -k dx - c dv)."""
+        self._jvp(x, v, dx, dv, out, definite=False)
+
+    def definite_jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        """As :meth:`jvp` with the transverse stiffness 1 - r/|l| clamped at 0."""
+        self._jvp(x, v, dx, dv, out, definite=True)
+
+    def _jvp(
+        self,
+        x: FloatArray,
+        v: FloatArray,
+        dx: FloatArray,
+        dv: FloatArray,
+        out: FloatArray,
+        definite: bool,
+    ) -> None:
         ddx = dx[:, self.sel]
         if self.r == 0:
             df = -self.k * ddx
@@ -58,8 +75,10 @@ class Anchor(Force):
             dist = np.sqrt(np.sum(l * l, axis=0))
             safe = np.where(dist > 0, dist, 1.0)
             u = l / safe
-            ratio = self.r / safe
-            df = -self.k * ((1 - ratio) * ddx + ratio * u * np.sum(u * ddx, axis=0))
+            transverse = 1 - self.r / safe
+            if definite:
+                transverse = np.maximum(transverse, 0.0)
+            df = -self.k * (transverse * ddx + (1 - transverse) * u * np.sum(u * ddx, axis=0))
         if self.c:
             df -= self.c * dv[:, self.sel]
         if self.idx is None:

@@ -121,6 +121,19 @@ class Force(ABC):
         """How the cost of one evaluation grows (for ``particlesim explain``)."""
         return "O(n)"
 
+    def definite_jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        """Like :meth:`jvp`, with a symmetric negative semi-definite approximation of dF/dx.
+
+        Implicit solvers fall back to it when conjugate gradients meet a Jacobian that is not
+        definite (a compressed spring's transverse stiffness is negative). The default is the
+        exact product; springs and anchors clamp their transverse stiffness at 0 and drop the
+        non-symmetric position derivative of their damping (Baraff & Witkin 1998, sec. 5;
+        Choi & Ko, SIGGRAPH 2002, sec. 4).
+        """
+        self.jvp(x, v, dx, dv, out)
+
     def force(self, x: FloatArray, v: FloatArray) -> FloatArray:
         """Convenience: this force alone, shape ``(d, n)``."""
         F = np.zeros_like(x)

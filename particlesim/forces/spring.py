@@ -55,9 +55,26 @@ class DampedSprings(Force):
     def jvp(
         self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
     ) -> None:
+        self._jvp(x, v, dx, dv, out, definite=False)
+
+    def definite_jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        self._jvp(x, v, dx, dv, out, definite=True)
+
+    def _jvp(
+        self,
+        x: FloatArray,
+        v: FloatArray,
+        dx: FloatArray,
+        dv: FloatArray,
+        out: FloatArray,
+        definite: bool,
+    ) -> None:
         """Analytic (dF/dx) dx + (dF/dv) dv of the damped springs (Baraff & Witkin 1998, sec. 5).
 
-        With u = l/|l|, dl = dx_a - dx_b, dl_dot = dv_a - dv_b and du = (dl - u (u . dl))/|l|:
+        ``definite``: clamp the transverse stiffness 1 - r/|l| at 0 and drop the damping's
+        position derivative (the last two terms), for :meth:`Force.definite_jvp`. With u = l/|l|, dl = dx_a - dx_b, dl_dot = dv_a - dv_b and du = (dl - u (u . dl))/|l|:
         df_a = -k [(1 - r/|l|) dl + (r/|l|) u (u . dl)]
                - c [u (u . dl_dot) + du (u . l_dot) + u (du . l_dot)],   df_b = -df_a.
         """
@@ -66,16 +83,17 @@ class DampedSprings(Force):
         dl = dx[:, self.i] - dx[:, self.j]
         u_dl = np.einsum("dp,dp->p", u, dl)
         ratio = self.r / safe
-        df = -self.k * ((1 - ratio) * dl + ratio * u * u_dl)
+        transverse = np.maximum(1 - ratio, 0.0) if definite else 1 - ratio
+        df = -self.k * (transverse * dl + (1 - transverse) * u * u_dl)
         if self.velocity_dependent:
-            ldot = v[:, self.i] - v[:, self.j]
             dldot = dv[:, self.i] - dv[:, self.j]
-            du = (dl - u * u_dl) / safe
-            df -= self.c * (
-                u * np.einsum("dp,dp->p", u, dldot)
-                + du * np.einsum("dp,dp->p", u, ldot)
-                + u * np.einsum("dp,dp->p", du, ldot)
-            )
+            df -= self.c * (u * np.einsum("dp,dp->p", u, dldot))
+            if not definite:
+                ldot = v[:, self.i] - v[:, self.j]
+                du = (dl - u * u_dl) / safe
+                df -= self.c * (
+                    du * np.einsum("dp,dp->p", u, ldot) + u * np.einsum("dp,dp->p", du, ldot)
+                )
         for c in range(out.shape[0]):
             np.add.at(out[c], self.i, df[c])
             np.subtract.at(out[c], self.j, df[c])

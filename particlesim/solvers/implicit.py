@@ -55,6 +55,10 @@ class SolveError(RuntimeError):
     """A linear or nonlinear solve inside a step did not converge."""
 
 
+class IndefiniteError(SolveError):
+    """Conjugate gradients met p.Ap <= 0: the operator is not positive definite."""
+
+
 class ImplicitOptions(FixedStepOptions):
     """Options of the implicit solvers."""
 
@@ -96,21 +100,40 @@ class ImplicitStepper(FixedStepper):
         self.stats = {"newton_iterations": 0, "cg_iterations": 0, "jacobian_products": 0}
 
     # -- linear algebra ---------------------------------------------------------------------
-    def jvp(self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray) -> FloatArray:
-        """J(dx, dv) = K dx + D dv summed over the forces, (d, n) in N."""
+    def jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, definite: bool = False
+    ) -> FloatArray:
+        """J(dx, dv) = K dx + D dv summed over the forces, (d, n) in N (``definite``: the forces'
+        semi-definite approximation, :meth:`Force.definite_jvp`)."""
         out = np.zeros_like(dx)
         for f in self.system.forces:
-            f.jvp(x, v, dx, dv, out)
+            (f.definite_jvp if definite else f.jvp)(x, v, dx, dv, out)
         self.stats["jacobian_products"] += 1
         return out
 
-    def apply_A(self, x: FloatArray, v: FloatArray, tau: float, p: FloatArray) -> FloatArray:
+    def apply_A(
+        self, x: FloatArray, v: FloatArray, tau: float, p: FloatArray, definite: bool = False
+    ) -> FloatArray:
         """A(tau) p = M p - tau (K tau p + D p)."""
-        out: FloatArray = self.m * p - tau * self.jvp(x, v, tau * p, p)
+        out: FloatArray = self.m * p - tau * self.jvp(x, v, tau * p, p, definite)
         return out
 
     def solve(self, x: FloatArray, v: FloatArray, tau: float, b: FloatArray) -> FloatArray:
-        """Solve A(tau) z = b by CG preconditioned with M^-1; raise SolveError if it fails."""
+        """Solve A(tau) z = b by CG preconditioned with M^-1; raise SolveError if it fails.
+
+        When CG meets negative curvature (A not positive definite: compressed springs at a large
+        h), the solve is repeated once with the forces' definite Jacobian approximation
+        (:meth:`Force.definite_jvp`); ``stats["definite_retries"]`` counts those.
+        """
+        try:
+            return self._cg(x, v, tau, b, definite=False)
+        except IndefiniteError:
+            self.stats["definite_retries"] = self.stats.get("definite_retries", 0) + 1
+            return self._cg(x, v, tau, b, definite=True)
+
+    def _cg(
+        self, x: FloatArray, v: FloatArray, tau: float, b: FloatArray, definite: bool
+    ) -> FloatArray:
         z = np.zeros_like(b)
         b_norm = math.sqrt(float(np.vdot(b, b)))
         if b_norm == 0.0:
@@ -120,10 +143,10 @@ class ImplicitStepper(FixedStepper):
         p = s.copy()
         rs = float(np.vdot(r, s))
         for _ in range(self.cg_max_iter):
-            Ap = self.apply_A(x, v, tau, p)
+            Ap = self.apply_A(x, v, tau, p, definite)
             pAp = float(np.vdot(p, Ap))
             if not (pAp > 0 and math.isfinite(pAp)):
-                raise SolveError(
+                raise IndefiniteError(
                     f"conjugate gradients broke down (p.Ap = {pAp:.3g}): the linearized system "
                     "is not positive definite (a strongly compressed spring, or a non-symmetric "
                     "force Jacobian)"
