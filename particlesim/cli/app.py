@@ -6,6 +6,7 @@ import typer
 
 from particlesim import __version__
 from particlesim.cli.animate_cmd import animate_command
+from particlesim.cli.convergence_cmd import convergence_command
 from particlesim.cli.explain_cmd import explain_command
 from particlesim.cli.run_cmd import run_command
 from particlesim.cli.solvers_cmd import solvers_command
@@ -20,6 +21,7 @@ app = typer.Typer(
 
 app.command("run")(run_command)
 app.command("solvers")(solvers_command)
+app.command("convergence")(convergence_command)
 app.command("explain")(explain_command)
 app.command("animate")(animate_command)
 

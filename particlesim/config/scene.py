@@ -8,6 +8,7 @@ from pydantic import BaseModel, ConfigDict, Discriminator, Field, PositiveFloat,
 
 from particlesim.colliders import COLLIDER_PARAMS
 from particlesim.forces import FORCE_PARAMS
+from particlesim.references import REFERENCE_PARAMS
 
 Vector = list[float]
 
@@ -145,6 +146,14 @@ ParticleEntry = Annotated[
 ]
 
 
+def _reference_union() -> Any:
+    models = tuple(REFERENCE_PARAMS.values())
+    union: Any = models[0]
+    for m in models[1:]:
+        union = union | m
+    return Annotated[union, Field(discriminator="type")]
+
+
 class Scene(_Strict):
     """A whole scene file."""
 
@@ -159,6 +168,8 @@ class Scene(_Strict):
     # name -> particle indices; particle entries may also join groups with ``group:``
     groups: dict[str, list[int]] = Field(default_factory=dict)
     output: OutputSpec = OutputSpec()
+    # what `particlesim convergence` judges runs against (kepler, projectile, harmonic, numerical)
+    reference: _reference_union() | None = None  # type: ignore[valid-type]
 
     @property
     def solver_name(self) -> str:
