@@ -190,9 +190,41 @@ def _solver(name: str, src: SceneSource) -> SolverInfo:
         return SOLVERS[name]
     close = difflib.get_close_matches(name, list(SOLVERS), n=1)
     hint = f"; did you mean {close[0]!r}?" if close else ""
-    raise SceneError(
-        [src.problem(("solver",), f"unknown solver {name!r} (known: {', '.join(SOLVERS)}){hint}")]
+    where: tuple[str, ...] = (
+        ("solver", "name")
+        if isinstance(src.data, dict) and isinstance(src.data.get("solver"), dict)
+        else ("solver",)
     )
+    raise SceneError(
+        [src.problem(where, f"unknown solver {name!r} (known: {', '.join(SOLVERS)}){hint}")]
+    )
+
+
+def _solver_options(scene: Scene, solver: SolverInfo, src: SceneSource) -> dict[str, Any]:
+    """The solver's options from a ``solver:`` mapping, validated by the solver's own model."""
+    from pydantic import ValidationError
+
+    given = scene.solver_options
+    try:
+        return solver.params.model_validate(given).model_dump()
+    except ValidationError as exc:
+        known = ", ".join(solver.params.model_fields) or "none"
+        problems = []
+        for err in exc.errors():
+            loc = tuple(err["loc"])
+            key = str(loc[0]) if loc else ""
+            if err["type"] == "extra_forbidden":
+                close = difflib.get_close_matches(key, list(solver.params.model_fields), n=1)
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                msg = (
+                    f"unknown option {key!r} for solver {solver.name} (its options: {known}){hint}"
+                )
+            else:
+                msg = str(err["msg"])
+                if "input" in err:
+                    msg += f" (got {err['input']!r})"
+            problems.append(src.problem(("solver",) + loc, msg))
+        raise SceneError(problems) from None
 
 
 def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
@@ -203,8 +235,10 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
     """
     problems: list[Problem] = []
     solver = None
+    options: dict[str, Any] = {}
     try:
-        solver = _solver(scene.solver, src)
+        solver = _solver(scene.solver_name, src)
+        options = _solver_options(scene, solver, src)
     except SceneError as exc:
         problems += exc.problems
     try:
@@ -267,6 +301,7 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
         h=scene.h,
         duration=scene.duration,
         every=scene.output.every,
+        solver_options=options,
         profiler=profiler,
         groups=groups,
     )
@@ -279,6 +314,7 @@ def _stem(file: str) -> str:
     return stem if stem and not stem.startswith("<") else "scene"
 
 
+<<<<<<< HEAD
 def apply_overrides(
     src: SceneSource, overrides: Mapping[str, Any] | Iterable[Override]
 ) -> SceneSource:
@@ -286,6 +322,35 @@ def apply_overrides(
     data before validation, so they are validated like the scene itself; problems under an
     overridden key are reported where the override was given (see :mod:`config.overrides`)."""
     return _apply_overrides(src, overrides)
+=======
+def apply_overrides(src: SceneSource, overrides: dict[str, Any]) -> SceneSource:
+    """Set top-level keys (``solver``, ``h``, ``duration``) before validation.
+
+    ``solver`` given as a name keeps the scene's solver options when the name is the scene's
+    own (``solver: {name: rk45, rtol: ..}`` stays, only the name is restated) and drops them
+    otherwise (they belong to another solver). ``solver_options`` (a mapping) is merged into the
+    resulting solver's options.
+    """
+    if not overrides:
+        return src
+    data = dict(src.data) if isinstance(src.data, dict) else src.data
+    if isinstance(data, dict):
+        overrides = dict(overrides)
+        extra = overrides.pop("solver_options", None) or {}
+        current = data.get("solver", "rk4")
+        spec: Any = current
+        if "solver" in overrides:
+            name = overrides.pop("solver")
+            same = isinstance(current, dict) and current.get("name") == name
+            spec = current if same or not isinstance(name, str) else name
+        if extra:
+            spec = dict(spec) if isinstance(spec, dict) else {"name": spec}
+            spec.update(extra)
+        data.update(overrides)
+        if spec is not current or "solver" in data:
+            data["solver"] = spec
+    return SceneSource(src.file, src.text, data, src.positions)
+>>>>>>> main
 
 
 def load(

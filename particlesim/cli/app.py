@@ -9,7 +9,11 @@ from particlesim.cli.animate_cmd import animate_command
 from particlesim.cli.convergence_cmd import convergence_command
 from particlesim.cli.explain_cmd import explain_command
 from particlesim.cli.run_cmd import run_command
+<<<<<<< HEAD
 from particlesim.cli.sweep_cmd import sweep_command
+=======
+from particlesim.cli.solvers_cmd import solvers_command
+>>>>>>> main
 
 app = typer.Typer(
     name="particlesim",
@@ -20,6 +24,7 @@ app = typer.Typer(
 )
 
 app.command("run")(run_command)
+app.command("solvers")(solvers_command)
 app.command("convergence")(convergence_command)
 app.command("sweep")(sweep_command)
 app.command("explain")(explain_command)

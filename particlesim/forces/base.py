@@ -23,6 +23,8 @@ from pydantic import BaseModel, ConfigDict
 
 from particlesim.state import FloatArray
 
+FD_STEP = float(np.finfo(np.float64).eps) ** (1 / 3)  # central differences: balances h^2 and eps/h
+
 
 @dataclass(frozen=True)
 class BuildContext:
@@ -60,6 +62,37 @@ class Force(ABC):
         """Largest natural angular frequency this force imposes (rad/s); 0 if none/unknown."""
         return 0.0
 
+    def max_damping_rate(self, m: FloatArray) -> float:
+        """Largest damping rate gamma (1/s) of the linearized velocity terms, -df/dv / m (a bound).
+
+        Used by the stability diagnosis with :meth:`max_frequency`: the stiffest mode is taken
+        as x'' = -omega^2 x - gamma x'. 0 for forces that do not depend on velocity.
+        """
+        return 0.0
+
+    def jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        """Add the Jacobian–vector product (dF/dx) dx + (dF/dv) dv, shape (d, n) in N, into out.
+
+        Implicit solvers call this. The default is a central finite difference of
+        :meth:`accumulate` (two force evaluations, error O(eps^(2/3)) relative), so every force
+        works with them; forces override it with the analytic product where they can.
+        """
+        scale = max(float(np.max(np.abs(dx), initial=0.0)), float(np.max(np.abs(dv), initial=0.0)))
+        if scale == 0.0:
+            return
+        size = max(
+            1.0, float(np.max(np.abs(x), initial=0.0)), float(np.max(np.abs(v), initial=0.0))
+        )
+        eps = FD_STEP * size / scale
+        plus = np.zeros_like(out)
+        minus = np.zeros_like(out)
+        self.accumulate(x + eps * dx, v + eps * dv, plus)
+        self.accumulate(x - eps * dx, v - eps * dv, minus)
+        plus -= minus
+        out += plus / (2 * eps)
+
     @property
     def dissipative(self) -> bool:
         """Whether this force does non-conservative work (no potential, or velocity-dependent)."""
@@ -87,6 +120,19 @@ class Force(ABC):
     def cost_class(self, n: int) -> str:
         """How the cost of one evaluation grows (for ``particlesim explain``)."""
         return "O(n)"
+
+    def definite_jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        """Like :meth:`jvp`, with a symmetric negative semi-definite approximation of dF/dx.
+
+        Implicit solvers fall back to it when conjugate gradients meet a Jacobian that is not
+        definite (a compressed spring's transverse stiffness is negative). The default is the
+        exact product; springs and anchors clamp their transverse stiffness at 0 and drop the
+        non-symmetric position derivative of their damping (Baraff & Witkin 1998, sec. 5;
+        Choi & Ko, SIGGRAPH 2002, sec. 4).
+        """
+        self.jvp(x, v, dx, dv, out)
 
     def force(self, x: FloatArray, v: FloatArray) -> FloatArray:
         """Convenience: this force alone, shape ``(d, n)``."""

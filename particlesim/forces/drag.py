@@ -31,6 +31,15 @@ class LinearDrag(Force):
         vs = v if self.idx is None else v[:, self.idx]
         return -self.k * float(np.einsum("dn,dn->", vs, vs))
 
+    def jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        """dF = -k dv."""
+        out -= self.k * dv
+
+    def max_damping_rate(self, m: FloatArray) -> float:
+        return float(self.k / np.min(m)) if len(m) else 0.0
+
 
 class DragParams(ForceParams):
     """``{type: drag, k: 0.1, particles: all}``: drag coefficient k in kg/s."""

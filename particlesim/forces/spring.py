@@ -52,6 +52,52 @@ class DampedSprings(Force):
             np.add.at(F[c], self.i, f[c])
             np.subtract.at(F[c], self.j, f[c])
 
+    def jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        self._jvp(x, v, dx, dv, out, definite=False)
+
+    def definite_jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        self._jvp(x, v, dx, dv, out, definite=True)
+
+    def _jvp(
+        self,
+        x: FloatArray,
+        v: FloatArray,
+        dx: FloatArray,
+        dv: FloatArray,
+        out: FloatArray,
+        definite: bool,
+    ) -> None:
+        """Analytic (dF/dx) dx + (dF/dv) dv of the damped springs (Baraff & Witkin 1998, sec. 5).
+
+        ``definite``: clamp the transverse stiffness 1 - r/|l| at 0 and drop the damping's
+        position derivative (the last two terms), for :meth:`Force.definite_jvp`. With u = l/|l|, dl = dx_a - dx_b, dl_dot = dv_a - dv_b and du = (dl - u (u . dl))/|l|:
+        df_a = -k [(1 - r/|l|) dl + (r/|l|) u (u . dl)]
+               - c [u (u . dl_dot) + du (u . l_dot) + u (du . l_dot)],   df_b = -df_a.
+        """
+        l, dist, safe = self._geometry(x)
+        u = l / safe
+        dl = dx[:, self.i] - dx[:, self.j]
+        u_dl = np.einsum("dp,dp->p", u, dl)
+        ratio = self.r / safe
+        transverse = np.maximum(1 - ratio, 0.0) if definite else 1 - ratio
+        df = -self.k * (transverse * dl + (1 - transverse) * u * u_dl)
+        if self.velocity_dependent:
+            dldot = dv[:, self.i] - dv[:, self.j]
+            df -= self.c * (u * np.einsum("dp,dp->p", u, dldot))
+            if not definite:
+                ldot = v[:, self.i] - v[:, self.j]
+                du = (dl - u * u_dl) / safe
+                df -= self.c * (
+                    du * np.einsum("dp,dp->p", u, ldot) + u * np.einsum("dp,dp->p", du, ldot)
+                )
+        for c in range(out.shape[0]):
+            np.add.at(out[c], self.i, df[c])
+            np.subtract.at(out[c], self.j, df[c])
+
     def accumulate_power(self, x: FloatArray, v: FloatArray, F: FloatArray) -> float:
         """Adds the forces; returns the damping power -sum c (l_dot . l/|l|)^2 (W)."""
         self.accumulate(x, v, F)
@@ -68,16 +114,35 @@ class DampedSprings(Force):
         _, dist, _ = self._geometry(x)
         return float(0.5 * np.sum(self.k * (dist - self.r) ** 2))
 
-    def max_frequency(self, m: FloatArray) -> float:
-        """Gershgorin bound on sqrt(eig(M^-1/2 K M^-1/2)) of the linearized springs.
+    def _gershgorin(self, coef: FloatArray, m: FloatArray) -> float:
+        """Upper bound on the largest eigenvalue of M^-1/2 C M^-1/2, C = sum_p coef_p u u^T.
 
-        Exact for one pair (sqrt(k/mu), mu the reduced mass) and for a uniform chain (2 sqrt(k/m)).
+        Written as B B^T with one column sqrt(coef_p) (e_i/sqrt(m_i) - e_j/sqrt(m_j)) per pair,
+        the eigenvalue is that of the pair-space matrix B^T B, whose diagonal is coef_p / mu_p
+        (mu_p the reduced mass) and whose off-diagonal entries couple pairs sharing a particle
+        by sqrt(coef_p coef_q) / m_shared. Gershgorin's bound on B^T B is exact for one pair
+        (coef/mu) and for a uniform chain gives 4 coef/m (the long-chain limit).
         """
+        if not len(self.i):
+            return 0.0
         mi, mj = m[self.i], m[self.j]
-        cross = self.k / np.sqrt(mi * mj)
-        row = np.bincount(self.i, self.k / mi + cross, len(m))
-        row += np.bincount(self.j, self.k / mj + cross, len(m))
-        return float(np.sqrt(np.max(row))) if len(m) else 0.0
+        root = np.sqrt(coef)
+        node = np.bincount(self.i, root, len(m)) + np.bincount(self.j, root, len(m))
+        row = coef * (1 / mi + 1 / mj) + root * (
+            (node[self.i] - root) / mi + (node[self.j] - root) / mj
+        )
+        return float(np.max(row))
+
+    def max_frequency(self, m: FloatArray) -> float:
+        """Upper bound on sqrt(eig(M^-1/2 K M^-1/2)) of the linearized springs (see _gershgorin).
+
+        Exact for one pair (sqrt(k/mu), mu the reduced mass); 2 sqrt(k/m) for a uniform chain.
+        """
+        return float(np.sqrt(self._gershgorin(self.k, m)))
+
+    def max_damping_rate(self, m: FloatArray) -> float:
+        """Gershgorin bound on eig(M^-1/2 C M^-1/2) of the spring dampers (1/s)."""
+        return self._gershgorin(self.c, m) if self.velocity_dependent else 0.0
 
 
 class SpringParams(ForceParams):

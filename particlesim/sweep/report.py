@@ -108,7 +108,12 @@ def plot_sweep(out: Path, rows: Sequence[dict[str, Any]], title: str) -> Path | 
     panels = [
         ("force_evaluations", "max_relative_energy_error", "force evaluations", "max |ΔE/E0|"),
         (
-            ("force_evaluations", "error", "force evaluations", "error against reference")
+            (
+                "force_evaluations",
+                "error",
+                "force evaluations",
+                "position error against reference [m]",
+            )
             if has_error
             else ("wall_time_s", "max_relative_energy_error", "wall time [s]", "max |ΔE/E0|")
         ),
