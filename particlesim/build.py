@@ -314,43 +314,18 @@ def _stem(file: str) -> str:
     return stem if stem and not stem.startswith("<") else "scene"
 
 
-<<<<<<< HEAD
 def apply_overrides(
     src: SceneSource, overrides: Mapping[str, Any] | Iterable[Override]
 ) -> SceneSource:
     """Apply dotted-key overrides (``solver``, ``h``, ``forces.0.G``, ...) to the scene's plain
     data before validation, so they are validated like the scene itself; problems under an
-    overridden key are reported where the override was given (see :mod:`config.overrides`)."""
-    return _apply_overrides(src, overrides)
-=======
-def apply_overrides(src: SceneSource, overrides: dict[str, Any]) -> SceneSource:
-    """Set top-level keys (``solver``, ``h``, ``duration``) before validation.
+    overridden key are reported where the override was given (see :mod:`config.overrides`).
 
     ``solver`` given as a name keeps the scene's solver options when the name is the scene's
-    own (``solver: {name: rk45, rtol: ..}`` stays, only the name is restated) and drops them
-    otherwise (they belong to another solver). ``solver_options`` (a mapping) is merged into the
-    resulting solver's options.
+    own (``solver: {name: rk45, rtol: ..}`` stays) and drops them otherwise; ``solver.KEY``
+    (or, in a mapping, ``solver_options: {KEY: value}``) sets one solver option.
     """
-    if not overrides:
-        return src
-    data = dict(src.data) if isinstance(src.data, dict) else src.data
-    if isinstance(data, dict):
-        overrides = dict(overrides)
-        extra = overrides.pop("solver_options", None) or {}
-        current = data.get("solver", "rk4")
-        spec: Any = current
-        if "solver" in overrides:
-            name = overrides.pop("solver")
-            same = isinstance(current, dict) and current.get("name") == name
-            spec = current if same or not isinstance(name, str) else name
-        if extra:
-            spec = dict(spec) if isinstance(spec, dict) else {"name": spec}
-            spec.update(extra)
-        data.update(overrides)
-        if spec is not current or "solver" in data:
-            data["solver"] = spec
-    return SceneSource(src.file, src.text, data, src.positions)
->>>>>>> main
+    return _apply_overrides(src, overrides)
 
 
 def load(

@@ -170,3 +170,44 @@ def test_a_control_character_is_a_located_error_not_a_traceback(tmp_path):
     res = invoke("run", CONFIGS / "harmonic.yaml", "--set", "h=0.1\x01", "--out", tmp_path / "o")
     assert res.exit_code == 3
     assert res.stderr.startswith("error: --set h=0.1\x01: h: YAML syntax error: character #x0001")
+
+
+ADAPTIVE = """
+duration: 1.0
+h: 0.01
+solver: {name: rk45, rtol: 1.0e-8}
+particles: [{position: [1.0], velocity: [0.0]}]
+forces: [{type: anchor, point: [0.0], k: 4.0}]
+"""
+
+
+@pytest.mark.parametrize(
+    "args, solver, rtol",
+    [
+        (["--solver", "rk45"], "rk45", 1e-8),  # the scene's own solver keeps its options
+        (["--solver", "rk4"], "rk4", None),  # another solver drops them
+        (["--set", "solver.rtol=1e-6"], "rk45", 1e-6),
+        (["-O", "rtol=1e-6", "--solver", "rk45"], "rk45", 1e-6),
+        (["--set", "solver=rk45", "--set", "solver.atol=1e-12"], "rk45", 1e-8),
+    ],
+)
+def test_solver_overrides_and_options(write_scene, tmp_path, args, solver, rtol):
+    path = write_scene(ADAPTIVE)
+    res = invoke("run", path, *args, "--out", tmp_path / "o", "--json", "--no-plots")
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.stdout.splitlines()[-1])
+    assert summary["solver"] == solver
+    assert summary["solver_options"].get("rtol") == rtol
+
+
+@pytest.mark.parametrize(
+    "args, origin",
+    [
+        (["--set", "solver.rtol=abc"], "--set solver.rtol=abc"),
+        (["-O", "rtol=abc"], "--solver-option rtol=abc"),
+    ],
+)
+def test_bad_solver_option_names_its_option(write_scene, tmp_path, args, origin):
+    res = invoke("run", write_scene(ADAPTIVE), *args, "--out", tmp_path / "o")
+    assert res.exit_code == 3
+    assert res.stderr.startswith(f"error: {origin}: solver.rtol: Input should be a valid number")

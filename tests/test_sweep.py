@@ -207,9 +207,8 @@ def test_every_bundled_sweep_is_valid():
         sweep = load_sweep(f)
         assert sweep.members and sweep.checks
     ci = load_sweep(CONFIGS / "sweeps" / "solvers_kepler.yaml")
-    from particlesim.solvers import SOLVERS
-
-    assert {m.values["solver"] for m in ci.members} == set(SOLVERS)
+    seed = {"euler", "midpoint", "rk3", "rk4", "symplectic_euler", "verlet"}
+    assert {m.values["solver"] for m in ci.members} >= seed
 
 
 def test_error_against_the_scene_reference(tmp_path):

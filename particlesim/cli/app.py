@@ -9,11 +9,8 @@ from particlesim.cli.animate_cmd import animate_command
 from particlesim.cli.convergence_cmd import convergence_command
 from particlesim.cli.explain_cmd import explain_command
 from particlesim.cli.run_cmd import run_command
-<<<<<<< HEAD
-from particlesim.cli.sweep_cmd import sweep_command
-=======
 from particlesim.cli.solvers_cmd import solvers_command
->>>>>>> main
+from particlesim.cli.sweep_cmd import sweep_command
 
 app = typer.Typer(
     name="particlesim",

@@ -93,7 +93,6 @@ def run_command(
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite an existing output folder.")
     ] = False,
-<<<<<<< HEAD
     set_: Annotated[
         list[str] | None,
         typer.Option(
@@ -101,7 +100,8 @@ def run_command(
             metavar="KEY=VALUE",
             help="Override any scene key by dotted path, e.g. --set forces.0.G=2 "
             "(value read as YAML; repeatable).",
-=======
+        ),
+    ] = None,
     solver_option: Annotated[
         list[str] | None,
         typer.Option(
@@ -123,7 +123,6 @@ def run_command(
             "--max-energy-growth",
             min=1.0,
             help="Stop as diverged (exit 4) when |K| + |U| exceeds this factor of its initial value.",
->>>>>>> main
         ),
     ] = None,
     profile: Annotated[
@@ -144,18 +143,6 @@ def run_command(
     from particlesim.stability import diagnose
 
     t0 = time.perf_counter()
-<<<<<<< HEAD
-=======
-    overrides: dict[str, Any] = {}
-    if solver is not None:
-        overrides["solver"] = solver
-    if h is not None:
-        overrides["h"] = h
-    if duration is not None:
-        overrides["duration"] = duration
-    if solver_option:
-        overrides["solver_options"] = _parse_options(solver_option)
->>>>>>> main
     with scene_errors():
         overrides = [
             make_override(key, value, Origin(f"--{option} {value}"))
@@ -165,6 +152,11 @@ def run_command(
                 ("duration", "duration", duration),
             )
             if value is not None
+        ]
+        options = _parse_options(solver_option) if solver_option else {}
+        overrides += [
+            make_override(f"solver.{key}", value, Origin(f"--solver-option {key}={value}"))
+            for key, value in options.items()
         ]
         overrides += [parse_assignment(text) for text in set_ or []]
         setup = load(str(scene), overrides=overrides, profile=profile)

@@ -117,8 +117,35 @@ class OverriddenSource(SceneSource):
         return best.origin.problem(p, message)
 
 
+def _default_solver() -> Any:
+    from particlesim.config.scene import Scene
+
+    return Scene.model_fields["solver"].default
+
+
+def _set_solver(data: dict[str, Any], ov: Override) -> bool:
+    """The ``solver`` rules; True when ``ov`` was handled here.
+
+    A solver given by name (``solver=rk45``) keeps the scene's solver options when the name is
+    the scene's own (``solver: {name: rk45, rtol: ..}`` stays) and drops them otherwise (they
+    belong to another solver). Setting an option (``solver.rtol=1e-9``) on a solver given by
+    name turns it into ``{name: ..., rtol: ...}``.
+    """
+    current = data.get("solver", _default_solver())
+    if ov.path == ("solver",):
+        if isinstance(ov.value, str) and isinstance(current, dict):
+            if current.get("name") == ov.value:
+                return True
+        return False
+    if len(ov.path) >= 2 and ov.path[0] == "solver" and isinstance(current, str):
+        data["solver"] = {"name": current}
+    return False
+
+
 def _set(data: Any, ov: Override) -> Problem | None:
     """Set ``ov.path`` in ``data`` in place (creating missing mappings); a problem if it can't."""
+    if isinstance(data, dict) and ov.path[:1] == ("solver",) and _set_solver(data, ov):
+        return None
     node = data
     for depth, part in enumerate(ov.path):
         last = depth == len(ov.path) - 1
@@ -162,7 +189,17 @@ def apply(src: SceneSource, overrides: Iterable[Override] | Mapping[str, Any]) -
     its problems name ``override KEY``. Raises :class:`SceneError` for paths that do not exist.
     """
     if isinstance(overrides, Mapping):
-        items = [make_override(k, v, Origin(f"override {k}")) for k, v in overrides.items()]
+        items = []
+        # a solver named in the mapping applies before solver_options, whatever the order
+        ordered = sorted(overrides.items(), key=lambda kv: kv[0] != "solver")
+        for k, v in ordered:
+            if k == "solver_options" and isinstance(v, Mapping):  # {rtol: ..} -> solver.rtol
+                items += [
+                    make_override(f"solver.{o}", ov, Origin(f"override solver_options.{o}"))
+                    for o, ov in v.items()
+                ]
+            else:
+                items.append(make_override(k, v, Origin(f"override {k}")))
     else:
         items = list(overrides)
     if not items:
