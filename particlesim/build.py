@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -10,6 +11,8 @@ import numpy as np
 
 from particlesim.config.errors import ParamError, Problem, SceneError
 from particlesim.config.load import SceneSource, read_scene_file, read_scene_text, validate_scene
+from particlesim.config.overrides import Override
+from particlesim.config.overrides import apply as _apply_overrides
 from particlesim.config.scene import GenerateBlock, GenerateSpec, ParticleSpec, Scene
 from particlesim.forces import BuildContext
 from particlesim.profile import Profiler
@@ -187,9 +190,41 @@ def _solver(name: str, src: SceneSource) -> SolverInfo:
         return SOLVERS[name]
     close = difflib.get_close_matches(name, list(SOLVERS), n=1)
     hint = f"; did you mean {close[0]!r}?" if close else ""
-    raise SceneError(
-        [src.problem(("solver",), f"unknown solver {name!r} (known: {', '.join(SOLVERS)}){hint}")]
+    where: tuple[str, ...] = (
+        ("solver", "name")
+        if isinstance(src.data, dict) and isinstance(src.data.get("solver"), dict)
+        else ("solver",)
     )
+    raise SceneError(
+        [src.problem(where, f"unknown solver {name!r} (known: {', '.join(SOLVERS)}){hint}")]
+    )
+
+
+def _solver_options(scene: Scene, solver: SolverInfo, src: SceneSource) -> dict[str, Any]:
+    """The solver's options from a ``solver:`` mapping, validated by the solver's own model."""
+    from pydantic import ValidationError
+
+    given = scene.solver_options
+    try:
+        return solver.params.model_validate(given).model_dump()
+    except ValidationError as exc:
+        known = ", ".join(solver.params.model_fields) or "none"
+        problems = []
+        for err in exc.errors():
+            loc = tuple(err["loc"])
+            key = str(loc[0]) if loc else ""
+            if err["type"] == "extra_forbidden":
+                close = difflib.get_close_matches(key, list(solver.params.model_fields), n=1)
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                msg = (
+                    f"unknown option {key!r} for solver {solver.name} (its options: {known}){hint}"
+                )
+            else:
+                msg = str(err["msg"])
+                if "input" in err:
+                    msg += f" (got {err['input']!r})"
+            problems.append(src.problem(("solver",) + loc, msg))
+        raise SceneError(problems) from None
 
 
 def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
@@ -200,8 +235,10 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
     """
     problems: list[Problem] = []
     solver = None
+    options: dict[str, Any] = {}
     try:
-        solver = _solver(scene.solver, src)
+        solver = _solver(scene.solver_name, src)
+        options = _solver_options(scene, solver, src)
     except SceneError as exc:
         problems += exc.problems
     try:
@@ -264,6 +301,7 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
         h=scene.h,
         duration=scene.duration,
         every=scene.output.every,
+        solver_options=options,
         profiler=profiler,
         groups=groups,
     )
@@ -276,21 +314,25 @@ def _stem(file: str) -> str:
     return stem if stem and not stem.startswith("<") else "scene"
 
 
-def apply_overrides(src: SceneSource, overrides: dict[str, Any]) -> SceneSource:
-    """Set top-level keys (``solver``, ``h``, ``duration``) before validation."""
-    if not overrides:
-        return src
-    data = dict(src.data) if isinstance(src.data, dict) else src.data
-    if isinstance(data, dict):
-        data.update(overrides)
-    return SceneSource(src.file, src.text, data, src.positions)
+def apply_overrides(
+    src: SceneSource, overrides: Mapping[str, Any] | Iterable[Override]
+) -> SceneSource:
+    """Apply dotted-key overrides (``solver``, ``h``, ``forces.0.G``, ...) to the scene's plain
+    data before validation, so they are validated like the scene itself; problems under an
+    overridden key are reported where the override was given (see :mod:`config.overrides`).
+
+    ``solver`` given as a name keeps the scene's solver options when the name is the scene's
+    own (``solver: {name: rk45, rtol: ..}`` stays) and drops them otherwise; ``solver.KEY``
+    (or, in a mapping, ``solver_options: {KEY: value}``) sets one solver option.
+    """
+    return _apply_overrides(src, overrides)
 
 
 def load(
     path_or_text: str,
     *,
     text: bool = False,
-    overrides: dict[str, Any] | None = None,
+    overrides: Mapping[str, Any] | Iterable[Override] | None = None,
     profile: bool = False,
 ) -> Setup:
     """Read, validate and build a scene from a file path (or from YAML text with ``text=True``).
@@ -298,6 +340,6 @@ def load(
     ``profile`` times each effect of the run (``particlesim run --profile``).
     """
     src = read_scene_text(path_or_text) if text else read_scene_file(path_or_text)
-    src = apply_overrides(src, overrides or {})
+    src = apply_overrides(src, overrides or ())
     scene = validate_scene(src)
     return build(scene, src, profile=profile)

@@ -154,7 +154,8 @@ def test_nbody_coincident_particles_give_nonfinite_like_numpy():
 
 
 # -- steppers ------------------------------------------------------------------------------------
-FIXED = [name for name, info in SOLVERS.items() if not info.adaptive]
+# every explicit fixed-step solver: the RK tableaux and the splitting methods (the compiled loops)
+FIXED = [name for name, info in SOLVERS.items() if not info.adaptive and not info.implicit]
 
 
 def pair(name: str, system_factory, y0: np.ndarray, t_end: float, h: float):

@@ -11,11 +11,30 @@ import typer
 from particlesim.cli.common import (
     EXIT_DIVERGED,
     EXIT_INTERRUPTED,
+    EXIT_INVALID,
     EXIT_USAGE,
     fail,
     is_terminal,
     scene_errors,
 )
+
+
+def _parse_options(items: list[str]) -> dict[str, Any]:
+    """``["rtol=1e-10", "compensated=true"]`` -> {"rtol": 1e-10, "compensated": True} (YAML values)."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise fail(f"error: --solver-option expects KEY=VALUE, got {item!r}", EXIT_USAGE)
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise fail(
+                f"error: --solver-option {item!r}: cannot read the value", EXIT_USAGE
+            ) from None
+    return out
 
 
 def format_profile(profile: dict[str, Any]) -> str:
@@ -74,6 +93,38 @@ def run_command(
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite an existing output folder.")
     ] = False,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            metavar="KEY=VALUE",
+            help="Override any scene key by dotted path, e.g. --set forces.0.G=2 "
+            "(value read as YAML; repeatable).",
+        ),
+    ] = None,
+    solver_option: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--solver-option",
+            "-O",
+            help="Set a solver option, KEY=VALUE (repeatable), e.g. -O rtol=1e-10 -O atol=1e-13.",
+        ),
+    ] = None,
+    strict: Annotated[
+        bool,
+        typer.Option(
+            "--strict",
+            help="Refuse (exit 3) a scene whose h is unstable for its solver on the stiffest mode.",
+        ),
+    ] = False,
+    max_energy_growth: Annotated[
+        float | None,
+        typer.Option(
+            "--max-energy-growth",
+            min=1.0,
+            help="Stop as diverged (exit 4) when |K| + |U| exceeds this factor of its initial value.",
+        ),
+    ] = None,
     profile: Annotated[
         bool,
         typer.Option(
@@ -81,21 +132,41 @@ def run_command(
             help="Time each effect: calls, total time, share of the step, evaluations per step.",
         ),
     ] = False,
+    animate: Annotated[
+        bool, typer.Option("--animate", help="Also write animation.gif (see `animate`).")
+    ] = False,
 ) -> None:
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
+    from particlesim.config.overrides import Origin, make_override, parse_assignment
     from particlesim.run import OutputExistsError, default_out_dir, run
+    from particlesim.stability import diagnose
 
     t0 = time.perf_counter()
-    overrides: dict[str, Any] = {}
-    if solver is not None:
-        overrides["solver"] = solver
-    if h is not None:
-        overrides["h"] = h
-    if duration is not None:
-        overrides["duration"] = duration
     with scene_errors():
+        overrides = [
+            make_override(key, value, Origin(f"--{option} {value}"))
+            for key, option, value in (
+                ("solver", "solver", solver),
+                ("h", "h", h),
+                ("duration", "duration", duration),
+            )
+            if value is not None
+        ]
+        options = _parse_options(solver_option) if solver_option else {}
+        overrides += [
+            make_override(f"solver.{key}", value, Origin(f"--solver-option {key}={value}"))
+            for key, value in options.items()
+        ]
+        overrides += [parse_assignment(text) for text in set_ or []]
         setup = load(str(scene), overrides=overrides, profile=profile)
+    stability = diagnose(setup)
+    if not stability.ok:
+        where = setup.source.problem(("solver",), "")
+        loc = str(where).rsplit(": ", 1)[0]
+        if strict:
+            raise fail(f"error: {loc}: {stability.message} (--strict)", EXIT_INVALID)
+        typer.echo(f"warning: {loc}: {stability.message}", err=True)
     out_dir = out if out is not None else default_out_dir(setup)
     setup_time = time.perf_counter() - t0
 
@@ -122,9 +193,12 @@ def run_command(
             setup,
             out_dir,
             plots=not no_plots,
+            animate=animate,
             force=force,
             progress=progress_cb,
             setup_time_s=setup_time,
+            max_energy_growth=max_energy_growth,
+            stability=stability,
         )
     except OutputExistsError as exc:
         raise fail(f"error: {exc}", EXIT_USAGE) from None
@@ -138,7 +212,13 @@ def run_command(
         typer.echo(
             f"{summary.name}: {summary.status} — {summary.steps} steps of {summary.solver} (h = {summary.h:g} s) "
             f"to t = {summary.t_final:.6g} s, {summary.force_evaluations} force evaluations, "
-            f"{summary.wall_time_s:.3f} s\n"
+            f"{summary.wall_time_s:.3f} s"
+            + (
+                f" ({summary.stats['accepted']} accepted, {summary.stats['rejected']} rejected steps)"
+                if "accepted" in summary.stats
+                else ""
+            )
+            + "\n"
             f"  energy {summary.energy_initial:.9g} -> {summary.energy_final:.9g} J, "
             f"max relative error {summary.max_relative_energy_error:.3e}\n"
             f"  wrote {summary.output}" + "".join(f"\n  wrote {p}" for p in summary.plots)

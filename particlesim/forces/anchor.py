@@ -46,6 +46,46 @@ class Anchor(Force):
         else:
             F[:, self.idx] += f
 
+    def jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        """dF = -k [(1 - r/|l|) dx + (r/|l|) l^ (l^ . dx)] - c dv, l^ = l/|l| (r = 0: -k dx - c dv)."""
+        self._jvp(x, v, dx, dv, out, definite=False)
+
+    def definite_jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        """As :meth:`jvp` with the transverse stiffness 1 - r/|l| clamped at 0."""
+        self._jvp(x, v, dx, dv, out, definite=True)
+
+    def _jvp(
+        self,
+        x: FloatArray,
+        v: FloatArray,
+        dx: FloatArray,
+        dv: FloatArray,
+        out: FloatArray,
+        definite: bool,
+    ) -> None:
+        ddx = dx[:, self.sel]
+        if self.r == 0:
+            df = -self.k * ddx
+        else:
+            l = x[:, self.sel] - self.point
+            dist = np.sqrt(np.sum(l * l, axis=0))
+            safe = np.where(dist > 0, dist, 1.0)
+            u = l / safe
+            transverse = 1 - self.r / safe
+            if definite:
+                transverse = np.maximum(transverse, 0.0)
+            df = -self.k * (transverse * ddx + (1 - transverse) * u * np.sum(u * ddx, axis=0))
+        if self.c:
+            df -= self.c * dv[:, self.sel]
+        if self.idx is None:
+            out += df
+        else:
+            out[:, self.idx] += df
+
     def accumulate_power(self, x: FloatArray, v: FloatArray, F: FloatArray) -> float:
         self.accumulate(x, v, F)
         if not self.c:
@@ -60,6 +100,10 @@ class Anchor(Force):
     def max_frequency(self, m: FloatArray) -> float:
         mm = m[self.sel]
         return float(np.sqrt(self.k / np.min(mm))) if mm.size else 0.0
+
+    def max_damping_rate(self, m: FloatArray) -> float:
+        mm = m[self.sel]
+        return float(self.c / np.min(mm)) if mm.size else 0.0
 
 
 class AnchorParams(ForceParams):

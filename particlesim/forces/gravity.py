@@ -31,6 +31,11 @@ class UniformGravity(Force):
         xs = x if self.idx is None else x[:, self.idx]
         return -float(np.sum(self.mg * xs))
 
+    def jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        """A uniform field does not depend on x or v: nothing to add."""
+
 
 class GravityParams(ForceParams):
     """``{type: gravity, g: [0, -9.81], particles: all}``: uniform field g in m/s^2."""

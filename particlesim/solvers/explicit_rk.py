@@ -25,8 +25,9 @@ class ExplicitRKStepper(FixedStepper):
         t0: float,
         t_end: float,
         h: float,
+        compensated: bool = False,
     ):
-        super().__init__(system, y0, t0, t_end, h)
+        super().__init__(system, y0, t0, t_end, h, compensated)
         self.tableau = tableau
         s = tableau.stages
         self.k = [np.empty_like(self.y) for _ in range(s)]
@@ -59,7 +60,13 @@ class ExplicitRKStepper(FixedStepper):
             self._combine(y, self.a[i], h, self.tmp)
             f(t + self.c[i] * h, self.tmp, self.k[i])
             power[i] = system.power
-        self._combine(y, self.b, h, out)
+        # the increment h sum b_j k_j, then one (optionally compensated) update of the state
+        delta = self.tmp
+        delta.fill(0.0)
+        for j, coeff in self.b:
+            np.multiply(self.k[j], h * coeff, out=self.scratch)
+            delta += self.scratch
+        self._update(y, delta, out)
 
     def _dissipated_in_step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> float:
         """-h sum_i b_i P(stage_i): the method applied to D' = -P, as if D were a state component.
@@ -86,10 +93,11 @@ def rk_factory(tableau: ButcherTableau) -> StepperFactory:
         t0: float,
         t_end: float,
         h: float,
+        compensated: bool = False,
         fast: bool | None = None,
         **options: object,
     ) -> FixedStepper:
-        if not options:
+        if not compensated and not options:
             from particlesim.fast.program import force_program
 
             program = force_program(system, fast, tableau.stages * plan_steps(t_end - t0, h)[0])
@@ -97,6 +105,6 @@ def rk_factory(tableau: ButcherTableau) -> StepperFactory:
                 from particlesim.fast.steppers import CompiledRKStepper
 
                 return CompiledRKStepper(tableau, system, program, y0, t0, t_end, h)
-        return ExplicitRKStepper(tableau, system, y0, t0, t_end, h)
+        return ExplicitRKStepper(tableau, system, y0, t0, t_end, h, compensated)
 
     return make
