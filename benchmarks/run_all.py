@@ -18,6 +18,9 @@ import numpy as np
 from benchmarks import bench_field, bench_kepler, bench_nbody, bench_small, bench_startup
 
 BENCHMARKS = [bench_small, bench_kepler, bench_nbody, bench_field, bench_startup]
+# scripts of other issues (a scene pays only for what it lists; rk45 against scipy; Kahan floor;
+# animation cost), run as they are
+OTHER_SCRIPTS = ["effects_cost.py", "adaptive_vs_scipy.py", "compensated_floor.py", "animation.py"]
 
 
 def run(smoke: bool = False) -> str:
@@ -30,11 +33,13 @@ def run(smoke: bool = False) -> str:
     )
     print(header)
     out = header + "\n".join(b.run(smoke) for b in BENCHMARKS)
-    if not smoke:  # issue 5's benchmark: a scene pays only for what it lists
-        script = Path(__file__).with_name("effects_cost.py")
-        done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True)
-        print(done.stdout + done.stderr)
-        out += "\n" + done.stdout
+    if not smoke:  # the other issues' benchmark scripts, each in its own process
+        for name in OTHER_SCRIPTS:
+            script = Path(__file__).with_name(name)
+            done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True)
+            text = f"### {name}\n\n```\n{done.stdout}{done.stderr}```\n"
+            print(text)
+            out += "\n" + text
     return out
 
 

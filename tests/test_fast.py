@@ -35,6 +35,7 @@ from particlesim.solvers.explicit_rk import ExplicitRKStepper, rk_factory
 from particlesim.solvers.symplectic import SplittingStepper
 from particlesim.solvers.tableau import ButcherTableau
 from particlesim.system import System
+from tests.conftest import ROOT
 
 RTOL = 1e-12  # relative to the largest entry: a few hundred ulps of summation-order difference
 
@@ -425,3 +426,20 @@ def test_every_bundled_scene_has_kernels(scene):
     assert force_program(setup.system, True) is not None, [
         type(f).__name__ for f in setup.system.forces if not supported(f)
     ]
+
+
+def test_cli_and_build_do_not_import_numba():
+    """`particlesim --help` stays fast: numba loads only when a compiled stepper is made."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, particlesim.cli.app, particlesim.build\n"
+        "from particlesim.build import load\n"
+        "load('configs/projectile.yaml')\n"
+        "print('numba' in sys.modules)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
+    )
+    assert out.stdout.strip() == "False"
