@@ -12,7 +12,8 @@ stores it in a cache folder under a hash of its text, and imports it, so that nu
 
 The generated arithmetic is the stepper's, reassociated (``fastmath={"reassoc"}`` for the
 vectorized sums; no "nnan"/"ninf", so non-finite values still propagate) and with F/m formed as
-g + (kp - stiff x - damp v)/m: results agree with the numpy reference to round-off, not bit for bit.
+g + (kp - stiff x - damp v)/m: results agree with the numpy reference to round-off, not bit
+for bit.
 
 Cache folder: ``$PARTICLESIM_CACHE_DIR``, else ``~/.cache/particlesim``; when it cannot be
 written, :func:`field_kernel` returns None and the generic kernel runs instead.

@@ -21,8 +21,9 @@ check after every step:
 * :func:`split_steps`: drift/kick splitting methods (``kinds``: 0 drift, 1 kick; ``coefs``) with
   the acceleration cache of the numpy :class:`~particlesim.solvers.symplectic.SplittingStepper`.
 
-They mirror the numpy steppers' arithmetic (the same state-update operations in the same order)
-and write each step from ``y`` into ``out``, then swap the two: on a non-finite step they stop
+They compute what the numpy steppers compute (the stage states as y + sum_j (h a_ij) k_j added
+left to right, the update as y + sum_i (h b_i) k_i, which the numpy stepper forms as y + delta:
+the two agree to round-off) and write each step from ``y`` into ``out``, then swap the two: on a non-finite step they stop
 with ``y`` still holding the last finite state and ``out`` the failed one.
 """
 
@@ -514,31 +515,6 @@ def split_steps(
 
 
 @njit(cache=True, error_model="numpy")
-def _terms(dst, do, base, bo, K, col, j, cf, t0, hk, nb):  # pragma: no cover - compiled
-    """dst[do+p] = base[bo+p] + sum of the four terms (hk cf[t]) K[j[t], col+p], t = t0..t0+3,
-    left to right (padding terms point at K's zero row with coefficient 0 and change nothing)."""
-    # views, so that every index below is the bare loop counter: numba then knows it is not
-    # negative (no wrap-around select) and LLVM vectorizes the loop
-    out = dst[do : do + nb]
-    src = base[bo : bo + nb]
-    r0 = K[j[t0], col : col + nb]
-    r1 = K[j[t0 + 1], col : col + nb]
-    r2 = K[j[t0 + 2], col : col + nb]
-    r3 = K[j[t0 + 3], col : col + nb]
-    c0, c1, c2, c3 = hk * cf[t0], hk * cf[t0 + 1], hk * cf[t0 + 2], hk * cf[t0 + 3]
-    for p in range(nb):
-        out[p] = src[p] + c0 * r0[p] + c1 * r1[p] + c2 * r2[p] + c3 * r3[p]
-
-
-@njit(cache=True, error_model="numpy")
-def _combine_rows(dst, do, base, bo, K, col, j, cf, cnt, hk, nb):  # pragma: no cover - compiled
-    """dst = base + sum_t (hk cf[t]) K[j[t]] over one row segment, in sweeps of four terms."""
-    _terms(dst, do, base, bo, K, col, j, cf, 0, hk, nb)
-    for t0 in range(4, cnt, 4):
-        _terms(dst, do, dst, do, K, col, j, cf, t0, hk, nb)
-
-
-@njit(cache=True, error_model="numpy")
 def _field_stage(
     vi, ai, bx, bv, K, j, cf, t0, cnt, hk, mb, ib, gc, kc, stiff, damp, block
 ):  # pragma: no cover - compiled
@@ -827,13 +803,3 @@ def rk_steps_direct(
         y, out = out, y
         done += 1
     return done, False, work
-
-
-def warm_up() -> None:
-    """Compile (or load from the cache) the kernels for every argument type they will see."""
-    from particlesim.fast.program import ForceProgram
-
-    for d in (1, 2, 3):
-        prog = ForceProgram(d=d, n=2, g=np.zeros(d)).args()
-        y = np.zeros((2, d, 2))
-        derivative(y, np.ones(2), np.ones(2), prog, np.empty_like(y))
