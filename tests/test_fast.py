@@ -443,3 +443,37 @@ def test_cli_and_build_do_not_import_numba():
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
     )
     assert out.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("scene", ["chain", "cluster", "projectile_drag"])
+def test_cli_run_compiled_and_numpy_write_the_same_trajectory(scene, tmp_path):
+    """End to end through `particlesim run`: PARTICLESIM_FAST=1 and =0 give the same frames, the
+    same evaluation count and the same energy bookkeeping (to round-off), and the compiled run's
+    kernel loading is counted in setup_time_s."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from particlesim.output.h5md import read_trajectory
+
+    runs = {}
+    for flag in ("1", "0"):
+        out = tmp_path / flag
+        cmd = [sys.executable, "-m", "particlesim", "run", str(ROOT / "configs" / f"{scene}.yaml")]
+        cmd += ["--duration", "0.2", "--no-plots", "--json", "--out", str(out)]
+        env = {**os.environ, "PARTICLESIM_FAST": flag}
+        done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+        runs[flag] = (
+            json.loads(done.stdout.splitlines()[-1]),
+            read_trajectory(out / "trajectory.h5"),
+        )
+    (fast, tf), (ref, tr) = runs["1"], runs["0"]
+    assert fast["steps"] == ref["steps"] and fast["force_evaluations"] == ref["force_evaluations"]
+    np.testing.assert_array_equal(tf["step"], tr["step"])
+    for key in ("position", "velocity"):
+        assert_round_off(tf[key], tr[key])
+    assert fast["energy_final"] == pytest.approx(ref["energy_final"], rel=1e-10)
+    if "energy_dissipated" in ref:
+        assert fast["energy_dissipated"] == pytest.approx(ref["energy_dissipated"], rel=1e-9)
+    assert fast["setup_time_s"] > ref["setup_time_s"]  # numba and the cached kernels load here
