@@ -803,3 +803,189 @@ def rk_steps_direct(
         y, out = out, y
         done += 1
     return done, False, work
+
+
+@njit(cache=True, error_model="numpy")
+def _stage_accel(xs, vi, ai, m, inv_m, prog):  # pragma: no cover - compiled
+    """accelerations() of the whole state without the tuple copy per call (see rk_steps_direct)."""
+    (
+        g, drag, an_pt, an_k, an_c, an_r, ai_p, ai_pt, ai_k, ai_c, ai_r,
+        sp_i, sp_j, sp_k, sp_c, sp_r, nb_gm, nb_eps2,
+    ) = prog  # fmt: skip
+    n = xs.shape[1]
+    alone = not (an_k.shape[0] or ai_p.shape[0] or sp_i.shape[0])
+    pw = _fields(xs, vi, m, inv_m, 0, n, g, drag, alone, ai)
+    if an_k.shape[0]:
+        pw += _anchors_all(xs, vi, n, an_pt, an_k, an_c, an_r, ai)
+    if ai_p.shape[0]:
+        pw += _anchors_listed(xs, vi, ai_p, ai_pt, ai_k, ai_c, ai_r, ai)
+    if sp_i.shape[0]:
+        pw += _springs(xs, vi, sp_i, sp_j, sp_k, sp_c, sp_r, ai)
+    if not alone:
+        _divide(inv_m, 0, n, ai)
+    for q in range(nb_eps2.shape[0]):
+        nbody_accelerations(xs, nb_gm[q], nb_eps2[q], ai)
+    return pw
+
+
+@njit(cache=True, error_model="numpy")
+def _combine_into(dst_x, dst_v, y, K, idx, cf, cnt, h):  # pragma: no cover - compiled
+    """dst = y + sum_t (h cf[t]) K[idx[t]], positions into dst_x, velocities into dst_v."""
+    d = y.shape[1]
+    n = y.shape[2]
+    for cc in range(d):
+        for p in range(n):
+            xv = y[0, cc, p]
+            vv = y[1, cc, p]
+            for t in range(cnt):
+                coef = h * cf[t]
+                xv += coef * K[idx[t], 0, cc, p]
+                vv += coef * K[idx[t], 1, cc, p]
+            dst_x[cc, p] = xv
+            dst_v[cc, p] = vv
+
+
+@njit(cache=True, error_model="numpy")
+def adaptive_steps(
+    y,
+    y_new,
+    K,
+    xs,
+    err,
+    a_idx,
+    a_cf,
+    a_cnt,
+    c,
+    b_idx,
+    b_cf,
+    b_cnt,
+    e_idx,
+    e_cf,
+    e_cnt,
+    fsal,
+    t,
+    t_end,
+    h_next,
+    max_step,
+    min_step,
+    rtol,
+    atol,
+    err_old,
+    rejected_last,
+    k1_valid,
+    P,
+    n_max,
+    safety,
+    fac_min,
+    fac_max,
+    alpha,
+    beta,
+    k_exp,
+    m,
+    inv_m,
+    prog,
+):  # pragma: no cover - compiled
+    """Up to n_max accepted steps of an embedded pair: the controller of
+    :class:`particlesim.solvers.adaptive.AdaptiveRKStepper` (same formulae, same order), compiled.
+
+    K: (s, 2, d, n) stages (K[0] = f(t, y) when k1_valid), xs: (d, n), err: (2, d, n) receives
+    the scaled error of the last trial, P: (s,) stage powers. Returns a tuple: (accepted steps
+    taken, t, next h, err_old, rejected_last, k1_valid, last accepted h (0 if none), rejections,
+    evaluations, dissipated energy, swaps (parity of y <-> y_new exchanges), status (0 ok,
+    1 below min_step), h at the failure, whether the failing trials were non-finite).
+    """
+    EPS = 2.220446049250313e-16
+    s = a_cnt.shape[0]
+    d = y.shape[1]
+    n = y.shape[2]
+    taken = 0
+    rejected = 0
+    evals = 0
+    work = 0.0
+    swaps = 0
+    last_h = 0.0
+    h = h_next
+    while taken < n_max and t < t_end:
+        remaining = t_end - t
+        h = min(h_next, max_step)
+        last = 1.01 * h >= remaining and remaining <= max_step
+        floor = max(min_step, 4 * EPS * max(abs(t), abs(t_end)))
+        if last:
+            h = remaining
+        elif h < floor:
+            return (taken, t, h_next, err_old, rejected_last, k1_valid, last_h, rejected, evals,
+                    work, swaps, 1, h, False)  # fmt: skip
+        # -- trial step
+        if not k1_valid:
+            for cc in range(d):
+                for p in range(n):
+                    K[0, 0, cc, p] = y[1, cc, p]
+            P[0] = _stage_accel(y[0], K[0, 0], K[0, 1], m, inv_m, prog)
+            evals += 1
+            k1_valid = True
+        for i in range(1, s):
+            if fsal and i == s - 1:
+                _combine_into(y_new[0], y_new[1], y, K, b_idx, b_cf, b_cnt, h)
+                for cc in range(d):
+                    for p in range(n):
+                        K[i, 0, cc, p] = y_new[1, cc, p]
+                P[i] = _stage_accel(y_new[0], K[i, 0], K[i, 1], m, inv_m, prog)
+            else:
+                _combine_into(xs, K[i, 0], y, K, a_idx[i], a_cf[i], a_cnt[i], h)
+                P[i] = _stage_accel(xs, K[i, 0], K[i, 1], m, inv_m, prog)
+            evals += 1
+        if not fsal:
+            _combine_into(y_new[0], y_new[1], y, K, b_idx, b_cf, b_cnt, h)
+        acc = 0.0
+        for q in range(2):
+            for cc in range(d):
+                for p in range(n):
+                    e = 0.0
+                    for t_ in range(e_cnt):
+                        e += (h * e_cf[t_]) * K[e_idx[t_], q, cc, p]
+                    sc = max(abs(y[q, cc, p]), abs(y_new[q, cc, p])) * rtol + atol
+                    e = e / sc
+                    err[q, cc, p] = e
+                    acc += e * e
+        norm = np.sqrt(acc / (2 * d * n))
+        if not np.isfinite(norm):
+            norm = np.inf
+        if norm <= 1.0:
+            z = 0.0
+            for t_ in range(b_cnt):
+                z += b_cf[t_] * P[b_idx[t_]]
+            work -= h * z
+            y, y_new = y_new, y
+            swaps += 1
+            if fsal:
+                for q in range(2):
+                    for cc in range(d):
+                        for p in range(n):
+                            K[0, q, cc, p] = K[s - 1, q, cc, p]
+                P[0] = P[s - 1]
+            else:
+                k1_valid = False
+            t = t_end if last else t + h
+            taken += 1
+            last_h = h
+            fac = safety * max(norm, 1e-10) ** (-alpha) * err_old**beta
+            fac = min(fac_max, max(fac_min, fac))
+            if rejected_last:
+                fac = min(fac, 1.0)
+            err_old = max(norm, 1e-4)
+            rejected_last = False
+            if not last or h >= h_next:
+                h_next = h * fac
+        else:
+            rejected += 1
+            rejected_last = True
+            if np.isinf(norm):
+                fac = fac_min
+            else:
+                fac = max(fac_min, safety * norm ** (-k_exp))
+            h_next = h * fac
+            if h_next < max(min_step, 4 * EPS * max(abs(t), abs(t_end))):
+                return (taken, t, h_next, err_old, rejected_last, k1_valid, last_h, rejected,
+                        evals, work, swaps, 1, h_next, bool(np.isinf(norm)))  # fmt: skip
+    return (taken, t, h_next, err_old, rejected_last, k1_valid, last_h, rejected, evals, work,
+            swaps, 0, 0.0, False)  # fmt: skip

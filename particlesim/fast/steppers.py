@@ -8,11 +8,19 @@ run's set-up time, not in its integration time.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
-from particlesim.fast.kernels import rk_field_steps, rk_steps, rk_steps_direct, split_steps
+from particlesim.fast.kernels import (
+    adaptive_steps,
+    rk_field_steps,
+    rk_steps,
+    rk_steps_direct,
+    split_steps,
+)
 from particlesim.fast.program import ForceProgram
+from particlesim.solvers.adaptive import AdaptiveRKStepper, EmbeddedPair
 from particlesim.solvers.base import Failure, FixedStepper, first_bad_particles
 from particlesim.solvers.tableau import ButcherTableau
 from particlesim.state import FloatArray
@@ -290,3 +298,66 @@ class CompiledSplittingStepper(_CompiledFixed):
         )
         self.acc_valid = bool(valid) if y is self.y else False
         return done, failed, evals, 0.0
+
+
+class CompiledAdaptiveStepper(AdaptiveRKStepper):
+    """An embedded pair with the step controller compiled
+    (:func:`particlesim.fast.kernels.adaptive_steps`); everything else is the numpy stepper's
+    (its state, stats, failure messages)."""
+
+    compiled = True
+
+    def __init__(
+        self, pair: EmbeddedPair, system: System, program: ForceProgram, *args: Any, **kw: Any
+    ):
+        super().__init__(pair, system, *args, **kw)
+        self.program = program
+        self.prog = program.args()
+        self.inv_m = np.ascontiguousarray(system.inv_m)
+        tab = pair.tableau
+        s = tab.stages
+        self.a_idx = np.zeros((s, max(s, 1)), dtype=np.int64)
+        self.a_cf = np.zeros((s, max(s, 1)))
+        self.a_cnt = np.zeros(s, dtype=np.int64)
+        for i, terms in enumerate(self.a):
+            self.a_cnt[i] = len(terms)
+            for t, (j, coef) in enumerate(terms):
+                self.a_idx[i, t], self.a_cf[i, t] = j, coef
+        self.b_idx = np.array([j for j, _ in self.b] + [0], dtype=np.int64)
+        self.b_cf = np.array([cf for _, cf in self.b] + [0.0])
+        self.e_idx = np.array([j for j, _ in self.e] + [0], dtype=np.int64)
+        self.e_cf = np.array([cf for _, cf in self.e] + [0.0])
+        self.K = np.zeros((s, 2, system.d, system.n))
+        self.xs = np.empty((system.d, system.n))
+        self.P = np.zeros(s)
+        self.advance(0)  # compile or load the cached loop now (set-up time)
+
+    def advance(self, n: int) -> None:
+        if self.done:
+            return
+        out = adaptive_steps(
+            self.y, self.y_new, self.K, self.xs, self.err, self.a_idx, self.a_cf, self.a_cnt,
+            np.array(self.c), self.b_idx, self.b_cf, len(self.b), self.e_idx, self.e_cf,
+            len(self.e), self.fsal, self.t, self.t_end, self.h, self.max_step, self.min_step,
+            self.rtol, self.atol, self.err_old, self.rejected_last, self.k1_valid, self.P,
+            max(n, 0), self.safety, self.fac_min, self.fac_max, self.alpha, self.beta,
+            self.k_exp, self.system.m, self.inv_m, self.prog,
+        )  # fmt: skip
+        (taken, t, h, err_old, rejected_last, k1_valid, last_h, rejected, evals, work, swaps,
+         status, h_fail, nonfinite) = out  # fmt: skip
+        if swaps % 2:
+            self.y, self.y_new = self.y_new, self.y
+        self.t = float(t)
+        self.h = float(h)
+        self.err_old = float(err_old)
+        self.rejected_last = bool(rejected_last)
+        self.k1_valid = bool(k1_valid)
+        if taken:
+            self.last_h = float(last_h)
+        self.steps += taken
+        self.stats["accepted"] += taken
+        self.stats["rejected"] += rejected
+        self.system.evaluations += evals
+        self.dissipated += work
+        if status == 1:
+            self._fail(float(h_fail), bool(nonfinite))

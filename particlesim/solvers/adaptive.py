@@ -367,8 +367,22 @@ def adaptive_factory(
         atol: float = 1e-9,
         min_step: float | None = None,
         max_step: float | None = None,
+        fast: bool | None = None,
         **_: object,
     ) -> AdaptiveRKStepper:
+        # the compiled controller (particlesim.fast) when the forces have kernels and the error
+        # norm is the standard one; ``fast`` as in explicit_rk.rk_factory
+        if cls is AdaptiveRKStepper and not system.post_step:
+            from particlesim.fast.program import force_program
+
+            estimate = pair.stages * max(1, int(round((t_end - t0) / h)))
+            program = force_program(system, fast, estimate)
+            if program is not None:
+                from particlesim.fast.steppers import CompiledAdaptiveStepper
+
+                return CompiledAdaptiveStepper(
+                    pair, system, program, y0, t0, t_end, h, rtol, atol, min_step, max_step
+                )
         return cls(pair, system, y0, t0, t_end, h, rtol, atol, min_step, max_step)
 
     return make
