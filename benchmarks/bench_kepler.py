@@ -56,6 +56,22 @@ def run(smoke: bool = False) -> str:
     found = calibrate(lambda h: particlesim("rk4", h, True), hs)
     if found:
         candidates["particlesim rk4 (compiled)"] = found
+
+    def rk45(rtol: float) -> Callable[[], float]:
+        setup = load("configs/kepler.yaml", overrides={"duration": T, "solver": "rk45"})
+
+        def go() -> float:
+            st = setup.solver.make(
+                setup.system, setup.state.y, 0.0, T, 1e-3, rtol=rtol, atol=rtol * 1e-2, fast=True
+            )
+            st.advance(10**9)
+            return error(st.y[0].T)
+
+        return go
+
+    found = calibrate(rk45, [10.0**-k for k in np.arange(6, 13.5, 0.25)])
+    if found:
+        candidates["particlesim rk45 (compiled)"] = found
     if have("rebound"):
         import rebound
 

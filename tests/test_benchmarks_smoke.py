@@ -31,7 +31,7 @@ def test_small_scenes_benchmark():
 def test_kepler_benchmark():
     out = rows(bench_kepler.run(smoke=True))
     names = {r[0] for r in out}
-    assert "particlesim rk4 (compiled)" in names
+    assert {"particlesim rk4 (compiled)", "particlesim rk45 (compiled)"} <= names
     assert ("REBOUND IAS15" in names) == HAVE_REBOUND
     assert ("scipy DOP853" in names) == HAVE_SCIPY
     assert all(float(r[2]) <= 1e-6 for r in out)  # each reached the smoke target error
