@@ -862,6 +862,9 @@ def adaptive_steps(
     e_idx,
     e_cf,
     e_cnt,
+    e3_idx,
+    e3_cf,
+    e3_cnt,
     fsal,
     t,
     t_end,
@@ -889,7 +892,10 @@ def adaptive_steps(
     :class:`particlesim.solvers.adaptive.AdaptiveRKStepper` (same formulae, same order), compiled.
 
     K: (s, 2, d, n) stages (K[0] = f(t, y) when k1_valid), xs: (d, n), err: (2, d, n) receives
-    the scaled error of the last trial, P: (s,) stage powers. Returns a tuple: (accepted steps
+    the scaled error of the last trial, P: (s,) stage powers. ``e3_cnt`` > 0 selects the
+    combined estimator of DOP853 (:class:`~particlesim.solvers.adaptive.CombinedEstimateStepper`:
+    S5 / sqrt(N (S5 + 0.01 S3)) with the second estimate's terms in e3_idx, e3_cf; err then
+    holds the scaled first estimate). Returns a tuple: (accepted steps
     taken, t, next h, err_old, rejected_last, k1_valid, last accepted h (0 if none), rejections,
     evaluations, dissipated energy, swaps (parity of y <-> y_new exchanges), status (0 ok,
     1 below min_step), h at the failure, whether the failing trials were non-finite).
@@ -937,6 +943,7 @@ def adaptive_steps(
         if not fsal:
             _combine_into(y_new[0], y_new[1], y, K, b_idx, b_cf, b_cnt, h)
         acc = 0.0
+        acc3 = 0.0
         for q in range(2):
             for cc in range(d):
                 for p in range(n):
@@ -947,7 +954,18 @@ def adaptive_steps(
                     e = e / sc
                     err[q, cc, p] = e
                     acc += e * e
-        norm = np.sqrt(acc / (2 * d * n))
+                    if e3_cnt:
+                        e3 = 0.0
+                        for t_ in range(e3_cnt):
+                            e3 += (h * e3_cf[t_]) * K[e3_idx[t_], q, cc, p]
+                        e3 = e3 / sc
+                        acc3 += e3 * e3
+        if e3_cnt == 0:
+            norm = np.sqrt(acc / (2 * d * n))
+        elif acc == 0.0 and acc3 == 0.0:
+            norm = 0.0
+        else:
+            norm = acc / np.sqrt((2 * d * n) * (acc + 0.01 * acc3))
         if not np.isfinite(norm):
             norm = np.inf
         if norm <= 1.0:

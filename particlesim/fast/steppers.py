@@ -303,7 +303,8 @@ class CompiledSplittingStepper(_CompiledFixed):
 class CompiledAdaptiveStepper(AdaptiveRKStepper):
     """An embedded pair with the step controller compiled
     (:func:`particlesim.fast.kernels.adaptive_steps`); everything else is the numpy stepper's
-    (its state, stats, failure messages)."""
+    (its state, stats, failure messages). A pair with ``b_low`` (DOP853) runs the combined
+    estimator of :class:`~particlesim.solvers.adaptive.CombinedEstimateStepper`."""
 
     compiled = True
 
@@ -327,6 +328,8 @@ class CompiledAdaptiveStepper(AdaptiveRKStepper):
         self.b_cf = np.array([cf for _, cf in self.b] + [0.0])
         self.e_idx = np.array([j for j, _ in self.e] + [0], dtype=np.int64)
         self.e_cf = np.array([cf for _, cf in self.e] + [0.0])
+        self.e3_idx = np.array([j for j, _ in self.e_low] + [0], dtype=np.int64)
+        self.e3_cf = np.array([cf for _, cf in self.e_low] + [0.0])
         self.K = np.zeros((s, 2, system.d, system.n))
         self.xs = np.empty((system.d, system.n))
         self.P = np.zeros(s)
@@ -338,7 +341,7 @@ class CompiledAdaptiveStepper(AdaptiveRKStepper):
         out = adaptive_steps(
             self.y, self.y_new, self.K, self.xs, self.err, self.a_idx, self.a_cf, self.a_cnt,
             np.array(self.c), self.b_idx, self.b_cf, len(self.b), self.e_idx, self.e_cf,
-            len(self.e), self.fsal, self.t, self.t_end, self.h, self.max_step, self.min_step,
+            len(self.e), self.e3_idx, self.e3_cf, len(self.e_low), self.fsal, self.t, self.t_end, self.h, self.max_step, self.min_step,
             self.rtol, self.atol, self.err_old, self.rejected_last, self.k1_valid, self.P,
             max(n, 0), self.safety, self.fac_min, self.fac_max, self.alpha, self.beta,
             self.k_exp, self.system.m, self.inv_m, self.prog,

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
-from particlesim.solvers.adaptive import DORMAND_PRINCE_54, AdaptiveOptions, adaptive_factory
+from particlesim.solvers.adaptive import (
+    DOP853,
+    DORMAND_PRINCE_54,
+    AdaptiveOptions,
+    adaptive_factory,
+)
 from particlesim.solvers.base import FixedStepper, SolverInfo, SolverOptions, Stepper, plan_steps
 from particlesim.solvers.explicit_rk import rk_factory
 from particlesim.solvers.implicit import (
@@ -94,6 +99,23 @@ register(
         adaptive=True,
         stability_limit_imag=DORMAND_PRINCE_54.tableau.imaginary_stability_limit(),
         options={"tableau": DORMAND_PRINCE_54.tableau, "pair": DORMAND_PRINCE_54},
+        params=AdaptiveOptions,
+    )
+)
+register(
+    SolverInfo(
+        name="dop853",
+        order=DOP853.order,
+        evals_per_step=DOP853.evals_per_step,
+        family="adaptive",
+        description=(
+            "Dormand-Prince 8(5,3) (Hairer's DOP853), combined 5th/3rd-order error estimate, "
+            "PI step controller, FSAL"
+        ),
+        make=adaptive_factory(DOP853),
+        adaptive=True,
+        stability_limit_imag=DOP853.tableau.imaginary_stability_limit(),
+        options={"tableau": DOP853.tableau, "pair": DOP853},
         params=AdaptiveOptions,
     )
 )

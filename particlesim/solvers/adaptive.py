@@ -15,7 +15,7 @@ Gustafsson (ACM TOMS 17 (1991) 533; Hairer & Wanner, *Solving ODEs II*, IV.2, eq
 
     h_new = h * clamp(safety * ||err_n||^(-alpha) * ||err_{n-1}||^(beta), fac_min, fac_max)
 
-with k = min(p, q) + 1, alpha = 0.7 / k, beta = 0.4 / k; after a rejection the step only shrinks,
+with k = min(p, q) + 1 (see :attr:`EmbeddedPair.estimate_order`), alpha = 0.7 / k, beta = 0.4 / k; after a rejection the step only shrinks,
 by safety * ||err||^(-1/k) (at least fac_min). A non-finite trial step counts as a rejection
 with the largest cut.
 
@@ -29,8 +29,19 @@ which time, for which particles, and what to try. ``self.stats`` counts accepted
 steps; ``self.steps`` is the number of accepted steps, so output ``every: N`` counts those.
 
 New pairs are data: build an :class:`EmbeddedPair` from rows (exact fractions or decimal strings)
-and register it with :func:`adaptive_factory`; the order conditions are checked up to order 5
-(pairs of higher order, e.g. DOP853, are checked up to 5; test their full order by convergence).
+and register it with :func:`adaptive_factory`. Exact pairs check their order conditions exactly
+(up to order 5); pairs published as decimals (DOP853: its coefficients are irrational) give a
+``tolerance`` instead, and then every rooted-tree condition up to the full order is checked in
+floating point at import (:func:`particlesim.solvers.tableau.max_order_residual`).
+
+Two estimators (DOP853, Hairer, Nørsett & Wanner, *Solving ODEs I*, II.10, and Hairer's dop853.f):
+a pair may carry a second, lower-order embedded solution ``b_low`` (order q3). With the scaled
+sums S5 = sum (err5 / sc)^2 of the b_hat estimate and S3 = sum (err3 / sc)^2 of the b_low one,
+
+    ||err|| = S5 / sqrt(N (S5 + 0.01 S3))           (N = number of components)
+
+which behaves like err5^2 / err3 ~ h^(2q - q3 + 1) (h^8 for 8(5,3)): the controller uses the
+exponent 1 / (2q - q3 + 1) (see :attr:`EmbeddedPair.estimate_order`).
 """
 
 from __future__ import annotations
@@ -39,12 +50,18 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from fractions import Fraction
+from typing import Any
 
 import numpy as np
 from pydantic import Field, field_validator
 
 from particlesim.solvers.base import Failure, SolverOptions, Stepper, StepperFactory
-from particlesim.solvers.tableau import ButcherTableau, Number, order_conditions
+from particlesim.solvers.tableau import (
+    ButcherTableau,
+    Number,
+    max_order_residual,
+    order_conditions,
+)
 from particlesim.state import FloatArray
 from particlesim.system import System
 
@@ -54,12 +71,16 @@ DEFAULT_MIN_STEP_FRACTION = 1e-12  # of the duration
 
 @dataclass(frozen=True)
 class EmbeddedPair:
-    """An embedded explicit RK pair: ``tableau`` (a, c, b: order p) and ``b_hat`` (order q)."""
+    """An embedded explicit RK pair: ``tableau`` (a, c, b: order p) and ``b_hat`` (order q);
+    optionally a second embedded solution ``b_low`` (order ``low_order``) for the combined
+    estimator of DOP853 (see the module docstring)."""
 
     tableau: ButcherTableau
     b_hat: tuple[Fraction, ...]
     error_order: int  # q
     source: str = ""
+    b_low: tuple[Fraction, ...] = ()
+    low_order: int = 0
 
     @classmethod
     def from_rows(
@@ -73,12 +94,30 @@ class EmbeddedPair:
         c: Sequence[Number | str],
         source: str = "",
         check: bool = True,
+        b_low: Sequence[Number | str] = (),
+        low_order: int = 0,
+        tolerance: float | None = None,
     ) -> EmbeddedPair:
+        """Build and check a pair. ``check``: the exact checks (shape, explicitness, c = row
+        sums, order conditions up to 5). ``tolerance``: for coefficients published as decimals,
+        instead check c = row sums and ALL order conditions of b (order p), b_hat (q) and b_low
+        (q3) in float64 to within ``tolerance`` (then ``check`` must be False)."""
+        if tolerance is not None and check:
+            raise ValueError(f"{name}: give either exact checks or a tolerance, not both")
         # the tableau checks shape, explicitness and c = row sums; order conditions up to 5 here
         tab = ButcherTableau.from_rows(name, min(order, 5), a, b, c, source, check=check)
         if order > 5:
             tab = ButcherTableau(tab.name, order, tab.a, tab.b, tab.c, source, check=False)
-        pair = cls(tab, tuple(Fraction(x) for x in b_hat), error_order, source)
+        pair = cls(
+            tab,
+            tuple(Fraction(x) for x in b_hat),
+            error_order,
+            source,
+            tuple(Fraction(x) for x in b_low),
+            low_order,
+        )
+        if tolerance is not None:
+            pair.check_numerically(tolerance)
         if check:
             if len(pair.b_hat) != tab.stages:
                 raise ValueError(f"{name}: b_hat has {len(pair.b_hat)} entries, need {tab.stages}")
@@ -92,6 +131,40 @@ class EmbeddedPair:
             if pair.b_hat == tab.b:
                 raise ValueError(f"{name}: b_hat equals b, so there is no error estimate")
         return pair
+
+    def check_numerically(self, tolerance: float) -> None:
+        """Raise ValueError unless, in float64, the tableau is explicit with c = row sums and b,
+        b_hat, b_low satisfy every rooted-tree order condition up to p, q, q3 within
+        ``tolerance``."""
+        tab, s = self.tableau, self.tableau.stages
+        a = [[float(x) for x in row] for row in tab.a]
+        if len(tab.c) != s or len(self.b_hat) != s or (self.b_low and len(self.b_low) != s):
+            raise ValueError(f"{self.name}: inconsistent tableau sizes")
+        for i in range(s):
+            if any(a[i][j] != 0 for j in range(i, s)):
+                raise ValueError(f"{self.name}: not explicit (a[{i}][j>={i}] must be 0)")
+            if abs(sum(a[i]) - float(tab.c[i])) > tolerance * max(1.0, sum(map(abs, a[i]))):
+                raise ValueError(f"{self.name}: c[{i}] = {float(tab.c[i])} but row sum differs")
+        weights = [("b", tab.b, self.order), ("b_hat", self.b_hat, self.error_order)]
+        if self.b_low:
+            weights.append(("b_low", self.b_low, self.low_order))
+        for label, w, p in weights:
+            r = max_order_residual(a, [float(x) for x in w], p)
+            if not r <= tolerance:
+                raise ValueError(
+                    f"{self.name}: {label} misses an order-{p} condition by {r:.3g} "
+                    f"(tolerance {tolerance:g})"
+                )
+        if self.b_hat == tab.b or self.b_low == tab.b:
+            raise ValueError(f"{self.name}: an embedded solution equals b: no error estimate")
+
+    @property
+    def estimate_order(self) -> int:
+        """The error estimate behaves like C h^(estimate_order + 1): min(p, q) for one
+        embedded solution, min(p, 2q - q3) for the combined estimator (7 for DOP853)."""
+        if self.b_low:
+            return min(self.order, 2 * self.error_order - self.low_order)
+        return min(self.order, self.error_order)
 
     @property
     def name(self) -> str:
@@ -136,6 +209,146 @@ DORMAND_PRINCE_54 = EmbeddedPair.from_rows(
     b_hat=["5179/57600", 0, "7571/16695", "393/640", "-92097/339200", "187/2100", "1/40"],
     c=[0, "1/5", "3/10", "4/5", "8/9", 1, 1],
     source="Dormand & Prince (1980), DOPRI5; Hairer-Norsett-Wanner I, Table II.5.2",
+)
+
+
+# Dormand-Prince 8(5,3), "DOP853": Hairer, Norsett & Wanner, Solving ODEs I (2nd ed.), II.10
+# (pp. 181-185, the coefficients of Dormand & Prince's RK8(7)13M re-derived with the 5th- and
+# 3rd-order estimators), as published in Hairer's Fortran code dop853.f (the same 30-digit
+# decimals are in scipy.integrate._ivp.dop853_coefficients). The coefficients are irrational
+# (c2..c5 involve sqrt 6), so they are the published decimals, exact as written; the order
+# conditions hold to about 1e-28 in exact arithmetic on these decimals (tests/test_dop853.py)
+# and are checked at import in float64. 12 stages give the 8th-order solution (c12 = 1); stage
+# 13 is f(t + h, y1), the FSAL stage that is the next step's first one: 12 evaluations per step.
+_DOP853_B = [
+    "5.42937341165687622380535766363e-2", 0, 0, 0, 0,
+    "4.45031289275240888144113950566", "1.89151789931450038304281599044",
+    "-5.8012039600105847814672114227", "3.1116436695781989440891606237e-1",
+    "-1.52160949662516078556178806805e-1", "2.01365400804030348374776537501e-1",
+    "4.47106157277725905176885569043e-2", 0,
+]  # fmt: skip
+# err5 = h sum E5_i k_i (dop853.f: ER1, ER6 .. ER12): b_hat = b - E5 is of order 5
+_DOP853_E5 = [
+    "0.1312004499419488073250102996e-1", 0, 0, 0, 0,
+    "-0.1225156446376204440720569753e1", "-0.4957589496572501915214079952",
+    "0.1664377182454986536961530415e1", "-0.3503288487499736816886487290",
+    "0.3341791187130174790297318841", "0.8192320648511571246570742613e-1",
+    "-0.2235530786388629525884427845e-1", 0,
+]  # fmt: skip
+# err3 = h sum (b_i - bhh_i) k_i (dop853.f: BHH1, BHH2, BHH3 at stages 1, 9, 12): order 3
+_DOP853_BHH = [
+    "0.244094488188976377952755905512", 0, 0, 0, 0, 0, 0, 0,
+    "0.733846688281611857341361741547", 0, 0, "0.220588235294117647058823529412e-1", 0,
+]  # fmt: skip
+DOP853 = EmbeddedPair.from_rows(
+    "dop853",
+    8,
+    5,
+    a=[
+        [],
+        ["5.26001519587677318785587544488e-2"],
+        ["1.97250569845378994544595329183e-2", "5.91751709536136983633785987549e-2"],
+        ["2.95875854768068491816892993775e-2", 0, "8.87627564304205475450678981324e-2"],
+        [
+            "2.41365134159266685502369798665e-1",
+            0,
+            "-8.84549479328286085344864962717e-1",
+            "9.24834003261792003115737966543e-1",
+        ],
+        [
+            "3.7037037037037037037037037037e-2",
+            0,
+            0,
+            "1.70828608729473871279604482173e-1",
+            "1.25467687566822425016691814123e-1",
+        ],
+        [
+            "3.7109375e-2",
+            0,
+            0,
+            "1.70252211019544039314978060272e-1",
+            "6.02165389804559606850219397283e-2",
+            "-1.7578125e-2",
+        ],
+        [
+            "3.70920001185047927108779319836e-2",
+            0,
+            0,
+            "1.70383925712239993810214054705e-1",
+            "1.07262030446373284651809199168e-1",
+            "-1.53194377486244017527936158236e-2",
+            "8.27378916381402288758473766002e-3",
+        ],
+        [
+            "6.24110958716075717114429577812e-1",
+            0,
+            0,
+            "-3.36089262944694129406857109825",
+            "-8.68219346841726006818189891453e-1",
+            "2.75920996994467083049415600797e1",
+            "2.01540675504778934086186788979e1",
+            "-4.34898841810699588477366255144e1",
+        ],
+        [
+            "4.77662536438264365890433908527e-1",
+            0,
+            0,
+            "-2.48811461997166764192642586468",
+            "-5.90290826836842996371446475743e-1",
+            "2.12300514481811942347288949897e1",
+            "1.52792336328824235832596922938e1",
+            "-3.32882109689848629194453265587e1",
+            "-2.03312017085086261358222928593e-2",
+        ],
+        [
+            "-9.3714243008598732571704021658e-1",
+            0,
+            0,
+            "5.18637242884406370830023853209",
+            "1.09143734899672957818500254654",
+            "-8.14978701074692612513997267357",
+            "-1.85200656599969598641566180701e1",
+            "2.27394870993505042818970056734e1",
+            "2.49360555267965238987089396762",
+            "-3.0467644718982195003823669022",
+        ],
+        [
+            "2.27331014751653820792359768449",
+            0,
+            0,
+            "-1.05344954667372501984066689879e1",
+            "-2.00087205822486249909675718444",
+            "-1.79589318631187989172765950534e1",
+            "2.79488845294199600508499808837e1",
+            "-2.85899827713502369474065508674",
+            "-8.87285693353062954433549289258",
+            "1.23605671757943030647266201528e1",
+            "6.43392746015763530355970484046e-1",
+        ],
+        _DOP853_B[:12],
+    ],
+    b=_DOP853_B,
+    b_hat=[Fraction(b) - Fraction(e) for b, e in zip(_DOP853_B, _DOP853_E5, strict=True)],
+    c=[
+        0,
+        "0.526001519587677318785587544488e-1",
+        "0.789002279381515978178381316732e-1",
+        "0.118350341907227396726757197510",
+        "0.281649658092772603273242802490",
+        "0.333333333333333333333333333333",
+        "0.25",
+        "0.307692307692307692307692307692",
+        "0.651282051282051282051282051282",
+        "0.6",
+        "0.857142857142857142857142857142",
+        1,
+        1,
+    ],  # fmt: skip
+    source="Dormand-Prince 8(5,3) (DOP853): Hairer-Norsett-Wanner I, II.10; Hairer's dop853.f",
+    check=False,
+    b_low=_DOP853_BHH,
+    low_order=3,
+    tolerance=1e-13,
 )
 
 
@@ -207,6 +420,16 @@ class AdaptiveRKStepper(Stepper):
             for j, (bj, bhj) in enumerate(zip(tab.b, pair.b_hat, strict=True))
             if bj != bhj
         ]
+        # the second estimate of the combined estimator (empty for an ordinary pair)
+        self.e_low = (
+            [
+                (j, float(bj - blj))
+                for j, (bj, blj) in enumerate(zip(tab.b, pair.b_low, strict=True))
+                if bj != blj
+            ]
+            if pair.b_low
+            else []
+        )
         self.fsal = pair.fsal
         self.k = [np.empty_like(self.y) for _ in range(s)]
         self.y_new = np.empty_like(self.y)
@@ -215,7 +438,7 @@ class AdaptiveRKStepper(Stepper):
         self.scale = np.empty_like(self.y)
         self.k1_valid = False  # k[0] holds f(t, y)
         self.stage_power = [0.0] * s  # non-conservative power at each stage (W)
-        k = min(pair.order, pair.error_order) + 1
+        k = pair.estimate_order + 1
         self.alpha, self.beta, self.k_exp = 0.7 / k, 0.4 / k, 1.0 / k
         self.err_old = 1e-4  # Hairer's DOPRI5 start value: the first step is a plain I step
         self.rejected_last = False
@@ -351,11 +574,43 @@ class AdaptiveRKStepper(Stepper):
                     return
 
 
+class CombinedEstimateStepper(AdaptiveRKStepper):
+    """:class:`AdaptiveRKStepper` with the combined 5th/3rd-order error estimator of DOP853
+    (Hairer's dop853.f; see the module docstring) for pairs that carry ``b_low``."""
+
+    def __init__(self, pair: EmbeddedPair, *args: Any, **kw: Any):
+        if not pair.b_low:
+            raise ValueError(f"{pair.name}: the combined estimator needs b_low")
+        super().__init__(pair, *args, **kw)
+        self.err_low = np.empty_like(self.y)
+
+    def error_norm(self, h: float) -> float:
+        """S5 / sqrt(N (S5 + 0.01 S3)) with S5, S3 the sums of squares of the two scaled
+        estimates; ``self.err`` keeps the scaled 5th-order estimate (2, d, n)."""
+        np.maximum(np.abs(self.y), np.abs(self.y_new), out=self.scale)
+        self.scale *= self.rtol
+        self.scale += self.atol
+        sums = []
+        for terms, out in ((self.e, self.err), (self.e_low, self.err_low)):
+            out.fill(0.0)
+            for j, coeff in terms:
+                out += (h * coeff) * self.k[j]
+            out /= self.scale
+            sums.append(float(np.sum(out * out)))
+        s5, s3 = sums
+        if s5 == 0.0 and s3 == 0.0:
+            return 0.0
+        return s5 / math.sqrt(self.err.size * (s5 + 0.01 * s3))
+
+
 def adaptive_factory(
     pair: EmbeddedPair, stepper: type[AdaptiveRKStepper] | None = None
 ) -> StepperFactory:
-    """The registry's ``make`` for ``pair`` (``stepper``: a subclass, e.g. another error norm)."""
-    cls = stepper or AdaptiveRKStepper
+    """The registry's ``make`` for ``pair`` (``stepper``: a subclass, e.g. another error norm;
+    by default :class:`AdaptiveRKStepper`, or :class:`CombinedEstimateStepper` for a pair with
+    ``b_low``). The default steppers have a compiled twin, chosen at build time."""
+    default = CombinedEstimateStepper if pair.b_low else AdaptiveRKStepper
+    cls = stepper or default
 
     def make(
         system: System,
@@ -372,7 +627,7 @@ def adaptive_factory(
     ) -> AdaptiveRKStepper:
         # the compiled controller (particlesim.fast) when the forces have kernels and the error
         # norm is the standard one; ``fast`` as in explicit_rk.rk_factory
-        if cls is AdaptiveRKStepper and not system.post_step:
+        if cls is default and not system.post_step:
             from particlesim.fast.program import force_program
 
             estimate = pair.stages * max(1, int(round((t_end - t0) / h)))

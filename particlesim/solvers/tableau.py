@@ -193,3 +193,88 @@ RK4 = ButcherTableau.from_rows(
     [0, "1/2", "1/2", 1],
     source="classic Runge-Kutta (Kutta 1901), 4 stages",
 )
+
+
+# -- order conditions of any order: all rooted trees --------------------------------------------
+Tree = tuple  # a rooted tree: the (canonically sorted) tuple of its root's subtrees; () = a node
+
+_TREES: dict[int, list[Tree]] = {1: [()]}
+
+
+def _tree_key(t: Tree) -> tuple:
+    return (tree_order(t), tuple(_tree_key(u) for u in t))
+
+
+def tree_order(t: Tree) -> int:
+    """Number of nodes of the rooted tree ``t``."""
+    return 1 + sum(tree_order(u) for u in t)
+
+
+def tree_density(t: Tree) -> int:
+    """gamma(t) = |t| prod gamma(subtrees): the condition for ``t`` is b . Phi(t) = 1/gamma(t)."""
+    g = tree_order(t)
+    for u in t:
+        g *= tree_density(u)
+    return g
+
+
+def _forests(total: int, bound: tuple | None) -> list[tuple[Tree, ...]]:
+    """Multisets of trees of ``total`` nodes, each tree's key <= bound, in non-increasing order."""
+    if total == 0:
+        return [()]
+    out: list[tuple[Tree, ...]] = []
+    for k in range(1, total + 1):
+        for t in rooted_trees(k):
+            key = _tree_key(t)
+            if bound is not None and key > bound:
+                continue
+            for rest in _forests(total - k, key):
+                out.append((t, *rest))
+    return out
+
+
+def rooted_trees(order: int) -> list[Tree]:
+    """All rooted trees with ``order`` nodes (1, 1, 2, 4, 9, 20, 48, 115, 286 for orders 1-9);
+    each is one order condition (Butcher; Hairer, Nørsett & Wanner, *Solving ODEs I*, II.2)."""
+    if order < 1:
+        raise ValueError("trees have at least one node")
+    if order not in _TREES:
+        _TREES[order] = [tuple(f) for f in _forests(order - 1, None)]
+    return _TREES[order]
+
+
+def order_residuals(a: Sequence[Sequence], b: Sequence, order: int) -> list[tuple[Tree, object]]:
+    """b . Phi(t) - 1/gamma(t) for every rooted tree t of 1 .. ``order`` nodes.
+
+    Generic in the number type: exact with :class:`~fractions.Fraction` entries (a decimal
+    coefficient given as a string is exact as a Fraction too), fast with floats. Phi(t) is the
+    stage vector prod_u (A Phi(u)) over the subtrees u (Phi(node) = 1), so the row sums of A play
+    the role of c; check c = A 1 separately.
+    """
+    exact = isinstance(b[0], Fraction)
+    dtype = object if exact else np.float64
+    A = np.array([list(row) for row in a], dtype=dtype)
+    w = np.array(list(b), dtype=dtype)
+    one = Fraction(1) if exact else 1.0
+    phi: dict[Tree, np.ndarray] = {(): np.array([one] * len(w), dtype=dtype)}
+    a_phi: dict[Tree, np.ndarray] = {}
+    out: list[tuple[Tree, object]] = []
+    for p in range(1, order + 1):
+        for t in rooted_trees(p):
+            if t not in phi:
+                v = np.array([one] * len(w), dtype=dtype)
+                for u in t:
+                    if u not in a_phi:
+                        a_phi[u] = A.dot(phi[u])
+                    v = v * a_phi[u]
+                phi[t] = v
+            value = w.dot(phi[t])
+            out.append(
+                (t, value - (Fraction(1, tree_density(t)) if exact else 1.0 / tree_density(t)))
+            )
+    return out
+
+
+def max_order_residual(a: Sequence[Sequence], b: Sequence, order: int) -> float:
+    """max |b . Phi(t) - 1/gamma(t)| over the trees of 1 .. ``order`` nodes (see above)."""
+    return max(abs(float(r)) for _, r in order_residuals(a, b, order))  # type: ignore[arg-type]
