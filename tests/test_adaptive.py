@@ -10,6 +10,7 @@ from typer.testing import CliRunner
 from particlesim.build import load
 from particlesim.cli.app import app
 from particlesim.config.errors import SceneError
+from particlesim.references.kepler import two_body
 from particlesim.solvers import SOLVERS
 from particlesim.solvers.adaptive import DORMAND_PRINCE_54, EmbeddedPair
 from tests.conftest import scene_text
@@ -30,16 +31,32 @@ HARMONIC = scene_text(
 )
 
 
-def harmonic_run(name, rtol, **extra):
-    setup = load(HARMONIC, text=True)
+def harmonic_run(name, rtol, duration=3.0, **extra):
+    """x'' = -4 x from x = 1, v = 0: (max error of x and v / omega, stepper, evaluations)."""
+    setup = load(HARMONIC, text=True, overrides={"duration": duration})
     evals = setup.system.evaluations
     st = SOLVERS[name].make(
         setup.system, setup.state.y, 0.0, setup.duration, setup.h, rtol=rtol, atol=rtol, **extra
     )
     st.advance(10**9)
     assert st.failure is None and st.t == setup.duration  # lands exactly on t_end
-    err = max(abs(st.y[0, 0, 0] - np.cos(6.0)), abs(st.y[1, 0, 0] + 2 * np.sin(6.0)) / 2)
+    w = 2.0 * duration
+    err = max(abs(st.y[0, 0, 0] - np.cos(w)), abs(st.y[1, 0, 0] + 2 * np.sin(w)) / 2)
     return err, st, setup.system.evaluations - evals
+
+
+def kepler_run(name, rtol, orbits=2.0):
+    """The bundled Kepler scene (e = 0.5) for ``orbits`` periods, atol = rtol, numpy path:
+    (final position error against the closed form, stepper)."""
+    T = 2 * np.pi * orbits
+    setup = load("configs/kepler.yaml", overrides={"duration": T, "solver": name})
+    st = SOLVERS[name].make(
+        setup.system, setup.state.y, 0.0, T, 1e-2, rtol=rtol, atol=rtol, fast=False
+    )
+    st.advance(10**9)
+    assert st.failure is None and st.t == T
+    x_exact, _ = two_body(T, a=1.0, e=0.5, G=1.0, m1=0.5, m2=0.5)
+    return float(np.max(np.linalg.norm(st.y[0].T - x_exact, axis=1))), st
 
 
 def test_dormand_prince_pair_is_checked_and_fsal():
@@ -63,17 +80,32 @@ def test_dormand_prince_pair_is_checked_and_fsal():
 
 @pytest.mark.parametrize("name", ADAPTIVE)
 def test_error_is_proportional_to_tolerance(name):
-    """Tolerance proportionality: with local extrapolation and a controller exponent 1/(q+1),
-    the global error of a p(q) pair scales like tol^(p/(q+1)) (= tol for 5(4)); the fitted slope
+    """Tolerance proportionality: with local extrapolation and a controller exponent 1/(k+1)
+    (k = the estimate's order: q for a p(q) pair, 2q - q3 for the combined estimate of 8(5,3)),
+    the global error scales like tol^(p/(k+1)) (= tol for 5(4) and for 8(5,3)); the fitted slope
     over four decades must be within 0.25 of that, and each error within 100x of its rtol."""
     info = SOLVERS[name]
     pair = info.options["pair"]
     tols = [1e-5, 1e-7, 1e-9, 1e-11]
-    errs = [harmonic_run(name, tol)[0] for tol in tols]
+    errs = [harmonic_run(name, tol, duration=30.0)[0] for tol in tols]
     slope = np.polyfit(np.log(tols), np.log(errs), 1)[0]
-    assert slope == pytest.approx(pair.order / (pair.error_order + 1), abs=0.25)
+    assert slope == pytest.approx(pair.order / (pair.estimate_order + 1), abs=0.25)
     for tol, err in zip(tols, errs, strict=True):
         assert err < 100 * tol
+
+
+@pytest.mark.parametrize("name", ADAPTIVE)
+def test_kepler_error_is_proportional_to_tolerance(name):
+    """The same on the bundled Kepler scene (e = 0.5, two orbits; the step varies by about 10x
+    between pericentre and apocentre): slope within 0.25 of p/(k+1), each final position error
+    between rtol and 1000x rtol, and the run reaches a tolerance-sized error, not just any."""
+    pair = SOLVERS[name].options["pair"]
+    tols = [1e-6, 1e-8, 1e-10, 1e-12]
+    errs = [kepler_run(name, tol)[0] for tol in tols]
+    slope = np.polyfit(np.log(tols), np.log(errs), 1)[0]
+    assert slope == pytest.approx(pair.order / (pair.estimate_order + 1), abs=0.25)
+    for tol, err in zip(tols, errs, strict=True):
+        assert tol < err < 1000 * tol
 
 
 @pytest.mark.parametrize("name", ADAPTIVE)
@@ -83,8 +115,9 @@ def test_observed_order_against_mean_step(name):
     info = SOLVERS[name]
     hs, errs = [], []
     for tol in [1e-6, 1e-8, 1e-10]:
-        err, st, _ = harmonic_run(name, tol)
-        hs.append(3.0 / st.stats["accepted"])
+        # ten periods, so that even the 8th-order pair takes a few hundred steps
+        err, st, _ = harmonic_run(name, tol, duration=30.0)
+        hs.append(30.0 / st.stats["accepted"])
         errs.append(err)
     order = np.polyfit(np.log(hs), np.log(errs), 1)[0]
     assert order == pytest.approx(info.order, abs=0.5)

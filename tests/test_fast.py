@@ -479,17 +479,21 @@ def test_cli_run_compiled_and_numpy_write_the_same_trajectory(scene, tmp_path):
     assert fast["setup_time_s"] > ref["setup_time_s"]  # numba and the cached kernels load here
 
 
+ADAPTIVE = [name for name, info in SOLVERS.items() if info.adaptive]
+
+
+@pytest.mark.parametrize("name", ADAPTIVE)
 @pytest.mark.parametrize(
     "kinds,rtol", [(["nbody"], 1e-9), (["gravity", "drag", "spring", "anchor_some"], 1e-7)]
 )
-def test_compiled_adaptive_matches_numpy(kinds, rtol):
-    """rk45 with the compiled controller: the same accepted and rejected steps and evaluations
-    as the numpy stepper. The error estimate is a difference of nearly equal stage sums, so its
-    round-off is amplified by 1/rtol (the first step's norms differ by ~1e-9 relative at rtol
+def test_compiled_adaptive_matches_numpy(name, kinds, rtol):
+    """Each embedded pair (rk45; dop853 with its combined estimator) with the compiled
+    controller: the same accepted and rejected steps and evaluations as the numpy stepper.
+    The error estimate is a difference of nearly equal stage sums, so its round-off is amplified by 1/rtol (the first step's norms differ by ~1e-9 relative at rtol
     1e-9, in the numpy stepper too when its sums are reordered); step sizes and states therefore
     agree to that amplified round-off, and at the end (same t) to well within the tolerance."""
     from particlesim.fast.steppers import CompiledAdaptiveStepper
-    from particlesim.solvers.adaptive import AdaptiveRKStepper
+    from particlesim.solvers.adaptive import AdaptiveRKStepper, CombinedEstimateStepper
 
     n, d = 6, 2
     rng = np.random.default_rng(21)
@@ -501,22 +505,26 @@ def test_compiled_adaptive_matches_numpy(kinds, rtol):
 
     s_fast, s_ref = make(), make()
     opts = {"rtol": rtol, "atol": rtol * 1e-2}
-    fast = SOLVERS["rk45"].make(s_fast, y0, 0.0, 2.0, 0.1, fast=True, **opts)
-    ref = SOLVERS["rk45"].make(s_ref, y0, 0.0, 2.0, 0.1, fast=False, **opts)
-    assert isinstance(fast, CompiledAdaptiveStepper) and type(ref) is AdaptiveRKStepper
+    # a few dozen steps at least: the 8th-order pair crosses the n-body case in 8 steps of 2 s
+    T = 8.0 if SOLVERS[name].order > 5 and kinds == ["nbody"] else 2.0
+    fast = SOLVERS[name].make(s_fast, y0, 0.0, T, 0.1, fast=True, **opts)
+    ref = SOLVERS[name].make(s_ref, y0, 0.0, T, 0.1, fast=False, **opts)
+    numpy_class = CombinedEstimateStepper if name == "dop853" else AdaptiveRKStepper
+    assert isinstance(fast, CompiledAdaptiveStepper) and type(ref) is numpy_class
     for chunk in (1, 7, 10**6):
         fast.advance(chunk)
         ref.advance(chunk)
         assert fast.stats == ref.stats and fast.steps == ref.steps
         assert s_fast.evaluations == s_ref.evaluations
         assert fast.t == pytest.approx(ref.t, rel=1e-5)
-    assert fast.done and ref.done and fast.t == ref.t == 2.0 and fast.stats["accepted"] > 10
+    assert fast.done and ref.done and fast.t == ref.t == T and fast.stats["accepted"] > 10
     scale = float(np.max(np.abs(ref.y)))
     np.testing.assert_allclose(fast.y, ref.y, rtol=0, atol=10 * rtol * scale)
     assert fast.dissipated == pytest.approx(ref.dissipated, rel=10 * rtol, abs=1e-300)
 
 
-def test_compiled_adaptive_failure_matches_numpy():
+@pytest.mark.parametrize("name", ADAPTIVE)
+def test_compiled_adaptive_failure_matches_numpy(name):
     """A head-on collision without softening: both stop below min_step, at the same step and
     time, naming the same particles."""
     text = """
@@ -532,7 +540,7 @@ forces:
     runs = []
     for fast in (True, False):
         setup = load(text, text=True)
-        st = SOLVERS["rk45"].make(
+        st = SOLVERS[name].make(
             setup.system, setup.state.y, 0.0, 5.0, 0.01, fast=fast, rtol=1e-8, atol=1e-10
         )
         with np.errstate(all="ignore"):
