@@ -57,21 +57,32 @@ def run(smoke: bool = False) -> str:
     if found:
         candidates["particlesim rk4 (compiled)"] = found
 
-    def rk45(rtol: float) -> Callable[[], float]:
-        setup = load("configs/kepler.yaml", overrides={"duration": T, "solver": "rk45"})
+    def adaptive(name: str) -> Callable[[float], Callable[[], float]]:
+        def make(rtol: float) -> Callable[[], float]:
+            setup = load("configs/kepler.yaml", overrides={"duration": T, "solver": name})
 
-        def go() -> float:
-            st = setup.solver.make(
-                setup.system, setup.state.y, 0.0, T, 1e-3, rtol=rtol, atol=rtol * 1e-2, fast=True
-            )
-            st.advance(10**9)
-            return error(st.y[0].T)
+            def go() -> float:
+                st = setup.solver.make(
+                    setup.system,
+                    setup.state.y,
+                    0.0,
+                    T,
+                    1e-3,
+                    rtol=rtol,
+                    atol=rtol * 1e-2,
+                    fast=True,
+                )
+                st.advance(10**9)
+                return error(st.y[0].T)
 
-        return go
+            return go
 
-    found = calibrate(rk45, [10.0**-k for k in np.arange(6, 13.5, 0.25)])
-    if found:
-        candidates["particlesim rk45 (compiled)"] = found
+        return make
+
+    for name in ("rk45", "dop853"):
+        found = calibrate(adaptive(name), [10.0**-k for k in np.arange(6, 13.5, 0.25)])
+        if found:
+            candidates[f"particlesim {name} (compiled)"] = found
     if have("rebound"):
         import rebound
 

@@ -806,46 +806,6 @@ def rk_steps_direct(
 
 
 @njit(cache=True, error_model="numpy")
-def _stage_accel(xs, vi, ai, m, inv_m, prog):  # pragma: no cover - compiled
-    """accelerations() of the whole state without the tuple copy per call (see rk_steps_direct)."""
-    (
-        g, drag, an_pt, an_k, an_c, an_r, ai_p, ai_pt, ai_k, ai_c, ai_r,
-        sp_i, sp_j, sp_k, sp_c, sp_r, nb_gm, nb_eps2,
-    ) = prog  # fmt: skip
-    n = xs.shape[1]
-    alone = not (an_k.shape[0] or ai_p.shape[0] or sp_i.shape[0])
-    pw = _fields(xs, vi, m, inv_m, 0, n, g, drag, alone, ai)
-    if an_k.shape[0]:
-        pw += _anchors_all(xs, vi, n, an_pt, an_k, an_c, an_r, ai)
-    if ai_p.shape[0]:
-        pw += _anchors_listed(xs, vi, ai_p, ai_pt, ai_k, ai_c, ai_r, ai)
-    if sp_i.shape[0]:
-        pw += _springs(xs, vi, sp_i, sp_j, sp_k, sp_c, sp_r, ai)
-    if not alone:
-        _divide(inv_m, 0, n, ai)
-    for q in range(nb_eps2.shape[0]):
-        nbody_accelerations(xs, nb_gm[q], nb_eps2[q], ai)
-    return pw
-
-
-@njit(cache=True, error_model="numpy")
-def _combine_into(dst_x, dst_v, y, K, idx, cf, cnt, h):  # pragma: no cover - compiled
-    """dst = y + sum_t (h cf[t]) K[idx[t]], positions into dst_x, velocities into dst_v."""
-    d = y.shape[1]
-    n = y.shape[2]
-    for cc in range(d):
-        for p in range(n):
-            xv = y[0, cc, p]
-            vv = y[1, cc, p]
-            for t in range(cnt):
-                coef = h * cf[t]
-                xv += coef * K[idx[t], 0, cc, p]
-                vv += coef * K[idx[t], 1, cc, p]
-            dst_x[cc, p] = xv
-            dst_v[cc, p] = vv
-
-
-@njit(cache=True, error_model="numpy")
 def adaptive_steps(
     y,
     y_new,
@@ -911,6 +871,12 @@ def adaptive_steps(
     swaps = 0
     last_h = 0.0
     h = h_next
+    # the program unpacked once: passing the whole tuple per evaluation copies ~1 kB
+    (
+        g, drag, an_pt, an_k, an_c, an_r, ai_p, ai_pt, ai_k, ai_c, ai_r,
+        sp_i, sp_j, sp_k, sp_c, sp_r, nb_gm, nb_eps2,
+    ) = prog  # fmt: skip
+    alone = not (an_k.shape[0] or ai_p.shape[0] or sp_i.shape[0])
     while taken < n_max and t < t_end:
         remaining = t_end - t
         h = min(h_next, max_step)
@@ -921,27 +887,64 @@ def adaptive_steps(
         elif h < floor:
             return (taken, t, h_next, err_old, rejected_last, k1_valid, last_h, rejected, evals,
                     work, swaps, 1, h, False)  # fmt: skip
-        # -- trial step
-        if not k1_valid:
-            for cc in range(d):
-                for p in range(n):
-                    K[0, 0, cc, p] = y[1, cc, p]
-            P[0] = _stage_accel(y[0], K[0, 0], K[0, 1], m, inv_m, prog)
-            evals += 1
-            k1_valid = True
-        for i in range(1, s):
-            if fsal and i == s - 1:
-                _combine_into(y_new[0], y_new[1], y, K, b_idx, b_cf, b_cnt, h)
+        # -- trial step: stage i's state into (xs, K[i, 0]), then its accelerations into K[i, 1]
+        # (one evaluation site, written out without views or the program tuple, as in
+        # rk_steps_direct: for a few particles those cost more than the arithmetic)
+        for i in range(0 if not k1_valid else 1, s):
+            if i == 0:
                 for cc in range(d):
                     for p in range(n):
-                        K[i, 0, cc, p] = y_new[1, cc, p]
-                P[i] = _stage_accel(y_new[0], K[i, 0], K[i, 1], m, inv_m, prog)
+                        xs[cc, p] = y[0, cc, p]
+                        K[0, 0, cc, p] = y[1, cc, p]
+            elif fsal and i == s - 1:
+                for cc in range(d):
+                    for p in range(n):
+                        xv = y[0, cc, p]
+                        vv = y[1, cc, p]
+                        for t_ in range(b_cnt):
+                            coef = h * b_cf[t_]
+                            xv += coef * K[b_idx[t_], 0, cc, p]
+                            vv += coef * K[b_idx[t_], 1, cc, p]
+                        y_new[0, cc, p] = xv
+                        y_new[1, cc, p] = vv
+                        xs[cc, p] = xv
+                        K[i, 0, cc, p] = vv
             else:
-                _combine_into(xs, K[i, 0], y, K, a_idx[i], a_cf[i], a_cnt[i], h)
-                P[i] = _stage_accel(xs, K[i, 0], K[i, 1], m, inv_m, prog)
+                cnt = a_cnt[i]
+                for cc in range(d):
+                    for p in range(n):
+                        xv = y[0, cc, p]
+                        vv = y[1, cc, p]
+                        for t_ in range(cnt):
+                            coef = h * a_cf[i, t_]
+                            xv += coef * K[a_idx[i, t_], 0, cc, p]
+                            vv += coef * K[a_idx[i, t_], 1, cc, p]
+                        xs[cc, p] = xv
+                        K[i, 0, cc, p] = vv
+            vi = K[i, 0]
+            ai = K[i, 1]
+            pw = _fields(xs, vi, m, inv_m, 0, n, g, drag, alone, ai)
+            if an_k.shape[0]:
+                pw += _anchors_all(xs, vi, n, an_pt, an_k, an_c, an_r, ai)
+            if ai_p.shape[0]:
+                pw += _anchors_listed(xs, vi, ai_p, ai_pt, ai_k, ai_c, ai_r, ai)
+            if sp_i.shape[0]:
+                pw += _springs(xs, vi, sp_i, sp_j, sp_k, sp_c, sp_r, ai)
+            if not alone:
+                _divide(inv_m, 0, n, ai)
+            for q in range(nb_eps2.shape[0]):
+                nbody_accelerations(xs, nb_gm[q], nb_eps2[q], ai)
+            P[i] = pw
             evals += 1
+        k1_valid = True
         if not fsal:
-            _combine_into(y_new[0], y_new[1], y, K, b_idx, b_cf, b_cnt, h)
+            for q in range(2):
+                for cc in range(d):
+                    for p in range(n):
+                        val = y[q, cc, p]
+                        for t_ in range(b_cnt):
+                            val += (h * b_cf[t_]) * K[b_idx[t_], q, cc, p]
+                        y_new[q, cc, p] = val
         acc = 0.0
         acc3 = 0.0
         for q in range(2):

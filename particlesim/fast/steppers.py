@@ -300,6 +300,37 @@ class CompiledSplittingStepper(_CompiledFixed):
         return done, failed, evals, 0.0
 
 
+_PAIR_ARRAYS: dict[int, tuple[EmbeddedPair, tuple[np.ndarray, ...]]] = {}
+
+
+def _pair_arrays(pair: EmbeddedPair) -> tuple[np.ndarray, ...]:
+    """The pair's nonzero coefficients as the arrays adaptive_steps reads (a_idx, a_cf, a_cnt,
+    c, b_idx, b_cf, e_idx, e_cf, e3_idx, e3_cf; index/coefficient lists padded by one entry),
+    built once per pair."""
+    hit = _PAIR_ARRAYS.get(id(pair))
+    if hit is not None and hit[0] is pair:
+        return hit[1]
+    c, a, b, e, e_low = pair.float_terms
+    s = pair.stages
+    a_idx = np.zeros((s, max(s, 1)), dtype=np.int64)
+    a_cf = np.zeros((s, max(s, 1)))
+    a_cnt = np.zeros(s, dtype=np.int64)
+    for i, terms in enumerate(a):
+        a_cnt[i] = len(terms)
+        for t, (j, coef) in enumerate(terms):
+            a_idx[i, t], a_cf[i, t] = j, coef
+
+    def pad(terms: list[tuple[int, float]]) -> tuple[np.ndarray, np.ndarray]:
+        return (
+            np.array([j for j, _ in terms] + [0], dtype=np.int64),
+            np.array([cf for _, cf in terms] + [0.0]),
+        )
+
+    arrays = (a_idx, a_cf, a_cnt, np.array(c), *pad(b), *pad(e), *pad(e_low))
+    _PAIR_ARRAYS[id(pair)] = (pair, arrays)
+    return arrays
+
+
 class CompiledAdaptiveStepper(AdaptiveRKStepper):
     """An embedded pair with the step controller compiled
     (:func:`particlesim.fast.kernels.adaptive_steps`); everything else is the numpy stepper's
@@ -315,21 +346,9 @@ class CompiledAdaptiveStepper(AdaptiveRKStepper):
         self.program = program
         self.prog = program.args()
         self.inv_m = np.ascontiguousarray(system.inv_m)
-        tab = pair.tableau
-        s = tab.stages
-        self.a_idx = np.zeros((s, max(s, 1)), dtype=np.int64)
-        self.a_cf = np.zeros((s, max(s, 1)))
-        self.a_cnt = np.zeros(s, dtype=np.int64)
-        for i, terms in enumerate(self.a):
-            self.a_cnt[i] = len(terms)
-            for t, (j, coef) in enumerate(terms):
-                self.a_idx[i, t], self.a_cf[i, t] = j, coef
-        self.b_idx = np.array([j for j, _ in self.b] + [0], dtype=np.int64)
-        self.b_cf = np.array([cf for _, cf in self.b] + [0.0])
-        self.e_idx = np.array([j for j, _ in self.e] + [0], dtype=np.int64)
-        self.e_cf = np.array([cf for _, cf in self.e] + [0.0])
-        self.e3_idx = np.array([j for j, _ in self.e_low] + [0], dtype=np.int64)
-        self.e3_cf = np.array([cf for _, cf in self.e_low] + [0.0])
+        s = pair.stages
+        (self.a_idx, self.a_cf, self.a_cnt, self.c_arr, self.b_idx, self.b_cf, self.e_idx,
+         self.e_cf, self.e3_idx, self.e3_cf) = _pair_arrays(pair)  # fmt: skip
         self.K = np.zeros((s, 2, system.d, system.n))
         self.xs = np.empty((system.d, system.n))
         self.P = np.zeros(s)
@@ -340,7 +359,7 @@ class CompiledAdaptiveStepper(AdaptiveRKStepper):
             return
         out = adaptive_steps(
             self.y, self.y_new, self.K, self.xs, self.err, self.a_idx, self.a_cf, self.a_cnt,
-            np.array(self.c), self.b_idx, self.b_cf, len(self.b), self.e_idx, self.e_cf,
+            self.c_arr, self.b_idx, self.b_cf, len(self.b), self.e_idx, self.e_cf,
             len(self.e), self.e3_idx, self.e3_cf, len(self.e_low), self.fsal, self.t, self.t_end, self.h, self.max_step, self.min_step,
             self.rtol, self.atol, self.err_old, self.rejected_last, self.k1_valid, self.P,
             max(n, 0), self.safety, self.fac_min, self.fac_max, self.alpha, self.beta,

@@ -50,6 +50,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from fractions import Fraction
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -157,6 +158,39 @@ class EmbeddedPair:
                 )
         if self.b_hat == tab.b or self.b_low == tab.b:
             raise ValueError(f"{self.name}: an embedded solution equals b: no error estimate")
+
+    @cached_property
+    def float_terms(
+        self,
+    ) -> tuple[
+        list[float],
+        list[list[tuple[int, float]]],
+        list[tuple[int, float]],
+        list[tuple[int, float]],
+        list[tuple[int, float]],
+    ]:
+        """The nonzero coefficients as floats, in the order the steppers add them: (c, a rows
+        as [(j, a_ij)], b as [(j, b_j)], e = b - b_hat, e_low = b - b_low (empty without
+        b_low)). Cached: converting the Fractions would cost more than a short run."""
+        tab = self.tableau
+
+        def diff(w: tuple[Fraction, ...]) -> list[tuple[int, float]]:
+            return [
+                (j, float(bj - wj))
+                for j, (bj, wj) in enumerate(zip(tab.b, w, strict=True))
+                if bj != wj
+            ]
+
+        return (
+            [float(ci) for ci in tab.c],
+            [
+                [(j, float(aij)) for j, aij in enumerate(row[:i]) if aij != 0]
+                for i, row in enumerate(tab.a)
+            ],
+            [(j, float(bj)) for j, bj in enumerate(tab.b) if bj != 0],
+            diff(self.b_hat),
+            diff(self.b_low) if self.b_low else [],
+        )
 
     @property
     def estimate_order(self) -> int:
@@ -409,27 +443,8 @@ class AdaptiveRKStepper(Stepper):
         self.h = min(float(h), self.max_step)  # the next trial step
         tab = pair.tableau
         s = tab.stages
-        self.c = [float(ci) for ci in tab.c]
-        self.a = [
-            [(j, float(aij)) for j, aij in enumerate(row[:i]) if aij != 0]
-            for i, row in enumerate(tab.a)
-        ]
-        self.b = [(j, float(bj)) for j, bj in enumerate(tab.b) if bj != 0]
-        self.e = [
-            (j, float(bj - bhj))
-            for j, (bj, bhj) in enumerate(zip(tab.b, pair.b_hat, strict=True))
-            if bj != bhj
-        ]
-        # the second estimate of the combined estimator (empty for an ordinary pair)
-        self.e_low = (
-            [
-                (j, float(bj - blj))
-                for j, (bj, blj) in enumerate(zip(tab.b, pair.b_low, strict=True))
-                if bj != blj
-            ]
-            if pair.b_low
-            else []
-        )
+        # float coefficients, computed once per pair (see EmbeddedPair.float_terms)
+        self.c, self.a, self.b, self.e, self.e_low = pair.float_terms
         self.fsal = pair.fsal
         self.k = [np.empty_like(self.y) for _ in range(s)]
         self.y_new = np.empty_like(self.y)
