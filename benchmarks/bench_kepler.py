@@ -80,7 +80,7 @@ def run(smoke: bool = False) -> str:
         return make
 
     for name in ("rk45", "dop853"):
-        found = calibrate(adaptive(name), [10.0**-k for k in np.arange(6, 13.5, 0.25)])
+        found = calibrate(adaptive(name), [10.0**-k for k in np.arange(6, 13.5, 0.125)])
         if found:
             candidates[f"particlesim {name} (compiled)"] = found
     if have("rebound"):
@@ -98,7 +98,7 @@ def run(smoke: bool = False) -> str:
 
             return go
 
-        found = calibrate(ias15, [10.0**-k for k in np.arange(3, 12, 0.5)])
+        found = calibrate(ias15, [10.0**-k for k in np.arange(3, 12, 0.125)])
         if found:
             candidates["REBOUND IAS15"] = found
     if have("scipy"):
@@ -118,7 +118,7 @@ def run(smoke: bool = False) -> str:
 
             return go
 
-        found = calibrate(dop853, [10.0**-k for k in np.arange(6, 14, 0.5)])
+        found = calibrate(dop853, [10.0**-k for k in np.arange(6, 14, 0.125)])
         if found:
             candidates["scipy DOP853"] = found
     rounds = 2 if smoke else 5
