@@ -159,3 +159,33 @@ def test_combined_estimator_is_hairers():
     s3 = np.sum((h * np.tensordot(e3, k, 1) / sc) ** 2)
     assert norm == pytest.approx(s5 / np.sqrt(st.y.size * (s5 + 0.01 * s3)), rel=1e-10)
     assert 1.0 < norm < 1e6  # h = 0.4 is too long for rtol 1e-8: this trial is rejected
+
+
+def test_cli_runs_the_kepler_scene_with_dop853(tmp_path):
+    """End to end: ``particlesim run configs/kepler.yaml --solver dop853 -O rtol=1e-11`` (ten
+    orbits): the file's final positions match the closed form to the tolerance-sized error the
+    benchmark relies on (~300x rtol on this orbit), with 12 evaluations per accepted step."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from particlesim.cli.app import app
+    from particlesim.output.h5md import read_trajectory
+    from particlesim.references.kepler import two_body
+
+    res = CliRunner().invoke(
+        app,
+        ["run", "configs/kepler.yaml", "--solver", "dop853", "-O", "rtol=1e-11", "-O",
+         "atol=1e-13", "--out", str(tmp_path / "o"), "--json", "--no-plots"],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.stdout)
+    assert summary["solver"] == "dop853" and summary["solver_options"]["rtol"] == 1e-11
+    stats = summary["stats"]
+    assert summary["force_evaluations"] == 1 + 12 * (stats["accepted"] + stats["rejected"])
+    traj = read_trajectory(summary["output"])
+    T = float(traj["time"][-1])
+    assert T == pytest.approx(20 * np.pi, rel=1e-12)
+    x_exact, _ = two_body(T, a=1.0, e=0.5, G=1.0, m1=0.5, m2=0.5)
+    err = np.max(np.linalg.norm(traj["position"][-1] - x_exact, axis=1))
+    assert 1e-11 < err < 1e-8

@@ -254,7 +254,7 @@ DORMAND_PRINCE_54 = EmbeddedPair.from_rows(
 # conditions hold to about 1e-28 in exact arithmetic on these decimals (tests/test_dop853.py)
 # and are checked at import in float64. 12 stages give the 8th-order solution (c12 = 1); stage
 # 13 is f(t + h, y1), the FSAL stage that is the next step's first one: 12 evaluations per step.
-_DOP853_B = [
+_DOP853_B: list[Number | str] = [
     "5.42937341165687622380535766363e-2", 0, 0, 0, 0,
     "4.45031289275240888144113950566", "1.89151789931450038304281599044",
     "-5.8012039600105847814672114227", "3.1116436695781989440891606237e-1",
@@ -262,7 +262,7 @@ _DOP853_B = [
     "4.47106157277725905176885569043e-2", 0,
 ]  # fmt: skip
 # err5 = h sum E5_i k_i (dop853.f: ER1, ER6 .. ER12): b_hat = b - E5 is of order 5
-_DOP853_E5 = [
+_DOP853_E5: list[Number | str] = [
     "0.1312004499419488073250102996e-1", 0, 0, 0, 0,
     "-0.1225156446376204440720569753e1", "-0.4957589496572501915214079952",
     "0.1664377182454986536961530415e1", "-0.3503288487499736816886487290",
@@ -270,7 +270,7 @@ _DOP853_E5 = [
     "-0.2235530786388629525884427845e-1", 0,
 ]  # fmt: skip
 # err3 = h sum (b_i - bhh_i) k_i (dop853.f: BHH1, BHH2, BHH3 at stages 1, 9, 12): order 3
-_DOP853_BHH = [
+_DOP853_BHH: list[Number | str] = [
     "0.244094488188976377952755905512", 0, 0, 0, 0, 0, 0, 0,
     "0.733846688281611857341361741547", 0, 0, "0.220588235294117647058823529412e-1", 0,
 ]  # fmt: skip
