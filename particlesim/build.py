@@ -149,6 +149,9 @@ def _solver(name: str, src: SceneSource) -> SolverInfo:
 
 def build(scene: Scene, src: SceneSource) -> Setup:
     """Build the run objects; problems raise :class:`SceneError` located in the file."""
+    from particlesim.guard import check_memory
+
+    check_memory(scene, src)  # before any particle is drawn
     problems: list[Problem] = []
     solver = None
     try:

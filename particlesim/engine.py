@@ -29,17 +29,25 @@ class Outcome:
     stats: dict[str, int] = field(default_factory=dict)
 
 
+# Between two checks of ``should_stop`` the engine advances at most this many seconds of work:
+# the chunk of steps grows or shrinks so that a stop request is honoured within ~0.1 s.
+STOP_CHECK_SECONDS = 0.05
+
+
 def integrate(
     stepper: Stepper,
     every: int,
     observers: Sequence[Observer] = (),
     progress: Callable[[int, float], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> Outcome:
     """Run ``stepper`` to its end time, recording every ``every``-th step.
 
     On a non-finite state the run stops at once; the last finite state is recorded as the final
-    frame. On KeyboardInterrupt the current (always consistent) state is recorded and the
-    outcome says "interrupted".
+    frame. When ``should_stop()`` turns true (checked between chunks of steps, never inside a
+    step, at least every ~:data:`STOP_CHECK_SECONDS` of work whatever ``every`` is) or on
+    KeyboardInterrupt, the current (always consistent) state is recorded as the final frame and
+    the outcome says "interrupted".
     """
     frames = 0
     last_recorded = -1
@@ -56,9 +64,23 @@ def integrate(
     status = "completed"
     start = time.perf_counter()
     record()
+    chunk = 1
     try:
         while not stepper.done:
-            stepper.advance(every - stepper.steps % every)
+            if should_stop is not None and should_stop():
+                status = "interrupted"
+                break
+            n = every - stepper.steps % every
+            if should_stop is not None and n > chunk:
+                n = chunk
+            t_chunk = time.perf_counter()
+            stepper.advance(n)
+            if should_stop is not None:
+                spent = time.perf_counter() - t_chunk
+                if spent < STOP_CHECK_SECONDS / 4:
+                    chunk *= 2
+                elif spent > STOP_CHECK_SECONDS and chunk > 1:
+                    chunk //= 2
             if stepper.failure is not None:
                 status = "diverged"
                 break

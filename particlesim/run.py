@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -13,6 +14,8 @@ import numpy as np
 
 from particlesim.build import Setup
 from particlesim.engine import Outcome, integrate
+from particlesim.guard import DEFAULT_MAX_STEPS, check_size
+from particlesim.interrupt import StopRequest, stop_requests
 from particlesim.output.h5md import TrajectoryWriter
 
 
@@ -43,6 +46,7 @@ class RunSummary:
     failure: dict[str, Any] | None = None
     message: str = ""
     stats: dict[str, int] = field(default_factory=dict)
+    signal: str | None = None  # "SIGINT" or "SIGTERM" when a signal stopped the run
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -86,11 +90,34 @@ def run(
     force: bool = False,
     progress: Callable[[int, float], None] | None = None,
     setup_time_s: float = 0.0,
+    max_steps: float | None = DEFAULT_MAX_STEPS,
+    handle_signals: bool = True,
 ) -> RunSummary:
-    """Integrate ``setup`` and write ``trajectory.h5`` (and plots) into ``out_dir``."""
+    """Integrate ``setup`` and write ``trajectory.h5`` (and plots) into ``out_dir``.
+
+    Before anything is written the size guard (:mod:`particlesim.guard`) refuses runs of more
+    than ``max_steps`` steps or whose file would not fit on the disk (SceneError). With
+    ``handle_signals`` (and in the main thread), SIGINT and SIGTERM stop the integration between
+    steps; the file is then saved with status "interrupted" and ``summary.signal`` names the
+    signal.
+    """
     out = Path(out_dir) if out_dir is not None else default_out_dir(setup)
+    check_size(setup, out, max_steps=max_steps, force=force)
     prepare_out_dir(out, force)
+    with stop_requests() if handle_signals else nullcontext(StopRequest()) as stop:
+        return _run(setup, out, plots, progress, setup_time_s, stop)
+
+
+def _run(
+    setup: Setup,
+    out: Path,
+    plots: bool,
+    progress: Callable[[int, float], None] | None,
+    setup_time_s: float,
+    should_stop: StopRequest,
+) -> RunSummary:
     system = setup.system
+    spec = setup.scene.output
     writer = TrajectoryWriter(
         out / "trajectory.h5",
         n=setup.state.n,
@@ -108,18 +135,26 @@ def run(
             "duration": setup.duration,
             "every": setup.every,
         },
+        flush_frames=spec.flush_frames,
+        flush_seconds=spec.flush_seconds,
     )
     evals0 = system.evaluations
     stepper = setup.make_stepper()
     try:
         # a diverging run overflows on its way to inf: the engine detects and reports that
         with np.errstate(over="ignore", invalid="ignore"):
-            outcome = integrate(stepper, setup.every, [writer], progress)
+            outcome = integrate(stepper, setup.every, [writer], progress, should_stop)
     except BaseException:
         writer.close("error")
         raise
     message = _diagnosis(setup, outcome)
     failure = asdict(outcome.failure) if outcome.failure else None
+    stop_signal = None
+    if outcome.status == "interrupted":
+        stop_signal = should_stop.signal_name or "SIGINT"  # no flag: a KeyboardInterrupt
+        message = (
+            f"interrupted by {stop_signal} at step {outcome.steps} (t = {outcome.t_final:.6g} s)"
+        )
     path = writer.close(
         outcome.status,
         {
@@ -129,6 +164,7 @@ def run(
             "wall_time_s": outcome.wall_time_s,
             "failure": failure,
             "message": message,
+            "stop_signal": stop_signal,
         },
     )
     plot_files: list[str] = []
@@ -157,4 +193,5 @@ def run(
         failure=failure,
         message=message,
         stats=outcome.stats,
+        signal=stop_signal,
     )

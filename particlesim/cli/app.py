@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from particlesim import __version__
+from particlesim.cli.inspect_cmd import inspect_command
 from particlesim.cli.run_cmd import run_command
 
 app = typer.Typer(
@@ -16,6 +17,7 @@ app = typer.Typer(
 )
 
 app.command("run")(run_command)
+app.command("inspect")(inspect_command)
 
 
 def _version(value: bool) -> None:
@@ -34,4 +36,9 @@ def _root(
 
 
 def main() -> None:
-    app()
+    """Entry point: run the app under the top-level guard (no tracebacks; see run_guarded)."""
+    import sys
+
+    from particlesim.cli.common import run_guarded
+
+    sys.exit(run_guarded(app))

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from typing import Any
 
 import typer
 
 EXIT_OK = 0
+EXIT_ERROR = 1  # an I/O error outside the scene (disk full, permission denied) or a bug
 EXIT_USAGE = 2
 EXIT_INVALID = 3
 EXIT_DIVERGED = 4
@@ -24,10 +27,17 @@ def fail(message: str, code: int) -> typer.Exit:
     return typer.Exit(code)
 
 
+DEBUG_ENV = "PARTICLESIM_DEBUG"
+
+
 @contextmanager
 def scene_errors() -> Iterator[None]:
-    """Turn scene problems into one line each on stderr and exit code 3 (no traceback)."""
+    """Turn scene problems into one line each on stderr and exit code 3 (no traceback).
+
+    Also a trajectory file that cannot be read (given to ``inspect`` or ``run --from``).
+    """
     from particlesim.config.errors import SceneError
+    from particlesim.output.h5md import TrajectoryFileError
 
     try:
         yield
@@ -35,6 +45,47 @@ def scene_errors() -> Iterator[None]:
         for problem in exc.problems:
             typer.echo(f"error: {problem}", err=True)
         raise typer.Exit(EXIT_INVALID) from None
+    except TrajectoryFileError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(EXIT_INVALID) from None
+
+
+def run_guarded(app: Any, args: Sequence[str] | None = None) -> int:
+    """Run the Typer ``app`` and return its exit code; never lets a traceback through.
+
+    Usage errors print Click's message (exit 2); Ctrl-C outside a run prints one line (130);
+    an OSError (disk full, permission denied) prints its message (1); any other exception is a
+    bug: one line naming it and how to see the traceback (set ``PARTICLESIM_DEBUG=1``), exit 1.
+    """
+    try:
+        rv = app(args=list(args) if args is not None else None, standalone_mode=False)
+    except KeyboardInterrupt:
+        typer.echo("interrupted", err=True)
+        return EXIT_INTERRUPTED
+    except OSError as exc:
+        if os.environ.get(DEBUG_ENV):
+            raise
+        typer.echo(f"error: {exc}", err=True)
+        return EXIT_ERROR
+    except Exception as exc:
+        # Click's exceptions (Typer may vendor Click, so they are recognised by class name)
+        names = {cls.__name__ for cls in type(exc).__mro__}
+        if "ClickException" in names:
+            exc.show()  # type: ignore[attr-defined]
+            return int(exc.exit_code)  # type: ignore[attr-defined]
+        if "Abort" in names:  # Click's form of KeyboardInterrupt
+            typer.echo("interrupted", err=True)
+            return EXIT_INTERRUPTED
+        if os.environ.get(DEBUG_ENV):
+            raise
+        typer.echo(
+            f"error: internal error ({type(exc).__name__}: {exc}); this is a bug in particlesim, "
+            f"please report it with the command and scene file (set {DEBUG_ENV}=1 to see the "
+            "traceback)",
+            err=True,
+        )
+        return EXIT_ERROR
+    return rv if isinstance(rv, int) else EXIT_OK
 
 
 def is_terminal() -> bool:

@@ -11,15 +11,19 @@ import typer
 from particlesim.cli.common import (
     EXIT_DIVERGED,
     EXIT_INTERRUPTED,
+    EXIT_TERMINATED,
     EXIT_USAGE,
     fail,
     is_terminal,
     scene_errors,
 )
+from particlesim.guard import DEFAULT_MAX_STEPS
 
 
 def run_command(
-    scene: Annotated[Path, typer.Argument(help="Scene file (YAML).")],
+    scene: Annotated[
+        Path | None, typer.Argument(help="Scene file (YAML); or give --from instead.")
+    ] = None,
     solver: Annotated[
         str | None, typer.Option("--solver", help="Override the scene's solver.")
     ] = None,
@@ -39,10 +43,29 @@ def run_command(
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite an existing output folder.")
     ] = False,
+    from_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--from",
+            help="Re-run exactly the scene stored in a trajectory.h5 (overrides apply on top).",
+        ),
+    ] = None,
+    max_steps: Annotated[
+        int,
+        typer.Option(
+            "--max-steps", min=1, help="Refuse runs of more steps than this (exit 3)."
+        ),
+    ] = DEFAULT_MAX_STEPS,
 ) -> None:
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
     from particlesim.run import OutputExistsError, default_out_dir, run
+
+    if (scene is None) == (from_file is None):
+        raise fail(
+            "error: give either a SCENE file or --from results/X/trajectory.h5 (exactly one)",
+            EXIT_USAGE,
+        )
 
     t0 = time.perf_counter()
     overrides: dict[str, Any] = {}
@@ -53,7 +76,12 @@ def run_command(
     if duration is not None:
         overrides["duration"] = duration
     with scene_errors():
-        setup = load(str(scene), overrides=overrides)
+        if from_file is not None:
+            from particlesim.replay import load_stored
+
+            setup = load_stored(from_file, overrides)
+        else:
+            setup = load(str(scene), overrides=overrides)
     out_dir = out if out is not None else default_out_dir(setup)
     setup_time = time.perf_counter() - t0
 
@@ -76,14 +104,16 @@ def run_command(
             bar.update(task, completed=t - setup.state.t, t=t)
 
     try:
-        summary = run(
-            setup,
-            out_dir,
-            plots=not no_plots,
-            force=force,
-            progress=progress_cb,
-            setup_time_s=setup_time,
-        )
+        with scene_errors():
+            summary = run(
+                setup,
+                out_dir,
+                plots=not no_plots,
+                force=force,
+                progress=progress_cb,
+                setup_time_s=setup_time,
+                max_steps=max_steps,
+            )
     except OutputExistsError as exc:
         raise fail(f"error: {exc}", EXIT_USAGE) from None
     finally:
@@ -106,7 +136,6 @@ def run_command(
         raise typer.Exit(EXIT_DIVERGED)
     if summary.status == "interrupted":
         typer.echo(
-            f"interrupted at t = {summary.t_final:.6g} s; kept {summary.frames} frames in {summary.output}",
-            err=True,
+            f"{summary.message}; kept {summary.frames} frames in {summary.output}", err=True
         )
-        raise typer.Exit(EXIT_INTERRUPTED)
+        raise typer.Exit(EXIT_TERMINATED if summary.signal == "SIGTERM" else EXIT_INTERRUPTED)

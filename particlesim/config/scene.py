@@ -86,9 +86,16 @@ class GenerateBlock(_Strict):
 
 
 class OutputSpec(_Strict):
-    """``every``: record every N-th step (the first and final states are always recorded)."""
+    """``every``: record every N-th step (the first and final states are always recorded).
+
+    ``flush_frames`` / ``flush_seconds``: write buffered frames to disk after that many frames
+    (default: as many as fit in 32 MB, at most 1024) or that many seconds, whichever comes
+    first; a killed run loses at most what was not flushed.
+    """
 
     every: PositiveInt = 1
+    flush_frames: PositiveInt | None = None
+    flush_seconds: PositiveFloat = 10.0
 
 
 def _force_union() -> Any:

@@ -10,9 +10,18 @@ Layout::
     observables/<name>/         value, step, time for kinetic, potential and total energy
     parameters/particlesim/     attrs: scene text, resolved scene, solver, h, versions, status
 
-Datasets are created once, chunked and resizable; frames are buffered and appended in blocks,
-and the file is flushed after each block, so everything up to the last flush is readable even
-if the process is killed. The writer works on ``<name>.partial`` and renames it on close.
+Datasets are created once, chunked and resizable; frames are buffered and appended in blocks
+(every ``flush_frames`` frames or ``flush_seconds`` seconds, whichever comes first).
+
+Crash safety: while frames are being appended the file is in HDF5's single-writer/multiple-reader
+(SWMR) mode, in which the library orders its metadata writes so that the file on disk is always
+consistent (HDF5 User Guide, "Single Writer / Multiple Reader"). Each block is written and
+flushed, and only then is the scalar dataset ``parameters/particlesim/committed_frames`` set to
+the new frame count and flushed again: a process killed at any moment (even by SIGKILL) leaves a
+``.partial`` file that opens (with ``swmr=True``, see :func:`open_h5`) and whose first
+``committed_frames`` frames are complete. Attributes cannot change in SWMR mode, so parameters set
+during the run are kept and written when the file is closed (reopened normally), before it is
+renamed from ``<name>.partial`` to its final name.
 """
 
 from __future__ import annotations
@@ -20,7 +29,8 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +90,8 @@ class TrajectoryWriter:
         self._buf_step: list[int] = []
         self._buf_t: list[float] = []
         self._buf_e: list[tuple[float, float]] = []
+        self._pending: dict[str, Any] = {}
+        self._swmr = False
         self.frames = 0
         self.energy_initial: float | None = None
         self.max_abs_energy_error = 0.0
@@ -126,10 +138,14 @@ class TrajectoryWriter:
         params = f.create_group("parameters/particlesim")
         params.attrs["schema_version"] = SCHEMA_VERSION
         params.attrs["versions"] = json.dumps(_versions())
+        self.committed = params.create_dataset("committed_frames", data=np.int64(0))
         self.params = params
         self.set_parameters(parameters)
-        self.set_parameters({"status": "running"})
+        self.set_parameters({"status": "running", "frames": 0})
         f.flush()
+        # From here on no object or attribute may be created: see the module docstring.
+        f.swmr_mode = True
+        self._swmr = True
 
     @staticmethod
     def _time_sets(g: h5py.Group) -> None:
@@ -137,7 +153,13 @@ class TrajectoryWriter:
         g.create_dataset("time", shape=(0,), maxshape=(None,), chunks=(1024,), dtype=np.float64)
 
     def set_parameters(self, values: dict[str, Any]) -> None:
-        """Store values as attributes of ``parameters/particlesim`` (dicts/lists as JSON)."""
+        """Store values as attributes of ``parameters/particlesim`` (dicts/lists as JSON).
+
+        While frames are being appended (SWMR mode) the values are kept and written on close.
+        """
+        if self._swmr:
+            self._pending.update(values)
+            return
         for key, val in values.items():
             if isinstance(val, (dict, list, tuple)):
                 val = json.dumps(val, default=str)
@@ -202,15 +224,23 @@ class TrajectoryWriter:
             self._buf_step.clear()
             self._buf_t.clear()
             self._buf_e.clear()
-            self.set_parameters({"frames": self.frames})
+            # data first, then the count that declares it complete
+            self.file.flush()
+            self.committed[()] = self.frames
         self.file.flush()
         self._last_flush = time.monotonic()
 
     def close(self, status: str, extra: dict[str, Any] | None = None) -> Path:
         """Write what is buffered, set ``status``, close and rename to the final name."""
         self.flush()
-        self.set_parameters({"status": status, **(extra or {})})
         self.file.close()
+        self._swmr = False
+        pending = {**self._pending, "frames": self.frames, "status": status, **(extra or {})}
+        self._pending = {}
+        with h5py.File(self.partial, "r+") as f:
+            self.file = f
+            self.params = f["parameters/particlesim"]
+            self.set_parameters(pending)
         os.replace(self.partial, self.path)
         return self.path
 
@@ -232,21 +262,75 @@ def relative_energy_error(
     return abs_error / scale
 
 
+class TrajectoryFileError(OSError):
+    """A file that is not a readable particlesim trajectory."""
+
+
+@contextmanager
+def open_h5(path: str | Path) -> Iterator[h5py.File]:
+    """Open a trajectory for reading, also one whose writer was killed (a ``.partial``).
+
+    A file closed properly opens normally. A file still open for writing, or left by a killed
+    writer, is marked "open for write" by HDF5; it is opened in SWMR read mode instead, which
+    is safe because the writer keeps it consistent (see the module docstring).
+    """
+    p = Path(path)
+    if not p.exists():
+        raise TrajectoryFileError(f"{p}: file not found")
+    try:
+        f = h5py.File(p, "r")
+    except OSError as first:
+        try:
+            f = h5py.File(p, "r", swmr=True)
+        except OSError:
+            raise TrajectoryFileError(f"{p}: not a readable HDF5 file ({first})") from None
+    try:
+        if "parameters/particlesim" not in f or "particles/all/position/value" not in f:
+            raise TrajectoryFileError(f"{p}: not a particlesim trajectory file")
+        yield f
+    finally:
+        f.close()
+
+
+def committed_frames(f: h5py.File) -> int:
+    """Frames known to be complete: the committed count, capped by every dataset's length."""
+    lengths = [f["particles/all/position/value"].shape[0]]
+    for group in ("particles/all/position", "particles/all/velocity"):
+        for key in ("value", "step", "time"):
+            lengths.append(f[f"{group}/{key}"].shape[0])
+    for name in f["observables"]:
+        lengths.append(f[f"observables/{name}/value"].shape[0])
+    n = min(lengths)
+    params = f["parameters/particlesim"]
+    if "committed_frames" in params:
+        n = min(n, int(params["committed_frames"][()]))
+    return n
+
+
 def read_trajectory(path: str | Path) -> dict[str, Any]:
-    """Read a trajectory file into plain arrays (for plots, reports and tests)."""
-    with h5py.File(path, "r") as f:
+    """Read a trajectory file into plain arrays (for plots, reports and tests).
+
+    For a ``.partial`` file only the committed frames are returned (see :func:`committed_frames`).
+    """
+    with open_h5(path) as f:
+        nf = committed_frames(f)
         part = f["particles/all"]
         out: dict[str, Any] = {
-            "position": part["position/value"][()],
-            "velocity": part["velocity/value"][()],
-            "step": part["position/step"][()],
-            "time": part["position/time"][()],
+            "position": part["position/value"][:nf],
+            "velocity": part["velocity/value"][:nf],
+            "step": part["position/step"][:nf],
+            "time": part["position/time"][:nf],
             "mass": part["mass"][()],
-            "parameters": {k: _attr(v) for k, v in f["parameters/particlesim"].attrs.items()},
+            "parameters": read_parameters(f),
         }
         for name in f["observables"]:
-            out[name] = f[f"observables/{name}/value"][()]
+            out[name] = f[f"observables/{name}/value"][:nf]
     return out
+
+
+def read_parameters(f: h5py.File) -> dict[str, Any]:
+    """The attributes of ``parameters/particlesim`` as plain Python values (JSON left as text)."""
+    return {k: _attr(v) for k, v in f["parameters/particlesim"].attrs.items()}
 
 
 def _attr(value: Any) -> Any:

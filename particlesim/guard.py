@@ -1,0 +1,185 @@
+"""Size guard: refuse, before anything runs or is written, scenes too big to be meant.
+
+Three checks, each a :class:`~particlesim.config.errors.SceneError` (exit code 3) whose one line
+gives the numbers and the way to proceed:
+
+* the step count duration / h above a limit (default :data:`DEFAULT_MAX_STEPS`; the CLI's
+  ``--max-steps`` raises it);
+* the trajectory file, estimated from the frame count and the particle count, larger than the
+  free space of the disk it goes to;
+* the particles' arrays (state, solver stages, force buffers), estimated from the particle count
+  before any is drawn, larger than the memory available.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from particlesim.config.errors import SceneError
+
+if TYPE_CHECKING:
+    from particlesim.build import Setup
+    from particlesim.config.load import SceneSource
+    from particlesim.config.scene import Scene
+
+DEFAULT_MAX_STEPS = 100_000_000
+
+# Bytes per frame besides positions and velocities: step + time of the 2 particle elements and
+# of the 3 energy observables (16 bytes each) and the 3 energy values (8 bytes each).
+FRAME_OVERHEAD_BYTES = 5 * 16 + 3 * 8
+# Fixed part of a trajectory file (groups, attributes with the scene text) and the two plots.
+FILE_OVERHEAD_BYTES = 2 << 20
+# (d, n) float64 arrays alive during a run, counted generously: state and output buffers,
+# up to 4 RK stages of (2, d, n), force accumulator, the writer's buffered frames are separate.
+ARRAYS_PER_PARTICLE_COORDINATE = 16
+
+
+def _human(nbytes: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if abs(nbytes) < 1000 or unit == "PB":
+            return f"{nbytes:.3g} {unit}" if unit != "B" else f"{int(nbytes)} B"
+        nbytes /= 1000
+    return f"{nbytes:.3g} PB"  # pragma: no cover
+
+
+def step_count(duration: float, h: float) -> float:
+    """duration / h as the solver will take it (a float: it may be astronomically large)."""
+    with_overflow = duration / h if h > 0 else math.inf
+    return float(math.ceil(with_overflow)) if math.isfinite(with_overflow) else math.inf
+
+
+def estimate_output_bytes(n: int, d: int, steps: float, every: int) -> float:
+    """Size of ``trajectory.h5`` for ``steps`` steps recorded every ``every`` (plus the ends)."""
+    frames = math.floor(steps / every) + 2
+    return frames * (2 * n * d * 8 + FRAME_OVERHEAD_BYTES) + FILE_OVERHEAD_BYTES
+
+
+def free_bytes(path: Path) -> int:
+    """Free space of the file system that holds ``path`` (or its nearest existing parent)."""
+    p = path.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return shutil.disk_usage(p).free
+
+
+def available_memory() -> int | None:
+    """Memory available to a new allocation (Linux MemAvailable), or None if unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (OSError, ValueError, AttributeError):  # pragma: no cover - non-POSIX
+        return None
+
+
+def _folder_bytes(path: Path) -> int:
+    if not path.is_dir():
+        return 0
+    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+
+
+def check_steps(setup: Setup, max_steps: float | None = DEFAULT_MAX_STEPS) -> None:
+    """Refuse a run of more than ``max_steps`` steps (None: no limit)."""
+    steps = step_count(setup.duration, setup.h)
+    if max_steps is not None and steps > max_steps:
+        shown = f"{steps:.3g}" if math.isfinite(steps) else "too many"
+        raise SceneError(
+            [
+                setup.source.problem(
+                    ("h",),
+                    f"{shown} steps (duration {setup.duration:g} s / h {setup.h:g} s) exceed the "
+                    f"limit of {max_steps:.3g}; to run it anyway pass --max-steps "
+                    f"{_ceil_int(steps)}, or use a larger h or a shorter duration",
+                )
+            ]
+        )
+
+
+def _ceil_int(x: float) -> str:
+    return str(math.ceil(x)) if math.isfinite(x) else "N"
+
+
+def check_disk(setup: Setup, out_dir: Path, force: bool = False) -> None:
+    """Refuse a run whose trajectory file would not fit on the output disk."""
+    steps = step_count(setup.duration, setup.h)
+    need = estimate_output_bytes(setup.state.n, setup.state.d, steps, setup.every)
+    free = free_bytes(out_dir) + (_folder_bytes(out_dir) if force else 0)
+    if need > free:
+        frames = math.floor(steps / setup.every) + 2 if math.isfinite(steps) else math.inf
+        raise SceneError(
+            [
+                setup.source.problem(
+                    ("output", "every"),
+                    f"the output is estimated at {_human(need)} ({frames:.3g} frames of "
+                    f"{setup.state.n} particles in {setup.state.d}-D, every = {setup.every}) but "
+                    f"only {_human(free)} are free under {out_dir}; record fewer frames "
+                    f"(raise output.every to at least {math.ceil(setup.every * need / max(free, 1))}) "
+                    f"or write elsewhere with --out DIR",
+                )
+            ]
+        )
+
+
+def check_size(
+    setup: Setup,
+    out_dir: Path,
+    *,
+    max_steps: float | None = DEFAULT_MAX_STEPS,
+    force: bool = False,
+) -> None:
+    """All run-size checks for ``setup`` writing into ``out_dir``; raises SceneError."""
+    check_steps(setup, max_steps)
+    check_disk(setup, out_dir, force)
+
+
+def particle_count(scene: Scene) -> int:
+    """Number of particles a scene describes (single ones and generated blocks)."""
+    from particlesim.config.scene import GenerateBlock
+
+    return sum(
+        entry.generate.count if isinstance(entry, GenerateBlock) else 1 for entry in scene.particles
+    )
+
+
+def check_memory(scene: Scene, src: SceneSource) -> None:
+    """Refuse, before drawing any particle, a scene whose arrays cannot fit in memory."""
+    avail = available_memory()
+    if avail is None:
+        return
+    from particlesim.build import _dimension
+
+    n = particle_count(scene)
+    d = _dimension(scene) or 3
+    need = n * d * 8 * ARRAYS_PER_PARTICLE_COORDINATE
+    if need > avail:
+        from particlesim.config.scene import GenerateBlock
+
+        where: tuple[str | int, ...] = ("particles",)
+        biggest = max(
+            (
+                (e.generate.count, i)
+                for i, e in enumerate(scene.particles)
+                if isinstance(e, GenerateBlock)
+            ),
+            default=None,
+        )
+        if biggest is not None:
+            where = ("particles", biggest[1], "generate", "count")
+        raise SceneError(
+            [
+                src.problem(
+                    where,
+                    f"{n} particles need about {_human(need)} of memory but only "
+                    f"{_human(avail)} are available; use fewer particles",
+                )
+            ]
+        )
