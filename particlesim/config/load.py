@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -44,9 +45,16 @@ def read_scene_file(path: str | Path) -> SceneSource:
     return read_scene_text(text, str(p))
 
 
-def _clean_loc(loc: tuple[Any, ...], data: Any) -> KeyPath:
-    """Drop pydantic's union-member names from an error location, keeping real keys."""
+def _clean_loc(
+    loc: tuple[Any, ...], data: Any, final_is_key: bool
+) -> tuple[KeyPath, KeyPath | None]:
+    """Drop pydantic's union-member names from an error location, keeping real keys.
+
+    Returns the path and, if a union member's name was dropped, the path of that union's value
+    (errors from the branches of one union are merged by :func:`_merge_branches`).
+    """
     out: list[str | int] = []
+    union_at: KeyPath | None = None
     node = data
     for i, part in enumerate(loc):
         if isinstance(node, dict) and part in node:
@@ -55,42 +63,186 @@ def _clean_loc(loc: tuple[Any, ...], data: Any) -> KeyPath:
         elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
             out.append(part)
             node = node[part]
-        elif i == len(loc) - 1 and isinstance(part, str) and isinstance(node, dict):
+        elif final_is_key and i == len(loc) - 1 and isinstance(part, str):
             out.append(part)  # a missing or extra key
             node = None
-        # else: a union tag such as 'gravity' or 'list' -> skip
-    return tuple(out)
+        elif union_at is None:
+            union_at = tuple(out)  # a union tag such as 'gravity' or 'list[float]': skipped
+    return tuple(out), union_at
+
+
+def _show(value: Any) -> str:
+    """A value as the scene file would spell it (``.nan``, ``.inf``), shortened."""
+    if isinstance(value, float) and not math.isfinite(value):
+        shown = ".nan" if math.isnan(value) else ("-.inf" if value < 0 else ".inf")
+    elif value is None:
+        shown = "null"
+    elif isinstance(value, bool):
+        shown = "true" if value else "false"
+    else:
+        shown = repr(value)
+    return shown if len(shown) <= 40 else shown[:37] + "..."
+
+
+# What a type error expected, in words.
+_EXPECTED = {
+    "float_type": "a number",
+    "float_parsing": "a number",
+    "int_type": "a whole number",
+    "int_parsing": "a whole number",
+    "int_from_float": "a whole number",
+    "list_type": "a list",
+    "tuple_type": "a list",
+    "dict_type": "a mapping of keys",
+    "model_type": "a mapping of keys",
+    "model_attributes_type": "a mapping of keys",
+    "string_type": "a text string",
+    "bool_type": "true or false",
+    "bool_parsing": "true or false",
+    "none_required": "nothing (null)",
+}
+
+
+def _is_type_error(kind: str) -> bool:
+    return kind in _EXPECTED
 
 
 def _message(err: dict[str, Any], path: KeyPath, data: Any) -> str:
     kind = err["type"]
+    ctx = err.get("ctx") or {}
+    got = f" (got {_show(err['input'])})" if "input" in err else ""
     if kind == "extra_forbidden":
-        return f"unknown key {path[-1]!r}" + _suggest_key(err, path)
+        return _unknown_key(path, data)
     if kind == "missing":
         return "required key is missing"
-    if kind == "union_tag_invalid":
-        ctx = err.get("ctx", {})
+    if kind in ("union_tag_invalid", "union_tag_not_found"):
+        disc = str(ctx.get("discriminator", "type")).strip("'")
+        names = _tags_at(path[:-1], disc)
+        if kind == "union_tag_not_found":
+            listed = f" (one of {', '.join(names)})" if names else ""
+            return f"required key is missing{listed}"
         tag = ctx.get("tag")
-        expected = ctx.get("expected_tags", "")
-        names = [t.strip().strip("'") for t in str(expected).split(",")]
+        if not names:
+            names = [t.strip().strip("'") for t in str(ctx.get("expected_tags", "")).split(",")]
         close = difflib.get_close_matches(str(tag), names, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
-        return f"unknown {ctx.get('discriminator', 'type').strip(chr(39))} {tag!r} (expected one of {expected}){hint}"
+        return f"unknown {disc} {tag!r} (expected one of {', '.join(names)}){hint}"
+    if kind in _EXPECTED:
+        return f"expected {_EXPECTED[kind]}{got}"
+    if kind == "finite_number":
+        return f"expected a finite number{got}"
+    bounds = {
+        "greater_than": ">",
+        "greater_than_equal": ">=",
+        "less_than": "<",
+        "less_than_equal": "<=",
+    }
+    if kind in bounds:
+        limit = next(iter(ctx.values()), "?")
+        return f"expected a number {bounds[kind]} {limit}{got}"
+    if kind == "too_short":
+        return f"expected at least {ctx.get('min_length')} item(s), got {ctx.get('actual_length')}"
+    if kind == "too_long":
+        return f"expected at most {ctx.get('max_length')} item(s), got {ctx.get('actual_length')}"
+    if kind == "literal_error":
+        return f"expected {ctx.get('expected', 'another value')}{got}"
     msg = str(err["msg"])
-    if "input" in err and kind not in ("missing",):
-        shown = repr(err["input"])
-        if len(shown) > 40:
-            shown = shown[:37] + "..."
-        msg += f" (got {shown})"
-    return msg
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, ") :]
+    return msg + got
 
 
-def _suggest_key(err: dict[str, Any], path: KeyPath) -> str:
-    # Known keys are not in the error; the caller's model provides them via the hint table.
-    parents = [p for p in path[:-1] if isinstance(p, str)]
-    known = _KNOWN_KEYS.get(parents[-1] if parents else "", [])
-    close = difflib.get_close_matches(str(path[-1]), known, n=1)
-    return f"; did you mean {close[0]!r}?" if close else ""
+def _merge_branches(
+    found: list[tuple[KeyPath, KeyPath | None, dict[str, Any]]], data: Any
+) -> list[tuple[KeyPath, str]]:
+    """One message per key: a union's branches each report the same mistake differently.
+
+    Of the errors from one union, only those reaching deepest into the value are kept (the
+    branch whose shape matched); several at one key become one: a constraint error (the value
+    had the right type) wins, else the expected types are joined with "or".
+    """
+    deepest: dict[KeyPath, int] = {}
+    for path, union_at, _ in found:
+        if union_at is not None:
+            deepest[union_at] = max(deepest.get(union_at, 0), len(path))
+    by_path: dict[KeyPath, list[dict[str, Any]]] = {}
+    for path, union_at, err in found:
+        if union_at is not None and len(path) < deepest[union_at]:
+            continue
+        by_path.setdefault(path, []).append(err)
+    out: list[tuple[KeyPath, str]] = []
+    for path, errs in by_path.items():
+        constraint = [e for e in errs if not _is_type_error(e["type"])]
+        if constraint:
+            msgs = list(dict.fromkeys(_message(e, path, data) for e in constraint))
+            out.extend((path, m) for m in msgs)
+            continue
+        expected = list(dict.fromkeys(_EXPECTED[e["type"]] for e in errs))
+        got = f" (got {_show(errs[0]['input'])})" if "input" in errs[0] else ""
+        out.append((path, f"expected {' or '.join(expected)}{got}"))
+    return out
+
+
+def _node(data: Any, path: KeyPath) -> Any:
+    for part in path:
+        if isinstance(data, dict) and part in data:
+            data = data[part]
+        elif isinstance(data, list) and isinstance(part, int) and 0 <= part < len(data):
+            data = data[part]
+        else:
+            return None
+    return data
+
+
+def _model_keys(parent: KeyPath, data: Any) -> list[str] | None:
+    """The keys the model at ``parent`` accepts, when the path tells which model it is."""
+    from particlesim.config import scene as sc
+    from particlesim.forces import FORCE_PARAMS
+
+    node = _node(data, parent)
+    names = [p for p in parent if isinstance(p, str)]
+    if not parent:
+        return list(sc.Scene.model_fields)
+    if parent == ("output",):
+        return list(sc.OutputSpec.model_fields)
+    if len(parent) == 2 and parent[0] == "particles":
+        if isinstance(node, dict) and "generate" in node:
+            return ["generate"]
+        return list(sc.ParticleSpec.model_fields)
+    if len(parent) == 3 and parent[0] == "particles" and parent[2] == "generate":
+        return list(sc.GenerateSpec.model_fields)
+    if len(parent) == 2 and parent[0] == "forces" and isinstance(node, dict):
+        model = FORCE_PARAMS.get(str(node.get("type")))
+        return list(model.model_fields) if model is not None else None
+    if names[:2] == ["particles", "generate"] and isinstance(node, dict):
+        dist = {"uniform": sc.Uniform, "normal": sc.Normal, "ball": sc.Ball}
+        if names[-1] == "mass":
+            dist = {"uniform": sc.UniformScalar}
+        model = dist.get(str(node.get("distribution")))
+        return list(model.model_fields) if model is not None else None
+    return None
+
+
+def _tags_at(parent: KeyPath, discriminator: str) -> list[str]:
+    from particlesim.forces import FORCE_PARAMS
+
+    if discriminator == "type" and parent[:1] == ("forces",):
+        return list(FORCE_PARAMS)
+    return []
+
+
+def _unknown_key(path: KeyPath, data: Any) -> str:
+    key = str(path[-1])
+    known = _model_keys(path[:-1], data)
+    if known is None:  # fall back to every key used under that name
+        parents = [p for p in path[:-1] if isinstance(p, str)]
+        known = _KNOWN_KEYS.get(parents[-1] if parents else "", [])
+        listed = ""
+    else:
+        listed = f" (expected one of {', '.join(known)})"
+    close = [k for k in difflib.get_close_matches(key, known, n=1) if k != key]
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    return f"unknown key {key!r}{listed}{hint}"
 
 
 _KNOWN_KEYS: dict[str, list[str]] = {}
@@ -123,12 +275,15 @@ def validate_scene(src: SceneSource) -> Scene:
     try:
         return Scene.model_validate(src.data)
     except ValidationError as exc:
-        problems = []
+        found = []
         for err in exc.errors():
-            path = _clean_loc(tuple(err["loc"]), src.data)
-            if err["type"] == "union_tag_invalid":
-                path = path + (str(err.get("ctx", {}).get("discriminator", "type")).strip("'"),)
-            problems.append(src.problem(path, _message(dict(err), path, src.data)))
-        # pydantic may report one problem through several union branches: keep each once
-        unique = list(dict.fromkeys(problems))
-        raise SceneError(unique) from None
+            kind = err["type"]
+            path, union_at = _clean_loc(
+                tuple(err["loc"]), src.data, final_is_key=kind in ("missing", "extra_forbidden")
+            )
+            if kind in ("union_tag_invalid", "union_tag_not_found"):
+                path = path + (str((err.get("ctx") or {}).get("discriminator", "type")).strip("'"),)
+                union_at = None
+            found.append((path, union_at, dict(err)))
+        problems = [src.problem(path, msg) for path, msg in _merge_branches(found, src.data)]
+        raise SceneError(list(dict.fromkeys(problems))) from None

@@ -4,15 +4,16 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, PositiveFloat, PositiveInt, Tag
+from pydantic import BaseModel, Discriminator, Field, PositiveFloat, PositiveInt, Tag
 
+from particlesim.config.strict import StrictModel
 from particlesim.forces import FORCE_PARAMS
 
 Vector = list[float]
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class _Strict(StrictModel):
+    """Unknown keys, ``.nan``/``.inf`` and ``true``/``false`` for numbers are errors."""
 
 
 class ParticleSpec(_Strict):
@@ -72,7 +73,7 @@ class GenerateSpec(_Strict):
     """Particles drawn from a seeded random generator (numpy's PCG64)."""
 
     count: PositiveInt
-    seed: int = 0
+    seed: int = Field(0, ge=0)
     position: VectorOrDistribution
     velocity: VectorOrDistribution | None = None
     mass: Annotated[

@@ -1,7 +1,9 @@
 """A hardened YAML loader that remembers where every key and value stands.
 
 * Safe: only plain YAML types; any explicit tag (``!!python/...``, ``!foo``) is an error.
-* YAML 1.2 numbers: ``1e-3`` is a float (PyYAML's YAML 1.1 resolver reads it as a string).
+* YAML 1.2 core-schema scalars: ``1e-3`` is a float (PyYAML's YAML 1.1 resolver reads it as a
+  string), ``010`` is ten (not octal eight), ``1:30`` is a string (not sexagesimal 90), and only
+  ``true``/``false`` are booleans (``yes``, ``no``, ``on``, ``off`` stay strings).
 * Duplicate keys in a mapping are errors.
 * Every node's position is kept, so a problem can name the file, line and column.
 """
@@ -18,23 +20,45 @@ from particlesim.config.errors import KeyPath, Problem, SceneError
 _FLOAT_12 = re.compile(
     r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
     |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    |[-+]?\.[0-9_]+(?:[eE][-+]?[0-9]+)?
     |[-+]?\.(?:inf|Inf|INF)
     |\.(?:nan|NaN|NAN))$""",
     re.X,
 )
 
 
+_INT_12 = re.compile(r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$")
+_BOOL_12 = re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$")
+_REPLACED = {"tag:yaml.org,2002:float", "tag:yaml.org,2002:int", "tag:yaml.org,2002:bool"}
+
+
 class _Loader(yaml.SafeLoader):
-    """SafeLoader with the YAML 1.2 float rule."""
+    """SafeLoader with the YAML 1.2 core schema's int, float and bool rules."""
 
 
-# Replace the float resolver with one that also accepts exponents without a dot.
+def _construct_int(loader: yaml.SafeLoader, node: yaml.Node) -> int:
+    text = str(loader.construct_scalar(node))  # type: ignore[arg-type]
+    if text.startswith("0o"):
+        return int(text[2:], 8)
+    if text.startswith("0x"):
+        return int(text[2:], 16)
+    return int(text, 10)
+
+
+def _construct_bool(loader: yaml.SafeLoader, node: yaml.Node) -> bool:
+    return str(loader.construct_scalar(node)).lower() == "true"  # type: ignore[arg-type]
+
+
+# Replace the YAML 1.1 resolvers for numbers and booleans with the YAML 1.2 ones.
 _Loader.yaml_implicit_resolvers = {
-    k: [(tag, rx) for tag, rx in v if tag != "tag:yaml.org,2002:float"]
+    k: [(tag, rx) for tag, rx in v if tag not in _REPLACED]
     for k, v in yaml.SafeLoader.yaml_implicit_resolvers.copy().items()
 }
 _Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_12, list("-+0123456789."))
+_Loader.add_implicit_resolver("tag:yaml.org,2002:int", _INT_12, list("-+0123456789"))
+_Loader.add_implicit_resolver("tag:yaml.org,2002:bool", _BOOL_12, list("tTfF"))
+_Loader.add_constructor("tag:yaml.org,2002:int", _construct_int)
+_Loader.add_constructor("tag:yaml.org,2002:bool", _construct_bool)
 
 _STANDARD_TAGS = {
     "tag:yaml.org,2002:str",
@@ -106,7 +130,7 @@ def load_yaml(text: str, filename: str) -> tuple[Any, Positions]:
                 key = (
                     build(knode, path + ("<key>",))
                     if not isinstance(knode, yaml.ScalarNode)
-                    else (loader.construct_object(knode))
+                    else scalar(knode, path + ("<key>",))
                 )
                 if not isinstance(key, str):
                     line, col = _mark(knode)
@@ -133,7 +157,18 @@ def load_yaml(text: str, filename: str) -> tuple[Any, Positions]:
             return out
         if isinstance(node, yaml.SequenceNode):
             return [build(item, path + (i,)) for i, item in enumerate(node.value)]
-        return loader.construct_object(node)
+        return scalar(node, path)
+
+    def scalar(node: yaml.Node, path: KeyPath) -> Any:
+        try:
+            return loader.construct_object(node)
+        except (ValueError, TypeError, yaml.YAMLError):  # e.g. ``!!int abc``
+            line, col = _mark(node)
+            kind = node.tag.rsplit(":", 1)[-1]
+            problems.append(
+                Problem(filename, line, col, path, f"{node.value!r} is not a valid {kind}")
+            )
+            return None
 
     data = build(root, ())
     if problems:

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
 
+from particlesim.config.strict import StrictModel
 from particlesim.state import FloatArray
 
 
@@ -61,10 +61,8 @@ class Force(ABC):
         return F
 
 
-class ForceParams(BaseModel):
-    """Base of every force's scene keys."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class ForceParams(StrictModel):
+    """Base of every force's scene keys (unknown keys, ``.nan``/``.inf`` are errors)."""
 
     type: str
 
