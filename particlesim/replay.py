@@ -27,7 +27,9 @@ def stored_scene(path: str | Path) -> dict[str, Any]:
         with open_h5(path) as f:
             params = read_parameters(f)
     except TrajectoryFileError as exc:
-        raise SceneError([Problem(str(path), None, None, (), str(exc).split(": ", 1)[-1])]) from None
+        raise SceneError(
+            [Problem(str(path), None, None, (), str(exc).split(": ", 1)[-1])]
+        ) from None
     missing = [k for k in ("scene_text", "resolved_scene") if k not in params]
     if missing:
         raise SceneError(

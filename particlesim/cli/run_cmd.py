@@ -52,9 +52,7 @@ def run_command(
     ] = None,
     max_steps: Annotated[
         int,
-        typer.Option(
-            "--max-steps", min=1, help="Refuse runs of more steps than this (exit 3)."
-        ),
+        typer.Option("--max-steps", min=1, help="Refuse runs of more steps than this (exit 3)."),
     ] = DEFAULT_MAX_STEPS,
 ) -> None:
     """Run a scene and store its trajectory (H5MD), energies and plots."""
@@ -135,7 +133,5 @@ def run_command(
         typer.echo(f"error: {summary.message}", err=True)
         raise typer.Exit(EXIT_DIVERGED)
     if summary.status == "interrupted":
-        typer.echo(
-            f"{summary.message}; kept {summary.frames} frames in {summary.output}", err=True
-        )
+        typer.echo(f"{summary.message}; kept {summary.frames} frames in {summary.output}", err=True)
         raise typer.Exit(EXIT_TERMINATED if summary.signal == "SIGTERM" else EXIT_INTERRUPTED)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from particlesim.config.errors import KeyPath, Problem, SceneError
 from particlesim.config.scene import Scene
@@ -139,6 +139,8 @@ def _message(err: dict[str, Any], path: KeyPath, data: Any) -> str:
     }
     if kind in bounds:
         limit = next(iter(ctx.values()), "?")
+        if isinstance(limit, (int, float)) and not isinstance(limit, bool):
+            limit = f"{limit:g}"
         return f"expected a number {bounds[kind]} {limit}{got}"
     if kind == "too_short":
         return f"expected at least {ctx.get('min_length')} item(s), got {ctx.get('actual_length')}"
@@ -212,10 +214,14 @@ def _model_keys(parent: KeyPath, data: Any) -> list[str] | None:
     if len(parent) == 3 and parent[0] == "particles" and parent[2] == "generate":
         return list(sc.GenerateSpec.model_fields)
     if len(parent) == 2 and parent[0] == "forces" and isinstance(node, dict):
-        model = FORCE_PARAMS.get(str(node.get("type")))
-        return list(model.model_fields) if model is not None else None
+        force = FORCE_PARAMS.get(str(node.get("type")))
+        return list(force.model_fields) if force is not None else None
     if names[:2] == ["particles", "generate"] and isinstance(node, dict):
-        dist = {"uniform": sc.Uniform, "normal": sc.Normal, "ball": sc.Ball}
+        dist: dict[str, type[BaseModel]] = {
+            "uniform": sc.Uniform,
+            "normal": sc.Normal,
+            "ball": sc.Ball,
+        }
         if names[-1] == "mass":
             dist = {"uniform": sc.UniformScalar}
         model = dist.get(str(node.get("distribution")))
@@ -240,9 +246,16 @@ def _unknown_key(path: KeyPath, data: Any) -> str:
         listed = ""
     else:
         listed = f" (expected one of {', '.join(known)})"
-    close = [k for k in difflib.get_close_matches(key, known, n=1) if k != key]
-    hint = f"; did you mean {close[0]!r}?" if close else ""
+    hint = suggest(key, known)
     return f"unknown key {key!r}{listed}{hint}"
+
+
+def suggest(word: str, known: list[str]) -> str:
+    """``"; did you mean 'x'?"`` for the closest of ``known`` (also for an abbreviation), or ""."""
+    close = [k for k in difflib.get_close_matches(word, known, n=1) if k != word]
+    if not close and len(word) >= 2:
+        close = [k for k in known if k != word and k.startswith(word)][:1]
+    return f"; did you mean {close[0]!r}?" if close else ""
 
 
 _KNOWN_KEYS: dict[str, list[str]] = {}
@@ -273,7 +286,7 @@ def validate_scene(src: SceneSource) -> Scene:
             [src.problem((), "a scene must be a mapping of keys (name, duration, h, ...)")]
         )
     try:
-        return Scene.model_validate(src.data)
+        scene = Scene.model_validate(src.data)
     except ValidationError as exc:
         found = []
         for err in exc.errors():
@@ -286,4 +299,27 @@ def validate_scene(src: SceneSource) -> Scene:
                 union_at = None
             found.append((path, union_at, dict(err)))
         problems = [src.problem(path, msg) for path, msg in _merge_branches(found, src.data)]
-        raise SceneError(list(dict.fromkeys(problems))) from None
+        solver = src.data.get("solver")
+        if isinstance(solver, str) and not any(p.path[:1] == ("solver",) for p in problems):
+            problems += _solver_problems(src, solver)  # all problems at once: also this one
+        problems = sorted(dict.fromkeys(problems), key=lambda p: (p.line or 0, p.column or 0))
+        raise SceneError(problems) from None
+    if isinstance(src.data.get("solver"), str):
+        unknown = _solver_problems(src, src.data["solver"])
+        if unknown:
+            raise SceneError(unknown)
+    return scene
+
+
+def _solver_problems(src: SceneSource, name: str) -> list[Problem]:
+    from particlesim.solvers import SOLVERS
+
+    if name in SOLVERS:
+        return []
+    known = list(SOLVERS)
+    return [
+        src.problem(
+            ("solver",),
+            f"unknown solver {name!r} (known: {', '.join(known)}){suggest(name, known)}",
+        )
+    ]

@@ -69,7 +69,11 @@ class FileReport:
         if self.last_time is None:
             out.append("  frames     0")
         else:
-            pct = f" ({100 * self.progress:.1f} % of the duration)" if self.progress is not None else ""
+            pct = (
+                f" ({100 * self.progress:.1f} % of the duration)"
+                if self.progress is not None
+                else ""
+            )
             out.append(
                 f"  frames     {self.frames}, last at step {self.last_step}, "
                 f"t = {self.last_time:.6g} s{pct}"
@@ -107,8 +111,12 @@ def inspect_file(path: str | Path) -> FileReport:
         n, d = int(pos["value"].shape[1]), int(pos["value"].shape[2])
         steps = pos["step"][:k]
         times = pos["time"][:k]
-        energy = f["observables/total_energy/value"][:k] if "observables/total_energy" in f else None
-        ke = f["observables/kinetic_energy/value"][:k] if "observables/kinetic_energy" in f else None
+        energy = (
+            f["observables/total_energy/value"][:k] if "observables/total_energy" in f else None
+        )
+        ke = (
+            f["observables/kinetic_energy/value"][:k] if "observables/kinetic_energy" in f else None
+        )
         pe = (
             f["observables/potential_energy/value"][:k]
             if "observables/potential_energy" in f
