@@ -2,20 +2,26 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 KeyPath = tuple[str | int, ...]
 
 
+_PLAIN_KEY = re.compile(r"^[A-Za-z_<][A-Za-z0-9_>-]*$")
+
+
 def format_path(path: Sequence[str | int]) -> str:
-    """``("particles", 3, "mass")`` -> ``particles[3].mass``."""
+    """``("particles", 3, "mass")`` -> ``particles[3].mass``; odd keys quoted: ``['a b']``."""
     out = ""
     for part in path:
         if isinstance(part, int):
             out += f"[{part}]"
-        else:
+        elif _PLAIN_KEY.match(str(part)):
             out += ("." if out else "") + str(part)
+        else:
+            out += f"[{str(part)!r}]"
     return out or "<scene>"
 
 

@@ -95,6 +95,20 @@ def _mark(node: yaml.Node) -> tuple[int, int]:
     return (node.start_mark.line + 1, node.start_mark.column + 1)
 
 
+def _syntax_problem(exc: yaml.YAMLError, text: str, filename: str) -> Problem:
+    """One located line for a YAML error (PyYAML's own message spans several lines)."""
+    if isinstance(exc, yaml.reader.ReaderError):
+        before = text[: exc.position]
+        line, col = before.count("\n") + 1, exc.position - (before.rfind("\n") + 1) + 1
+        msg = f"character #x{exc.character:04x} is not allowed in YAML ({exc.reason})"
+        return Problem(filename, line, col, (), msg)
+    mark = getattr(exc, "problem_mark", None)
+    line = mark.line + 1 if mark is not None else None
+    col = mark.column + 1 if mark is not None else None
+    msg = getattr(exc, "problem", None) or " ".join(str(exc).split())
+    return Problem(filename, line, col, (), f"YAML syntax error: {msg}")
+
+
 def load_yaml(text: str, filename: str) -> tuple[Any, Positions]:
     """Parse ``text``; returns the plain data and the positions of its keys and values.
 
@@ -102,15 +116,14 @@ def load_yaml(text: str, filename: str) -> tuple[Any, Positions]:
     """
     pos = Positions()
     problems: list[Problem] = []
-    loader = _Loader(text)
+    try:
+        loader = _Loader(text)
+    except yaml.YAMLError as exc:  # an unreadable character (ReaderError)
+        raise SceneError([_syntax_problem(exc, text, filename)]) from None
     try:
         root = loader.get_single_node()
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = mark.line + 1 if mark is not None else None
-        col = mark.column + 1 if mark is not None else None
-        msg = getattr(exc, "problem", None) or str(exc)
-        raise SceneError([Problem(filename, line, col, (), f"YAML syntax error: {msg}")]) from None
+        raise SceneError([_syntax_problem(exc, text, filename)]) from None
     finally:
         loader.dispose()
     if root is None:

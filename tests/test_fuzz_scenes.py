@@ -1,0 +1,165 @@
+"""Property tests: random and mutated scene files give a valid scene or located problems.
+
+The loader (in-process, many examples) may only return a Setup or raise SceneError whose
+problems each name the file; the CLI (through CliRunner, few examples) may only run the scene
+(exit 0, or 4 if it diverges) or exit 3 with ``error: file...`` lines; never a traceback.
+"""
+
+from __future__ import annotations
+
+import math
+
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from particlesim.build import load
+from particlesim.config.errors import SceneError
+from particlesim.guard import check_steps
+from tests.conftest import CONFIGS
+
+BUNDLED_TEXTS = [p.read_text() for p in sorted(CONFIGS.glob("*.yaml"))]
+
+KEYS = [
+    "name", "description", "duration", "h", "solver", "particles", "forces", "output", "every",
+    "position", "velocity", "mass", "generate", "count", "seed", "distribution", "low", "high",
+    "mean", "std", "center", "radius", "type", "g", "k", "damping", "rest_length", "pairs",
+    "point", "G", "softening", "uniform", "normal", "ball", "gravity", "drag", "spring",
+    "anchor", "nbody", "rk4", "verlet", "flush_frames", "flush_seconds",
+]  # fmt: skip
+
+numbers = st.one_of(
+    st.integers(min_value=-3, max_value=60),
+    st.sampled_from([0, -1, 10**20, 2**63, 1e-300, 1e300, 0.5, -0.0]),
+    st.floats(allow_nan=True, allow_infinity=True),
+)
+scalars = st.one_of(
+    numbers,
+    st.booleans(),
+    st.none(),
+    st.sampled_from(KEYS),
+    st.text(max_size=6),
+)
+values = st.recursive(
+    scalars,
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=4),
+        st.dictionaries(st.one_of(st.sampled_from(KEYS), st.text(max_size=4)), inner, max_size=4),
+    ),
+    max_leaves=12,
+)
+
+
+def _paths(data, prefix=()):
+    yield prefix
+    if isinstance(data, dict):
+        for k, v in data.items():
+            yield from _paths(v, prefix + (k,))
+    elif isinstance(data, list):
+        for i, v in enumerate(data):
+            yield from _paths(v, prefix + (i,))
+
+
+@st.composite
+def structured_mutation(draw):
+    """A bundled scene with one value replaced, one key deleted or one key added."""
+    data = yaml.safe_load(draw(st.sampled_from(BUNDLED_TEXTS)))
+    paths = [p for p in _paths(data) if p]
+    path = draw(st.sampled_from(paths))
+    parent = data
+    for part in path[:-1]:
+        parent = parent[part]
+    action = draw(st.sampled_from(["replace", "delete", "add"]))
+    if action == "replace":
+        parent[path[-1]] = draw(values)
+    elif action == "delete":
+        del parent[path[-1]]
+    elif isinstance(parent, dict):
+        parent[draw(st.sampled_from(KEYS))] = draw(values)
+    else:
+        parent.append(draw(values))
+    # generated blocks stay small enough to build quickly
+    for entry in data.get("particles", []) if isinstance(data, dict) else []:
+        gen = entry.get("generate") if isinstance(entry, dict) else None
+        if isinstance(gen, dict) and isinstance(gen.get("count"), int) and gen["count"] > 200:
+            gen["count"] = 200
+    return yaml.safe_dump(data, default_flow_style=draw(st.booleans()))
+
+
+@st.composite
+def text_mutation(draw):
+    """A bundled scene's text with a few characters deleted, inserted or lines swapped."""
+    text = draw(st.sampled_from(BUNDLED_TEXTS))
+    for _ in range(draw(st.integers(1, 3))):
+        kind = draw(st.sampled_from(["delete", "insert", "swap", "duplicate"]))
+        if not text:
+            break
+        i = draw(st.integers(0, len(text) - 1))
+        if kind == "delete":
+            text = text[:i] + text[i + draw(st.integers(1, 8)) :]
+        elif kind == "insert":
+            junk = draw(st.sampled_from([":", "-", "[", "{", "!", "!!str ", "&a ", "*a", "\t", ".nan", "1e999", "'", "#", "\n  "]))
+            text = text[:i] + junk + text[i:]
+        else:
+            lines = text.splitlines(keepends=True)
+            a = draw(st.integers(0, len(lines) - 1))
+            b = draw(st.integers(0, len(lines) - 1))
+            if kind == "swap":
+                lines[a], lines[b] = lines[b], lines[a]
+            else:
+                lines.insert(a, lines[b])
+            text = "".join(lines)
+    return text
+
+
+random_documents = values.map(lambda v: yaml.safe_dump(v))
+
+scene_texts = st.one_of(structured_mutation(), text_mutation(), random_documents, st.text(max_size=80))
+
+
+def _only_valid_or_scene_error(text: str) -> None:
+    try:
+        setup = load(text, text=True)
+    except SceneError as exc:
+        assert exc.problems
+        for p in exc.problems:
+            line = str(p)
+            assert line.startswith("<scene>") and "\n" not in line and p.message
+        return
+    # a valid scene: a finite state and a plan the size guard can judge without crashing
+    assert setup.state.y.size and all(math.isfinite(v) for v in setup.state.y.ravel())
+    assert setup.h > 0 and setup.duration > 0
+    try:
+        check_steps(setup)
+    except SceneError as exc:
+        assert "--max-steps" in str(exc)
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scene_texts)
+def test_loader_gives_a_scene_or_located_problems(text):
+    _only_valid_or_scene_error(text)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(text=st.one_of(structured_mutation(), text_mutation()))
+def test_cli_gives_a_run_or_exit_3(text, tmp_path_factory):
+    from particlesim.cli.app import app
+
+    folder = tmp_path_factory.mktemp("fuzz")
+    scene = folder / "scene.yaml"
+    scene.write_text(text)
+    out = folder / "out"
+    res = CliRunner().invoke(
+        app, ["run", str(scene), "--out", str(out), "--no-plots", "--json", "--max-steps", "300"]
+    )
+    assert res.exception is None or isinstance(res.exception, SystemExit), res.exception
+    assert "Traceback" not in res.output
+    assert res.exit_code in (0, 3, 4), res.output
+    if res.exit_code == 3:
+        lines = res.stderr.strip().splitlines()
+        assert lines and all(line.startswith(f"error: {scene}") for line in lines), lines
+        assert not out.exists()
+    else:
+        assert (out / "trajectory.h5").exists()
