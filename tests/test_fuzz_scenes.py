@@ -99,7 +99,26 @@ def text_mutation(draw):
         if kind == "delete":
             text = text[:i] + text[i + draw(st.integers(1, 8)) :]
         elif kind == "insert":
-            junk = draw(st.sampled_from([":", "-", "[", "{", "!", "!!str ", "&a ", "*a", "\t", ".nan", "1e999", "'", "#", "\n  "]))
+            junk = draw(
+                st.sampled_from(
+                    [
+                        ":",
+                        "-",
+                        "[",
+                        "{",
+                        "!",
+                        "!!str ",
+                        "&a ",
+                        "*a",
+                        "\t",
+                        ".nan",
+                        "1e999",
+                        "'",
+                        "#",
+                        "\n  ",
+                    ]
+                )
+            )
             text = text[:i] + junk + text[i:]
         else:
             lines = text.splitlines(keepends=True)
@@ -115,7 +134,9 @@ def text_mutation(draw):
 
 random_documents = values.map(lambda v: yaml.safe_dump(v))
 
-scene_texts = st.one_of(structured_mutation(), text_mutation(), random_documents, st.text(max_size=80))
+scene_texts = st.one_of(
+    structured_mutation(), text_mutation(), random_documents, st.text(max_size=80)
+)
 
 
 def _only_valid_or_scene_error(text: str) -> None:
@@ -142,7 +163,11 @@ def test_loader_gives_a_scene_or_located_problems(text):
     _only_valid_or_scene_error(text)
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=12,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 @given(text=st.one_of(structured_mutation(), text_mutation()))
 def test_cli_gives_a_run_or_exit_3(text, tmp_path_factory):
     from particlesim.cli.app import app

@@ -103,7 +103,10 @@ class TrajectoryWriter:
     def _open(self, masses: FloatArray, parameters: dict[str, Any]) -> None:
         from particlesim import __version__
 
-        f = h5py.File(self.partial, "w", libver="latest")
+        versions = json.dumps(_versions())  # (imports matplotlib: before the file exists)
+        # Built under a temporary name: the .partial appears only once it is crash-consistent.
+        making = self.partial.with_name(self.partial.name + ".new")
+        f = h5py.File(making, "w", libver="latest")
         self.file = f
         h5 = f.create_group("h5md")
         h5.attrs["version"] = np.array([1, 1], dtype=np.int32)
@@ -137,7 +140,7 @@ class TrajectoryWriter:
             self._time_sets(g)
         params = f.create_group("parameters/particlesim")
         params.attrs["schema_version"] = SCHEMA_VERSION
-        params.attrs["versions"] = json.dumps(_versions())
+        params.attrs["versions"] = versions
         self.committed = params.create_dataset("committed_frames", data=np.int64(0))
         self.params = params
         self.set_parameters(parameters)
@@ -146,6 +149,8 @@ class TrajectoryWriter:
         # From here on no object or attribute may be created: see the module docstring.
         f.swmr_mode = True
         self._swmr = True
+        f.flush()
+        os.replace(making, self.partial)  # the open file keeps working under its new name
 
     @staticmethod
     def _time_sets(g: h5py.Group) -> None:
