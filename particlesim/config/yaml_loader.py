@@ -99,9 +99,9 @@ def _syntax_problem(exc: yaml.YAMLError, text: str, filename: str) -> Problem:
     """One located line for a YAML error (PyYAML's own message spans several lines)."""
     if isinstance(exc, yaml.reader.ReaderError):
         before = text[: exc.position]
-        line, col = before.count("\n") + 1, exc.position - (before.rfind("\n") + 1) + 1
+        at = exc.position - (before.rfind("\n") + 1) + 1
         msg = f"character #x{exc.character:04x} is not allowed in YAML ({exc.reason})"
-        return Problem(filename, line, col, (), msg)
+        return Problem(filename, before.count("\n") + 1, at, (), msg)
     mark = getattr(exc, "problem_mark", None)
     line = mark.line + 1 if mark is not None else None
     col = mark.column + 1 if mark is not None else None
