@@ -28,9 +28,6 @@ if TYPE_CHECKING:
 
 DEFAULT_MAX_STEPS = 100_000_000
 
-# Bytes per frame besides positions and velocities: step + time of the 2 particle elements and
-# of the 3 energy observables (16 bytes each) and the 3 energy values (8 bytes each).
-FRAME_OVERHEAD_BYTES = 5 * 16 + 3 * 8
 # Fixed part of a trajectory file (groups, attributes with the scene text) and the two plots.
 FILE_OVERHEAD_BYTES = 2 << 20
 # (d, n) float64 arrays alive during a run, counted generously: state and output buffers,
@@ -53,9 +50,19 @@ def step_count(duration: float, h: float) -> float:
 
 
 def estimate_output_bytes(n: int, d: int, steps: float, every: int) -> float:
-    """Size of ``trajectory.h5`` for ``steps`` steps recorded every ``every`` (plus the ends)."""
+    """Size of ``trajectory.h5`` for ``steps`` steps recorded every ``every`` (plus the ends).
+
+    Datasets grow in whole chunks (see :mod:`particlesim.output.h5md`): positions and
+    velocities in chunks of :func:`frames_per_chunk` frames, the step, time and energy series
+    (2 x 2 + 3 x 3 of them) in chunks of 1024 values of 8 bytes.
+    """
+    from particlesim.output.h5md import ENERGY_CHUNK, frames_per_chunk
+
     frames = math.floor(steps / every) + 2
-    return frames * (2 * n * d * 8 + FRAME_OVERHEAD_BYTES) + FILE_OVERHEAD_BYTES
+    chunk = frames_per_chunk(n, d)
+    particle_data = 2 * math.ceil(frames / chunk) * chunk * n * d * 8
+    series = (2 * 2 + 3 * 3) * math.ceil(frames / ENERGY_CHUNK) * ENERGY_CHUNK * 8
+    return particle_data + series + FILE_OVERHEAD_BYTES
 
 
 def free_bytes(path: Path) -> int:
@@ -114,19 +121,41 @@ def check_disk(setup: Setup, out_dir: Path, force: bool = False) -> None:
     need = estimate_output_bytes(setup.state.n, setup.state.d, steps, setup.every)
     free = free_bytes(out_dir) + (_folder_bytes(out_dir) if force else 0)
     if need > free:
+        n, d = setup.state.n, setup.state.d
         frames = math.floor(steps / setup.every) + 2 if math.isfinite(steps) else math.inf
+        fewer = _every_that_fits(n, d, steps, free)
+        proceed = (
+            f"record fewer frames (output.every = {fewer} or more would fit) or write elsewhere "
+            "with --out DIR"
+            if fewer is not None
+            else "write elsewhere with --out DIR or free some space"
+        )
         raise SceneError(
             [
                 setup.source.problem(
                     ("output", "every"),
-                    f"the output is estimated at {_human(need)} ({frames:.3g} frames of "
-                    f"{setup.state.n} particles in {setup.state.d}-D, every = {setup.every}) but "
-                    f"only {_human(free)} are free under {out_dir}; record fewer frames "
-                    f"(raise output.every to at least {math.ceil(setup.every * need / max(free, 1))}) "
-                    f"or write elsewhere with --out DIR",
+                    f"the output is estimated at {_human(need)} ({frames:.3g} frames of {n} "
+                    f"particles in {d}-D, every = {setup.every}) but only {_human(free)} are "
+                    f"free under {out_dir}; {proceed}",
                 )
             ]
         )
+
+
+def _every_that_fits(n: int, d: int, steps: float, free: float) -> int | None:
+    """The smallest ``every`` whose file fits in ``free`` bytes, or None if none does."""
+    if not math.isfinite(steps):
+        return None
+    lo, hi = 1, max(1, int(steps))
+    if estimate_output_bytes(n, d, steps, hi) > free:
+        return None
+    while lo < hi:  # the estimate only shrinks as every grows
+        mid = (lo + hi) // 2
+        if estimate_output_bytes(n, d, steps, mid) <= free:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
 
 
 def check_size(

@@ -22,7 +22,7 @@ TABLE = [
     (
         "yaml syntax",
         "duration: [1\nh: 0.1\n",
-        ["<scene>:2:2: <scene>: YAML syntax error: expected ',' or ']', but got ':'"],
+        ["<scene>:2:2: YAML syntax error: expected ',' or ']', but got ':'"],
     ),
     (
         "duplicate key",
@@ -50,17 +50,17 @@ TABLE = [
     (
         "non-string key",
         "1: 2\n" + ONE,
-        ["<scene>:1:1: <scene>: key 1 must be a string"],
+        ["<scene>:1:1: key 1 must be a string"],
     ),
     (
         "not a mapping",
         "- 1\n- 2\n",
-        ["<scene>:1:1: <scene>: a scene must be a mapping of keys (name, duration, h, ...)"],
+        ["<scene>:1:1: a scene must be a mapping of keys (name, duration, h, ...)"],
     ),
     (
         "empty file",
         "",
-        ["<scene>: <scene>: a scene must be a mapping of keys (name, duration, h, ...)"],
+        ["<scene>: a scene must be a mapping of keys (name, duration, h, ...)"],
     ),
     (
         "top-level typo",

@@ -60,6 +60,14 @@ def _versions() -> dict[str, str]:
     }
 
 
+ENERGY_CHUNK = 1024  # frames per chunk of the step, time and energy datasets
+
+
+def frames_per_chunk(n: int, d: int) -> int:
+    """Frames per chunk of the position and velocity datasets (chunks of about 1 MB)."""
+    return int(max(1, min(256, (1 << 20) // max(1, n * d * 8))))
+
+
 class TrajectoryWriter:
     """Observer that appends frames (positions, velocities, energies) to an H5MD file.
 
@@ -119,7 +127,7 @@ class TrajectoryWriter:
         box.attrs["dimension"] = np.int32(self.d)
         box.attrs["boundary"] = np.array(["none"] * self.d, dtype=h5py.string_dtype())
         part.create_dataset("mass", data=np.asarray(masses, dtype=np.float64))
-        chunk_frames = int(max(1, min(256, (1 << 20) // max(1, self.n * self.d * 8))))
+        chunk_frames = frames_per_chunk(self.n, self.d)
         self.elements: dict[str, h5py.Dataset] = {}
         for name in ("position", "velocity"):
             g = part.create_group(name)
@@ -135,7 +143,7 @@ class TrajectoryWriter:
         for name in ENERGY_NAMES:
             g = obs.create_group(name)
             self.elements[name] = g.create_dataset(
-                "value", shape=(0,), maxshape=(None,), chunks=(1024,), dtype="f8"
+                "value", shape=(0,), maxshape=(None,), chunks=(ENERGY_CHUNK,), dtype="f8"
             )
             self._time_sets(g)
         params = f.create_group("parameters/particlesim")
@@ -154,8 +162,8 @@ class TrajectoryWriter:
 
     @staticmethod
     def _time_sets(g: h5py.Group) -> None:
-        g.create_dataset("step", shape=(0,), maxshape=(None,), chunks=(1024,), dtype=np.int64)
-        g.create_dataset("time", shape=(0,), maxshape=(None,), chunks=(1024,), dtype=np.float64)
+        for key, dtype in (("step", np.int64), ("time", np.float64)):
+            g.create_dataset(key, shape=(0,), maxshape=(None,), chunks=(ENERGY_CHUNK,), dtype=dtype)
 
     def set_parameters(self, values: dict[str, Any]) -> None:
         """Store values as attributes of ``parameters/particlesim`` (dicts/lists as JSON).
