@@ -158,6 +158,7 @@ def test_signal_in_process_saves_and_exits(tmp_path, sig, code, monkeypatch):
         return real(stepper, every, observers, progress_and_kill, should_stop)
 
     monkeypatch.setattr("particlesim.run.integrate", integrate_and_signal)
+    before_term, before_int = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
     out = tmp_path / "o"
     res = CliRunner().invoke(
         app, ["run", str(_scene(tmp_path)), "--out", str(out), "--no-plots", "--json"]
@@ -171,10 +172,8 @@ def test_signal_in_process_saves_and_exits(tmp_path, sig, code, monkeypatch):
     assert data["parameters"]["status"] == "interrupted"
     assert data["step"][-1] == s["steps"] == data["parameters"]["steps"]
     # the handlers are restored afterwards
-    assert signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None) or callable(
-        signal.getsignal(signal.SIGTERM)
-    )
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGTERM) == before_term
+    assert signal.getsignal(signal.SIGINT) == before_int
 
 
 def test_stop_is_honoured_inside_a_long_recording_interval(tmp_path):

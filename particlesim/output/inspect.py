@@ -60,7 +60,7 @@ class FileReport:
         if self.solver is not None:
             out.append(
                 f"  solver     {self.solver}, h = {self.h:g} s, duration {self.duration:g} s, "
-                f"records every {self.every}. step"
+                f"every = {self.every}"
             )
         status = self.status
         if self.stop_signal:
