@@ -100,6 +100,7 @@ class TrajectoryWriter:
         self._buf_e: list[tuple[float, float]] = []
         self._pending: dict[str, Any] = {}
         self._swmr = False
+        self._writing = self.partial  # the file's name while it is being written
         self.frames = 0
         self.energy_initial: float | None = None
         self.max_abs_energy_error = 0.0
@@ -158,7 +159,11 @@ class TrajectoryWriter:
         f.swmr_mode = True
         self._swmr = True
         f.flush()
-        os.replace(making, self.partial)  # the open file keeps working under its new name
+        try:
+            os.replace(making, self.partial)  # the open file keeps working under its new name
+            self._writing = self.partial
+        except OSError:  # pragma: no cover - systems that cannot rename an open file
+            self._writing = making
 
     @staticmethod
     def _time_sets(g: h5py.Group) -> None:
@@ -250,11 +255,11 @@ class TrajectoryWriter:
         self._swmr = False
         pending = {**self._pending, "frames": self.frames, "status": status, **(extra or {})}
         self._pending = {}
-        with h5py.File(self.partial, "r+") as f:
+        with h5py.File(self._writing, "r+") as f:
             self.file = f
             self.params = f["parameters/particlesim"]
             self.set_parameters(pending)
-        os.replace(self.partial, self.path)
+        os.replace(self._writing, self.path)
         return self.path
 
     def abort(self) -> None:
