@@ -145,7 +145,12 @@ def _run(
         with np.errstate(over="ignore", invalid="ignore"):
             outcome = integrate(stepper, setup.every, [writer], progress, should_stop)
     except BaseException:
-        writer.close("error")
+        # keep what was computed: close as "error" (renamed); if even that fails (the disk is
+        # full, say), leave the .partial, whose committed frames stay readable
+        try:
+            writer.close("error")
+        except Exception:
+            writer.abort()
         raise
     message = _diagnosis(setup, outcome)
     failure = asdict(outcome.failure) if outcome.failure else None

@@ -261,3 +261,30 @@ def test_os_error_and_interrupt_outside_a_run(capsys, tmp_path, monkeypatch):
     assert "Traceback" not in capsys.readouterr().err
     assert run_guarded(_failing_app(KeyboardInterrupt()), ["ok"]) == 0
     assert run_guarded(app, ["run", "--nope"]) == 2
+
+
+def test_disk_full_mid_run_keeps_the_committed_frames(tmp_path, capsys, monkeypatch):
+    """An I/O error while writing: one line, exit 1, and the frames written so far stay readable."""
+    monkeypatch.delenv("PARTICLESIM_DEBUG", raising=False)
+    real_flush = TrajectoryWriter.flush
+    calls = {"n": 0}
+
+    def flush_until_full(self):
+        calls["n"] += 1
+        if calls["n"] > 3:
+            raise OSError(28, "No space left on device")
+        real_flush(self)
+
+    monkeypatch.setattr(TrajectoryWriter, "flush", flush_until_full)
+    scene = tmp_path / "s.yaml"
+    scene.write_text(
+        "duration: 1\nh: 0.001\nparticles: [{position: [1.0]}]\n"
+        "forces: [{type: anchor, point: [0.0], k: 4.0}]\noutput: {flush_frames: 100}\n"
+    )
+    out = tmp_path / "o"
+    code = run_guarded(app, ["run", str(scene), "--out", str(out), "--no-plots"])
+    err = capsys.readouterr().err
+    assert code == 1 and err == "error: [Errno 28] No space left on device\n"
+    data = read_trajectory(out / "trajectory.h5.partial")
+    assert len(data["step"]) == 300  # three blocks of 100 frames were committed
+    np.testing.assert_array_equal(data["step"], np.arange(300))
