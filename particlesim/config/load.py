@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import difflib
 import math
+import types
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 from pydantic import BaseModel, ValidationError
 
@@ -197,36 +198,66 @@ def _node(data: Any, path: KeyPath) -> Any:
 
 
 def _model_keys(parent: KeyPath, data: Any) -> list[str] | None:
-    """The keys the model at ``parent`` accepts, when the path tells which model it is."""
-    from particlesim.config import scene as sc
-    from particlesim.forces import FORCE_PARAMS
+    """The keys the model at ``parent`` accepts, found by walking the Scene model's fields."""
+    model = _model_at(Scene, parent, _node(data, ()))
+    return list(model.model_fields) if model is not None else None
 
-    node = _node(data, parent)
-    names = [p for p in parent if isinstance(p, str)]
-    if not parent:
-        return list(sc.Scene.model_fields)
-    if parent == ("output",):
-        return list(sc.OutputSpec.model_fields)
-    if len(parent) == 2 and parent[0] == "particles":
-        if isinstance(node, dict) and "generate" in node:
-            return ["generate"]
-        return list(sc.ParticleSpec.model_fields)
-    if len(parent) == 3 and parent[0] == "particles" and parent[2] == "generate":
-        return list(sc.GenerateSpec.model_fields)
-    if len(parent) == 2 and parent[0] == "forces" and isinstance(node, dict):
-        force = FORCE_PARAMS.get(str(node.get("type")))
-        return list(force.model_fields) if force is not None else None
-    if names[:2] == ["particles", "generate"] and isinstance(node, dict):
-        dist: dict[str, type[BaseModel]] = {
-            "uniform": sc.Uniform,
-            "normal": sc.Normal,
-            "ball": sc.Ball,
-        }
-        if names[-1] == "mass":
-            dist = {"uniform": sc.UniformScalar}
-        model = dist.get(str(node.get("distribution")))
-        return list(model.model_fields) if model is not None else None
-    return None
+
+def _candidates(annotation: Any) -> list[Any]:
+    """The alternatives of a field's type: Annotated, unions and Optional unwrapped."""
+    origin = get_origin(annotation)
+    if origin is Annotated:
+        return _candidates(get_args(annotation)[0])
+    if origin in (Union, types.UnionType):
+        return [c for a in get_args(annotation) for c in _candidates(a)]
+    return [annotation]
+
+
+def _pick(options: list[Any], node: Any) -> Any:
+    """The alternative that ``node`` (the data at this place) is meant to be."""
+    if isinstance(node, list):
+        lists = [o for o in options if get_origin(o) in (list, tuple)]
+        return lists[0] if lists else None
+    models = [o for o in options if isinstance(o, type) and issubclass(o, BaseModel)]
+    if not isinstance(node, dict) or not models:
+        return None
+    for m in models:  # a discriminated union: a Literal field matching the data's value
+        for name, f in m.model_fields.items():
+            if get_origin(f.annotation) is Literal and node.get(name) in get_args(f.annotation):
+                return m
+    scored = [(len(set(node) & set(m.model_fields)), i, m) for i, m in enumerate(models)]
+    best = max(scored)
+    return best[2] if best[0] > 0 or len(models) == 1 else None
+
+
+def _model_at(model: type[BaseModel], path: KeyPath, node: Any) -> type[BaseModel] | None:
+    """The model class whose keys the mapping at ``path`` (below ``model``) should have."""
+    current: Any = model
+    for part in path:
+        if isinstance(part, int):
+            if get_origin(current) not in (list, tuple):
+                return None
+            args = get_args(current)
+            current = args[0] if args else None
+        else:
+            if not (isinstance(current, type) and issubclass(current, BaseModel)):
+                return None
+            f = current.model_fields.get(part)
+            if f is None:
+                return None
+            current = f.annotation
+        node = node[part] if _has(node, part) else None
+        options = _candidates(current)
+        current = options[0] if len(options) == 1 else _pick(options, node)
+        if current is None:
+            return None
+    return current if isinstance(current, type) and issubclass(current, BaseModel) else None
+
+
+def _has(node: Any, part: str | int) -> bool:
+    if isinstance(node, dict):
+        return part in node
+    return isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node)
 
 
 def _tags_at(parent: KeyPath, discriminator: str) -> list[str]:
