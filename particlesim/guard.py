@@ -5,8 +5,8 @@ gives the numbers and the way to proceed:
 
 * the step count duration / h above a limit (default :data:`DEFAULT_MAX_STEPS`; the CLI's
   ``--max-steps`` raises it);
-* the trajectory file, estimated from the frame count and the particle count, larger than the
-  free space of the disk it goes to;
+* the trajectory file, estimated from the frame count and the particle count (the estimate
+  ``particlesim explain`` shows), larger than the free space of the disk it goes to;
 * the particles' arrays (state, solver stages, force buffers), estimated from the particle count
   before any is drawn, larger than the memory available.
 """
@@ -28,8 +28,8 @@ if TYPE_CHECKING:
 
 DEFAULT_MAX_STEPS = 100_000_000
 
-# Fixed part of a trajectory file (groups, attributes with the scene text) and the two plots.
-FILE_OVERHEAD_BYTES = 2 << 20
+# Room for what is written besides the trajectory: trajectory.png and energy.png (and slack).
+PLOTS_ALLOWANCE_BYTES = 2 << 20
 # (d, n) float64 arrays alive during a run, counted generously: state and output buffers,
 # up to 4 RK stages of (2, d, n), force accumulator, the writer's buffered frames are separate.
 ARRAYS_PER_PARTICLE_COORDINATE = 16
@@ -49,20 +49,18 @@ def step_count(duration: float, h: float) -> float:
     return float(math.ceil(with_overflow)) if math.isfinite(with_overflow) else math.inf
 
 
-def estimate_output_bytes(n: int, d: int, steps: float, every: int) -> float:
-    """Size of ``trajectory.h5`` for ``steps`` steps recorded every ``every`` (plus the ends).
+def estimate_output_bytes(setup: Setup, steps: float, every: int | None = None) -> float:
+    """Bytes the run's folder will need: ``trajectory.h5`` for ``steps`` steps recorded every
+    ``every`` (default the scene's; datasets grow in whole chunks, see
+    :func:`particlesim.explain.output_estimate`) plus :data:`PLOTS_ALLOWANCE_BYTES`."""
+    from dataclasses import replace
 
-    Datasets grow in whole chunks (see :mod:`particlesim.output.h5md`): positions and
-    velocities in chunks of :func:`frames_per_chunk` frames, the step, time and energy series
-    (2 x 2 + 3 x 3 of them) in chunks of 1024 values of 8 bytes.
-    """
-    from particlesim.output.h5md import ENERGY_CHUNK, frames_per_chunk
+    from particlesim.explain import output_estimate
 
-    frames = math.floor(steps / every) + 2
-    chunk = frames_per_chunk(n, d)
-    particle_data = 2 * math.ceil(frames / chunk) * chunk * n * d * 8
-    series = (2 * 2 + 3 * 3) * math.ceil(frames / ENERGY_CHUNK) * ENERGY_CHUNK * 8
-    return particle_data + series + FILE_OVERHEAD_BYTES
+    if not math.isfinite(steps):
+        return math.inf
+    shown = setup if every is None or every == setup.every else replace(setup, every=every)
+    return float(output_estimate(shown, int(steps))["bytes"]) + PLOTS_ALLOWANCE_BYTES
 
 
 def free_bytes(path: Path) -> int:
@@ -118,12 +116,12 @@ def _ceil_int(x: float) -> str:
 def check_disk(setup: Setup, out_dir: Path, force: bool = False) -> None:
     """Refuse a run whose trajectory file would not fit on the output disk."""
     steps = step_count(setup.duration, setup.h)
-    need = estimate_output_bytes(setup.state.n, setup.state.d, steps, setup.every)
+    need = estimate_output_bytes(setup, steps)
     free = free_bytes(out_dir) + (_folder_bytes(out_dir) if force else 0)
     if need > free:
         n, d = setup.state.n, setup.state.d
         frames = math.floor(steps / setup.every) + 2 if math.isfinite(steps) else math.inf
-        fewer = _every_that_fits(n, d, steps, free)
+        fewer = _every_that_fits(setup, steps, free)
         proceed = (
             f"record fewer frames (output.every = {fewer} or more would fit) or write elsewhere "
             "with --out DIR"
@@ -142,16 +140,16 @@ def check_disk(setup: Setup, out_dir: Path, force: bool = False) -> None:
         )
 
 
-def _every_that_fits(n: int, d: int, steps: float, free: float) -> int | None:
+def _every_that_fits(setup: Setup, steps: float, free: float) -> int | None:
     """The smallest ``every`` whose file fits in ``free`` bytes, or None if none does."""
     if not math.isfinite(steps):
         return None
     lo, hi = 1, max(1, int(steps))
-    if estimate_output_bytes(n, d, steps, hi) > free:
+    if estimate_output_bytes(setup, steps, hi) > free:
         return None
     while lo < hi:  # the estimate only shrinks as every grows
         mid = (lo + hi) // 2
-        if estimate_output_bytes(n, d, steps, mid) <= free:
+        if estimate_output_bytes(setup, steps, mid) <= free:
             hi = mid
         else:
             lo = mid + 1

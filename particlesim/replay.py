@@ -38,7 +38,9 @@ def stored_scene(path: str | Path) -> dict[str, Any]:
     return params
 
 
-def load_stored(path: str | Path, overrides: dict[str, Any] | None = None) -> Setup:
+def load_stored(
+    path: str | Path, overrides: dict[str, Any] | None = None, *, profile: bool = False
+) -> Setup:
     """The Setup of the run stored in ``path``; ``overrides`` apply on top (like ``--h``)."""
     params = stored_scene(path)
     label = f"{params.get('scene_file', '<scene>')} (stored in {path})"
@@ -52,7 +54,7 @@ def load_stored(path: str | Path, overrides: dict[str, Any] | None = None) -> Se
     src = read_scene_text(text, label)
     src = SceneSource(src.file, src.text, resolved, src.positions)
     src = apply_overrides(src, overrides or {})
-    setup = build(validate_scene(src), src)
+    setup = build(validate_scene(src), src, profile=profile)
     if isinstance(params.get("name"), str) and params["name"]:
         setup.name = params["name"]
     return setup

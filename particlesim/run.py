@@ -46,6 +46,11 @@ class RunSummary:
     failure: dict[str, Any] | None = None
     message: str = ""
     stats: dict[str, int] = field(default_factory=dict)
+    # kinetic + potential + dissipated bookkeeping (scenes with non-conservative effects)
+    energy_dissipated: float = 0.0
+    max_relative_energy_balance_error: float | None = None
+    collisions: int | None = None  # impacts on colliders over the run (scenes with colliders)
+    profile: dict[str, Any] | None = None  # per-effect cost (run --profile)
     signal: str | None = None  # "SIGINT" or "SIGTERM" when a signal stopped the run
 
     def to_dict(self) -> dict[str, Any]:
@@ -87,6 +92,7 @@ def run(
     out_dir: str | Path | None = None,
     *,
     plots: bool = True,
+    animate: bool = False,
     force: bool = False,
     progress: Callable[[int, float], None] | None = None,
     setup_time_s: float = 0.0,
@@ -100,24 +106,41 @@ def run(
     ``handle_signals`` (and in the main thread), SIGINT and SIGTERM stop the integration between
     steps; the file is then saved with status "interrupted" and ``summary.signal`` names the
     signal.
+
+    ``animate``: also write ``animation.gif`` (``particlesim.output.animation``), from the file.
     """
     out = Path(out_dir) if out_dir is not None else default_out_dir(setup)
     check_size(setup, out, max_steps=max_steps, force=force)
     prepare_out_dir(out, force)
     with stop_requests() if handle_signals else nullcontext(StopRequest()) as stop:
-        return _run(setup, out, plots, progress, setup_time_s, stop)
+        return _run(setup, out, plots, animate, progress, setup_time_s, stop)
 
 
 def _run(
     setup: Setup,
     out: Path,
     plots: bool,
+    animate: bool,
     progress: Callable[[int, float], None] | None,
     setup_time_s: float,
     should_stop: StopRequest,
 ) -> RunSummary:
     system = setup.system
     spec = setup.scene.output
+    stepper = setup.make_stepper()
+    observables: dict[str, Callable[[], float]] = {}
+    tracks = bool(system.nonconservative) or bool(system.post_step)
+    if tracks:
+        observables["dissipated_energy"] = lambda: stepper.energy_dissipated
+    if system.post_step:
+        counted = [0]
+
+        def collisions_since_last_frame() -> float:
+            total = sum(e.collisions for e in system.post_step)
+            new, counted[0] = total - counted[0], total
+            return new
+
+        observables["collisions"] = collisions_since_last_frame
     writer = TrajectoryWriter(
         out / "trajectory.h5",
         n=setup.state.n,
@@ -137,9 +160,10 @@ def _run(
         },
         flush_frames=spec.flush_frames,
         flush_seconds=spec.flush_seconds,
+        observables=observables,
+        charges=_charges(setup),
     )
     evals0 = system.evaluations
-    stepper = setup.make_stepper()
     try:
         # a diverging run overflows on its way to inf: the engine detects and reports that
         with np.errstate(over="ignore", invalid="ignore"):
@@ -160,23 +184,38 @@ def _run(
         message = (
             f"interrupted by {stop_signal} at step {outcome.steps} (t = {outcome.t_final:.6g} s)"
         )
-    path = writer.close(
-        outcome.status,
-        {
-            "steps": outcome.steps,
-            "t_final": outcome.t_final,
-            "force_evaluations": system.evaluations - evals0,
-            "wall_time_s": outcome.wall_time_s,
-            "failure": failure,
-            "message": message,
-            "stop_signal": stop_signal,
-        },
+    evaluations = system.evaluations - evals0
+    profile = (
+        setup.profiler.report(outcome.wall_time_s, outcome.steps, evaluations)
+        if setup.profiler is not None
+        else None
     )
+    collisions = sum(e.collisions for e in system.post_step) if system.post_step else None
+    extra: dict[str, Any] = {
+        "steps": outcome.steps,
+        "t_final": outcome.t_final,
+        "force_evaluations": evaluations,
+        "wall_time_s": outcome.wall_time_s,
+        "failure": failure,
+        "message": message,
+        "stop_signal": stop_signal,
+    }
+    if tracks:
+        extra["energy_dissipated"] = stepper.energy_dissipated
+    if collisions is not None:
+        extra["collisions"] = collisions
+    if profile is not None:
+        extra["profile"] = profile
+    path = writer.close(outcome.status, extra)
     plot_files: list[str] = []
     if plots and writer.frames > 0:
         from particlesim.output.plots import plot_run
 
         plot_files = [str(p) for p in plot_run(path, out, setup.name)]
+    if animate and writer.frames > 0:
+        from particlesim.output.animation import animate as animate_file
+
+        plot_files.append(str(animate_file(path, out / "animation.gif").path))
     assert writer.energy_initial is not None and writer.last_energy is not None
     return RunSummary(
         name=setup.name,
@@ -185,7 +224,7 @@ def _run(
         h=setup.h,
         duration=setup.duration,
         steps=outcome.steps,
-        force_evaluations=system.evaluations - evals0,
+        force_evaluations=evaluations,
         wall_time_s=outcome.wall_time_s,
         setup_time_s=setup_time_s,
         t_final=outcome.t_final,
@@ -199,4 +238,14 @@ def _run(
         message=message,
         stats=outcome.stats,
         signal=stop_signal,
+        energy_dissipated=stepper.energy_dissipated,
+        max_relative_energy_balance_error=writer.max_rel_balance_error if tracks else None,
+        collisions=collisions,
+        profile=profile,
     )
+
+
+def _charges(setup: Setup) -> np.ndarray | None:
+    from particlesim.build import build_charges
+
+    return build_charges(setup.scene)

@@ -11,7 +11,18 @@ from typer.testing import CliRunner
 
 from particlesim.build import load
 from particlesim.cli.app import app
+from particlesim.colliders import COLLIDER_PARAMS
 from particlesim.config.errors import SceneError
+from particlesim.config.scene import ParticleSpec, Scene
+from particlesim.forces import FORCE_PARAMS
+
+# Lists that grow as models and registries grow (the rest of each message is exact)
+SCENE_KEYS = ", ".join(Scene.model_fields)
+PARTICLE_KEYS = ", ".join(ParticleSpec.model_fields)
+FORCE_TYPES = ", ".join(FORCE_PARAMS)
+GRAVITY_KEYS = ", ".join(FORCE_PARAMS["gravity"].model_fields)
+SPRING_KEYS = ", ".join(FORCE_PARAMS["spring"].model_fields)
+PLANE_KEYS = ", ".join(COLLIDER_PARAMS["plane"].model_fields)
 
 HEAD = "duration: 1\nh: 0.1\n"
 ONE = HEAD + "particles: [{position: [0]}]\n"
@@ -66,8 +77,8 @@ TABLE = [
         "top-level typo",
         ONE + "solvr: rk4\n",
         [
-            "<scene>:4:1: solvr: unknown key 'solvr' (expected one of name, description, "
-            "duration, h, solver, particles, forces, output); did you mean 'solver'?"
+            f"<scene>:4:1: solvr: unknown key 'solvr' (expected one of {SCENE_KEYS}); "
+            "did you mean 'solver'?"
         ],
     ),
     (
@@ -129,8 +140,8 @@ TABLE = [
         "particle key typo",
         HEAD + "particles: [{position: [0], mas: 2}]\n",
         [
-            "<scene>:3:29: particles[0].mas: unknown key 'mas' (expected one of position, "
-            "velocity, mass); did you mean 'mass'?"
+            f"<scene>:3:29: particles[0].mas: unknown key 'mas' (expected one of {PARTICLE_KEYS}); "
+            "did you mean 'mass'?"
         ],
     ),
     (
@@ -182,22 +193,19 @@ TABLE = [
         "unknown force type",
         ONE + "forces:\n  - {type: gravty, g: [0]}\n",
         [
-            "<scene>:5:6: forces[0].type: unknown type 'gravty' (expected one of gravity, drag, "
-            "spring, anchor, nbody); did you mean 'gravity'?"
+            f"<scene>:5:6: forces[0].type: unknown type 'gravty' (expected one of {FORCE_TYPES}); "
+            "did you mean 'gravity'?"
         ],
     ),
     (
         "force without type",
         ONE + "forces: [{g: [1]}]\n",
-        [
-            "<scene>:4:10: forces[0].type: required key is missing (one of gravity, drag, "
-            "spring, anchor, nbody)"
-        ],
+        [f"<scene>:4:10: forces[0].type: required key is missing (one of {FORCE_TYPES})"],
     ),
     (
         "key of another force",
         ONE + "forces: [{type: gravity, g: [1], k: 3}]\n",
-        ["<scene>:4:34: forces[0].k: unknown key 'k' (expected one of type, g)"],
+        [f"<scene>:4:34: forces[0].k: unknown key 'k' (expected one of {GRAVITY_KEYS})"],
     ),
     (
         "infinite force parameter",
@@ -208,6 +216,34 @@ TABLE = [
         "word for a number-or-list",
         TWO + "forces: [{type: spring, pairs: [[0, 1]], k: stiff}]\n",
         ["<scene>:4:42: forces[0].k: expected a number or a list (got 'stiff')"],
+    ),
+    (
+        "two problems in one force",
+        TWO + "forces: [{type: spring, pairs: [[0, 1]], k: stiff, dampin: 3}]\n",
+        [
+            "<scene>:4:42: forces[0].k: expected a number or a list (got 'stiff')",
+            f"<scene>:4:52: forces[0].dampin: unknown key 'dampin' (expected one of {SPRING_KEYS}); "
+            "did you mean 'damping'?",
+        ],
+    ),
+    (
+        "collider: nan and a typo",
+        HEAD
+        + "particles: [{position: [0, 1]}]\n"
+        + "colliders: [{type: plane, normal: [0, 1], point: [0, .nan], restituton: 0.5}]\n",
+        [
+            "<scene>:4:54: colliders[0].point[1]: expected a finite number (got .nan)",
+            "<scene>:4:61: colliders[0].restituton: unknown key 'restituton' (expected one of "
+            f"{PLANE_KEYS}); did you mean 'restitution'?",
+        ],
+    ),
+    (
+        "collider type typo",
+        HEAD + "particles: [{position: [0, 1]}]\ncolliders: [{type: plnae}]\n",
+        [
+            f"<scene>:4:14: colliders[0].type: unknown type 'plnae' (expected one of "
+            f"{', '.join(COLLIDER_PARAMS)}); did you mean 'plane'?"
+        ],
     ),
     (
         "vector of the wrong length",
@@ -311,8 +347,8 @@ def test_all_problems_at_once_one_line_each(tmp_path):
         f"error: {scene}:3:1: solver: unknown solver 'rk44' (known: euler, midpoint, rk3, rk4, "
         "symplectic_euler, verlet); did you mean 'rk4'?",
         f"error: {scene}:5:21: particles[0].mass: expected a number > 0 (got -2)",
-        f"error: {scene}:5:31: particles[0].vel: unknown key 'vel' (expected one of position, "
-        "velocity, mass); did you mean 'velocity'?",
+        f"error: {scene}:5:31: particles[0].vel: unknown key 'vel' (expected one of "
+        f"{PARTICLE_KEYS}); did you mean 'velocity'?",
     ]
     assert "Traceback" not in res.output and not out.exists()
 

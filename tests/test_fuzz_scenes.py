@@ -26,7 +26,8 @@ KEYS = [
     "position", "velocity", "mass", "generate", "count", "seed", "distribution", "low", "high",
     "mean", "std", "center", "radius", "type", "g", "k", "damping", "rest_length", "pairs",
     "point", "G", "softening", "uniform", "normal", "ball", "gravity", "drag", "spring",
-    "anchor", "nbody", "rk4", "verlet", "flush_frames", "flush_seconds",
+    "anchor", "nbody", "rk4", "verlet", "flush_frames", "flush_seconds", "colliders", "groups",
+    "plane", "sphere", "charge", "group", "restitution", "friction", "normal", "sources",
 ]  # fmt: skip
 
 numbers = st.one_of(
@@ -80,7 +81,8 @@ def structured_mutation(draw):
     else:
         parent.append(draw(values))
     # generated blocks stay small enough to build quickly
-    for entry in data.get("particles", []) if isinstance(data, dict) else []:
+    entries = data.get("particles") if isinstance(data, dict) else None
+    for entry in entries if isinstance(entries, list) else []:
         gen = entry.get("generate") if isinstance(entry, dict) else None
         if isinstance(gen, dict) and isinstance(gen.get("count"), int) and gen["count"] > 200:
             gen["count"] = 200

@@ -187,36 +187,36 @@ def test_default_step_limit_is_1e8(tmp_path):
 
 
 def test_output_larger_than_free_disk_is_refused(tmp_path, monkeypatch):
-    free = {"bytes": 3_000_000}
+    free = {"bytes": 4_000_000}
     monkeypatch.setattr("particlesim.guard.free_bytes", lambda path: free["bytes"])
     out = tmp_path / "o"
-    scene = CONFIGS / "cluster.yaml"  # 64 particles in 3-D, 2000 steps
-    res = invoke("run", scene, "--h", "1e-4", "--out", out)  # 20000 steps, every 20: 1002 frames
+    scene = CONFIGS / "cluster.yaml"  # 64 particles in 3-D, every 20
+    res = invoke("run", scene, "--h", "1e-4", "--out", out)  # 20000 steps: 1002 frames
     assert res.exit_code == 3
     assert res.stderr.strip().splitlines() == [
-        f"error: {scene}:16:3: output.every: the output is estimated at 5.35 MB (1e+03 frames "
-        f"of 64 particles in 3-D, every = 20) but only 3 MB are free under {out}; record fewer "
-        "frames (output.every = 79 or more would fit) or write elsewhere with --out DIR"
+        f"error: {scene}:16:3: output.every: the output is estimated at 5.38 MB (1e+03 frames "
+        f"of 64 particles in 3-D, every = 20) but only 4 MB are free under {out}; record fewer "
+        "frames (output.every = 40 or more would fit) or write elsewhere with --out DIR"
     ]
     assert not out.exists()
-    free["bytes"] = 1_000_000  # not even the fixed part fits
+    free["bytes"] = 1_000_000  # not even the smallest file fits
     res = invoke("run", scene, "--out", out)
     assert res.exit_code == 3 and "write elsewhere with --out DIR or free some space" in res.stderr
-    free["bytes"] = 3_000_000  # 2000 steps: fits
+    free["bytes"] = 4_000_000  # 2000 steps, 102 frames: fits
     assert invoke("run", scene, "--duration", "0.1", "--no-plots", "--out", out).exit_code == 0
 
 
 def test_output_estimate_is_close_to_the_real_size(tmp_path):
-    from particlesim.guard import FILE_OVERHEAD_BYTES
+    from particlesim.guard import PLOTS_ALLOWANCE_BYTES
 
-    for h, n_steps in (("1e-3", 200), ("1e-4", 3000)):
-        s = run_json(CONFIGS / "cluster.yaml", "--duration", "0.3" if h == "1e-4" else "0.2",
-                     "--h", h, "--out", tmp_path / h)  # fmt: skip
+    for h, duration, n_steps in (("1e-3", "0.2", 200), ("1e-4", "0.3", 3000)):
+        s = run_json(CONFIGS / "cluster.yaml", "--duration", duration, "--h", h, "--out",
+                     tmp_path / h)  # fmt: skip
         assert s["steps"] == n_steps
-        setup = load(str(CONFIGS / "cluster.yaml"))
-        est = estimate_output_bytes(setup.state.n, setup.state.d, s["steps"], setup.every)
+        setup = load(str(CONFIGS / "cluster.yaml"), overrides={"h": float(h)})
+        est = estimate_output_bytes(setup, s["steps"]) - PLOTS_ALLOWANCE_BYTES
         real = os.path.getsize(s["output"])
-        assert est - FILE_OVERHEAD_BYTES <= real <= est, (h, est, real)
+        assert 0.9 * real <= est <= 1.1 * real, (h, est, real)
 
 
 # -- top-level guard ----------------------------------------------------------------------------

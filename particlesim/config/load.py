@@ -46,16 +46,20 @@ def read_scene_file(path: str | Path) -> SceneSource:
     return read_scene_text(text, str(p))
 
 
+Branch = tuple[KeyPath, str]  # where a union stands, and which of its members an error is from
+
+
 def _clean_loc(
     loc: tuple[Any, ...], data: Any, final_is_key: bool
-) -> tuple[KeyPath, KeyPath | None]:
+) -> tuple[KeyPath, Branch | None]:
     """Drop pydantic's union-member names from an error location, keeping real keys.
 
     Returns the path and, if a union member's name was dropped, the path of that union's value
-    (errors from the branches of one union are merged by :func:`_merge_branches`).
+    and the member's name (errors from the members of one union are merged by
+    :func:`_merge_branches`).
     """
     out: list[str | int] = []
-    union_at: KeyPath | None = None
+    union_at: Branch | None = None
     node = data
     for i, part in enumerate(loc):
         if isinstance(node, dict) and part in node:
@@ -67,8 +71,9 @@ def _clean_loc(
         elif final_is_key and i == len(loc) - 1 and isinstance(part, str):
             out.append(part)  # a missing or extra key
             node = None
-        elif union_at is None:
-            union_at = tuple(out)  # a union tag such as 'gravity' or 'list[float]': skipped
+        else:  # a union member such as 'gravity' or 'list[float]': the innermost one counts
+            union_at = (tuple(out), str(part))
+
     return tuple(out), union_at
 
 
@@ -156,21 +161,28 @@ def _message(err: dict[str, Any], path: KeyPath, data: Any) -> str:
 
 
 def _merge_branches(
-    found: list[tuple[KeyPath, KeyPath | None, dict[str, Any]]], data: Any
+    found: list[tuple[KeyPath, Branch | None, dict[str, Any]]], data: Any
 ) -> list[tuple[KeyPath, str]]:
-    """One message per key: a union's branches each report the same mistake differently.
+    """One message per key: a union's members each report the same mistake differently.
 
-    Of the errors from one union, only those reaching deepest into the value are kept (the
-    branch whose shape matched); several at one key become one: a constraint error (the value
-    had the right type) wins, else the expected types are joined with "or".
+    Where errors come from several members of one union (``k: float | list[float]`` given a
+    word), only the member reaching deepest into the value is kept (the one whose shape
+    matched); several errors left at one key become one: a constraint error (the value had the
+    right type) wins, else the expected types are joined with "or". A tagged union (forces by
+    ``type``) has one member per value: its errors are all kept.
     """
-    deepest: dict[KeyPath, int] = {}
-    for path, union_at, _ in found:
-        if union_at is not None:
-            deepest[union_at] = max(deepest.get(union_at, 0), len(path))
+    depth: dict[KeyPath, dict[str, int]] = {}
+    for path, branch, _ in found:
+        if branch is not None:
+            members = depth.setdefault(branch[0], {})
+            members[branch[1]] = max(members.get(branch[1], 0), len(path))
+    keep: dict[KeyPath, set[str]] = {}
+    for at, members in depth.items():
+        deepest = max(members.values())
+        keep[at] = {m for m, d in members.items() if d == deepest}
     by_path: dict[KeyPath, list[dict[str, Any]]] = {}
-    for path, union_at, err in found:
-        if union_at is not None and len(path) < deepest[union_at]:
+    for path, branch, err in found:
+        if branch is not None and branch[1] not in keep[branch[0]]:
             continue
         by_path.setdefault(path, []).append(err)
     out: list[tuple[KeyPath, str]] = []
@@ -306,6 +318,12 @@ def _collect_known_keys() -> None:
     for model in FORCE_PARAMS.values():
         fk |= set(model.model_fields)
     _KNOWN_KEYS["forces"] = sorted(fk)
+    from particlesim.colliders import COLLIDER_PARAMS
+
+    ck: set[str] = set()
+    for cmodel in COLLIDER_PARAMS.values():
+        ck |= set(cmodel.model_fields)
+    _KNOWN_KEYS["colliders"] = sorted(ck)
 
 
 def validate_scene(src: SceneSource) -> Scene:

@@ -6,8 +6,12 @@ Layout::
     particles/all/position/     value (frames, n, d), step (frames,), time (frames,)
     particles/all/velocity/     the same
     particles/all/mass          (n,)
+    particles/all/charge        (n,), only when some particle is charged
     particles/all/box/          attrs dimension=d, boundary=["none"] * d
-    observables/<name>/         value, step, time for kinetic, potential and total energy
+    observables/<name>/         value, step, time for kinetic, potential and total energy;
+                                dissipated_energy (J, when the scene has non-conservative
+                                effects) and collisions (impacts since the previous frame, when
+                                it has colliders)
     parameters/particlesim/     attrs: scene text, resolved scene, solver, h, versions, status
 
 Datasets are created once, chunked and resizable; frames are buffered and appended in blocks
@@ -44,6 +48,14 @@ _BUFFER_BYTES = 32 << 20
 ENERGY_NAMES = ("kinetic_energy", "potential_energy", "total_energy")
 
 
+SCALAR_CHUNK = 1024  # frames per chunk of the per-frame scalar datasets (step, time, energies)
+
+
+def frames_per_chunk(n: int, d: int) -> int:
+    """Frames per chunk of the (frames, n, d) datasets: about 1 MB, at most 256 frames."""
+    return int(max(1, min(256, (1 << 20) // max(1, n * d * 8))))
+
+
 def _versions() -> dict[str, str]:
     import matplotlib
     import pydantic
@@ -60,18 +72,13 @@ def _versions() -> dict[str, str]:
     }
 
 
-ENERGY_CHUNK = 1024  # frames per chunk of the step, time and energy datasets
-
-
-def frames_per_chunk(n: int, d: int) -> int:
-    """Frames per chunk of the position and velocity datasets (chunks of about 1 MB)."""
-    return int(max(1, min(256, (1 << 20) // max(1, n * d * 8))))
-
-
 class TrajectoryWriter:
     """Observer that appends frames (positions, velocities, energies) to an H5MD file.
 
-    ``energy(y) -> (kinetic, potential)`` is evaluated on each recorded frame.
+    ``energy(y) -> (kinetic, potential)`` is evaluated on each recorded frame, and so is each
+    of ``observables`` (name -> a function of no arguments giving a number; ``collisions`` is
+    stored as int64, the rest as float64). With a ``dissipated_energy`` observable the writer
+    also tracks the energy balance, max |kinetic + potential + dissipated - E0|.
     """
 
     def __init__(
@@ -85,11 +92,16 @@ class TrajectoryWriter:
         parameters: dict[str, Any],
         flush_frames: int | None = None,
         flush_seconds: float = 10.0,
+        observables: dict[str, Callable[[], float]] | None = None,
+        charges: FloatArray | None = None,
     ):
         self.path = Path(path)
         self.partial = self.path.with_name(self.path.name + ".partial")
         self.n, self.d = n, d
         self.energy = energy
+        self.observables = dict(observables or {})
+        self._buf_obs: dict[str, list[float]] = {name: [] for name in self.observables}
+        self.max_abs_balance_error = 0.0
         frame_bytes = max(1, 2 * n * d * 8)
         self.block = flush_frames or int(max(1, min(1024, _BUFFER_BYTES // frame_bytes)))
         self.flush_seconds = flush_seconds
@@ -106,10 +118,12 @@ class TrajectoryWriter:
         self.max_abs_energy_error = 0.0
         self.energy_magnitude = 0.0
         self.last_energy: float | None = None
-        self._open(masses, parameters)
+        self._open(masses, parameters, charges)
 
     # -- file structure ---------------------------------------------------------------------
-    def _open(self, masses: FloatArray, parameters: dict[str, Any]) -> None:
+    def _open(
+        self, masses: FloatArray, parameters: dict[str, Any], charges: FloatArray | None
+    ) -> None:
         from particlesim import __version__
 
         versions = json.dumps(_versions())  # (imports matplotlib: before the file exists)
@@ -128,6 +142,8 @@ class TrajectoryWriter:
         box.attrs["dimension"] = np.int32(self.d)
         box.attrs["boundary"] = np.array(["none"] * self.d, dtype=h5py.string_dtype())
         part.create_dataset("mass", data=np.asarray(masses, dtype=np.float64))
+        if charges is not None:
+            part.create_dataset("charge", data=np.asarray(charges, dtype=np.float64))
         chunk_frames = frames_per_chunk(self.n, self.d)
         self.elements: dict[str, h5py.Dataset] = {}
         for name in ("position", "velocity"):
@@ -141,10 +157,14 @@ class TrajectoryWriter:
             )
             self._time_sets(g)
         obs = f.create_group("observables")
-        for name in ENERGY_NAMES:
+        for name in (*ENERGY_NAMES, *self.observables):
             g = obs.create_group(name)
             self.elements[name] = g.create_dataset(
-                "value", shape=(0,), maxshape=(None,), chunks=(ENERGY_CHUNK,), dtype="f8"
+                "value",
+                shape=(0,),
+                maxshape=(None,),
+                chunks=(SCALAR_CHUNK,),
+                dtype="i8" if name == "collisions" else "f8",
             )
             self._time_sets(g)
         params = f.create_group("parameters/particlesim")
@@ -167,8 +187,12 @@ class TrajectoryWriter:
 
     @staticmethod
     def _time_sets(g: h5py.Group) -> None:
-        for key, dtype in (("step", np.int64), ("time", np.float64)):
-            g.create_dataset(key, shape=(0,), maxshape=(None,), chunks=(ENERGY_CHUNK,), dtype=dtype)
+        g.create_dataset(
+            "step", shape=(0,), maxshape=(None,), chunks=(SCALAR_CHUNK,), dtype=np.int64
+        )
+        g.create_dataset(
+            "time", shape=(0,), maxshape=(None,), chunks=(SCALAR_CHUNK,), dtype=np.float64
+        )
 
     def set_parameters(self, values: dict[str, Any]) -> None:
         """Store values as attributes of ``parameters/particlesim`` (dicts/lists as JSON).
@@ -195,6 +219,12 @@ class TrajectoryWriter:
         e0 = self.energy_initial or 0.0
         return float(relative_energy_error(self.max_abs_energy_error, e0, self.energy_magnitude))
 
+    @property
+    def max_rel_balance_error(self) -> float:
+        """max |E + dissipated - E0| / |E0| (same scale rule as :attr:`max_rel_energy_error`)."""
+        e0 = self.energy_initial or 0.0
+        return float(relative_energy_error(self.max_abs_balance_error, e0, self.energy_magnitude))
+
     # -- observer ---------------------------------------------------------------------------
     def record(self, step: int, t: float, y: FloatArray) -> None:
         ke, pe = self.energy(y)
@@ -204,6 +234,11 @@ class TrajectoryWriter:
         self.max_abs_energy_error = max(self.max_abs_energy_error, abs(e - self.energy_initial))
         self.energy_magnitude = max(self.energy_magnitude, abs(ke) + abs(pe))
         self.last_energy = e
+        for name, fn in self.observables.items():
+            self._buf_obs[name].append(fn())
+        if "dissipated_energy" in self._buf_obs:
+            balance = e + self._buf_obs["dissipated_energy"][-1] - self.energy_initial
+            self.max_abs_balance_error = max(self.max_abs_balance_error, abs(balance))
         self._buf_y.append(y.copy())
         self._buf_step.append(step)
         self._buf_t.append(t)
@@ -230,6 +265,9 @@ class TrajectoryWriter:
                 "potential_energy": e[:, 1],
                 "total_energy": e[:, 0] + e[:, 1],
             }
+            for name, vals in self._buf_obs.items():
+                values[name] = np.asarray(vals)
+                vals.clear()
             for name, ds in self.elements.items():
                 ds.resize(stop, axis=0)
                 ds[start:stop] = values[name]
