@@ -92,6 +92,7 @@ class TrajectoryWriter:
         parameters: dict[str, Any],
         flush_frames: int | None = None,
         flush_seconds: float = 10.0,
+        crash_safe: bool = True,
         observables: dict[str, Callable[[], float]] | None = None,
         charges: FloatArray | None = None,
     ):
@@ -110,6 +111,8 @@ class TrajectoryWriter:
         self._buf_step: list[int] = []
         self._buf_t: list[float] = []
         self._buf_e: list[tuple[float, float]] = []
+        # crash_safe=False: plain HDF5 writing, a SIGKILLed file may not open (benchmarks only)
+        self.crash_safe = crash_safe
         self._pending: dict[str, Any] = {}
         self._swmr = False
         self._writing = self.partial  # the file's name while it is being written
@@ -176,8 +179,9 @@ class TrajectoryWriter:
         self.set_parameters({"status": "running", "frames": 0})
         f.flush()
         # From here on no object or attribute may be created: see the module docstring.
-        f.swmr_mode = True
-        self._swmr = True
+        if self.crash_safe:
+            f.swmr_mode = True
+            self._swmr = True
         f.flush()
         try:
             os.replace(making, self.partial)  # the open file keeps working under its new name
@@ -281,7 +285,8 @@ class TrajectoryWriter:
             self._buf_t.clear()
             self._buf_e.clear()
             # data first, then the count that declares it complete
-            self.file.flush()
+            if self.crash_safe:
+                self.file.flush()
             self.committed[()] = self.frames
         self.file.flush()
         self._last_flush = time.monotonic()
