@@ -288,3 +288,28 @@ def test_disk_full_mid_run_keeps_the_committed_frames(tmp_path, capsys, monkeypa
     data = read_trajectory(out / "trajectory.h5.partial")
     assert len(data["step"]) == 300  # three blocks of 100 frames were committed
     np.testing.assert_array_equal(data["step"], np.arange(300))
+
+
+def test_a_crash_mid_run_keeps_a_valid_file_with_status_error(tmp_path, capsys, monkeypatch):
+    """An unexpected exception in the physics: one line, exit 1, the frames so far saved."""
+    from particlesim.forces.anchor import Anchor
+
+    monkeypatch.delenv("PARTICLESIM_DEBUG", raising=False)
+    real = Anchor.accumulate
+    calls = {"n": 0}
+
+    def accumulate_then_fail(self, x, v, F):
+        calls["n"] += 1
+        if calls["n"] > 4 * 250:  # rk4: 4 evaluations per step, fail in step 251
+            raise ZeroDivisionError("simulated bug")
+        real(self, x, v, F)
+
+    monkeypatch.setattr(Anchor, "accumulate", accumulate_then_fail)
+    out = tmp_path / "o"
+    code = run_guarded(app, ["run", str(CONFIGS / "harmonic.yaml"), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 1 and err.count("\n") == 1
+    assert err.startswith("error: internal error (ZeroDivisionError: simulated bug)")
+    data = read_trajectory(out / "trajectory.h5")
+    assert data["parameters"]["status"] == "error"
+    np.testing.assert_array_equal(data["step"], np.arange(251))  # every step up to the crash
