@@ -9,7 +9,13 @@ from typing import Any
 import numpy as np
 
 from particlesim.config.errors import ParamError, Problem, SceneError
-from particlesim.config.load import SceneSource, read_scene_file, read_scene_text, validate_scene
+from particlesim.config.load import (
+    SceneSource,
+    describe_error,
+    read_scene_file,
+    read_scene_text,
+    validate_scene,
+)
 from particlesim.config.scene import GenerateBlock, GenerateSpec, ParticleSpec, Scene
 from particlesim.forces import BuildContext
 from particlesim.profile import Profiler
@@ -187,9 +193,39 @@ def _solver(name: str, src: SceneSource) -> SolverInfo:
         return SOLVERS[name]
     close = difflib.get_close_matches(name, list(SOLVERS), n=1)
     hint = f"; did you mean {close[0]!r}?" if close else ""
-    raise SceneError(
-        [src.problem(("solver",), f"unknown solver {name!r} (known: {', '.join(SOLVERS)}){hint}")]
+    where: tuple[str, ...] = (
+        ("solver", "name")
+        if isinstance(src.data, dict) and isinstance(src.data.get("solver"), dict)
+        else ("solver",)
     )
+    raise SceneError(
+        [src.problem(where, f"unknown solver {name!r} (known: {', '.join(SOLVERS)}){hint}")]
+    )
+
+
+def _solver_options(scene: Scene, solver: SolverInfo, src: SceneSource) -> dict[str, Any]:
+    """The solver's options from a ``solver:`` mapping, validated by the solver's own model."""
+    from pydantic import ValidationError
+
+    given = scene.solver_options
+    try:
+        return solver.params.model_validate(given).model_dump()
+    except ValidationError as exc:
+        known = ", ".join(solver.params.model_fields) or "none"
+        problems = []
+        for err in exc.errors():
+            loc = tuple(err["loc"])
+            key = str(loc[0]) if loc else ""
+            if err["type"] == "extra_forbidden":
+                close = difflib.get_close_matches(key, list(solver.params.model_fields), n=1)
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                msg = (
+                    f"unknown option {key!r} for solver {solver.name} (its options: {known}){hint}"
+                )
+            else:
+                msg = describe_error(dict(err))
+            problems.append(src.problem(("solver",) + loc, msg))
+        raise SceneError(problems) from None
 
 
 def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
@@ -203,8 +239,10 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
     check_memory(scene, src)  # before any particle is drawn
     problems: list[Problem] = []
     solver = None
+    options: dict[str, Any] = {}
     try:
-        solver = _solver(scene.solver, src)
+        solver = _solver(scene.solver_name, src)
+        options = _solver_options(scene, solver, src)
     except SceneError as exc:
         problems += exc.problems
     try:
@@ -267,6 +305,7 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
         h=scene.h,
         duration=scene.duration,
         every=scene.output.every,
+        solver_options=options,
         profiler=profiler,
         groups=groups,
     )
@@ -280,12 +319,31 @@ def _stem(file: str) -> str:
 
 
 def apply_overrides(src: SceneSource, overrides: dict[str, Any]) -> SceneSource:
-    """Set top-level keys (``solver``, ``h``, ``duration``) before validation."""
+    """Set top-level keys (``solver``, ``h``, ``duration``) before validation.
+
+    ``solver`` given as a name keeps the scene's solver options when the name is the scene's
+    own (``solver: {name: rk45, rtol: ..}`` stays, only the name is restated) and drops them
+    otherwise (they belong to another solver). ``solver_options`` (a mapping) is merged into the
+    resulting solver's options.
+    """
     if not overrides:
         return src
     data = dict(src.data) if isinstance(src.data, dict) else src.data
     if isinstance(data, dict):
+        overrides = dict(overrides)
+        extra = overrides.pop("solver_options", None) or {}
+        current = data.get("solver", "rk4")
+        spec: Any = current
+        if "solver" in overrides:
+            name = overrides.pop("solver")
+            same = isinstance(current, dict) and current.get("name") == name
+            spec = current if same or not isinstance(name, str) else name
+        if extra:
+            spec = dict(spec) if isinstance(spec, dict) else {"name": spec}
+            spec.update(extra)
         data.update(overrides)
+        if spec is not current or "solver" in data:
+            data["solver"] = spec
     return SceneSource(src.file, src.text, data, src.positions)
 
 

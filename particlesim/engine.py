@@ -39,15 +39,18 @@ def integrate(
     every: int,
     observers: Sequence[Observer] = (),
     progress: Callable[[int, float], None] | None = None,
+    guard: Callable[[Stepper], Failure | None] | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> Outcome:
     """Run ``stepper`` to its end time, recording every ``every``-th step.
 
     On a non-finite state the run stops at once; the last finite state is recorded as the final
-    frame. When ``should_stop()`` turns true (checked between chunks of steps, never inside a
-    step, at least every ~:data:`STOP_CHECK_SECONDS` of work whatever ``every`` is) or on
-    KeyboardInterrupt, the current (always consistent) state is recorded as the final frame and
-    the outcome says "interrupted".
+    frame. On KeyboardInterrupt the current (always consistent) state is recorded and the
+    outcome says "interrupted"; so it is when ``should_stop()`` turns true (checked between
+    chunks of steps, never inside a step, about every :data:`STOP_CHECK_SECONDS` of work
+    whatever ``every`` is). ``guard`` (optional) is asked after each block of steps (every
+    ``every`` steps) whether the finite state is still acceptable (e.g. an energy-growth check);
+    a :class:`Failure` it returns stops the run as "diverged", recording that state.
     """
     frames = 0
     last_recorded = -1
@@ -81,6 +84,9 @@ def integrate(
                     chunk *= 2
                 elif spent > STOP_CHECK_SECONDS and chunk > 1:
                     chunk //= 2
+            at_block_end = stepper.steps % every == 0 or stepper.done
+            if stepper.failure is None and guard is not None and at_block_end:
+                stepper.failure = guard(stepper)
             if stepper.failure is not None:
                 status = "diverged"
                 break

@@ -15,6 +15,7 @@ from particlesim.colliders import COLLIDER_PARAMS
 from particlesim.config.errors import SceneError
 from particlesim.config.scene import ParticleSpec, Scene
 from particlesim.forces import FORCE_PARAMS
+from particlesim.solvers import SOLVERS
 
 # Lists that grow as models and registries grow (the rest of each message is exact)
 SCENE_KEYS = ", ".join(Scene.model_fields)
@@ -23,6 +24,7 @@ FORCE_TYPES = ", ".join(FORCE_PARAMS)
 GRAVITY_KEYS = ", ".join(FORCE_PARAMS["gravity"].model_fields)
 SPRING_KEYS = ", ".join(FORCE_PARAMS["spring"].model_fields)
 PLANE_KEYS = ", ".join(COLLIDER_PARAMS["plane"].model_fields)
+SOLVER_NAMES = ", ".join(SOLVERS)
 
 HEAD = "duration: 1\nh: 0.1\n"
 ONE = HEAD + "particles: [{position: [0]}]\n"
@@ -262,9 +264,19 @@ TABLE = [
         "unknown solver",
         HEAD + "solver: verlte\nparticles: [{position: [0]}]\n",
         [
-            "<scene>:3:1: solver: unknown solver 'verlte' (known: euler, midpoint, rk3, rk4, "
-            "symplectic_euler, verlet); did you mean 'verlet'?"
+            f"<scene>:3:1: solver: unknown solver 'verlte' (known: {SOLVER_NAMES}); "
+            "did you mean 'verlet'?"
         ],
+    ),
+    (
+        "nan solver option",
+        HEAD + "solver: {name: rk45, rtol: .nan}\nparticles: [{position: [0]}]\n",
+        ["<scene>:3:22: solver.rtol: expected a finite number (got .nan)"],
+    ),
+    (
+        "boolean solver option",
+        HEAD + "solver: {name: rk45, rtol: true}\nparticles: [{position: [0]}]\n",
+        ["<scene>:3:22: solver.rtol: expected a number (got 'true')"],
     ),
     (
         "symplectic solver with drag",
@@ -344,8 +356,8 @@ def test_all_problems_at_once_one_line_each(tmp_path):
     assert lines == [
         f"error: {scene}:1:1: duration: expected a finite number (got .nan)",
         f"error: {scene}:2:1: h: expected a number > 0 (got -1)",
-        f"error: {scene}:3:1: solver: unknown solver 'rk44' (known: euler, midpoint, rk3, rk4, "
-        "symplectic_euler, verlet); did you mean 'rk4'?",
+        f"error: {scene}:3:1: solver: unknown solver 'rk44' (known: {SOLVER_NAMES}); "
+        "did you mean 'rk4'?",
         f"error: {scene}:5:21: particles[0].mass: expected a number > 0 (got -2)",
         f"error: {scene}:5:31: particles[0].vel: unknown key 'vel' (expected one of "
         f"{PARTICLE_KEYS}); did you mean 'velocity'?",

@@ -149,13 +149,13 @@ def test_signal_in_process_saves_and_exits(tmp_path, sig, code, monkeypatch):
     calls = {"n": 0}
     real = engine.integrate
 
-    def integrate_and_signal(stepper, every, observers=(), progress=None, should_stop=None):
+    def integrate_and_signal(stepper, every, observers=(), progress=None, *args, **kwargs):
         def progress_and_kill(steps, t):
             calls["n"] += 1
             if calls["n"] == 3:
                 os.kill(os.getpid(), sig)
 
-        return real(stepper, every, observers, progress_and_kill, should_stop)
+        return real(stepper, every, observers, progress_and_kill, *args, **kwargs)
 
     monkeypatch.setattr("particlesim.run.integrate", integrate_and_signal)
     before_term, before_int = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
@@ -181,7 +181,7 @@ def test_stop_is_honoured_inside_a_long_recording_interval(tmp_path):
     setup = load(str(_scene(tmp_path, every=10**6, duration=1000.0)))
     stepper = setup.make_stepper()
     t0 = time.perf_counter()
-    outcome = integrate(stepper, setup.every, (), None, lambda: time.perf_counter() - t0 > 0.05)
+    outcome = integrate(stepper, setup.every, should_stop=lambda: time.perf_counter() - t0 > 0.05)
     assert outcome.status == "interrupted"
     assert 0 < outcome.steps < setup.every  # stopped long before the first recorded step
     assert outcome.frames == 2  # the first state and the state it stopped at

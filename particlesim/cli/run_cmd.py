@@ -11,6 +11,7 @@ import typer
 from particlesim.cli.common import (
     EXIT_DIVERGED,
     EXIT_INTERRUPTED,
+    EXIT_INVALID,
     EXIT_TERMINATED,
     EXIT_USAGE,
     fail,
@@ -18,6 +19,24 @@ from particlesim.cli.common import (
     scene_errors,
 )
 from particlesim.guard import DEFAULT_MAX_STEPS
+
+
+def _parse_options(items: list[str]) -> dict[str, Any]:
+    """``["rtol=1e-10", "compensated=true"]`` -> {"rtol": 1e-10, "compensated": True} (YAML values)."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise fail(f"error: --solver-option expects KEY=VALUE, got {item!r}", EXIT_USAGE)
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise fail(
+                f"error: --solver-option {item!r}: cannot read the value", EXIT_USAGE
+            ) from None
+    return out
 
 
 def format_profile(profile: dict[str, Any]) -> str:
@@ -89,6 +108,29 @@ def run_command(
         int,
         typer.Option("--max-steps", min=1, help="Refuse runs of more steps than this (exit 3)."),
     ] = DEFAULT_MAX_STEPS,
+    solver_option: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--solver-option",
+            "-O",
+            help="Set a solver option, KEY=VALUE (repeatable), e.g. -O rtol=1e-10 -O atol=1e-13.",
+        ),
+    ] = None,
+    strict: Annotated[
+        bool,
+        typer.Option(
+            "--strict",
+            help="Refuse (exit 3) a scene whose h is unstable for its solver on the stiffest mode.",
+        ),
+    ] = False,
+    max_energy_growth: Annotated[
+        float | None,
+        typer.Option(
+            "--max-energy-growth",
+            min=1.0,
+            help="Stop as diverged (exit 4) when |K| + |U| exceeds this factor of its initial value.",
+        ),
+    ] = None,
     profile: Annotated[
         bool,
         typer.Option(
@@ -103,6 +145,7 @@ def run_command(
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
     from particlesim.run import OutputExistsError, default_out_dir, run
+    from particlesim.stability import diagnose
 
     if (scene is None) == (from_file is None):
         raise fail(
@@ -118,6 +161,8 @@ def run_command(
         overrides["h"] = h
     if duration is not None:
         overrides["duration"] = duration
+    if solver_option:
+        overrides["solver_options"] = _parse_options(solver_option)
     with scene_errors():
         if from_file is not None:
             from particlesim.replay import load_stored
@@ -125,6 +170,13 @@ def run_command(
             setup = load_stored(from_file, overrides, profile=profile)
         else:
             setup = load(str(scene), overrides=overrides, profile=profile)
+    stability = diagnose(setup)
+    if not stability.ok:
+        where = setup.source.problem(("solver",), "")
+        loc = str(where).rsplit(": ", 1)[0]
+        if strict:
+            raise fail(f"error: {loc}: {stability.message} (--strict)", EXIT_INVALID)
+        typer.echo(f"warning: {loc}: {stability.message}", err=True)
     out_dir = out if out is not None else default_out_dir(setup)
     setup_time = time.perf_counter() - t0
 
@@ -157,6 +209,8 @@ def run_command(
                 progress=progress_cb,
                 setup_time_s=setup_time,
                 max_steps=max_steps,
+                max_energy_growth=max_energy_growth,
+                stability=stability,
             )
     except OutputExistsError as exc:
         raise fail(f"error: {exc}", EXIT_USAGE) from None
@@ -170,7 +224,13 @@ def run_command(
         typer.echo(
             f"{summary.name}: {summary.status} — {summary.steps} steps of {summary.solver} (h = {summary.h:g} s) "
             f"to t = {summary.t_final:.6g} s, {summary.force_evaluations} force evaluations, "
-            f"{summary.wall_time_s:.3f} s\n"
+            f"{summary.wall_time_s:.3f} s"
+            + (
+                f" ({summary.stats['accepted']} accepted, {summary.stats['rejected']} rejected steps)"
+                if "accepted" in summary.stats
+                else ""
+            )
+            + "\n"
             f"  energy {summary.energy_initial:.9g} -> {summary.energy_final:.9g} J, "
             f"max relative error {summary.max_relative_energy_error:.3e}\n"
             f"  wrote {summary.output}" + "".join(f"\n  wrote {p}" for p in summary.plots)

@@ -160,6 +160,11 @@ def _message(err: dict[str, Any], path: KeyPath, data: Any) -> str:
     return msg + got
 
 
+def describe_error(err: dict[str, Any]) -> str:
+    """One pydantic error as this module words it: what was expected and what was given."""
+    return _message(err, tuple(err.get("loc", ())), None)
+
+
 def _merge_branches(
     found: list[tuple[KeyPath, Branch | None, dict[str, Any]]], data: Any
 ) -> list[tuple[KeyPath, str]]:
