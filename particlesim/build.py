@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -16,6 +17,8 @@ from particlesim.config.load import (
     read_scene_text,
     validate_scene,
 )
+from particlesim.config.overrides import Override
+from particlesim.config.overrides import apply as _apply_overrides
 from particlesim.config.scene import GenerateBlock, GenerateSpec, ParticleSpec, Scene
 from particlesim.forces import BuildContext
 from particlesim.profile import Profiler
@@ -318,40 +321,25 @@ def _stem(file: str) -> str:
     return stem if stem and not stem.startswith("<") else "scene"
 
 
-def apply_overrides(src: SceneSource, overrides: dict[str, Any]) -> SceneSource:
-    """Set top-level keys (``solver``, ``h``, ``duration``) before validation.
+def apply_overrides(
+    src: SceneSource, overrides: Mapping[str, Any] | Iterable[Override]
+) -> SceneSource:
+    """Apply dotted-key overrides (``solver``, ``h``, ``forces.0.G``, ...) to the scene's plain
+    data before validation, so they are validated like the scene itself; problems under an
+    overridden key are reported where the override was given (see :mod:`config.overrides`).
 
     ``solver`` given as a name keeps the scene's solver options when the name is the scene's
-    own (``solver: {name: rk45, rtol: ..}`` stays, only the name is restated) and drops them
-    otherwise (they belong to another solver). ``solver_options`` (a mapping) is merged into the
-    resulting solver's options.
+    own (``solver: {name: rk45, rtol: ..}`` stays) and drops them otherwise; ``solver.KEY``
+    (or, in a mapping, ``solver_options: {KEY: value}``) sets one solver option.
     """
-    if not overrides:
-        return src
-    data = dict(src.data) if isinstance(src.data, dict) else src.data
-    if isinstance(data, dict):
-        overrides = dict(overrides)
-        extra = overrides.pop("solver_options", None) or {}
-        current = data.get("solver", "rk4")
-        spec: Any = current
-        if "solver" in overrides:
-            name = overrides.pop("solver")
-            same = isinstance(current, dict) and current.get("name") == name
-            spec = current if same or not isinstance(name, str) else name
-        if extra:
-            spec = dict(spec) if isinstance(spec, dict) else {"name": spec}
-            spec.update(extra)
-        data.update(overrides)
-        if spec is not current or "solver" in data:
-            data["solver"] = spec
-    return SceneSource(src.file, src.text, data, src.positions)
+    return _apply_overrides(src, overrides)
 
 
 def load(
     path_or_text: str,
     *,
     text: bool = False,
-    overrides: dict[str, Any] | None = None,
+    overrides: Mapping[str, Any] | Iterable[Override] | None = None,
     profile: bool = False,
 ) -> Setup:
     """Read, validate and build a scene from a file path (or from YAML text with ``text=True``).
@@ -359,6 +347,6 @@ def load(
     ``profile`` times each effect of the run (``particlesim run --profile``).
     """
     src = read_scene_text(path_or_text) if text else read_scene_file(path_or_text)
-    src = apply_overrides(src, overrides or {})
+    src = apply_overrides(src, overrides or ())
     scene = validate_scene(src)
     return build(scene, src, profile=profile)

@@ -11,12 +11,14 @@ Problems are reported against the stored text, named ``<scene_file> (stored in <
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 from particlesim.build import Setup, apply_overrides, build
 from particlesim.config.errors import Problem, SceneError
 from particlesim.config.load import SceneSource, read_scene_text, validate_scene
+from particlesim.config.overrides import Override
 
 
 def stored_scene(path: str | Path) -> dict[str, Any]:
@@ -39,7 +41,10 @@ def stored_scene(path: str | Path) -> dict[str, Any]:
 
 
 def load_stored(
-    path: str | Path, overrides: dict[str, Any] | None = None, *, profile: bool = False
+    path: str | Path,
+    overrides: Mapping[str, Any] | Iterable[Override] | None = None,
+    *,
+    profile: bool = False,
 ) -> Setup:
     """The Setup of the run stored in ``path``; ``overrides`` apply on top (like ``--h``)."""
     params = stored_scene(path)

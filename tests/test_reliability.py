@@ -172,7 +172,7 @@ def test_step_limit_refuses_before_writing_and_max_steps_raises_it(tmp_path):
     res = invoke("run", scene, "--h", "0.01", "--duration", "1", "--max-steps", "99", "--out", out)
     assert res.exit_code == 3
     assert res.stderr.strip().splitlines() == [
-        f"error: {scene}:4:1: h: 100 steps (duration 1 s / h 0.01 s) exceed the limit of 99; "
+        "error: --h 0.01: h: 100 steps (duration 1 s / h 0.01 s) exceed the limit of 99; "
         "to run it anyway pass --max-steps 100, or use a larger h or a shorter duration"
     ]
     assert not out.exists()
@@ -313,3 +313,29 @@ def test_a_crash_mid_run_keeps_a_valid_file_with_status_error(tmp_path, capsys, 
     data = read_trajectory(out / "trajectory.h5")
     assert data["parameters"]["status"] == "error"
     np.testing.assert_array_equal(data["step"], np.arange(251))  # every step up to the crash
+
+
+def test_run_and_a_sweep_member_give_bit_identical_datasets(tmp_path):
+    """The same scene, solver and seed through ``run`` and as a ``sweep`` member."""
+    sweep = tmp_path / "sweep.yaml"
+    sweep.write_text(
+        f"scene: {CONFIGS / 'cluster.yaml'}\nset: {{duration: 0.05}}\n"
+        "grid:\n  solver: [verlet, rk4]\n  h: [0.001]\n"
+    )
+    res = invoke("sweep", sweep, "--out", tmp_path / "sw", "--jobs", "1", "--json")
+    assert res.exit_code == 0, res.output
+    members = sorted((tmp_path / "sw" / "members").iterdir())
+    assert len(members) == 2
+    for solver in ("verlet", "rk4"):
+        single = run_json(CONFIGS / "cluster.yaml", "--duration", "0.05", "--solver", solver,
+                          "--h", "0.001", "--out", tmp_path / solver)  # fmt: skip
+        mine = _datasets(single["output"])
+        matches = []
+        for m in members:
+            theirs = _datasets(m / "trajectory.h5")
+            if read_trajectory(m / "trajectory.h5")["parameters"]["solver"] == solver:
+                matches.append(theirs)
+        assert len(matches) == 1, solver
+        for key in ("position", "velocity"):
+            assert mine[key].shape == matches[0][key].shape
+            assert mine[key].tobytes() == matches[0][key].tobytes(), (solver, key)

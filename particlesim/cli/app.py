@@ -11,6 +11,7 @@ from particlesim.cli.explain_cmd import explain_command
 from particlesim.cli.inspect_cmd import inspect_command
 from particlesim.cli.run_cmd import run_command
 from particlesim.cli.solvers_cmd import solvers_command
+from particlesim.cli.sweep_cmd import sweep_command
 
 app = typer.Typer(
     name="particlesim",
@@ -24,6 +25,7 @@ app.command("run")(run_command)
 app.command("inspect")(inspect_command)
 app.command("solvers")(solvers_command)
 app.command("convergence")(convergence_command)
+app.command("sweep")(sweep_command)
 app.command("explain")(explain_command)
 app.command("animate")(animate_command)
 

@@ -108,6 +108,15 @@ def run_command(
         int,
         typer.Option("--max-steps", min=1, help="Refuse runs of more steps than this (exit 3)."),
     ] = DEFAULT_MAX_STEPS,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            metavar="KEY=VALUE",
+            help="Override any scene key by dotted path, e.g. --set forces.0.G=2 "
+            "(value read as YAML; repeatable).",
+        ),
+    ] = None,
     solver_option: Annotated[
         list[str] | None,
         typer.Option(
@@ -144,6 +153,7 @@ def run_command(
 ) -> None:
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
+    from particlesim.config.overrides import Origin, make_override, parse_assignment
     from particlesim.run import OutputExistsError, default_out_dir, run
     from particlesim.stability import diagnose
 
@@ -154,16 +164,22 @@ def run_command(
         )
 
     t0 = time.perf_counter()
-    overrides: dict[str, Any] = {}
-    if solver is not None:
-        overrides["solver"] = solver
-    if h is not None:
-        overrides["h"] = h
-    if duration is not None:
-        overrides["duration"] = duration
-    if solver_option:
-        overrides["solver_options"] = _parse_options(solver_option)
     with scene_errors():
+        overrides = [
+            make_override(key, value, Origin(f"--{option} {value}"))
+            for key, option, value in (
+                ("solver", "solver", solver),
+                ("h", "h", h),
+                ("duration", "duration", duration),
+            )
+            if value is not None
+        ]
+        options = _parse_options(solver_option) if solver_option else {}
+        overrides += [
+            make_override(f"solver.{key}", value, Origin(f"--solver-option {key}={value}"))
+            for key, value in options.items()
+        ]
+        overrides += [parse_assignment(text) for text in set_ or []]
         if from_file is not None:
             from particlesim.replay import load_stored
 

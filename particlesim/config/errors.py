@@ -9,7 +9,7 @@ from dataclasses import dataclass
 KeyPath = tuple[str | int, ...]
 
 
-_PLAIN_KEY = re.compile(r"^[A-Za-z_<][A-Za-z0-9_>-]*$")
+_PLAIN_KEY = re.compile(r"^[A-Za-z_<][A-Za-z0-9_.>-]*$")
 
 
 def format_path(path: Sequence[str | int]) -> str:
