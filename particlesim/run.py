@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import time
 from collections.abc import Callable
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
@@ -196,7 +197,10 @@ def _run(
 ) -> RunSummary:
     system = setup.system
     spec = setup.scene.output
+    # making the stepper may compile or load compiled kernels: that is set-up, not integration
+    made = time.perf_counter()
     stepper = setup.make_stepper()
+    setup_time_s += time.perf_counter() - made
     observables: dict[str, Callable[[], float]] = {}
     tracks = bool(system.nonconservative) or bool(system.post_step)
     if tracks:

@@ -25,7 +25,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from particlesim.solvers.base import FixedStepper, StepperFactory
+from particlesim.solvers.base import FixedStepper, StepperFactory, plan_steps
 from particlesim.state import FloatArray
 from particlesim.system import System
 
@@ -148,6 +148,10 @@ def splitting_stability_limit(ops: Sequence[Op], z_max: float = 10.0) -> float:
 
 
 def splitting_factory(ops: Sequence[Op]) -> StepperFactory:
+    """A factory for the splitting ``ops``: the compiled stepper when the system's forces all
+    have kernels (and no options or post-step effects ask for more), else
+    :class:`SplittingStepper`; ``fast`` as in :func:`particlesim.solvers.explicit_rk.rk_factory`."""
+
     def make(
         system: System,
         y0: FloatArray,
@@ -155,8 +159,20 @@ def splitting_factory(ops: Sequence[Op]) -> StepperFactory:
         t_end: float,
         h: float,
         compensated: bool = False,
-        **_: object,
-    ) -> SplittingStepper:
+        fast: bool | None = None,
+        **options: object,
+    ) -> FixedStepper:
+        # (the compiled loop tracks no dissipated work: conservative systems only)
+        if not compensated and not options and not system.nonconservative:
+            from particlesim.fast.program import force_program
+
+            program = force_program(
+                system, fast, force_evaluations_per_step(ops) * plan_steps(t_end - t0, h)[0]
+            )
+            if program is not None:
+                from particlesim.fast.steppers import CompiledSplittingStepper
+
+                return CompiledSplittingStepper(ops, system, program, y0, t0, t_end, h)
         return SplittingStepper(ops, system, y0, t0, t_end, h, compensated)
 
     return make
