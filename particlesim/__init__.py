@@ -19,8 +19,8 @@ __version__ = "0.1.0"
 _LAZY = {
     "Setup": "particlesim.build",
     "load": "particlesim.build",
-    "RunSummary": "particlesim.run",
-    "run": "particlesim.run",
+    "RunSummary": "particlesim.runner",
+    "run": "particlesim.runner",
     "State": "particlesim.state",
     "System": "particlesim.system",
     "SOLVERS": "particlesim.solvers",

@@ -5,7 +5,7 @@ import pytest
 
 import particlesim
 from particlesim.output.h5md import read_trajectory
-from particlesim.run import run
+from particlesim.runner import run
 from tests.conftest import scene_text
 
 G = 9.81

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import particlesim
-from particlesim.run import run
+from particlesim.runner import run
 from tests.conftest import scene_text
 
 DAMPED_SPRING = """

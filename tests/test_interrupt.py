@@ -24,7 +24,7 @@ from particlesim.build import load
 from particlesim.cli.app import app
 from particlesim.engine import integrate
 from particlesim.output.h5md import read_trajectory
-from particlesim.run import run
+from particlesim.runner import run
 
 # Three particles on anchors in gravity, 2-D; every step recorded, flushed every 32 frames or
 # 20 ms. 10^6 steps: no kill below comes near the end.
@@ -157,7 +157,7 @@ def test_signal_in_process_saves_and_exits(tmp_path, sig, code, monkeypatch):
 
         return real(stepper, every, observers, progress_and_kill, *args, **kwargs)
 
-    monkeypatch.setattr("particlesim.run.integrate", integrate_and_signal)
+    monkeypatch.setattr("particlesim.runner.integrate", integrate_and_signal)
     before_term, before_int = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
     out = tmp_path / "o"
     res = CliRunner().invoke(

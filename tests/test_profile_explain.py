@@ -58,7 +58,7 @@ def test_unlisted_effects_are_never_constructed_or_called(monkeypatch, tmp_path)
         for name in ("__init__", "accumulate", "accumulate_power", "apply", "potential"):
             if hasattr(cls, name):
                 spy(cls, name)
-    from particlesim.run import run
+    from particlesim.runner import run
 
     run(particlesim.load(scene_text(LISTED), text=True), tmp_path / "o", plots=False)
     used = {key.split(".")[0] for key in counts}
@@ -141,7 +141,7 @@ def test_explain_lists_effects_cost_output_and_stability(tmp_path):
 
 def test_explain_output_estimate_matches_the_written_file(tmp_path):
     from particlesim.explain import explain
-    from particlesim.run import run
+    from particlesim.runner import run
 
     setup = particlesim.load(str(CONFIGS / "chain.yaml"), overrides={"duration": 1.0})
     estimate = explain(setup)["output"]

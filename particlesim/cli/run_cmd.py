@@ -154,7 +154,7 @@ def run_command(
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
     from particlesim.config.overrides import Origin, make_override, parse_assignment
-    from particlesim.run import OutputExistsError, default_out_dir, run
+    from particlesim.runner import OutputExistsError, default_out_dir, run
     from particlesim.stability import diagnose
 
     if (scene is None) == (from_file is None):

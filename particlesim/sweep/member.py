@@ -105,7 +105,7 @@ def _run_member(task: MemberTask) -> dict[str, Any]:
         from particlesim.build import build
         from particlesim.config.load import read_scene_text, validate_scene
         from particlesim.config.overrides import Origin, apply, make_override
-        from particlesim.run import run
+        from particlesim.runner import run
         from particlesim.sweep.spec import scene_hash
 
         src = read_scene_text(task.scene_text, task.scene_file)

@@ -35,10 +35,10 @@ from particlesim.config.yaml_loader import Positions, load_yaml
 
 
 def _numeric_summary_keys() -> tuple[str, ...]:
-    """The numeric keys of ``run --json`` (fields of :class:`~particlesim.run.RunSummary`)."""
+    """The numeric keys of ``run --json`` (fields of :class:`~particlesim.runner.RunSummary`)."""
     import dataclasses
 
-    from particlesim.run import RunSummary
+    from particlesim.runner import RunSummary
 
     out = []
     for f in dataclasses.fields(RunSummary):
