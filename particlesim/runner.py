@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import shutil
 import time
 from collections.abc import Callable
@@ -13,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from particlesim import jsonutil
 from particlesim.build import Setup
 from particlesim.engine import Outcome, integrate
 from particlesim.guard import DEFAULT_MAX_STEPS, check_size
@@ -64,7 +64,8 @@ class RunSummary:
         return asdict(self)
 
     def to_json(self) -> str:
-        return json.dumps(self.to_dict())
+        """Strict JSON: non-finite numbers (a diverged run's energy) become null."""
+        return jsonutil.dumps(self.to_dict())
 
 
 def default_out_dir(setup: Setup) -> Path:

@@ -35,7 +35,8 @@ def particle_indices(idx: Sequence[int] | None, n: int, key: str) -> np.ndarray 
     for i, p in enumerate(arr):
         if not 0 <= p < n:
             raise ParamError(
-                (key, i), f"particle index {int(p)} out of range (scene has {n} particles)"
+                (key, i),
+                f"particle index {int(p)} out of range (scene has {n} particle{'s' if n != 1 else ''})",
             )
     if len(set(arr.tolist())) != len(arr):
         raise ParamError((key,), "particle indices must be distinct")

@@ -174,7 +174,7 @@ class SpringParams(ForceParams):
                 if not 0 <= idx < ctx.n:
                     raise ParamError(
                         ("pairs", q, s),
-                        f"particle index {int(idx)} out of range (scene has {ctx.n} particles)",
+                        f"particle index {int(idx)} out of range (scene has {ctx.n} particle{'s' if ctx.n != 1 else ''})",
                     )
             if a == b:
                 raise ParamError(

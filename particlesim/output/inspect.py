@@ -6,13 +6,13 @@ much was recovered (the committed frames, see :mod:`particlesim.output.h5md`).
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from particlesim import jsonutil
 from particlesim.output.h5md import committed_frames, open_h5, read_parameters
 
 
@@ -47,7 +47,7 @@ class FileReport:
         return asdict(self)
 
     def to_json(self) -> str:
-        return json.dumps(self.to_dict())
+        return jsonutil.dumps(self.to_dict())
 
     def lines(self) -> list[str]:
         """The human-readable report, one fact per line."""

@@ -132,8 +132,10 @@ class FixedStepper(Stepper):
         self.n_steps, self.h_last = plan_steps(self.t_end - self.t0, self.h)
         self.out = np.empty_like(self.y)
         self.compensated = bool(compensated)
-        self.comp = np.zeros_like(self.y)
-        self._kahan_tmp = np.empty_like(self.y)
+        # Kahan buffers only when asked for: two state-sized arrays (96 MB at 10^6 particles in 3-D)
+        shape = self.y.shape if self.compensated else (2, 0, 0)
+        self.comp = np.zeros(shape)
+        self._kahan_tmp = np.empty(shape)
 
     def _update(self, y: FloatArray, delta: FloatArray, out: FloatArray) -> None:
         """out = y + delta (all (2, d, n)); ``delta`` may be overwritten. Compensated if asked."""
