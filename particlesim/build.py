@@ -10,7 +10,13 @@ from typing import Any
 import numpy as np
 
 from particlesim.config.errors import ParamError, Problem, SceneError
-from particlesim.config.load import SceneSource, read_scene_file, read_scene_text, validate_scene
+from particlesim.config.load import (
+    SceneSource,
+    describe_error,
+    read_scene_file,
+    read_scene_text,
+    validate_scene,
+)
 from particlesim.config.overrides import Override
 from particlesim.config.overrides import apply as _apply_overrides
 from particlesim.config.scene import GenerateBlock, GenerateSpec, ParticleSpec, Scene
@@ -220,9 +226,7 @@ def _solver_options(scene: Scene, solver: SolverInfo, src: SceneSource) -> dict[
                     f"unknown option {key!r} for solver {solver.name} (its options: {known}){hint}"
                 )
             else:
-                msg = str(err["msg"])
-                if "input" in err:
-                    msg += f" (got {err['input']!r})"
+                msg = describe_error(dict(err))
             problems.append(src.problem(("solver",) + loc, msg))
         raise SceneError(problems) from None
 
@@ -233,6 +237,9 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
     Only the forces and colliders the scene lists are constructed. With ``profile`` each is
     wrapped in a timer (see :mod:`particlesim.profile`); without it nothing is.
     """
+    from particlesim.guard import check_memory
+
+    check_memory(scene, src)  # before any particle is drawn
     problems: list[Problem] = []
     solver = None
     options: dict[str, Any] = {}

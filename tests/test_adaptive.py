@@ -210,7 +210,7 @@ def test_output_every_counts_accepted_steps(tmp_path):
         ("{name: rk45, atl: 1.0e-9}", "atl", "did you mean 'atol'"),
         ("{name: rk4, rtol: 1.0e-9}", "rtol", "unknown option 'rtol' for solver rk4"),
         ("{name: rk45, compensated: true}", "compensated", "unknown option"),
-        ("{name: rk45, max_step: 0}", "max_step", "greater than 0"),
+        ("{name: rk45, max_step: 0}", "max_step", "expected a number > 0"),
         ("{name: rk99}", "name", "unknown solver 'rk99'"),
     ],
 )

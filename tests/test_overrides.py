@@ -70,8 +70,7 @@ def test_bad_override_value_is_reported_at_the_override():
     with pytest.raises(SceneError) as exc:
         load(str(CONFIGS / "kepler.yaml"), overrides=[make_override("forces.0.G", "abc", origin)])
     assert [str(p) for p in exc.value.problems] == [
-        "--set forces.0.G=abc: forces[0].G: Input should be a valid number, "
-        "unable to parse string as a number (got 'abc')"
+        "--set forces.0.G=abc: forces[0].G: expected a number (got 'abc')"
     ]
 
 
@@ -86,9 +85,9 @@ def test_problems_outside_the_override_stay_in_the_scene_file(write_scene):
     with pytest.raises(SceneError) as exc:
         load(str(path), overrides=[parse_assignment("h=-2")])
     msgs = sorted(str(p) for p in exc.value.problems)
-    assert msgs[0] == "--set h=-2: h: Input should be greater than 0 (got -2)"
+    assert msgs[0] == "--set h=-2: h: expected a number > 0 (got -2)"
     assert msgs[1].startswith(f"{path}:3:")
-    assert "particles[0].mass: Input should be greater than 0" in msgs[1]
+    assert "particles[0].mass: expected a number > 0" in msgs[1]
 
 
 def test_build_problems_under_an_override_are_located_there():
@@ -107,7 +106,7 @@ def test_build_problems_under_an_override_are_located_there():
         ("forces.G=1", "forces: forces is a list: expected an index, got 'G'"),
         ("forces.0.G=[1", "forces[0].G: YAML syntax error"),
         ("forces.0.G", "forces.0.G: expected KEY=VALUE"),
-        ("forces.0.Gx=1", "forces[0].Gx: unknown key 'Gx'; did you mean 'G'?"),
+        ("forces.0.Gx=1", "forces[0].Gx: unknown key 'Gx' (expected one of type, G, softening"),
         ("solver=rk5", "solver: unknown solver 'rk5'"),
     ],
 )
@@ -164,12 +163,12 @@ def test_a_control_character_is_a_located_error_not_a_traceback(tmp_path):
     scene.write_text("duration: 1.0\nh: 0.1\x01\n")
     res = invoke("run", scene, "--out", tmp_path / "o")
     assert res.exit_code == 3
-    assert res.stderr.startswith(
-        f"error: {scene}:2:7: <scene>: YAML syntax error: character #x0001"
-    )
+    assert res.stderr.startswith(f"error: {scene}:2:7: character #x0001 is not allowed in YAML")
     res = invoke("run", CONFIGS / "harmonic.yaml", "--set", "h=0.1\x01", "--out", tmp_path / "o")
     assert res.exit_code == 3
-    assert res.stderr.startswith("error: --set h=0.1\x01: h: YAML syntax error: character #x0001")
+    assert res.stderr.startswith(
+        "error: --set h=0.1\x01: h: character #x0001 is not allowed in YAML"
+    )
 
 
 ADAPTIVE = """
@@ -210,4 +209,4 @@ def test_solver_overrides_and_options(write_scene, tmp_path, args, solver, rtol)
 def test_bad_solver_option_names_its_option(write_scene, tmp_path, args, origin):
     res = invoke("run", write_scene(ADAPTIVE), *args, "--out", tmp_path / "o")
     assert res.exit_code == 3
-    assert res.stderr.startswith(f"error: {origin}: solver.rtol: Input should be a valid number")
+    assert res.stderr.startswith(f"error: {origin}: solver.rtol: expected a number (got 'abc')")

@@ -127,8 +127,7 @@ def test_bad_grid_value_is_located_in_the_sweep_file_naming_the_scene_key(tmp_pa
       forces.0.G: [1.0, abc]
     """
     assert problems_of(tmp_path, body) == [
-        "SWEEP:4:21: grid.forces.0.G[1]: forces[0].G: Input should be a valid number, "
-        "unable to parse string as a number (got 'abc')"
+        "SWEEP:4:21: grid.forces.0.G[1]: forces[0].G: expected a number (got 'abc')"
     ]
 
 
@@ -195,7 +194,7 @@ def test_bad_sweep_exits_3_and_writes_nothing(tmp_path):
     res = invoke("sweep", path, "--out", tmp_path / "out")
     assert res.exit_code == 3
     assert res.stderr.strip() == (
-        f"error: {path}:2:12: grid.h[0]: h: Input should be greater than 0 (got -1.0)"
+        f"error: {path}:2:12: grid.h[0]: h: expected a number > 0 (got -1.0)"
     )
     assert not (tmp_path / "out").exists()
 

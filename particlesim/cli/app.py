@@ -8,6 +8,7 @@ from particlesim import __version__
 from particlesim.cli.animate_cmd import animate_command
 from particlesim.cli.convergence_cmd import convergence_command
 from particlesim.cli.explain_cmd import explain_command
+from particlesim.cli.inspect_cmd import inspect_command
 from particlesim.cli.run_cmd import run_command
 from particlesim.cli.solvers_cmd import solvers_command
 from particlesim.cli.sweep_cmd import sweep_command
@@ -21,6 +22,7 @@ app = typer.Typer(
 )
 
 app.command("run")(run_command)
+app.command("inspect")(inspect_command)
 app.command("solvers")(solvers_command)
 app.command("convergence")(convergence_command)
 app.command("sweep")(sweep_command)
@@ -44,4 +46,9 @@ def _root(
 
 
 def main() -> None:
-    app()
+    """Entry point: run the app under the top-level guard (no tracebacks; see run_guarded)."""
+    import sys
+
+    from particlesim.cli.common import run_guarded
+
+    sys.exit(run_guarded(app))

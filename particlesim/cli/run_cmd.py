@@ -12,11 +12,13 @@ from particlesim.cli.common import (
     EXIT_DIVERGED,
     EXIT_INTERRUPTED,
     EXIT_INVALID,
+    EXIT_TERMINATED,
     EXIT_USAGE,
     fail,
     is_terminal,
     scene_errors,
 )
+from particlesim.guard import DEFAULT_MAX_STEPS
 
 
 def _parse_options(items: list[str]) -> dict[str, Any]:
@@ -73,7 +75,9 @@ def format_profile(profile: dict[str, Any]) -> str:
 
 
 def run_command(
-    scene: Annotated[Path, typer.Argument(help="Scene file (YAML).")],
+    scene: Annotated[
+        Path | None, typer.Argument(help="Scene file (YAML); or give --from instead.")
+    ] = None,
     solver: Annotated[
         str | None, typer.Option("--solver", help="Override the scene's solver.")
     ] = None,
@@ -93,6 +97,17 @@ def run_command(
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite an existing output folder.")
     ] = False,
+    from_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--from",
+            help="Re-run exactly the scene stored in a trajectory.h5 (overrides apply on top).",
+        ),
+    ] = None,
+    max_steps: Annotated[
+        int,
+        typer.Option("--max-steps", min=1, help="Refuse runs of more steps than this (exit 3)."),
+    ] = DEFAULT_MAX_STEPS,
     set_: Annotated[
         list[str] | None,
         typer.Option(
@@ -139,8 +154,14 @@ def run_command(
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
     from particlesim.config.overrides import Origin, make_override, parse_assignment
-    from particlesim.run import OutputExistsError, default_out_dir, run
+    from particlesim.runner import OutputExistsError, default_out_dir, run
     from particlesim.stability import diagnose
+
+    if (scene is None) == (from_file is None):
+        raise fail(
+            "error: give either a SCENE file or --from results/X/trajectory.h5 (exactly one)",
+            EXIT_USAGE,
+        )
 
     t0 = time.perf_counter()
     with scene_errors():
@@ -159,7 +180,12 @@ def run_command(
             for key, value in options.items()
         ]
         overrides += [parse_assignment(text) for text in set_ or []]
-        setup = load(str(scene), overrides=overrides, profile=profile)
+        if from_file is not None:
+            from particlesim.replay import load_stored
+
+            setup = load_stored(from_file, overrides, profile=profile)
+        else:
+            setup = load(str(scene), overrides=overrides, profile=profile)
     stability = diagnose(setup)
     if not stability.ok:
         where = setup.source.problem(("solver",), "")
@@ -189,17 +215,19 @@ def run_command(
             bar.update(task, completed=t - setup.state.t, t=t)
 
     try:
-        summary = run(
-            setup,
-            out_dir,
-            plots=not no_plots,
-            animate=animate,
-            force=force,
-            progress=progress_cb,
-            setup_time_s=setup_time,
-            max_energy_growth=max_energy_growth,
-            stability=stability,
-        )
+        with scene_errors():
+            summary = run(
+                setup,
+                out_dir,
+                plots=not no_plots,
+                animate=animate,
+                force=force,
+                progress=progress_cb,
+                setup_time_s=setup_time,
+                max_steps=max_steps,
+                max_energy_growth=max_energy_growth,
+                stability=stability,
+            )
     except OutputExistsError as exc:
         raise fail(f"error: {exc}", EXIT_USAGE) from None
     finally:
@@ -236,8 +264,5 @@ def run_command(
         typer.echo(f"error: {summary.message}", err=True)
         raise typer.Exit(EXIT_DIVERGED)
     if summary.status == "interrupted":
-        typer.echo(
-            f"interrupted at t = {summary.t_final:.6g} s; kept {summary.frames} frames in {summary.output}",
-            err=True,
-        )
-        raise typer.Exit(EXIT_INTERRUPTED)
+        typer.echo(f"{summary.message}; kept {summary.frames} frames in {summary.output}", err=True)
+        raise typer.Exit(EXIT_TERMINATED if summary.signal == "SIGTERM" else EXIT_INTERRUPTED)

@@ -37,8 +37,9 @@ from abc import ABC, abstractmethod
 from typing import Any, ClassVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from particlesim.config.strict import StrictModel
 from particlesim.forces._checks import Selection
 from particlesim.state import FloatArray
 
@@ -220,10 +221,11 @@ def _friction_factor(vt: FloatArray, limit: FloatArray) -> FloatArray:
     return np.asarray(factor)
 
 
-class ColliderParams(BaseModel):
-    """Keys every collider has: ``restitution`` e in [0, 1], ``friction`` mu >= 0, ``particles``."""
+class ColliderParams(StrictModel):
+    """Keys every collider has: ``restitution`` e in [0, 1], ``friction`` mu >= 0, ``particles``.
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    (Unknown keys, ``.nan``/``.inf`` and ``true``/``false`` for numbers are errors.)
+    """
 
     type: str
     restitution: float = Field(1.0, ge=0, le=1)

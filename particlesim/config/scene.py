@@ -4,17 +4,26 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, PositiveFloat, PositiveInt, Tag
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    PositiveFloat,
+    PositiveInt,
+    Tag,
+)
 
 from particlesim.colliders import COLLIDER_PARAMS
+from particlesim.config.strict import StrictModel
 from particlesim.forces import FORCE_PARAMS
 from particlesim.references import REFERENCE_PARAMS
 
 Vector = list[float]
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class _Strict(StrictModel):
+    """Unknown keys, ``.nan``/``.inf`` and ``true``/``false`` for numbers are errors."""
 
 
 GroupNames = str | list[str] | None  # the groups (under ``groups:``) a particle entry joins
@@ -79,7 +88,7 @@ class GenerateSpec(_Strict):
     """Particles drawn from a seeded random generator (numpy's PCG64)."""
 
     count: PositiveInt
-    seed: int = 0
+    seed: int = Field(0, ge=0)
     position: VectorOrDistribution
     velocity: VectorOrDistribution | None = None
     mass: Annotated[
@@ -95,9 +104,16 @@ class GenerateBlock(_Strict):
 
 
 class OutputSpec(_Strict):
-    """``every``: record every N-th step (the first and final states are always recorded)."""
+    """``every``: record every N-th step (the first and final states are always recorded).
+
+    ``flush_frames`` / ``flush_seconds``: write buffered frames to disk after that many frames
+    (default: as many as fit in 32 MB, at most 1024) or that many seconds, whichever comes
+    first; a killed run loses at most what was not flushed.
+    """
 
     every: PositiveInt = 1
+    flush_frames: PositiveInt | None = None
+    flush_seconds: PositiveFloat = 10.0
 
 
 class SolverSpec(BaseModel):
@@ -107,7 +123,7 @@ class SolverSpec(BaseModel):
     built (unknown or invalid options are located scene errors).
     """
 
-    model_config = ConfigDict(extra="allow", frozen=True)
+    model_config = ConfigDict(extra="allow", frozen=True, allow_inf_nan=False)
 
     name: str
 

@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
 
+from particlesim.config.strict import StrictModel
 from particlesim.state import FloatArray
 
 FD_STEP = float(np.finfo(np.float64).eps) ** (1 / 3)  # central differences: balances h^2 and eps/h
@@ -141,10 +141,8 @@ class Force(ABC):
         return F
 
 
-class ForceParams(BaseModel):
-    """Base of every force's scene keys."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class ForceParams(StrictModel):
+    """Base of every force's scene keys (unknown keys, ``.nan``/``.inf`` are errors)."""
 
     type: str
 

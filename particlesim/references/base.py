@@ -16,9 +16,9 @@ from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
 
 from particlesim.config.errors import KeyPath
+from particlesim.config.strict import StrictModel
 from particlesim.state import FloatArray
 
 if TYPE_CHECKING:
@@ -28,10 +28,9 @@ if TYPE_CHECKING:
 Mismatch = tuple[KeyPath, str]
 
 
-class ReferenceParams(BaseModel):
-    """Base of every reference's scene keys (``reference: {type: ..., ...}``)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class ReferenceParams(StrictModel):
+    """Base of every reference's scene keys (``reference: {type: ..., ...}``; unknown keys,
+    ``.nan``/``.inf`` and ``true``/``false`` for numbers are errors)."""
 
     type: str
 

@@ -19,19 +19,26 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError
+from pydantic import Discriminator, Field, Tag, ValidationError
 
 from particlesim.config.errors import KeyPath, Problem, SceneError
-from particlesim.config.load import SceneSource, _clean_loc, read_scene_file, validate_scene
+from particlesim.config.load import (
+    SceneSource,
+    _clean_loc,
+    describe_error,
+    read_scene_file,
+    validate_scene,
+)
 from particlesim.config.overrides import Origin, Override, apply, make_override
+from particlesim.config.strict import StrictModel
 from particlesim.config.yaml_loader import Positions, load_yaml
 
 
 def _numeric_summary_keys() -> tuple[str, ...]:
-    """The numeric keys of ``run --json`` (fields of :class:`~particlesim.run.RunSummary`)."""
+    """The numeric keys of ``run --json`` (fields of :class:`~particlesim.runner.RunSummary`)."""
     import dataclasses
 
-    from particlesim.run import RunSummary
+    from particlesim.runner import RunSummary
 
     out = []
     for f in dataclasses.fields(RunSummary):
@@ -48,8 +55,8 @@ METRICS = ("error", *_numeric_summary_keys())
 OBSERVED_ORDER = "observed_order"
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class _Strict(StrictModel):
+    """Unknown keys, ``.nan``/``.inf`` and ``true``/``false`` for numbers are errors."""
 
 
 class CheckSpec(_Strict):
@@ -163,7 +170,9 @@ def _validate_model(data: Any, loc: _Locator) -> SweepModel:
     except ValidationError as exc:
         problems = []
         for err in exc.errors():
-            path = _clean_loc(tuple(err["loc"]), data)
+            path, _ = _clean_loc(
+                tuple(err["loc"]), data, final_is_key=err["type"] in ("missing", "extra_forbidden")
+            )
             if err["type"] == "extra_forbidden":
                 parent = "checks" if "checks" in path[:-1] else ""
                 close = difflib.get_close_matches(str(path[-1]), _KNOWN[parent], n=1)
@@ -177,8 +186,7 @@ def _validate_model(data: Any, loc: _Locator) -> SweepModel:
                     f"write [{err['input']!r}] or put a single value under 'set'"
                 )
             else:
-                shown = repr(err.get("input"))
-                msg = str(err["msg"]) + (f" (got {shown[:37]})" if "input" in err else "")
+                msg = describe_error(dict(err))
             problems.append(loc.problem(path, msg))
         raise SceneError(list(dict.fromkeys(problems))) from None
 

@@ -2,18 +2,21 @@
 
 from __future__ import annotations
 
-import json
 import shutil
 import time
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from particlesim import jsonutil
 from particlesim.build import Setup
 from particlesim.engine import Outcome, integrate
+from particlesim.guard import DEFAULT_MAX_STEPS, check_size
+from particlesim.interrupt import StopRequest, stop_requests
 from particlesim.output.h5md import TrajectoryWriter
 from particlesim.solvers.base import Failure, Stepper
 from particlesim.stability import StabilityReport, diagnose
@@ -55,12 +58,14 @@ class RunSummary:
     max_relative_energy_balance_error: float | None = None
     collisions: int | None = None  # impacts on colliders over the run (scenes with colliders)
     profile: dict[str, Any] | None = None  # per-effect cost (run --profile)
+    signal: str | None = None  # "SIGINT" or "SIGTERM" when a signal stopped the run
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
     def to_json(self) -> str:
-        return json.dumps(self.to_dict())
+        """Strict JSON: non-finite numbers (a diverged run's energy) become null."""
+        return jsonutil.dumps(self.to_dict())
 
 
 def default_out_dir(setup: Setup) -> Path:
@@ -139,10 +144,18 @@ def run(
     force: bool = False,
     progress: Callable[[int, float], None] | None = None,
     setup_time_s: float = 0.0,
+    max_steps: float | None = DEFAULT_MAX_STEPS,
+    handle_signals: bool = True,
     max_energy_growth: float | None = None,
     stability: StabilityReport | None = None,
 ) -> RunSummary:
     """Integrate ``setup`` and write ``trajectory.h5`` (and plots) into ``out_dir``.
+
+    Before anything is written the size guard (:mod:`particlesim.guard`) refuses runs of more
+    than ``max_steps`` steps or whose file would not fit on the disk (SceneError). With
+    ``handle_signals`` (and in the main thread), SIGINT and SIGTERM stop the integration between
+    steps; the file is then saved with status "interrupted" and ``summary.signal`` names the
+    signal.
 
     ``animate``: also write ``animation.gif`` (``particlesim.output.animation``), from the file.
     ``max_energy_growth``: stop as "diverged" when |K| + |U| exceeds that factor of its initial
@@ -154,8 +167,37 @@ def run(
         stability = diagnose(setup)
     warnings = [] if stability.ok else [f"stability: {stability.message}"]
     out = Path(out_dir) if out_dir is not None else default_out_dir(setup)
+    check_size(setup, out, max_steps=max_steps, force=force)
     prepare_out_dir(out, force)
+    with stop_requests() if handle_signals else nullcontext(StopRequest()) as stop:
+        return _run(
+            setup,
+            out,
+            plots,
+            animate,
+            progress,
+            setup_time_s,
+            stop,
+            max_energy_growth,
+            stability,
+            warnings,
+        )
+
+
+def _run(
+    setup: Setup,
+    out: Path,
+    plots: bool,
+    animate: bool,
+    progress: Callable[[int, float], None] | None,
+    setup_time_s: float,
+    should_stop: StopRequest,
+    max_energy_growth: float | None,
+    stability: StabilityReport,
+    warnings: list[str],
+) -> RunSummary:
     system = setup.system
+    spec = setup.scene.output
     # making the stepper may compile or load compiled kernels: that is set-up, not integration
     made = time.perf_counter()
     stepper = setup.make_stepper()
@@ -192,6 +234,8 @@ def run(
             "solver_options": setup.solver_options,
             "stability": stability.to_dict(),
         },
+        flush_frames=spec.flush_frames,
+        flush_seconds=spec.flush_seconds,
         observables=observables,
         charges=_charges(setup),
     )
@@ -200,12 +244,25 @@ def run(
         # a diverging run overflows on its way to inf: the engine detects and reports that
         with np.errstate(over="ignore", invalid="ignore"):
             guard = energy_guard(setup, max_energy_growth) if max_energy_growth else None
-            outcome = integrate(stepper, setup.every, [writer], progress, guard)
+            outcome = integrate(
+                stepper, setup.every, [writer], progress, guard, should_stop=should_stop
+            )
     except BaseException:
-        writer.close("error")
+        # keep what was computed: close as "error" (renamed); if even that fails (the disk is
+        # full, say), leave the .partial, whose committed frames stay readable
+        try:
+            writer.close("error")
+        except Exception:
+            writer.abort()
         raise
     message = _diagnosis(setup, outcome)
     failure = asdict(outcome.failure) if outcome.failure else None
+    stop_signal = None
+    if outcome.status == "interrupted":
+        stop_signal = should_stop.signal_name or "SIGINT"  # no flag: a KeyboardInterrupt
+        message = (
+            f"interrupted by {stop_signal} at step {outcome.steps} (t = {outcome.t_final:.6g} s)"
+        )
     evaluations = system.evaluations - evals0
     profile = (
         setup.profiler.report(outcome.wall_time_s, outcome.steps, evaluations)
@@ -220,6 +277,7 @@ def run(
         "wall_time_s": outcome.wall_time_s,
         "failure": failure,
         "message": message,
+        "stop_signal": stop_signal,
         "stats": outcome.stats,
         "warnings": warnings,
     }
@@ -260,6 +318,7 @@ def run(
         failure=failure,
         message=message,
         stats=outcome.stats,
+        signal=stop_signal,
         solver_options=setup.solver_options,
         stability=stability.to_dict(),
         warnings=warnings,
