@@ -877,6 +877,13 @@ def adaptive_steps(
         sp_i, sp_j, sp_k, sp_c, sp_r, nb_gm, nb_eps2,
     ) = prog  # fmt: skip
     alone = not (an_k.shape[0] or ai_p.shape[0] or sp_i.shape[0])
+    half = d * n
+    L = 2 * half
+    Kf = K.reshape((s, L))  # flat views (all arrays C-contiguous)
+    xsf = xs.reshape(half)
+    errf = err.reshape(L)
+    st = np.empty(L)
+    e3f = np.empty(L)
     while taken < n_max and t < t_end:
         remaining = t_end - t
         h = min(h_next, max_step)
@@ -887,40 +894,37 @@ def adaptive_steps(
         elif h < floor:
             return (taken, t, h_next, err_old, rejected_last, k1_valid, last_h, rejected, evals,
                     work, swaps, 1, h, False)  # fmt: skip
-        # -- trial step: stage i's state into (xs, K[i, 0]), then its accelerations into K[i, 1]
-        # (one evaluation site, written out without views or the program tuple, as in
-        # rk_steps_direct: for a few particles those cost more than the arithmetic)
+        # -- trial step: stage i's state into (xs, K[i, 0]), then its accelerations into K[i, 1].
+        # One evaluation site, written out without the program tuple, as in rk_steps_direct.
+        # The combinations run over the flat (2 d n) rows, one term at a time (the same
+        # additions per element, in the same order, as the numpy stepper), so each term is one
+        # short contiguous axpy rather than a strided gather per component.
+        yf = y.reshape(L)
+        ynf = y_new.reshape(L)
         for i in range(0 if not k1_valid else 1, s):
-            if i == 0:
-                for cc in range(d):
-                    for p in range(n):
-                        xs[cc, p] = y[0, cc, p]
-                        K[0, 0, cc, p] = y[1, cc, p]
-            elif fsal and i == s - 1:
-                for cc in range(d):
-                    for p in range(n):
-                        xv = y[0, cc, p]
-                        vv = y[1, cc, p]
-                        for t_ in range(b_cnt):
-                            coef = h * b_cf[t_]
-                            xv += coef * K[b_idx[t_], 0, cc, p]
-                            vv += coef * K[b_idx[t_], 1, cc, p]
-                        y_new[0, cc, p] = xv
-                        y_new[1, cc, p] = vv
-                        xs[cc, p] = xv
-                        K[i, 0, cc, p] = vv
+            if i > 0:
+                last_stage = fsal and i == s - 1
+                for e_ in range(L):
+                    st[e_] = yf[e_]
+                cnt = b_cnt if last_stage else a_cnt[i]
+                for t_ in range(cnt):
+                    if last_stage:
+                        j = b_idx[t_]
+                        coef = h * b_cf[t_]
+                    else:
+                        j = a_idx[i, t_]
+                        coef = h * a_cf[i, t_]
+                    for e_ in range(L):
+                        st[e_] += coef * Kf[j, e_]
+                if last_stage:
+                    for e_ in range(L):
+                        ynf[e_] = st[e_]
             else:
-                cnt = a_cnt[i]
-                for cc in range(d):
-                    for p in range(n):
-                        xv = y[0, cc, p]
-                        vv = y[1, cc, p]
-                        for t_ in range(cnt):
-                            coef = h * a_cf[i, t_]
-                            xv += coef * K[a_idx[i, t_], 0, cc, p]
-                            vv += coef * K[a_idx[i, t_], 1, cc, p]
-                        xs[cc, p] = xv
-                        K[i, 0, cc, p] = vv
+                for e_ in range(L):
+                    st[e_] = yf[e_]
+            for e_ in range(half):
+                xsf[e_] = st[e_]
+                Kf[i, e_] = st[half + e_]
             vi = K[i, 0]
             ai = K[i, 1]
             pw = _fields(xs, vi, m, inv_m, 0, n, g, drag, alone, ai)
@@ -938,31 +942,37 @@ def adaptive_steps(
             evals += 1
         k1_valid = True
         if not fsal:
-            for q in range(2):
-                for cc in range(d):
-                    for p in range(n):
-                        val = y[q, cc, p]
-                        for t_ in range(b_cnt):
-                            val += (h * b_cf[t_]) * K[b_idx[t_], q, cc, p]
-                        y_new[q, cc, p] = val
+            for e_ in range(L):
+                ynf[e_] = yf[e_]
+            for t_ in range(b_cnt):
+                coef = h * b_cf[t_]
+                j = b_idx[t_]
+                for e_ in range(L):
+                    ynf[e_] += coef * Kf[j, e_]
+        # the scaled error estimate(s), summed in the same element order as the numpy stepper
+        for e_ in range(L):
+            errf[e_] = 0.0
+            e3f[e_] = 0.0
+        for t_ in range(e_cnt):
+            coef = h * e_cf[t_]
+            j = e_idx[t_]
+            for e_ in range(L):
+                errf[e_] += coef * Kf[j, e_]
+        for t_ in range(e3_cnt):
+            coef = h * e3_cf[t_]
+            j = e3_idx[t_]
+            for e_ in range(L):
+                e3f[e_] += coef * Kf[j, e_]
         acc = 0.0
         acc3 = 0.0
-        for q in range(2):
-            for cc in range(d):
-                for p in range(n):
-                    e = 0.0
-                    for t_ in range(e_cnt):
-                        e += (h * e_cf[t_]) * K[e_idx[t_], q, cc, p]
-                    sc = max(abs(y[q, cc, p]), abs(y_new[q, cc, p])) * rtol + atol
-                    e = e / sc
-                    err[q, cc, p] = e
-                    acc += e * e
-                    if e3_cnt:
-                        e3 = 0.0
-                        for t_ in range(e3_cnt):
-                            e3 += (h * e3_cf[t_]) * K[e3_idx[t_], q, cc, p]
-                        e3 = e3 / sc
-                        acc3 += e3 * e3
+        for e_ in range(L):
+            sc = max(abs(yf[e_]), abs(ynf[e_])) * rtol + atol
+            ev = errf[e_] / sc
+            errf[e_] = ev
+            acc += ev * ev
+            if e3_cnt:
+                e3 = e3f[e_] / sc
+                acc3 += e3 * e3
         if e3_cnt == 0:
             norm = np.sqrt(acc / (2 * d * n))
         elif acc == 0.0 and acc3 == 0.0:
