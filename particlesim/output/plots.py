@@ -69,16 +69,27 @@ def plot_energy(data: dict[str, Any], path: Path, title: str) -> Path:
     ax1.set_title(f"{title}: energy", fontsize=10)
     from particlesim.output.h5md import relative_energy_error
 
-    rel = np.asarray(
-        relative_energy_error(np.abs(e - e[0]), float(e[0]), float(np.max(np.abs(ke) + np.abs(pe))))
-    )
-    positive = rel > 0
-    if positive.any():
-        ax2.semilogy(t[positive], rel[positive], color="C3")
-    else:
-        ax2.plot(t, rel, color="C3")
+    magnitude = float(np.max(np.abs(ke) + np.abs(pe)))
+
+    def rel_error(values: np.ndarray) -> np.ndarray:
+        return np.asarray(relative_energy_error(np.abs(values - e[0]), float(e[0]), magnitude))
+
+    series = [("|E − E₀| / |E₀| (mechanical)", rel_error(e), "C3", "-")]
+    if "dissipated_energy" in data:
+        # With dissipation, E itself falls by design: the solver's error is the balance error.
+        series[0] = (series[0][0], series[0][1], "C7", ":")
+        balance = rel_error(e + data["dissipated_energy"])
+        series.append(("|E + dissipated − E₀| / |E₀| (balance)", balance, "C3", "-"))
+    for label, rel, color, ls in series:
+        positive = rel > 0
+        if positive.any():
+            ax2.semilogy(t[positive], rel[positive], color=color, ls=ls, label=label)
+        else:
+            ax2.plot(t, rel, color=color, ls=ls, label=label)
+    if len(series) > 1:
+        ax2.legend(loc="best", fontsize=8)
     ax2.set_xlabel("time t [s]")
-    ax2.set_ylabel("|E − E₀| / |E₀|")
+    ax2.set_ylabel("relative energy error")
     ax2.grid(alpha=0.3, which="both")
     fig.tight_layout()
     fig.savefig(path)
