@@ -112,35 +112,37 @@ def force_evaluations_per_step(ops: Sequence[Op]) -> int:
     return count
 
 
-def transfer_trace(ops: Sequence[Op], z: float) -> float:
+def transfer_trace(ops: Sequence[Op], z: float | np.ndarray) -> float | np.ndarray:
     """Trace of one step's linear map on the oscillator x'' = -omega^2 x, for z = h omega.
 
     In the variables (x, v/omega) a drift(c) is [[1, c z], [0, 1]] and a kick(c)
     [[1, 0], [-c z, 1]]; the map has determinant 1 and is stable iff |trace| <= 2.
+    ``z`` may be an array (the matrix entries are carried elementwise).
     """
-    M = np.eye(2)
+    zz = np.asarray(z, dtype=float)
+    m11, m12 = np.ones_like(zz), np.zeros_like(zz)
+    m21, m22 = np.zeros_like(zz), np.ones_like(zz)
     for kind, c in ops:
-        cz = float(c) * z
-        step = (
-            np.array([[1.0, cz], [0.0, 1.0]])
-            if kind == "drift"
-            else np.array([[1.0, 0.0], [-cz, 1.0]])
-        )
-        M = step @ M
-    return float(np.trace(M))
+        cz = float(c) * zz
+        if kind == "drift":  # first row += cz * second row
+            m11, m12 = m11 + cz * m21, m12 + cz * m22
+        else:  # second row -= cz * first row
+            m21, m22 = m21 - cz * m11, m22 - cz * m12
+    trace = m11 + m22
+    return float(trace) if trace.ndim == 0 else trace
 
 
 def splitting_stability_limit(ops: Sequence[Op], z_max: float = 10.0) -> float:
     """Largest z = h omega with |trace| <= 2 on all of [0, z] (Verlet: 2), by scan and bisection."""
     grid = np.linspace(0.0, z_max, 20001)[1:]
-    bad = [z for z in grid if abs(transfer_trace(ops, z)) > 2.0 + 1e-12]
-    if not bad:
+    bad = grid[np.abs(transfer_trace(ops, grid)) > 2.0 + 1e-12]
+    if not len(bad):
         return math.inf
     hi = float(bad[0])
     lo = hi - (grid[1] - grid[0])
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        if abs(transfer_trace(ops, mid)) > 2.0 + 1e-12:
+        if abs(float(transfer_trace(ops, mid))) > 2.0 + 1e-12:
             hi = mid
         else:
             lo = mid
