@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import difflib
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from particlesim.config.errors import ParamError, Problem, SceneError
+from particlesim.config.errors import KeyPath, ParamError, Problem, SceneError
 from particlesim.config.load import (
     SceneSource,
     describe_error,
@@ -206,13 +206,17 @@ def _solver(name: str, src: SceneSource) -> SolverInfo:
     )
 
 
-def _solver_options(scene: Scene, solver: SolverInfo, src: SceneSource) -> dict[str, Any]:
-    """The solver's options from a ``solver:`` mapping, validated by the solver's own model."""
+def check_solver_options(
+    solver: SolverInfo, given: Mapping[str, Any], locate: Callable[[KeyPath, str], Problem]
+) -> dict[str, Any]:
+    """``given`` options validated by ``solver``'s own option model -> every option, defaults
+    filled in. Raises :class:`SceneError` with one problem per bad key, located by
+    ``locate(("solver", key, ...), message)`` (the scene's ``solver:`` mapping, an override).
+    """
     from pydantic import ValidationError
 
-    given = scene.solver_options
     try:
-        return solver.params.model_validate(given).model_dump()
+        return solver.params.model_validate(dict(given)).model_dump()
     except ValidationError as exc:
         known = ", ".join(solver.params.model_fields) or "none"
         problems = []
@@ -227,8 +231,13 @@ def _solver_options(scene: Scene, solver: SolverInfo, src: SceneSource) -> dict[
                 )
             else:
                 msg = describe_error(dict(err))
-            problems.append(src.problem(("solver",) + loc, msg))
+            problems.append(locate(("solver",) + loc, msg))
         raise SceneError(problems) from None
+
+
+def _solver_options(scene: Scene, solver: SolverInfo, src: SceneSource) -> dict[str, Any]:
+    """The solver's options from a ``solver:`` mapping, validated by the solver's own model."""
+    return check_solver_options(solver, scene.solver_options, src.problem)
 
 
 def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:

@@ -11,6 +11,11 @@ tolerance, rtol_i = 10^-(3 + i) with atol = rtol (down to 1e-13), and their orde
 size duration / steps. Their orders are reported, not checked (a controller's tolerance
 proportionality is not the method's order); they have no local error row.
 
+Each solver is a :class:`~particlesim.analysis.variants.SolverVariant`: a registered solver with
+options (``rk4:compensated=true``), so the same solver can be swept twice; its ``label`` names it
+in every output. An adaptive variant's ``rtol`` is the loosest tolerance of its sweep and its
+``atol``, when given, stays fixed (rtol_i = rtol 10^-i, atol_i = atol).
+
 A solver that refuses the scene (a symplectic one on velocity-dependent forces) is reported as
 ``refused`` with the reason; it does not stop the others.
 """
@@ -19,7 +24,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -28,12 +33,13 @@ import numpy as np
 from particlesim.analysis.errors import series_error, solution_scale, state_error
 from particlesim.analysis.order import OrderFit, fit_order
 from particlesim.analysis.timing import median_time
+from particlesim.analysis.variants import SolverVariant, as_variant
 from particlesim.build import Setup, apply_overrides, build
 from particlesim.config.errors import SceneError
 from particlesim.config.load import validate_scene
 from particlesim.references import Reference, ReferenceParams, make_reference
 from particlesim.references.numerical import NumericalReference
-from particlesim.solvers import SOLVERS, SolverInfo, Stepper, plan_steps
+from particlesim.solvers import SolverInfo, Stepper, plan_steps
 from particlesim.state import FloatArray
 
 ORDER_TOLERANCE = 0.2  # flag an observed order more than this below the declared one
@@ -65,12 +71,14 @@ class Row:
 
 @dataclass
 class SolverResult:
-    solver: str
+    solver: str  # the variant's label: "rk4", "rk4:compensated=true"
     order: int
     family: str
     kinds: list[str]
     status: str  # "measured", "refused", "failed", "interrupted"
     note: str = ""
+    name: str = ""  # the registry name ("rk4")
+    options: dict[str, Any] = field(default_factory=dict)  # the variant's options
     observed_order: float | None = None
     observed_local_order: float | None = None
     expected_local_order: int | None = None
@@ -153,9 +161,10 @@ class _Ref:
         return np.stack([r[0] for r in rows]), np.array([r[1] for r in rows])
 
 
-def _setup_for(setup: Setup, name: str) -> Setup:
-    """The scene built for solver ``name`` (raises SceneError when the solver refuses it)."""
-    src = apply_overrides(setup.source, {"solver": name})
+def _setup_for(setup: Setup, variant: SolverVariant) -> Setup:
+    """The scene built for ``variant`` (raises SceneError when the solver refuses it); the
+    variant's options go on top of the scene's own options for that solver."""
+    src = apply_overrides(setup.source, variant.overrides())
     return build(validate_scene(src), src)
 
 
@@ -189,7 +198,7 @@ def _check(info: SolverInfo, fit: OrderFit) -> str:
 
 def measure(
     setup: Setup,
-    solvers: Sequence[str],
+    solvers: Sequence[str | SolverVariant | Mapping[str, Any]],
     *,
     levels: int = 8,
     h0: float | None = None,
@@ -198,10 +207,16 @@ def measure(
     samples: int = SAMPLES,
     progress: Callable[[str], None] | None = None,
 ) -> ConvergenceResult:
-    """Sweep each named solver over ``levels`` step sizes h0 / 2^i on ``setup``.
+    """Sweep each solver over ``levels`` step sizes h0 / 2^i on ``setup``.
 
-    Raises :class:`SceneError` when the reference does not fit the scene, ValueError for bad
-    arguments. Ctrl-C stops the sweep and returns what was measured (``interrupted``).
+    A solver is a name (``"rk4"``), a variant spec (``"rk4:compensated=true"``), a
+    :class:`SolverVariant` or a mapping like the scene's ``solver:`` one
+    (``{"name": "rk4", "compensated": True}``); variants with the same label are measured once.
+    Every variant is validated before anything is measured.
+
+    Raises :class:`SceneError` when the reference does not fit the scene or a variant has an
+    option its solver does not take (or a bad value), ValueError for bad arguments (an unknown
+    solver, a malformed spec). Ctrl-C stops the sweep and returns what was measured (``interrupted``).
     """
     if levels < 2:
         raise ValueError("levels must be at least 2")
@@ -210,9 +225,14 @@ def measure(
         raise ValueError("h0 must be a positive number")
     if h0 > setup.duration:
         raise ValueError(f"h0 = {h0:g} s is longer than the scene's duration {setup.duration:g} s")
-    for name in solvers:
-        if name not in SOLVERS:
-            raise ValueError(f"unknown solver {name!r} (known: {', '.join(SOLVERS)})")
+    variants: list[SolverVariant] = []
+    for item in solvers:
+        v = as_variant(item)
+        if v.label not in {u.label for u in variants}:
+            variants.append(v)
+    for v in variants:
+        if v.info.adaptive:
+            _tolerances(v, levels)  # raises ValueError when the sweep would be empty
     say = progress or (lambda _msg: None)
     t0, duration = float(setup.state.t), float(setup.duration)
     t_end = t0 + duration
@@ -222,7 +242,7 @@ def measure(
     n_plot, _ = plan_steps(duration, h_plot)
     plot_stride = max(1, n_plot // samples)
     plot_times = step_times(t0, duration, h_plot, plot_stride)
-    needs_fixed = any(not SOLVERS[s].adaptive for s in solvers)
+    needs_fixed = any(not v.info.adaptive for v in variants)
     wanted = [t_end] + ([t0 + h for h in hs] + plot_times if needs_fixed else [])
     say(f"reference: {ref.reference.type}")
     ref.prefetch(wanted)
@@ -239,12 +259,20 @@ def measure(
         solvers=[],
     )
     try:
-        for name in solvers:
-            info = SOLVERS[name]
-            entry = SolverResult(name, info.order, info.family, info.kinds(), "measured")
+        for variant in variants:
+            info = variant.info
+            entry = SolverResult(
+                variant.label,
+                info.order,
+                info.family,
+                info.kinds(),
+                "measured",
+                name=variant.name,
+                options=dict(variant.options),
+            )
             result.solvers.append(entry)
             try:
-                s_setup = _setup_for(setup, name)
+                s_setup = _setup_for(setup, variant)
             except SceneError as exc:
                 entry.status = "refused"
                 entry.check = "not checked"
@@ -252,7 +280,7 @@ def measure(
                 continue
             try:
                 if info.adaptive:
-                    _adaptive(entry, info, s_setup, ref, levels, repeats, samples, scale, say)
+                    _adaptive(entry, variant, s_setup, ref, levels, repeats, samples, scale, say)
                 else:
                     _fixed(
                         entry,
@@ -326,7 +354,7 @@ def _fixed(
     entry.expected_local_order = info.order + 1
     local_est: list[float | None] = []
     for h in hs:
-        say(f"{info.name}: h = {h:.4g} s")
+        say(f"{entry.solver}: h = {h:.4g} s")
         st, wall, evals = _run_to_end(setup, info, h, {})
         diverged = st.failure is not None
         err, verr = (None, None) if diverged else state_error(st.y, y_end[0])
@@ -372,7 +400,7 @@ def _fixed(
     )
     _fill_fit(entry, info, fit, local)
     # error over time at one common h
-    say(f"{info.name}: error over time at h = {h_plot:.4g} s")
+    say(f"{entry.solver}: error over time at h = {h_plot:.4g} s")
     st = _make(setup, info, t_end, h_plot)
     ys = [st.y.copy()]
     with np.errstate(over="ignore", invalid="ignore"):
@@ -392,9 +420,22 @@ def _fixed(
     }
 
 
+def _tolerances(variant: SolverVariant, levels: int) -> list[float]:
+    """The sweep of an adaptive variant: rtol0 10^-i (rtol0 = its ``rtol`` or RTOL0), one per
+    level, down to RTOL_MIN."""
+    rtol0 = float(variant.options.get("rtol", RTOL0))
+    rtols = [r for r in (rtol0 * 10.0**-i for i in range(levels)) if r >= RTOL_MIN * (1 - 1e-9)]
+    if len(rtols) < 2:
+        raise ValueError(
+            f"{variant.label}: the tolerance sweep starts at rtol = {rtol0:g} and may not go "
+            f"below {RTOL_MIN:g}, which leaves fewer than 2 levels; give a looser rtol"
+        )
+    return rtols
+
+
 def _adaptive(
     entry: SolverResult,
-    info: SolverInfo,
+    variant: SolverVariant,
     setup: Setup,
     ref: _Ref,
     levels: int,
@@ -406,10 +447,12 @@ def _adaptive(
     t0, duration = float(setup.state.t), float(setup.duration)
     t_end = t0 + duration
     y_end, est_end = ref.get([t_end])
-    rtols = [r for r in (RTOL0 * 10.0**-i for i in range(levels)) if r >= RTOL_MIN * (1 - 1e-9)]
+    info = variant.info
+    rtols = _tolerances(variant, levels)
+    atol = variant.options.get("atol")
     for rtol in rtols:
-        say(f"{info.name}: rtol = {rtol:.0e}")
-        opts = {"rtol": rtol, "atol": rtol}
+        say(f"{entry.solver}: rtol = {rtol:.0e}")
+        opts = {"rtol": rtol, "atol": rtol if atol is None else float(atol)}
         st, wall, evals = _run_to_end(setup, info, setup.h, opts)
         diverged = st.failure is not None
         err, verr = (None, None) if diverged else state_error(st.y, y_end[0])
@@ -443,7 +486,8 @@ def _adaptive(
     )
     _fill_fit(entry, info, fit, None)
     entry.note = (
-        "adaptive: swept over rtol = atol; order fitted against the mean step size, not checked"
+        f"adaptive: swept over rtol{' = atol' if atol is None else f' (atol = {atol:g})'}; "
+        "order fitted against the mean step size, not checked"
     )
     if isinstance(ref.reference, NumericalReference):
         entry.note += "; no error-over-time series (a numerical reference has no dense output)"
@@ -451,7 +495,7 @@ def _adaptive(
     mid = entry.rows[len(rtols) // 2]
     assert mid.rtol is not None
     stride = max(1, mid.steps // samples)
-    st = _make(setup, info, t_end, setup.h, rtol=mid.rtol, atol=mid.rtol)
+    st = _make(setup, info, t_end, setup.h, rtol=mid.rtol, atol=mid.rtol if atol is None else atol)
     ts, ys = [st.t], [st.y.copy()]
     with np.errstate(over="ignore", invalid="ignore"):
         while not st.done:

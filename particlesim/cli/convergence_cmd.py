@@ -130,7 +130,9 @@ def convergence_command(
     solver: Annotated[
         list[str] | None,
         typer.Option(
-            "--solver", help="Solver to measure (repeatable); 'all' for the whole registry."
+            "--solver",
+            help="Solver to measure (repeatable); 'all' for the whole registry; with options "
+            "NAME:KEY=VALUE[,KEY=VALUE...], e.g. 'rk4:compensated=true'.",
         ),
     ] = None,
     levels: Annotated[
@@ -169,6 +171,7 @@ def convergence_command(
 ) -> None:
     """Measure observed orders, errors and cost of solvers as h halves; write tables and plots."""
     from particlesim.analysis.convergence import measure
+    from particlesim.analysis.variants import SolverVariant, parse_variant
     from particlesim.build import load
     from particlesim.references import REFERENCE_PARAMS
     from particlesim.solvers import SOLVERS
@@ -190,21 +193,17 @@ def convergence_command(
     scene_path = scene if scene is not None else bundled_scene()
     with scene_errors():
         setup = load(str(scene_path))
-    names: list[str] = []
-    for name in solver or [setup.solver.name]:
-        chosen = list(SOLVERS) if name == "all" else [name]
-        for n in chosen:
-            if n not in SOLVERS:
-                import difflib
-
-                close = difflib.get_close_matches(n, list(SOLVERS), n=1)
-                hint = f"; did you mean {close[0]!r}?" if close else ""
-                raise fail(
-                    f"error: unknown solver {n!r} (known: {', '.join(SOLVERS)}, all){hint}",
-                    EXIT_USAGE,
+    variants = []
+    for spec in solver or [setup.solver.name]:
+        try:
+            with scene_errors():
+                variants += (
+                    [SolverVariant(n) for n in SOLVERS]
+                    if spec.strip() == "all"
+                    else [parse_variant(spec, "--solver")]
                 )
-            if n not in names:
-                names.append(n)
+        except ValueError as exc:
+            raise fail(f"error: {exc}", EXIT_USAGE) from None
 
     status = None
     progress = None
@@ -222,7 +221,7 @@ def convergence_command(
         with scene_errors():
             result = measure(
                 setup,
-                names,
+                variants,
                 levels=levels,
                 h0=h0,
                 reference=ref_params,

@@ -74,9 +74,20 @@ def make_override(key: str, value: Any, origin: Origin) -> Override:
     return Override(key, path, value, origin)
 
 
+def parse_value(raw: str, origin: Origin, path: KeyPath) -> Any:
+    """The value text of an override read as YAML 1.2 with the project's hardened loader
+    (scalars and flow collections: ``1e-10``, ``true``, ``[0, -9.81]``, ``{k: 1}``); a value
+    that cannot be read raises :class:`SceneError` located at ``origin`` under ``path``."""
+    try:
+        value, _ = load_yaml(raw, origin.file)
+    except SceneError as exc:
+        raise SceneError([origin.problem(path, p.message) for p in exc.problems]) from None
+    return value
+
+
 def parse_assignment(text: str) -> Override:
-    """``"forces.0.G=2.5"`` (from ``--set``) -> Override; the value is read as YAML 1.2 with the
-    project's hardened loader (scalars and flow collections: ``[0, -9.81]``, ``{k: 1}``)."""
+    """``"forces.0.G=2.5"`` (from ``--set``) -> Override; the value is read by
+    :func:`parse_value`."""
     origin = Origin(f"--set {text}")
     key, sep, raw = text.partition("=")
     if not sep:
@@ -84,11 +95,7 @@ def parse_assignment(text: str) -> Override:
             [origin.problem((text,), "expected KEY=VALUE, for example forces.0.G=2.5")]
         )
     ov = make_override(key.strip(), None, origin)
-    try:
-        value, _ = load_yaml(raw, origin.file)
-    except SceneError as exc:
-        raise SceneError([origin.problem(ov.path, p.message) for p in exc.problems]) from None
-    return Override(ov.key, ov.path, value, origin)
+    return Override(ov.key, ov.path, parse_value(raw, origin, ov.path), origin)
 
 
 class OverriddenSource(SceneSource):

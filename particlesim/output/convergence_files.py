@@ -13,6 +13,7 @@ from typing import Any
 
 CSV_COLUMNS = [
     "solver",
+    "options",
     "order",
     "family",
     "h",
@@ -42,7 +43,9 @@ def _atomic_write(path: Path, text: str) -> Path:
 
 
 def csv_text(data: dict[str, Any]) -> str:
-    """One row per solver and step size (a convergence result as a dict)."""
+    """One row per solver and step size (a convergence result as a dict); ``solver`` is the
+    variant's label (``rk4:compensated=true``), ``options`` its options as JSON (``{}`` for
+    none)."""
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, extrasaction="ignore", lineterminator="\n")
     w.writeheader()
@@ -51,6 +54,7 @@ def csv_text(data: dict[str, Any]) -> str:
             rec = {k: ("" if v is None else v) for k, v in row.items()}
             for key in ("solver", "order", "family", "observed_order", "observed_local_order"):
                 rec[key] = "" if s.get(key) is None else s[key]
+            rec["options"] = json.dumps(s.get("options") or {}, sort_keys=True)
             w.writerow(rec)
     return buf.getvalue()
 

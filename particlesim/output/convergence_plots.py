@@ -8,7 +8,11 @@ from the engine.
   ("down and left is better");
 * ``error_over_time.png``: error against simulated time at one step size per solver.
 
-Each function returns the series it drew (``label``, ``x``, ``y``, and ``solver`` or ``slope``)
+Each solver variant (``rk4``, ``rk4:compensated=true``) is one line labelled by its ``solver``
+label; the variants of one registry solver share a colour and differ in line style and marker.
+
+Each function returns the series it drew (``label``, ``x``, ``y``, and ``solver`` with
+``options``, or ``slope``)
 so that tests can check the plotted data rather than pixels.
 """
 
@@ -51,6 +55,21 @@ def _finite(xs: list[Any], ys: list[Any]) -> tuple[list[float], list[float], lis
     return [float(xs[i]) for i in keep], [float(ys[i]) for i in keep], keep
 
 
+def _styles(data: dict[str, Any]) -> dict[str, tuple[str, str, str]]:
+    """label -> (colour, line style, marker): one colour per registry solver, so the variants of
+    one solver (``rk4``, ``rk4:compensated=true``) share it and differ in line and marker."""
+    colours: dict[str, str] = {}
+    seen: dict[str, int] = {}
+    out = {}
+    for s in _measured(data):
+        name = s.get("name") or s["solver"]
+        colour = colours.setdefault(name, f"C{len(colours) % 10}")
+        k = seen.get(name, 0)
+        seen[name] = k + 1
+        out[s["solver"]] = (colour, ("-", "--", ":", "-.")[k % 4], "osD^"[k % 4])
+    return out
+
+
 def _label(s: dict[str, Any]) -> str:
     obs = s.get("observed_order")
     fitted = f"{obs:.2f}" if obs is not None else "n/a"
@@ -69,19 +88,22 @@ def plot_error_per_second(data: dict[str, Any], path: Path) -> list[Series]:
     drawn: list[Series] = []
     all_h: list[float] = []
     all_e: list[float] = []
-    for k, s in enumerate(_measured(data)):
+    styles = _styles(data)
+    for s in _measured(data):
         rows = s["rows"]
         h, e, keep = _finite([r["h"] for r in rows], [r["error_per_second"] for r in rows])
         if not h:
             continue
-        color = f"C{k % 10}"
+        color, ls, mk = styles[s["solver"]]
         label = _label(s)
-        ax.loglog(h, e, "-", color=color, lw=1.2, label=label)
+        ax.loglog(h, e, ls, color=color, lw=1.2, label=label)
         fit = [i for i, j in enumerate(keep) if rows[j]["role"] == "asymptotic"]
         other = [i for i in range(len(h)) if i not in fit]
-        ax.loglog([h[i] for i in fit], [e[i] for i in fit], "o", color=color, ms=5)
-        ax.loglog([h[i] for i in other], [e[i] for i in other], "o", mfc="none", color=color, ms=5)
-        drawn.append({"solver": s["solver"], "label": label, "x": h, "y": e})
+        ax.loglog([h[i] for i in fit], [e[i] for i in fit], mk, color=color, ms=5)
+        ax.loglog([h[i] for i in other], [e[i] for i in other], mk, mfc="none", color=color, ms=5)
+        drawn.append(
+            {"solver": s["solver"], "options": s.get("options", {}), "label": label, "x": h, "y": e}
+        )
         all_h += h
         all_e += e
     if all_h:
@@ -117,16 +139,26 @@ def plot_work_precision(data: dict[str, Any], path: Path) -> list[Series]:
     plt = _pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11.0, 4.8), dpi=110, sharey=True)
     drawn: list[Series] = []
-    for k, s in enumerate(_measured(data)):
+    styles = _styles(data)
+    for s in _measured(data):
         rows = s["rows"]
-        color = f"C{k % 10}"
+        color, ls, mk = styles[s["solver"]]
         label = _label(s)
         for ax, key in ((ax1, "wall_time_s"), (ax2, "force_evaluations")):
             x, y, _ = _finite([r[key] for r in rows], [r["error"] for r in rows])
             if not x:
                 continue
-            ax.loglog(x, y, "o-", color=color, ms=4, lw=1.2, label=label)
-            drawn.append({"solver": s["solver"], "label": label, "axis": key, "x": x, "y": y})
+            ax.loglog(x, y, mk + ls, color=color, ms=4, lw=1.2, label=label)
+            drawn.append(
+                {
+                    "solver": s["solver"],
+                    "options": s.get("options", {}),
+                    "label": label,
+                    "axis": key,
+                    "x": x,
+                    "y": y,
+                }
+            )
     ax1.set_xlabel("wall time [s] (median of repeats)")
     ax2.set_xlabel("derivative evaluations")
     ax1.set_ylabel("global position error [m]")
@@ -144,7 +176,8 @@ def plot_error_over_time(data: dict[str, Any], path: Path) -> list[Series]:
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7.0, 4.8), dpi=110)
     drawn: list[Series] = []
-    for k, s in enumerate(_measured(data)):
+    styles = _styles(data)
+    for s in _measured(data):
         series = s.get("error_over_time")
         if not series:
             continue
@@ -154,8 +187,11 @@ def plot_error_over_time(data: dict[str, Any], path: Path) -> list[Series]:
         if not t:
             continue
         label = f"{s['solver']}, h = {series['h']:.3g} s"
-        ax.semilogy(t, e, "-", color=f"C{k % 10}", lw=1.2, label=label)
-        drawn.append({"solver": s["solver"], "label": label, "x": t, "y": e})
+        color, ls, _ = styles[s["solver"]]
+        ax.semilogy(t, e, ls, color=color, lw=1.2, label=label)
+        drawn.append(
+            {"solver": s["solver"], "options": s.get("options", {}), "label": label, "x": t, "y": e}
+        )
     ax.set_xlabel("simulated time t [s]")
     ax.set_ylabel("position error [m]")
     ax.set_title(f"{_title(data)}: how the error accumulates", fontsize=9)
