@@ -97,9 +97,10 @@ def test_variant_labels_and_options_in_json_and_csv(floor_run):
         ("rk4", "{}"),
         ("rk4:compensated=true", '{"compensated": true}'),
     }
-    eot = {d["solver"]: d for d in plot_convergence(data, out)[out / "error_over_time.png"]}
+    drawn = plot_convergence(data, out)
+    eot = {d["solver"]: d for d in drawn[out / "error_over_time.png"]}
     assert set(eot) == {"rk4", "rk4:compensated=true"}
-    wp = plot_convergence(data, out)[out / "work_precision.png"]
+    wp = drawn[out / "work_precision.png"]
     assert {(d["solver"], d["axis"]) for d in wp} == {
         (n, a) for n in eot for a in ("wall_time_s", "force_evaluations")
     }
