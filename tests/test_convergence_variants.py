@@ -234,3 +234,13 @@ def test_api_accepts_specs_variants_and_mappings_and_adaptive_options():
         measure(setup, ["rk4", "rk4:compensated=2"], levels=2)
     with pytest.raises(ValueError, match="fewer than 2 levels"):
         measure(setup, ["rk45:rtol=1e-13"], levels=4)
+
+
+def test_scene_options_stay_and_are_reported():
+    """A scene with ``solver: {name: rk4, compensated: true}`` keeps that option for every rk4
+    variant (as `run --solver rk4` keeps it): the plain label would hide it, so it is noted."""
+    text = HARMONIC.replace("h: 0.0625", "h: 0.0625\nsolver: {name: rk4, compensated: true}")
+    res = measure(load(text, text=True), ["rk4", "midpoint"], levels=2, repeats=1)
+    rk4, midpoint = res.solvers
+    assert "scene's own options for this solver: compensated=true" in rk4.note
+    assert midpoint.note == ""  # another solver does not inherit rk4's options

@@ -33,7 +33,7 @@ import numpy as np
 from particlesim.analysis.errors import series_error, solution_scale, state_error
 from particlesim.analysis.order import OrderFit, fit_order
 from particlesim.analysis.timing import median_time
-from particlesim.analysis.variants import SolverVariant, as_variant
+from particlesim.analysis.variants import SolverVariant, as_variant, format_option
 from particlesim.build import Setup, apply_overrides, build
 from particlesim.config.errors import SceneError
 from particlesim.config.load import validate_scene
@@ -168,6 +168,18 @@ def _setup_for(setup: Setup, variant: SolverVariant) -> Setup:
     return build(validate_scene(src), src)
 
 
+def _scene_options(setup: Setup, variant: SolverVariant) -> str:
+    """The non-default options ``setup`` has beyond the variant's own (a scene with
+    ``solver: {name: rk4, compensated: true}`` keeps them for its own solver), as ``k=v, ...``."""
+    defaults = variant.info.params().model_dump()
+    extra = {
+        k: v
+        for k, v in setup.solver_options.items()
+        if k not in variant.options and v != defaults.get(k)
+    }
+    return ", ".join(f"{k}={format_option(v)}" for k, v in extra.items())
+
+
 def _make(setup: Setup, info: SolverInfo, t_end: float, h: float, **options: Any) -> Stepper:
     return info.make(
         setup.system, setup.state.y, setup.state.t, t_end, h, **{**setup.solver_options, **options}
@@ -278,6 +290,9 @@ def measure(
                 entry.check = "not checked"
                 entry.note = "; ".join(p.message for p in exc.problems)
                 continue
+            kept = _scene_options(s_setup, variant)
+            if kept:
+                entry.note = "with the scene's own options for this solver: " + kept
             try:
                 if info.adaptive:
                     _adaptive(entry, variant, s_setup, ref, levels, repeats, samples, scale, say)
@@ -485,7 +500,8 @@ def _adaptive(
         reference_error=[float(est_end[0])] * len(rtols),
     )
     _fill_fit(entry, info, fit, None)
-    entry.note = (
+    entry.note += "; " if entry.note else ""
+    entry.note += (
         f"adaptive: swept over rtol{' = atol' if atol is None else f' (atol = {atol:g})'}; "
         "order fitted against the mean step size, not checked"
     )

@@ -22,20 +22,18 @@ from particlesim.guard import DEFAULT_MAX_STEPS
 
 
 def _parse_options(items: list[str]) -> dict[str, Any]:
-    """``["rtol=1e-10", "compensated=true"]`` -> {"rtol": 1e-10, "compensated": True} (YAML values)."""
-    import yaml
+    """``["rtol=1e-10", "compensated=true"]`` -> {"rtol": 1e-10, "compensated": True}; the values
+    are read as YAML 1.2 like ``--set`` values (:func:`config.overrides.parse_value`: a value
+    that cannot be read is a located SceneError)."""
+    from particlesim.config.overrides import Origin, parse_value
 
     out: dict[str, Any] = {}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
             raise fail(f"error: --solver-option expects KEY=VALUE, got {item!r}", EXIT_USAGE)
-        try:
-            out[key.strip()] = yaml.safe_load(value)
-        except yaml.YAMLError:
-            raise fail(
-                f"error: --solver-option {item!r}: cannot read the value", EXIT_USAGE
-            ) from None
+        key = key.strip()
+        out[key] = parse_value(value, Origin(f"--solver-option {item}"), ("solver", key))
     return out
 
 
