@@ -8,6 +8,7 @@ of their medians.
 
 from __future__ import annotations
 
+import argparse
 import importlib.util
 import statistics
 import time
@@ -48,3 +49,26 @@ def table(title: str, headers: list[str], rows: list[list[object]]) -> str:
     lines.append("|" + "---|" * len(headers))
     lines += ["| " + " | ".join(fmt(x) for x in row) + " |" for row in rows]
     return "\n".join(lines) + "\n"
+
+
+def ratio(t: float, ref: float | None, missing: str = "n/a") -> str:
+    """``t / ref`` to three decimals, or ``missing`` where the reference was not measured."""
+    return f"{t / ref:.3f}" if ref else missing
+
+
+def report(title: str, headers: list[str], rows: list[list[object]]) -> str:
+    """Print :func:`table` and return it (what each benchmark's ``run`` returns)."""
+    out = table(title, headers, rows)
+    print(out)
+    return out
+
+
+def main(
+    run: Callable[[bool], object],
+    description: str | None,
+    smoke_help: str = "tiny sizes (what the tests run)",
+) -> None:
+    """Command line of a benchmark script: ``[--smoke]`` -> ``run(smoke)``."""
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--smoke", action="store_true", help=smoke_help)
+    run(p.parse_args().smoke)

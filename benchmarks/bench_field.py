@@ -11,11 +11,9 @@ step takes at most 2x the compulsory time (at least 50 % of the bandwidth).
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 
-from benchmarks._common import interleaved, table
+from benchmarks._common import interleaved, main, report
 from particlesim.build import load
 
 SCENE = """
@@ -72,16 +70,12 @@ def run(smoke: bool = False) -> str:
     for name in ("particlesim rk4 step (compiled, fused)", "particlesim rk4 step (numpy)"):
         t = med[name]
         rows.append([name, t * 1e3, 104 * n / t / 1e9, f"{t / compulsory:.2f}"])
-    out = table(
+    return report(
         f"Target 4: RK4 step, {n} particles, gravity + drag; target ≤ 2× compulsory time",
         ["variant", "ms", "GB/s (counted bytes)", "× compulsory time"],
         rows,
     )
-    print(out)
-    return out
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--smoke", action="store_true", help="tiny sizes (what the tests run)")
-    run(p.parse_args().smoke)
+    main(run, __doc__)

@@ -9,12 +9,11 @@ at that setting are timed, interleaved. ``python -m benchmarks.bench_kepler [--s
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Callable
 
 import numpy as np
 
-from benchmarks._common import have, interleaved, table
+from benchmarks._common import have, interleaved, main, ratio, report
 from particlesim.build import load
 from particlesim.references.kepler import two_body
 
@@ -134,21 +133,17 @@ def run(smoke: bool = False) -> str:
                 f"{setting:.3g}",
                 f"{err:.2e}",
                 t * 1e3,
-                f"{t / r_ias:.3f}" if r_ias else "n/a",
-                f"{t / r_dop:.3f}" if r_dop else "n/a",
+                ratio(t, r_ias),
+                ratio(t, r_dop),
             ]
         )
-    out = table(
+    return report(
         f"Target 2: Kepler e = 0.5, {orbits:g} orbits, to position error ≤ {target:g}; "
         "target ≤ 1.0× IAS15 and ≤ 0.1× DOP853",
         ["method", "h / epsilon / rtol", "error", "ms", "× IAS15", "× DOP853"],
         rows,
     )
-    print(out)
-    return out
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--smoke", action="store_true", help="tiny sizes (what the tests run)")
-    run(p.parse_args().smoke)
+    main(run, __doc__)

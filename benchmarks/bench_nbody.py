@@ -8,11 +8,9 @@ reference works in row blocks of about 1.5 MB. ``python -m benchmarks.bench_nbod
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 
-from benchmarks._common import have, interleaved, table
+from benchmarks._common import have, interleaved, main, ratio, report
 from particlesim.fast import force_program
 from particlesim.fast.kernels import derivative
 from particlesim.forces.nbody import NBodyGravity
@@ -65,19 +63,13 @@ def run(smoke: bool = False) -> str:
         med = interleaved(variants, rounds)
         ref = med.get("REBOUND basic")
         for name, t in med.items():
-            rows.append(
-                [n, name, t * 1e3, f"{t / ref:.3f}" if ref else "n/a (rebound not installed)"]
-            )
-    out = table(
+            rows.append([n, name, t * 1e3, ratio(t, ref, "n/a (rebound not installed)")])
+    return report(
         "Target 3: one n-body force evaluation (ms); target ≤ 1.0× REBOUND basic",
         ["n", "variant", "ms", "× REBOUND basic"],
         rows,
     )
-    print(out)
-    return out
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--smoke", action="store_true", help="tiny sizes (what the tests run)")
-    run(p.parse_args().smoke)
+    main(run, __doc__)

@@ -7,11 +7,9 @@ Scenes: one particle in gravity with linear drag, and three bodies with mutual g
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 
-from benchmarks._common import have, interleaved, table
+from benchmarks._common import have, interleaved, main, ratio, report
 from particlesim.build import load
 
 ONE = """
@@ -98,19 +96,13 @@ def run(smoke: bool = False) -> str:
             ] / max(accepted["n"], 1)
         ref = per_step.get("scipy RK45 (per accepted step)")
         for name, t in per_step.items():
-            rows.append(
-                [label, name, t * 1e6, f"{t / ref:.3f}" if ref else "n/a (scipy not installed)"]
-            )
-    out = table(
+            rows.append([label, name, t * 1e6, ratio(t, ref, "n/a (scipy not installed)")])
+    return report(
         "Target 1: small scenes, time per step (µs); target ≤ 0.25× scipy RK45",
         ["scene", "variant", "µs / step", "× scipy RK45"],
         rows,
     )
-    print(out)
-    return out
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--smoke", action="store_true", help="tiny sizes (what the tests run)")
-    run(p.parse_args().smoke)
+    main(run, __doc__)

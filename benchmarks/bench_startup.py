@@ -9,7 +9,6 @@ the real cache is left alone. ``python -m benchmarks.bench_startup [--smoke]``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import resource
@@ -20,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks._common import table
+from benchmarks._common import main, report
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -77,16 +76,12 @@ def run(smoke: bool = False) -> str:
             med = [statistics.median(s[k] for s in samples) for k in range(4)]
             goal = "< 2 s" if "first" not in label else "(one-off)"
             rows.append([f"particlesim run projectile.yaml, {label}", *med, goal])
-    out = table(
+    return report(
         "Target 5: start-up (wall seconds of a fresh process; medians)",
         ["command", "end to end (s)", "CPU (s)", "setup_time_s", "wall_time_s", "target"],
         rows,
     )
-    print(out)
-    return out
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--smoke", action="store_true", help="one round, no cold compile")
-    run(p.parse_args().smoke)
+    main(run, __doc__, smoke_help="one round, no cold compile")

@@ -6,7 +6,6 @@ without them the particlesim rows are still measured.
 
 from __future__ import annotations
 
-import argparse
 import platform
 import subprocess
 import sys
@@ -16,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks import bench_field, bench_kepler, bench_nbody, bench_small, bench_startup
+from benchmarks._common import main
 
 BENCHMARKS = [bench_small, bench_kepler, bench_nbody, bench_field, bench_startup]
 # scripts of other issues (a scene pays only for what it lists; rk45 against scipy; Kahan floor;
@@ -44,6 +44,4 @@ def run(smoke: bool = False) -> str:
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--smoke", action="store_true", help="tiny sizes (what the tests run)")
-    run(p.parse_args().smoke)
+    main(run, __doc__)
