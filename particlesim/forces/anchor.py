@@ -13,11 +13,11 @@ import numpy as np
 from pydantic import Field
 
 from particlesim.forces._checks import Selection, select, vector
-from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.forces.base import BuildContext, Force, ForceParams, LinearizedForce
 from particlesim.state import FloatArray
 
 
-class Anchor(Force):
+class Anchor(LinearizedForce):
     kind = "anchor"
     has_potential = True
 
@@ -46,18 +46,6 @@ class Anchor(Force):
         else:
             F[:, self.idx] += f
 
-    def jvp(
-        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
-    ) -> None:
-        """dF = -k [(1 - r/|l|) dx + (r/|l|) l^ (l^ . dx)] - c dv, l^ = l/|l| (r = 0: -k dx - c dv)."""
-        self._jvp(x, v, dx, dv, out, definite=False)
-
-    def definite_jvp(
-        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
-    ) -> None:
-        """As :meth:`jvp` with the transverse stiffness 1 - r/|l| clamped at 0."""
-        self._jvp(x, v, dx, dv, out, definite=True)
-
     def _jvp(
         self,
         x: FloatArray,
@@ -67,6 +55,11 @@ class Anchor(Force):
         out: FloatArray,
         definite: bool,
     ) -> None:
+        """dF = -k [(1 - r/|l|) dx + (r/|l|) l^ (l^ . dx)] - c dv, l^ = l/|l| (r = 0: -k dx - c dv).
+
+        ``definite`` (:meth:`Force.definite_jvp`): the transverse stiffness 1 - r/|l| clamped
+        at 0.
+        """
         ddx = dx[:, self.sel]
         if self.r == 0:
             df = -self.k * ddx

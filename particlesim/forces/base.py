@@ -141,6 +141,39 @@ class Force(ABC):
         return F
 
 
+class LinearizedForce(Force):
+    """A force with an analytic Jacobian–vector product written once, in :meth:`_jvp`.
+
+    :meth:`jvp` is ``_jvp(..., definite=False)`` (the exact product) and :meth:`definite_jvp`
+    is ``_jvp(..., definite=True)`` (the force's symmetric negative semi-definite
+    approximation), so the two share their geometry and cannot drift apart. Forces without an
+    analytic product derive from :class:`Force` and keep its finite-difference :meth:`jvp`.
+    """
+
+    def jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        self._jvp(x, v, dx, dv, out, definite=False)
+
+    def definite_jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        self._jvp(x, v, dx, dv, out, definite=True)
+
+    @abstractmethod
+    def _jvp(
+        self,
+        x: FloatArray,
+        v: FloatArray,
+        dx: FloatArray,
+        dv: FloatArray,
+        out: FloatArray,
+        definite: bool,
+    ) -> None:
+        """Add (dF/dx) dx + (dF/dv) dv, (d, n) in N, into ``out``; ``definite``: the
+        approximation of :meth:`Force.definite_jvp`."""
+
+
 class ForceParams(StrictModel):
     """Base of every force's scene keys (unknown keys, ``.nan``/``.inf`` are errors)."""
 

@@ -17,11 +17,11 @@ from pydantic import Field, field_validator
 
 from particlesim.config.errors import ParamError
 from particlesim.forces._checks import per_item
-from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.forces.base import BuildContext, Force, ForceParams, LinearizedForce
 from particlesim.state import FloatArray
 
 
-class DampedSprings(Force):
+class DampedSprings(LinearizedForce):
     kind = "spring"
     has_potential = True
 
@@ -51,16 +51,6 @@ class DampedSprings(Force):
         for c in range(F.shape[0]):
             np.add.at(F[c], self.i, f[c])
             np.subtract.at(F[c], self.j, f[c])
-
-    def jvp(
-        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
-    ) -> None:
-        self._jvp(x, v, dx, dv, out, definite=False)
-
-    def definite_jvp(
-        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
-    ) -> None:
-        self._jvp(x, v, dx, dv, out, definite=True)
 
     def _jvp(
         self,
