@@ -164,13 +164,14 @@ class CompiledRKStepper(_CompiledFixed):
         k1: int,
         n_steps: int,
     ) -> tuple[int, bool, int, float]:
+        # the arguments the three table-driven kernels share: tableau tables, then the steps
+        steps = (h, h_last, k0, k1, n_steps, self.m, self.inv_m)
         if self.field and self.generated is not None:
             g, kp, damp, stiff = self.coefficients
             done, failed, work = self.generated(
                 y, out, h, h_last, k0, k1, n_steps, self.inv_m, g, kp, damp, stiff, self.bw
             )
-            return done, failed, self.tableau.stages * (done + int(failed)), work
-        if self.field:
+        elif self.field:
             g, kp, damp, stiff = self.coefficients
             done, failed, work = rk_field_steps(
                 y,
@@ -183,63 +184,23 @@ class CompiledRKStepper(_CompiledFixed):
                 self.pb_idx,
                 self.pb_cf,
                 self.b_cnt,
-                h,
-                h_last,
-                k0,
-                k1,
-                n_steps,
-                self.m,
-                self.inv_m,
+                *steps,
                 g,
                 kp,
                 damp,
                 stiff,
                 self.block,
             )
-            return done, failed, self.tableau.stages * (done + int(failed)), work
-        if self.block == self.system.n:
-            done, failed, work = rk_steps_direct(
-                y,
-                out,
-                self.K,
-                self.xs,
-                self.a_idx,
-                self.a_cf,
-                self.a_cnt,
-                self.b_idx,
-                self.b_cf,
-                self.b_cnt,
-                h,
-                h_last,
-                k0,
-                k1,
-                n_steps,
-                self.m,
-                self.inv_m,
-                self.prog,
-            )
-            return done, failed, self.tableau.stages * (done + int(failed)), work
-        done, failed, work = rk_steps(
-            y,
-            out,
-            self.K,
-            self.xs,
-            self.a_idx,
-            self.a_cf,
-            self.a_cnt,
-            self.b_idx,
-            self.b_cf,
-            self.b_cnt,
-            h,
-            h_last,
-            k0,
-            k1,
-            n_steps,
-            self.m,
-            self.inv_m,
-            self.prog,
-            self.block,
-        )
+        else:
+            tables = (self.a_idx, self.a_cf, self.a_cnt, self.b_idx, self.b_cf, self.b_cnt)
+            if self.block == self.system.n:
+                done, failed, work = rk_steps_direct(
+                    y, out, self.K, self.xs, *tables, *steps, self.prog
+                )
+            else:
+                done, failed, work = rk_steps(
+                    y, out, self.K, self.xs, *tables, *steps, self.prog, self.block
+                )
         return done, failed, self.tableau.stages * (done + int(failed)), work
 
 
