@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from particlesim.cli.common import EXIT_INVALID, EXIT_USAGE, fail
+from particlesim.cli.common import EXIT_INVALID, EXIT_USAGE, JsonInsteadOfText, fail
 
 EXIT_ENCODER = 1
 
@@ -58,9 +58,7 @@ def animate_command(
         View | None,
         typer.Option("--view", help="Projection of a 3-D run (default iso); 2-D runs are xy."),
     ] = None,
-    json_out: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object instead of text.")
-    ] = False,
+    json_out: JsonInsteadOfText = False,
 ) -> None:
     """Render a run's recorded frames to an animated GIF (or MP4 with ffmpeg)."""
     import json

@@ -1,4 +1,4 @@
-"""Exit codes and error reporting shared by the commands."""
+"""Exit codes, error reporting and option declarations shared by the commands."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import os
 import sys
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any
+from typing import Annotated, Any
 
 import typer
 
@@ -19,6 +19,19 @@ EXIT_SWEEP_FAILED = 5
 EXIT_ORDER_CHECK = 6
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
+
+
+# options that mean the same in several commands, declared once (same flag, type and help)
+SolverOverride = Annotated[
+    str | None, typer.Option("--solver", help="Override the scene's solver.")
+]
+StepOverride = Annotated[float | None, typer.Option("--h", help="Override the step size h [s].")]
+DurationOverride = Annotated[
+    float | None, typer.Option("--duration", help="Override the duration [s].")
+]
+JsonInsteadOfText = Annotated[
+    bool, typer.Option("--json", help="Print one JSON object instead of text.")
+]
 
 
 def fail(message: str, code: int) -> typer.Exit:

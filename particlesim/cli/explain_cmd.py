@@ -8,18 +8,14 @@ from typing import Annotated, Any
 
 import typer
 
-from particlesim.cli.common import scene_errors
+from particlesim.cli.common import DurationOverride, SolverOverride, StepOverride, scene_errors
 
 
 def explain_command(
     scene: Annotated[Path, typer.Argument(help="Scene file (YAML).")],
-    solver: Annotated[
-        str | None, typer.Option("--solver", help="Override the scene's solver.")
-    ] = None,
-    h: Annotated[float | None, typer.Option("--h", help="Override the step size h [s].")] = None,
-    duration: Annotated[
-        float | None, typer.Option("--duration", help="Override the duration [s].")
-    ] = None,
+    solver: SolverOverride = None,
+    h: StepOverride = None,
+    duration: DurationOverride = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Show what a scene would simulate and cost, without running it.

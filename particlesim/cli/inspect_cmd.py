@@ -7,14 +7,12 @@ from typing import Annotated
 
 import typer
 
-from particlesim.cli.common import scene_errors
+from particlesim.cli.common import JsonInsteadOfText, scene_errors
 
 
 def inspect_command(
     file: Annotated[Path, typer.Argument(help="A trajectory.h5 (or trajectory.h5.partial).")],
-    json_out: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object instead of text.")
-    ] = False,
+    json_out: JsonInsteadOfText = False,
 ) -> None:
     """Say what a trajectory file holds: scene, solver, frames, status, last time, energy error."""
     from particlesim.output.inspect import inspect_file

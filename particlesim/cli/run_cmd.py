@@ -14,6 +14,9 @@ from particlesim.cli.common import (
     EXIT_INVALID,
     EXIT_TERMINATED,
     EXIT_USAGE,
+    DurationOverride,
+    SolverOverride,
+    StepOverride,
     fail,
     is_terminal,
     scene_errors,
@@ -78,13 +81,9 @@ def run_command(
     scene: Annotated[
         Path | None, typer.Argument(help="Scene file (YAML); or give --from instead.")
     ] = None,
-    solver: Annotated[
-        str | None, typer.Option("--solver", help="Override the scene's solver.")
-    ] = None,
-    h: Annotated[float | None, typer.Option("--h", help="Override the step size h [s].")] = None,
-    duration: Annotated[
-        float | None, typer.Option("--duration", help="Override the duration [s].")
-    ] = None,
+    solver: SolverOverride = None,
+    h: StepOverride = None,
+    duration: DurationOverride = None,
     out: Annotated[
         Path | None, typer.Option("--out", help="Output folder (default results/<name>/).")
     ] = None,
