@@ -31,6 +31,30 @@ FIELD_BLOCK = 1024  # particles per block (one coordinate row) of the fused fiel
 FIELD_MIN = 256  # fewest particles for which the fused field-force kernel is used
 
 
+def _stage_tables(
+    a_terms: Sequence[Sequence[tuple[int, float]]], s: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row i's nonzero terms [(j, a_ij)] as the kernels read them: (a_idx, a_cf), shape
+    (s, max(s, 1)), the first a_cnt[i] entries of row i used, and a_cnt, shape (s,)."""
+    a_idx = np.zeros((s, max(s, 1)), dtype=np.int64)
+    a_cf = np.zeros((s, max(s, 1)))
+    a_cnt = np.zeros(s, dtype=np.int64)
+    for i, terms in enumerate(a_terms):
+        a_cnt[i] = len(terms)
+        for t, (j, coef) in enumerate(terms):
+            a_idx[i, t], a_cf[i, t] = j, coef
+    return a_idx, a_cf, a_cnt
+
+
+def _padded_terms(terms: Sequence[tuple[int, float]]) -> tuple[np.ndarray, np.ndarray]:
+    """A weight row's nonzero terms [(j, w_j)] as (indices, coefficients), padded by one
+    entry (so that an empty row is still an array)."""
+    return (
+        np.array([j for j, _ in terms] + [0], dtype=np.int64),
+        np.array([cf for _, cf in terms] + [0.0]),
+    )
+
+
 class _CompiledFixed(FixedStepper):
     """Shared bookkeeping: take the compiled loop's result back into the stepper's state."""
 
@@ -104,18 +128,14 @@ class CompiledRKStepper(_CompiledFixed):
         self.tableau = tableau
         s = tableau.stages
         # the nonzero coefficients, in the order the numpy stepper adds them
-        self.a_idx = np.zeros((s, max(s, 1)), dtype=np.int64)
-        self.a_cf = np.zeros((s, max(s, 1)))
-        self.a_cnt = np.zeros(s, dtype=np.int64)
-        for i, row in enumerate(tableau.a):
-            terms = [(j, float(a)) for j, a in enumerate(row[:i]) if a != 0]
-            self.a_cnt[i] = len(terms)
-            for t, (j, a) in enumerate(terms):
-                self.a_idx[i, t], self.a_cf[i, t] = j, a
-        terms = [(j, float(bj)) for j, bj in enumerate(tableau.b) if bj != 0]
-        self.b_cnt = len(terms)
-        self.b_idx = np.array([j for j, _ in terms] + [0], dtype=np.int64)
-        self.b_cf = np.array([bj for _, bj in terms] + [0.0])
+        a_terms = [
+            [(j, float(a)) for j, a in enumerate(row[:i]) if a != 0]
+            for i, row in enumerate(tableau.a)
+        ]
+        self.a_idx, self.a_cf, self.a_cnt = _stage_tables(a_terms, s)
+        b_terms = [(j, float(bj)) for j, bj in enumerate(tableau.b) if bj != 0]
+        self.b_cnt = len(b_terms)
+        self.b_idx, self.b_cf = _padded_terms(b_terms)
         n = system.n
         # the fused field kernel pays off from a few hundred particles; below, the direct loop
         self.field = program.linear_field and n >= FIELD_MIN
@@ -272,22 +292,9 @@ def _pair_arrays(pair: EmbeddedPair) -> tuple[np.ndarray, ...]:
     if hit is not None and hit[0] is pair:
         return hit[1]
     c, a, b, e, e_low = pair.float_terms
-    s = pair.stages
-    a_idx = np.zeros((s, max(s, 1)), dtype=np.int64)
-    a_cf = np.zeros((s, max(s, 1)))
-    a_cnt = np.zeros(s, dtype=np.int64)
-    for i, terms in enumerate(a):
-        a_cnt[i] = len(terms)
-        for t, (j, coef) in enumerate(terms):
-            a_idx[i, t], a_cf[i, t] = j, coef
-
-    def pad(terms: list[tuple[int, float]]) -> tuple[np.ndarray, np.ndarray]:
-        return (
-            np.array([j for j, _ in terms] + [0], dtype=np.int64),
-            np.array([cf for _, cf in terms] + [0.0]),
-        )
-
-    arrays = (a_idx, a_cf, a_cnt, np.array(c), *pad(b), *pad(e), *pad(e_low))
+    a_tables = _stage_tables(a, pair.stages)
+    weights = (*_padded_terms(b), *_padded_terms(e), *_padded_terms(e_low))
+    arrays = (*a_tables, np.array(c), *weights)
     _PAIR_ARRAYS[id(pair)] = (pair, arrays)
     return arrays
 
