@@ -244,3 +244,16 @@ def test_scene_options_stay_and_are_reported():
     rk4, midpoint = res.solvers
     assert "scene's own options for this solver: compensated=true" in rk4.note
     assert midpoint.note == ""  # another solver does not inherit rk4's options
+
+
+def test_rows_say_which_implementation_ran(monkeypatch):
+    """Wall times are only comparable on one code path: each row records the one it used."""
+    from particlesim.analysis.convergence import measure
+    from particlesim.build import load
+    from tests.conftest import CONFIGS
+
+    monkeypatch.setenv("PARTICLESIM_FAST", "0")
+    setup = load(str(CONFIGS / "harmonic_floor.yaml"))
+    result = measure(setup, ["rk4"], levels=3, repeats=1)
+    rows = result.solvers[0].rows
+    assert len(rows) == 3 and {r.path for r in rows} == {"numpy"}

@@ -64,6 +64,9 @@ class Row:
     local_error: float | None  # one step of h from the initial state (m)
     local_velocity_error: float | None
     status: str = "completed"  # or "diverged"
+    # "compiled" or "numpy": which implementation stepped this run (the automatic choice
+    # depends on the run's length, so one sweep can switch between levels; see README)
+    path: str = ""
     role: str = ""  # role in the global-order fit (see analysis.order)
     local_role: str = ""
     rtol: float | None = None  # adaptive solvers only
@@ -184,6 +187,11 @@ def _make(setup: Setup, info: SolverInfo, t_end: float, h: float, **options: Any
     return info.make(
         setup.system, setup.state.y, setup.state.t, t_end, h, **{**setup.solver_options, **options}
     )
+
+
+def stepper_path(st: Stepper) -> str:
+    """ "compiled" for the numba steppers of :mod:`particlesim.fast`, else "numpy"."""
+    return "compiled" if type(st).__module__.startswith("particlesim.fast") else "numpy"
 
 
 def _run_to_end(
@@ -397,6 +405,7 @@ def _fixed(
                 local_error=lerr,
                 local_velocity_error=lverr,
                 status="diverged" if diverged else "completed",
+                path=stepper_path(st),
             )
         )
     fit = fit_order(
@@ -489,6 +498,7 @@ def _adaptive(
                 local_error=None,
                 local_velocity_error=None,
                 status="diverged" if diverged else "completed",
+                path=stepper_path(st),
                 rtol=rtol,
             )
         )

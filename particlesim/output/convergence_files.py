@@ -28,6 +28,7 @@ CSV_COLUMNS = [
     "local_error",
     "local_velocity_error",
     "status",
+    "path",
     "role",
     "local_role",
     "observed_order",
