@@ -194,6 +194,40 @@ def stepper_path(st: Stepper) -> str:
     return "compiled" if type(st).__module__.startswith("particlesim.fast") else "numpy"
 
 
+def _measure(
+    setup: Setup,
+    info: SolverInfo,
+    h: float,
+    options: dict[str, Any],
+    y_exact: FloatArray,
+    repeats: int | None,
+) -> Row:
+    """One row: run to the end (median wall time over repeats) and the final-state error.
+
+    The local (one-step) errors are left None for the caller to fill in.
+    """
+    st, wall, evals = _run_to_end(setup, info, h, options)
+    diverged = st.failure is not None
+    err, verr = (None, None) if diverged else state_error(st.y, y_exact)
+    wall_med, count = median_time(
+        lambda: _run_to_end(setup, info, h, options)[1], first=wall, repeats=repeats
+    )
+    return Row(
+        h=h,
+        steps=st.steps,
+        force_evaluations=evals,
+        wall_time_s=wall_med,
+        repeats=count,
+        error=err,
+        velocity_error=verr,
+        error_per_second=None if err is None else err / float(setup.duration),
+        local_error=None,
+        local_velocity_error=None,
+        status="diverged" if diverged else "completed",
+        path=stepper_path(st),
+    )
+
+
 def _run_to_end(
     setup: Setup, info: SolverInfo, h: float, options: dict[str, Any]
 ) -> tuple[Stepper, float, int]:
@@ -378,36 +412,15 @@ def _fixed(
     local_est: list[float | None] = []
     for h in hs:
         say(f"{entry.solver}: h = {h:.4g} s")
-        st, wall, evals = _run_to_end(setup, info, h, {})
-        diverged = st.failure is not None
-        err, verr = (None, None) if diverged else state_error(st.y, y_end[0])
-
-        def again(h: float = h) -> float:
-            return _run_to_end(setup, info, h, {})[1]
-
-        wall_med, count = median_time(again, first=wall, repeats=repeats)
+        row = _measure(setup, info, h, {}, y_end[0], repeats)
         one = _make(setup, info, t0 + h, h)
         with np.errstate(over="ignore", invalid="ignore"):
             one.advance(1)
         y_one, est_one = ref.get([t0 + h])
         local_est.append(float(est_one[0]))
-        lerr, lverr = (None, None) if one.failure else state_error(one.y, y_one[0])
-        entry.rows.append(
-            Row(
-                h=h,
-                steps=st.steps,
-                force_evaluations=evals,
-                wall_time_s=wall_med,
-                repeats=count,
-                error=err,
-                velocity_error=verr,
-                error_per_second=None if err is None else err / duration,
-                local_error=lerr,
-                local_velocity_error=lverr,
-                status="diverged" if diverged else "completed",
-                path=stepper_path(st),
-            )
-        )
+        if one.failure is None:
+            row.local_error, row.local_velocity_error = state_error(one.y, y_one[0])
+        entry.rows.append(row)
     fit = fit_order(
         hs,
         [r.error for r in entry.rows],
@@ -477,31 +490,10 @@ def _adaptive(
     for rtol in rtols:
         say(f"{entry.solver}: rtol = {rtol:.0e}")
         opts = {"rtol": rtol, "atol": rtol if atol is None else float(atol)}
-        st, wall, evals = _run_to_end(setup, info, setup.h, opts)
-        diverged = st.failure is not None
-        err, verr = (None, None) if diverged else state_error(st.y, y_end[0])
-
-        def again(opts: dict[str, Any] = opts) -> float:
-            return _run_to_end(setup, info, setup.h, opts)[1]
-
-        wall_med, count = median_time(again, first=wall, repeats=repeats)
-        entry.rows.append(
-            Row(
-                h=duration / max(1, st.steps),
-                steps=st.steps,
-                force_evaluations=evals,
-                wall_time_s=wall_med,
-                repeats=count,
-                error=err,
-                velocity_error=verr,
-                error_per_second=None if err is None else err / duration,
-                local_error=None,
-                local_velocity_error=None,
-                status="diverged" if diverged else "completed",
-                path=stepper_path(st),
-                rtol=rtol,
-            )
-        )
+        row = _measure(setup, info, setup.h, opts, y_end[0], repeats)
+        row.h = duration / max(1, row.steps)  # adaptive: the mean step
+        row.rtol = rtol
+        entry.rows.append(row)
     fit = fit_order(
         [r.h for r in entry.rows],
         [r.error for r in entry.rows],
