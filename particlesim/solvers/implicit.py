@@ -41,7 +41,7 @@ CG iterations and Jacobian–vector products.
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
@@ -257,40 +257,27 @@ class ImplicitMidpointStepper(ImplicitStepper):
         )
 
 
-def backward_euler_factory() -> StepperFactory:
+def _factory(cls: type[ImplicitStepper]) -> StepperFactory:
+    """``make`` for an implicit stepper class: the validated solver options go to its
+    constructor; ``fast`` is accepted and ignored (implicit solvers have no compiled path)."""
+
     def make(
         system: System,
         y0: FloatArray,
         t0: float,
         t_end: float,
         h: float,
-        compensated: bool = False,
-        cg_tol: float = 1e-10,
-        cg_max_iter: int | None = None,
-        **_: object,
-    ) -> BackwardEulerStepper:
-        return BackwardEulerStepper(system, y0, t0, t_end, h, compensated, cg_tol, cg_max_iter)
+        fast: bool | None = None,
+        **options: Any,
+    ) -> ImplicitStepper:
+        return cls(system, y0, t0, t_end, h, **options)
 
     return make
+
+
+def backward_euler_factory() -> StepperFactory:
+    return _factory(BackwardEulerStepper)
 
 
 def implicit_midpoint_factory() -> StepperFactory:
-    def make(
-        system: System,
-        y0: FloatArray,
-        t0: float,
-        t_end: float,
-        h: float,
-        compensated: bool = False,
-        cg_tol: float = 1e-10,
-        cg_max_iter: int | None = None,
-        tol: float = 1e-12,
-        max_iter: int = 50,
-        iteration: str = "newton",
-        **_: object,
-    ) -> ImplicitMidpointStepper:
-        return ImplicitMidpointStepper(
-            system, y0, t0, t_end, h, compensated, cg_tol, cg_max_iter, tol, max_iter, iteration
-        )
-
-    return make
+    return _factory(ImplicitMidpointStepper)
