@@ -303,10 +303,16 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
                 f"but {culprits} do; use rk4 or another explicit solver",
             )
         )
+    name = scene.name or _stem(src.file)
+    if scene.name is None:
+        from particlesim.config.names import name_problem
+
+        why = name_problem(name)
+        if why is not None:  # a file such as '...yaml' (stem '..'): the name must be given
+            problems.append(src.problem((), f"scene named after its file: {why}; add a name: key"))
     if problems:
         raise SceneError(problems)
     assert solver is not None
-    name = scene.name or _stem(src.file)
     return Setup(
         name=name,
         scene=scene,

@@ -60,6 +60,12 @@ def load_stored(
     src = SceneSource(src.file, src.text, resolved, src.positions)
     src = apply_overrides(src, overrides or {})
     setup = build(validate_scene(src), src, profile=profile)
-    if isinstance(params.get("name"), str) and params["name"]:
-        setup.name = params["name"]
+    stored = params.get("name")
+    if isinstance(stored, str) and stored:
+        from particlesim.config.names import name_problem
+
+        why = name_problem(stored)
+        if why is not None:  # a crafted file: its name must not become a path either
+            raise SceneError([Problem(str(path), None, None, ("name",), f"stored name: {why}")])
+        setup.name = stored
     return setup

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import shutil
 import time
 from collections.abc import Callable
 from contextlib import nullcontext
@@ -17,14 +16,13 @@ from particlesim.build import Setup
 from particlesim.engine import Outcome, integrate
 from particlesim.guard import DEFAULT_MAX_STEPS, check_size
 from particlesim.interrupt import StopRequest, stop_requests
+from particlesim.outdir import OutputExistsError, OutputFolder
 from particlesim.output.h5md import TrajectoryWriter
 from particlesim.solvers.base import Failure, Stepper
 from particlesim.stability import StabilityReport, diagnose
 from particlesim.state import FloatArray
 
-
-class OutputExistsError(FileExistsError):
-    """The output folder already holds results and overwriting was not asked for."""
+__all__ = ["OutputExistsError", "RunSummary", "default_out_dir", "run"]
 
 
 @dataclass
@@ -69,18 +67,13 @@ class RunSummary:
 
 
 def default_out_dir(setup: Setup) -> Path:
+    """``results/<name>``; a name that is no folder name (set by hand) is a ValueError."""
+    from particlesim.config.names import name_problem
+
+    problem = name_problem(setup.name)
+    if problem is not None:
+        raise ValueError(f"scene name: {problem}")
     return Path("results") / setup.name
-
-
-def prepare_out_dir(out_dir: Path, force: bool) -> None:
-    """Create ``out_dir``; refuse to reuse a non-empty one unless ``force``."""
-    if out_dir.exists() and any(out_dir.iterdir()):
-        if not force:
-            raise OutputExistsError(
-                f"output folder {out_dir} already holds results; use --force to overwrite or --out DIR"
-            )
-        shutil.rmtree(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
 
 
 def _diagnosis(setup: Setup, outcome: Outcome) -> str:
@@ -168,8 +161,11 @@ def run(
     warnings = [] if stability.ok else [f"stability: {stability.message}"]
     out = Path(out_dir) if out_dir is not None else default_out_dir(setup)
     check_size(setup, out, max_steps=max_steps, force=force)
-    prepare_out_dir(out, force)
-    with stop_requests() if handle_signals else nullcontext(StopRequest()) as stop:
+    # the folder is checked, marked and locked for the whole run (particlesim.outdir)
+    with (
+        OutputFolder.claim(out, "run", force=force),
+        stop_requests() if handle_signals else nullcontext(StopRequest()) as stop,
+    ):
         return _run(
             setup,
             out,

@@ -198,6 +198,8 @@ def test_check_fails_a_broken_solver(monkeypatch, tmp_path):
     assert res.exit_code == 6, res.output
     assert "order check failed: rk4_broken" in res.stderr and "rk4 (" not in res.stderr
     res = invoke(*args, "--json")
+    assert res.exit_code == 2 and "already holds results" in res.stderr  # not replaced silently
+    res = invoke(*args, "--json", "--force")
     assert res.exit_code == 0
     got = {s["solver"]: s for s in json.loads(res.stdout)["solvers"]}
     assert got["rk4_broken"]["check"] == "fail" and got["rk4"]["check"] == "pass"

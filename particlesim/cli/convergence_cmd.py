@@ -168,9 +168,15 @@ def convergence_command(
         ),
     ] = None,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")] = False,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            help="Replace an earlier study's files in the output folder (nothing else is removed).",
+        ),
+    ] = False,
 ) -> None:
     """Measure observed orders, errors and cost of solvers as h halves; write tables and plots."""
-    from particlesim.analysis.convergence import measure
     from particlesim.analysis.variants import SolverVariant, parse_variant
     from particlesim.build import load
     from particlesim.references import REFERENCE_PARAMS
@@ -205,6 +211,33 @@ def convergence_command(
         except ValueError as exc:
             raise fail(f"error: {exc}", EXIT_USAGE) from None
 
+    from particlesim.outdir import CONVERGENCE_FILES, OutputFolder, OutputFolderError
+
+    out_dir = out if out is not None else Path("results") / setup.name / "convergence"
+    try:  # checked, marked and locked before anything is measured (particlesim.outdir)
+        folder = OutputFolder.claim(out_dir, "convergence", force=force, own=CONVERGENCE_FILES)
+    except OutputFolderError as exc:
+        raise fail(f"error: {exc}", EXIT_USAGE) from None
+    with folder:
+        _measure_and_write(
+            setup, variants, levels, h0, ref_params, repeats, out_dir, json_out, no_plots, check
+        )
+
+
+def _measure_and_write(
+    setup: Any,
+    variants: list[Any],
+    levels: int,
+    h0: float | None,
+    ref_params: Any,
+    repeats: int | None,
+    out_dir: Path,
+    json_out: bool,
+    no_plots: bool,
+    check: bool,
+) -> None:
+    from particlesim.analysis.convergence import measure
+
     status = None
     progress = None
     if is_terminal() and not json_out:
@@ -236,7 +269,6 @@ def convergence_command(
         if status is not None:
             status.stop()
 
-    out_dir = out if out is not None else Path("results") / setup.name / "convergence"
     data = result.to_dict()
     files: list[Any] = []
     from particlesim.output.convergence_files import write_results

@@ -92,7 +92,12 @@ def run_command(
         bool, typer.Option("--no-plots", help="Skip trajectory.png and energy.png.")
     ] = False,
     force: Annotated[
-        bool, typer.Option("--force", help="Overwrite an existing output folder.")
+        bool,
+        typer.Option(
+            "--force",
+            help="Overwrite the results particlesim wrote in an existing output folder "
+            "(nothing else is removed).",
+        ),
     ] = False,
     from_file: Annotated[
         Path | None,
@@ -151,7 +156,8 @@ def run_command(
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
     from particlesim.config.overrides import Origin, make_override, parse_assignment
-    from particlesim.runner import OutputExistsError, default_out_dir, run
+    from particlesim.outdir import OutputFolderError
+    from particlesim.runner import default_out_dir, run
     from particlesim.stability import diagnose
 
     if (scene is None) == (from_file is None):
@@ -225,7 +231,7 @@ def run_command(
                 max_energy_growth=max_energy_growth,
                 stability=stability,
             )
-    except OutputExistsError as exc:
+    except OutputFolderError as exc:  # exists (no --force), locked, or not particlesim's
         raise fail(f"error: {exc}", EXIT_USAGE) from None
     finally:
         if bar is not None:

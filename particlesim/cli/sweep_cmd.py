@@ -57,9 +57,9 @@ def sweep_command(
     import json
     import signal
 
+    from particlesim.outdir import OutputFolderError
     from particlesim.sweep import (
         ExecutorUnavailable,
-        SweepOutputExists,
         default_out_dir,
         load_sweep,
         open_executor,
@@ -128,7 +128,7 @@ def sweep_command(
             finally:
                 if bar is not None:
                     bar.stop()
-    except SweepOutputExists as exc:
+    except OutputFolderError as exc:  # exists (no --resume/--force), locked, not particlesim's
         raise fail(f"error: {exc}", EXIT_USAGE) from None
     except ExecutorUnavailable as exc:
         raise fail(f"error: {exc}", EXIT_USAGE) from None

@@ -15,6 +15,7 @@ from pydantic import (
 )
 
 from particlesim.colliders import COLLIDER_PARAMS
+from particlesim.config.names import Name
 from particlesim.config.strict import StrictModel
 from particlesim.forces import FORCE_PARAMS
 from particlesim.references import REFERENCE_PARAMS
@@ -173,7 +174,7 @@ def _reference_union() -> Any:
 class Scene(_Strict):
     """A whole scene file."""
 
-    name: str | None = None
+    name: Name | None = None  # a folder name: no path, see config/names.py
     description: str | None = None
     duration: PositiveFloat
     h: PositiveFloat

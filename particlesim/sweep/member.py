@@ -130,7 +130,9 @@ def _run_member(task: MemberTask) -> dict[str, Any]:
             row.update(status="interrupted", message="interrupted")
         else:
             row.update(status="failed", message=f"{type(exc).__name__}: {exc}")
-        out.mkdir(parents=True, exist_ok=True)
+        from particlesim.outdir import mark_folder
+
+        mark_folder(out, "run")
         (out / "error.txt").write_text(traceback.format_exc())
     _write_json(out / SUMMARY, row)
     return row

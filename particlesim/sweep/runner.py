@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import shutil
 import signal
 import threading
 from collections.abc import Callable, Iterator
@@ -12,15 +11,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from particlesim.outdir import MEMBERS_DIR, OutputExistsError, OutputFolder
 from particlesim.sweep.checks import CheckResult, evaluate
 from particlesim.sweep.member import MemberTask, finished_row, run_member
 from particlesim.sweep.report import plot_sweep, write_summaries
 from particlesim.sweep.spec import Member, Sweep
 
-MEMBERS_DIR = "members"
 
-
-class SweepOutputExists(FileExistsError):
+class SweepOutputExists(OutputExistsError):
     """The output folder holds an earlier sweep and neither --resume nor --force was given."""
 
 
@@ -66,17 +64,26 @@ def default_out_dir(sweep: Sweep) -> Path:
     return Path("results") / "sweeps" / sweep.name
 
 
-def prepare(out: Path, *, resume: bool, force: bool) -> None:
-    """Create ``out``; an earlier sweep there needs ``resume`` (keep) or ``force`` (remove)."""
-    if out.exists() and any(out.iterdir()):
-        if force:
-            shutil.rmtree(out)
-        elif not resume:
-            raise SweepOutputExists(
-                f"output folder {out} already holds results; use --resume to run only the "
-                "unfinished members, --force to start over, or --out DIR"
-            )
-    (out / MEMBERS_DIR).mkdir(parents=True, exist_ok=True)
+def prepare(out: Path, *, resume: bool, force: bool) -> OutputFolder:
+    """Claim ``out`` (marked and locked, see :mod:`particlesim.outdir`); an earlier sweep there
+    needs ``resume`` (keep) or ``force`` (remove what particlesim wrote)."""
+    try:
+        folder = OutputFolder.claim(
+            out,
+            "sweep",
+            force=force,
+            keep=resume,
+            hint="use --resume to run only the unfinished members, --force to start over, "
+            "or --out DIR",
+        )
+    except OutputExistsError as exc:
+        raise SweepOutputExists(str(exc)) from None
+    try:
+        (out / MEMBERS_DIR).mkdir(parents=True, exist_ok=True)
+    except BaseException:
+        folder.release()
+        raise
+    return folder
 
 
 def task_for(sweep: Sweep, member: Member, out: Path) -> MemberTask:
@@ -151,7 +158,18 @@ def run_sweep(
     summaries say ``interrupted``.
     """
     out = Path(out)
-    prepare(out, resume=resume, force=force)
+    with prepare(out, resume=resume, force=force):
+        return _run_sweep(sweep, executor, out, resume, on_member, stop)
+
+
+def _run_sweep(
+    sweep: Sweep,
+    executor: Executor,
+    out: Path,
+    resume: bool,
+    on_member: Callable[[Member, dict[str, Any], bool], None] | None,
+    stop: StopRequest | None,
+) -> SweepResult:
     results: dict[str, dict[str, Any]] = {}
     reused: list[str] = []
     pending: dict[Future[dict[str, Any]], Member] = {}

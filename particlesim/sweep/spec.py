@@ -29,6 +29,7 @@ from particlesim.config.load import (
     read_scene_file,
     validate_scene,
 )
+from particlesim.config.names import Name, name_problem
 from particlesim.config.overrides import Origin, Override, apply, make_override
 from particlesim.config.strict import StrictModel
 from particlesim.config.yaml_loader import Positions, load_yaml
@@ -81,7 +82,7 @@ class SweepModel(_Strict):
     """A whole sweep file."""
 
     scene: str
-    name: str | None = None
+    name: Name | None = None  # a folder name: no path, see config/names.py
     description: str | None = None
     grid: Annotated[
         Annotated[dict[str, list[Any]], Tag("dict")]
@@ -365,6 +366,11 @@ def load_sweep(path: str | Path) -> Sweep:
             continue
         seen[name] = len(members)
         members.append(Member(name, index, chosen, overrides, resolved))
+    why = name_problem(p.stem) if model.name is None else None
+    if why is not None:
+        problems.append(
+            Problem(str(p), None, None, (), f"sweep named after its file: {why}; add a name: key")
+        )
     if problems:
         raise SceneError(list(dict.fromkeys(problems)))
     return Sweep(
