@@ -164,10 +164,11 @@ class OutputFolder:
     ``keep=True`` (``sweep --resume``) keeps an earlier result instead of refusing it.
     """
 
-    def __init__(self, path: Path, fd: int | None, kind: str):
+    def __init__(self, path: Path, fd: int | None, kind: str, created: list[Path] | None = None):
         self.path = path
         self._fd = fd
         self.kind = kind
+        self.created = created or []  # the folders this claim made, outermost first
 
     @classmethod
     def claim(
@@ -186,9 +187,10 @@ class OutputFolder:
         path = Path(out)
         if path.exists() and not path.is_dir():
             raise OutputFolderError(f"cannot write to {path}: it is a file, not a folder")
+        created = [p for p in (path, *path.parents) if not p.exists()][::-1]
         path.mkdir(parents=True, exist_ok=True)
         flags = os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | getattr(os, "O_CLOEXEC", 0)
-        folder = cls(path, os.open(path, flags), kind)
+        folder = cls(path, os.open(path, flags), kind, created)
         try:
             folder._lock()
             marker = path / MARKER
@@ -211,7 +213,7 @@ class OutputFolder:
             if had_marker or not entries:  # a folder that holds others' files is never marked
                 folder._write_marker()
         except BaseException:
-            folder.release()
+            folder.release(discard=True)
             raise
         return folder
 
@@ -244,11 +246,23 @@ class OutputFolder:
         info = {"particlesim": __version__, "kind": self.kind, "pid": os.getpid()}
         (self.path / MARKER).write_text(json.dumps(info, sort_keys=True) + "\n")
 
-    def release(self) -> None:
-        """Give up the lock (the marker stays: the folder is particlesim's)."""
+    def release(self, discard: bool = False) -> None:
+        """Give up the lock (the marker stays: the folder is particlesim's). ``discard``: also
+        remove the folders this claim created if nothing but the marker was written in them
+        (a command that failed before writing leaves nothing behind)."""
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
+        if discard:
+            for folder in reversed(self.created):
+                if _entries(folder):
+                    break
+                try:
+                    (folder / MARKER).unlink(missing_ok=True)
+                    folder.rmdir()
+                except OSError:
+                    break
+            self.created = []
 
     def __enter__(self) -> OutputFolder:
         return self
@@ -259,4 +273,4 @@ class OutputFolder:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        self.release()
+        self.release(discard=exc_type is not None)

@@ -188,7 +188,7 @@ def test_check_fails_a_broken_solver(monkeypatch, tmp_path):
         "--repeats",
         1,
         "--out",
-        tmp_path,
+        tmp_path / "out",
         "--no-plots",
     ]
     scene = tmp_path / "h.yaml"

@@ -10,7 +10,6 @@ sweep model, the name taken from a file's stem, and the name stored in a traject
 
 from __future__ import annotations
 
-import unicodedata
 from typing import Annotated
 
 from pydantic import AfterValidator
@@ -23,7 +22,7 @@ def escape(text: str) -> str:
     so that printing it cannot move the cursor, recolour the terminal or hide text."""
     out = []
     for ch in text:
-        if ch.isprintable() or ch == " ":
+        if ch.isprintable():
             out.append(ch)
         else:
             code = ord(ch)
@@ -46,9 +45,7 @@ def name_problem(name: str) -> str | None:
         return f"{shown} is not a name (it is a folder of the path)"
     if "/" in name or "\\" in name:
         return f"{shown} holds a path separator; a name is a folder name, not a path"
-    bad = [
-        ch for ch in name if unicodedata.category(ch) in ("Cc", "Cf", "Cs", "Co", "Cn", "Zl", "Zp")
-    ]
+    bad = [ch for ch in name if not ch.isprintable()]  # control, format, odd spaces, ...
     if bad:
         return f"{shown} holds a control or unprintable character ({escape(bad[0])})"
     if name != name.strip():
