@@ -344,6 +344,29 @@ def apply_overrides(
     return _apply_overrides(src, overrides)
 
 
+def _read_scene(path: str) -> SceneSource:
+    """Read a scene file, or the bundled scene of that name when no such file exists."""
+    from particlesim import bundled
+
+    try:
+        return read_scene_file(bundled.resolve(path))
+    except SceneError as exc:
+        if [p.message for p in exc.problems] == ["file not found"]:
+            raise SceneError(
+                [
+                    Problem(
+                        str(path),
+                        None,
+                        None,
+                        (),
+                        "file not found, and no bundled scene has that name "
+                        "(`particlesim scenes` lists them)",
+                    )
+                ]
+            ) from None
+        raise
+
+
 def load(
     path_or_text: str,
     *,
@@ -351,11 +374,12 @@ def load(
     overrides: Mapping[str, Any] | Iterable[Override] | None = None,
     profile: bool = False,
 ) -> Setup:
-    """Read, validate and build a scene from a file path (or from YAML text with ``text=True``).
+    """Read, validate and build a scene from a file path or a bundled scene's name (``kepler``;
+    an existing path wins), or from YAML text with ``text=True``.
 
     ``profile`` times each effect of the run (``particlesim run --profile``).
     """
-    src = read_scene_text(path_or_text) if text else read_scene_file(path_or_text)
+    src = read_scene_text(path_or_text) if text else _read_scene(path_or_text)
     src = apply_overrides(src, overrides or ())
     scene = validate_scene(src)
     return build(scene, src, profile=profile)

@@ -315,12 +315,13 @@ def test_default_scene_and_usage_errors(tmp_path):
         ["--levels", 1],
         ["--h0", -1],
         ["--h0", 100],
-        ["--reference", "bogus"],
     ):
         res = invoke("convergence", *bad, "--out", tmp_path / "x")
         assert res.exit_code == 2, (bad, res.output)
         assert res.stderr.startswith("error:") and "Traceback" not in res.output
     assert "did you mean 'verlet'" in invoke("convergence", "--solver", "verlett").stderr
+    res = invoke("convergence", "--reference", "bogus", "--out", tmp_path / "x")
+    assert res.exit_code == 2 and "'bogus' is not one of 'kepler'" in res.stderr
     blocker = tmp_path / "file"
     blocker.write_text("x")
     res = invoke("convergence", "--levels", 2, "--repeats", 1, "--out", blocker, "--no-plots")

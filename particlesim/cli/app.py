@@ -10,6 +10,7 @@ from particlesim.cli.convergence_cmd import convergence_command
 from particlesim.cli.explain_cmd import explain_command
 from particlesim.cli.inspect_cmd import inspect_command
 from particlesim.cli.run_cmd import run_command
+from particlesim.cli.scenes_cmd import scenes_command
 from particlesim.cli.solvers_cmd import solvers_command
 from particlesim.cli.sweep_cmd import sweep_command
 
@@ -17,7 +18,9 @@ app = typer.Typer(
     name="particlesim",
     help="Run, check and compare particle-system simulations.",
     no_args_is_help=True,
-    add_completion=False,
+    # help text is shown as written, never read as Rich markup ("h [s]" keeps its "[s]"), the
+    # same under every supported Typer (whose default mode changed between versions)
+    rich_markup_mode=None,
     pretty_exceptions_enable=False,
 )
 
@@ -28,6 +31,7 @@ app.command("convergence")(convergence_command)
 app.command("sweep")(sweep_command)
 app.command("explain")(explain_command)
 app.command("animate")(animate_command)
+app.command("scenes")(scenes_command)
 
 
 def _version(value: bool) -> None:

@@ -32,6 +32,66 @@ DurationOverride = Annotated[
 JsonInsteadOfText = Annotated[
     bool, typer.Option("--json", help="Print one JSON object instead of text.")
 ]
+SetAssignments = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        metavar="KEY=VALUE",
+        help="Override any scene key by dotted path, e.g. --set forces.0.G=2 "
+        "(value read as YAML; repeatable).",
+    ),
+]
+SolverOptionAssignments = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--solver-option",
+        "-O",
+        metavar="KEY=VALUE",
+        help="Set a solver option, KEY=VALUE (repeatable), e.g. -O rtol=1e-10 -O atol=1e-13.",
+    ),
+]
+
+
+def parse_solver_options(items: Sequence[str]) -> dict[str, Any]:
+    """``["rtol=1e-10", "compensated=true"]`` -> {"rtol": 1e-10, "compensated": True}; the values
+    are read as YAML 1.2 like ``--set`` values (:func:`config.overrides.parse_value`: a value
+    that cannot be read is a located SceneError)."""
+    from particlesim.config.overrides import Origin, parse_value
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise fail(f"error: --solver-option expects KEY=VALUE, got {item!r}", EXIT_USAGE)
+        key = key.strip()
+        out[key] = parse_value(value, Origin(f"--solver-option {item}"), ("solver", key))
+    return out
+
+
+def scene_overrides(
+    *,
+    solver: str | None = None,
+    h: float | None = None,
+    duration: float | None = None,
+    solver_options: Sequence[str] | None = None,
+    assignments: Sequence[str] | None = None,
+) -> list[Any]:
+    """The scene overrides of the shared options, in the order they apply: ``--solver``,
+    ``--h``, ``--duration``, then ``-O`` (solver options), then ``--set`` (any key)."""
+    from particlesim.config.overrides import Origin, make_override, parse_assignment
+
+    overrides = [
+        make_override(key, value, Origin(f"--{key} {value}"))
+        for key, value in (("solver", solver), ("h", h), ("duration", duration))
+        if value is not None
+    ]
+    options = parse_solver_options(solver_options) if solver_options else {}
+    overrides += [
+        make_override(f"solver.{key}", value, Origin(f"--solver-option {key}={value}"))
+        for key, value in options.items()
+    ]
+    overrides += [parse_assignment(text) for text in assignments or []]
+    return overrides
 
 
 def fail(message: str, code: int) -> typer.Exit:

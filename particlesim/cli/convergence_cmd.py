@@ -8,15 +8,19 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from particlesim.cli.choices import ReferenceChoice
 from particlesim.cli.common import (
     EXIT_DIVERGED,
     EXIT_INTERRUPTED,
     EXIT_INVALID,
     EXIT_ORDER_CHECK,
     EXIT_USAGE,
+    SetAssignments,
     fail,
     is_terminal,
+    parse_solver_options,
     scene_errors,
+    scene_overrides,
 )
 
 if TYPE_CHECKING:
@@ -26,14 +30,14 @@ DEFAULT_SCENE = "kepler_orbit.yaml"
 
 
 def bundled_scene(name: str = DEFAULT_SCENE) -> Path:
-    """The bundled scene ``configs/<name>`` next to the installed package (fails clearly)."""
-    import particlesim
+    """The bundled scene ``name`` (package data, see :mod:`particlesim.bundled`)."""
+    from particlesim import bundled
 
-    path = Path(particlesim.__file__).resolve().parents[1] / "configs" / name
-    if not path.is_file():
+    path = bundled.find(name)
+    if path is None:
         raise fail(
-            f"error: the bundled scene {path} is not there (is particlesim installed from its "
-            "repository, with configs/?); pass a SCENE file",
+            f"error: the bundled scene {name} is missing from {bundled.configs_dir()} "
+            "(a broken installation); pass a SCENE file",
             EXIT_USAGE,
         )
     return path
@@ -125,7 +129,9 @@ def print_tables(result: ConvergenceResult) -> None:
 def convergence_command(
     scene: Annotated[
         Path | None,
-        typer.Argument(help=f"Scene file (YAML); default the bundled configs/{DEFAULT_SCENE}."),
+        typer.Argument(
+            help=f"Scene file (YAML) or bundled scene name; default the bundled {DEFAULT_SCENE}."
+        ),
     ] = None,
     solver: Annotated[
         list[str] | None,
@@ -161,18 +167,27 @@ def convergence_command(
         ),
     ] = None,
     reference: Annotated[
-        str | None,
-        typer.Option(
-            "--reference",
-            help="Override the scene's reference: kepler, projectile, harmonic or numerical.",
-        ),
+        ReferenceChoice | None,
+        typer.Option("--reference", help="Override the scene's reference."),
     ] = None,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")] = False,
+    set_: SetAssignments = None,
+    solver_option: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--solver-option",
+            "-O",
+            metavar="KEY=VALUE",
+            help="Set a solver option on every measured solver (repeatable), e.g. "
+            "-O compensated=true.",
+        ),
+    ] = None,
 ) -> None:
     """Measure observed orders, errors and cost of solvers as h halves; write tables and plots."""
     from particlesim.analysis.convergence import measure
-    from particlesim.analysis.variants import SolverVariant, parse_variant
+    from particlesim.analysis.variants import SolverVariant, parse_variant, validated
     from particlesim.build import load
+    from particlesim.config.overrides import Origin
     from particlesim.references import REFERENCE_PARAMS
     from particlesim.solvers import SOLVERS
 
@@ -184,15 +199,11 @@ def convergence_command(
         raise fail("error: --repeats must be at least 1", EXIT_USAGE)
     ref_params = None
     if reference is not None:
-        if reference not in REFERENCE_PARAMS:
-            raise fail(
-                f"error: unknown reference {reference!r} (known: {', '.join(REFERENCE_PARAMS)})",
-                EXIT_USAGE,
-            )
-        ref_params = REFERENCE_PARAMS[reference](type=reference)
+        ref_params = REFERENCE_PARAMS[reference.value](type=reference.value)
     scene_path = scene if scene is not None else bundled_scene()
     with scene_errors():
-        setup = load(str(scene_path))
+        setup = load(str(scene_path), overrides=scene_overrides(assignments=set_))
+        options = parse_solver_options(solver_option) if solver_option else {}
     variants = []
     for spec in solver or [setup.solver.name]:
         try:
@@ -202,6 +213,13 @@ def convergence_command(
                     if spec.strip() == "all"
                     else [parse_variant(spec, "--solver")]
                 )
+        except ValueError as exc:
+            raise fail(f"error: {exc}", EXIT_USAGE) from None
+    if options:  # -O: the same options on every measured solver (a variant's own win)
+        where = Origin("--solver-option " + " ".join(solver_option or []))
+        try:
+            with scene_errors():
+                variants = [validated(v.name, {**options, **v.options}, where) for v in variants]
         except ValueError as exc:
             raise fail(f"error: {exc}", EXIT_USAGE) from None
 

@@ -4,19 +4,29 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 
-from particlesim.cli.common import DurationOverride, SolverOverride, StepOverride, scene_errors
+from particlesim.cli.common import (
+    DurationOverride,
+    SetAssignments,
+    SolverOptionAssignments,
+    SolverOverride,
+    StepOverride,
+    scene_errors,
+    scene_overrides,
+)
 
 
 def explain_command(
-    scene: Annotated[Path, typer.Argument(help="Scene file (YAML).")],
+    scene: Annotated[Path, typer.Argument(help="Scene file (YAML) or a bundled scene's name.")],
     solver: SolverOverride = None,
     h: StepOverride = None,
     duration: DurationOverride = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    set_: SetAssignments = None,
+    solver_option: SolverOptionAssignments = None,
 ) -> None:
     """Show what a scene would simulate and cost, without running it.
 
@@ -26,14 +36,14 @@ def explain_command(
     from particlesim.build import load
     from particlesim.explain import explain, format_explain
 
-    overrides: dict[str, Any] = {}
-    if solver is not None:
-        overrides["solver"] = solver
-    if h is not None:
-        overrides["h"] = h
-    if duration is not None:
-        overrides["duration"] = duration
     with scene_errors():
+        overrides = scene_overrides(
+            solver=solver,
+            h=h,
+            duration=duration,
+            solver_options=solver_option,
+            assignments=set_,
+        )
         setup = load(str(scene), overrides=overrides)
     info = explain(setup)
     typer.echo(json.dumps(info) if json_out else format_explain(info))

@@ -15,29 +15,16 @@ from particlesim.cli.common import (
     EXIT_TERMINATED,
     EXIT_USAGE,
     DurationOverride,
+    SetAssignments,
+    SolverOptionAssignments,
     SolverOverride,
     StepOverride,
     fail,
     is_terminal,
     scene_errors,
+    scene_overrides,
 )
 from particlesim.guard import DEFAULT_MAX_STEPS
-
-
-def _parse_options(items: list[str]) -> dict[str, Any]:
-    """``["rtol=1e-10", "compensated=true"]`` -> {"rtol": 1e-10, "compensated": True}; the values
-    are read as YAML 1.2 like ``--set`` values (:func:`config.overrides.parse_value`: a value
-    that cannot be read is a located SceneError)."""
-    from particlesim.config.overrides import Origin, parse_value
-
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise fail(f"error: --solver-option expects KEY=VALUE, got {item!r}", EXIT_USAGE)
-        key = key.strip()
-        out[key] = parse_value(value, Origin(f"--solver-option {item}"), ("solver", key))
-    return out
 
 
 def format_profile(profile: dict[str, Any]) -> str:
@@ -77,7 +64,11 @@ def format_profile(profile: dict[str, Any]) -> str:
 
 def run_command(
     scene: Annotated[
-        Path | None, typer.Argument(help="Scene file (YAML); or give --from instead.")
+        Path | None,
+        typer.Argument(
+            help="Scene file (YAML) or a bundled scene's name (`particlesim scenes`); "
+            "or give --from instead."
+        ),
     ] = None,
     solver: SolverOverride = None,
     h: StepOverride = None,
@@ -105,23 +96,8 @@ def run_command(
         int,
         typer.Option("--max-steps", min=1, help="Refuse runs of more steps than this (exit 3)."),
     ] = DEFAULT_MAX_STEPS,
-    set_: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--set",
-            metavar="KEY=VALUE",
-            help="Override any scene key by dotted path, e.g. --set forces.0.G=2 "
-            "(value read as YAML; repeatable).",
-        ),
-    ] = None,
-    solver_option: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--solver-option",
-            "-O",
-            help="Set a solver option, KEY=VALUE (repeatable), e.g. -O rtol=1e-10 -O atol=1e-13.",
-        ),
-    ] = None,
+    set_: SetAssignments = None,
+    solver_option: SolverOptionAssignments = None,
     strict: Annotated[
         bool,
         typer.Option(
@@ -150,7 +126,6 @@ def run_command(
 ) -> None:
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
-    from particlesim.config.overrides import Origin, make_override, parse_assignment
     from particlesim.runner import OutputExistsError, default_out_dir, run
     from particlesim.stability import diagnose
 
@@ -162,21 +137,13 @@ def run_command(
 
     t0 = time.perf_counter()
     with scene_errors():
-        overrides = [
-            make_override(key, value, Origin(f"--{option} {value}"))
-            for key, option, value in (
-                ("solver", "solver", solver),
-                ("h", "h", h),
-                ("duration", "duration", duration),
-            )
-            if value is not None
-        ]
-        options = _parse_options(solver_option) if solver_option else {}
-        overrides += [
-            make_override(f"solver.{key}", value, Origin(f"--solver-option {key}={value}"))
-            for key, value in options.items()
-        ]
-        overrides += [parse_assignment(text) for text in set_ or []]
+        overrides = scene_overrides(
+            solver=solver,
+            h=h,
+            duration=duration,
+            solver_options=solver_option,
+            assignments=set_,
+        )
         if from_file is not None:
             from particlesim.replay import load_stored
 

@@ -7,6 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
+from particlesim.cli.choices import ExecutorChoice
 from particlesim.cli.common import (
     EXIT_INTERRUPTED,
     EXIT_SWEEP_FAILED,
@@ -23,14 +24,19 @@ def _label(values: dict[str, Any]) -> str:
 
 
 def sweep_command(
-    sweep_file: Annotated[Path, typer.Argument(metavar="SWEEP", help="Sweep file (YAML).")],
+    sweep_file: Annotated[
+        Path,
+        typer.Argument(
+            metavar="SWEEP", help="Sweep file (YAML) or a bundled sweep's name (sweeps/...)."
+        ),
+    ],
     jobs: Annotated[
         int | None,
         typer.Option("--jobs", "-j", min=1, help="Parallel workers (default: number of cores)."),
     ] = None,
     executor: Annotated[
-        str, typer.Option("--executor", help="local (process pool) or dask.")
-    ] = "local",
+        ExecutorChoice, typer.Option("--executor", help="local (process pool) or dask.")
+    ] = ExecutorChoice.local,
     scheduler: Annotated[
         str | None,
         typer.Option(
@@ -57,6 +63,7 @@ def sweep_command(
     import json
     import signal
 
+    from particlesim import bundled
     from particlesim.sweep import (
         ExecutorUnavailable,
         SweepOutputExists,
@@ -65,20 +72,15 @@ def sweep_command(
         open_executor,
         run_sweep,
     )
-    from particlesim.sweep.executors import EXECUTORS
     from particlesim.sweep.runner import StopRequest
 
-    if executor not in EXECUTORS:
-        raise fail(
-            f"error: unknown executor {executor!r} (known: {', '.join(EXECUTORS)})", EXIT_USAGE
-        )
-    if scheduler and executor != "dask":
+    if scheduler and executor is not ExecutorChoice.dask:
         raise fail("error: --scheduler needs --executor dask", EXIT_USAGE)
     if resume and force:
         raise fail("error: --resume and --force exclude each other", EXIT_USAGE)
     try:
         with scene_errors():
-            sweep = load_sweep(sweep_file)
+            sweep = load_sweep(bundled.resolve(sweep_file))
     except KeyboardInterrupt:
         raise typer.Exit(EXIT_INTERRUPTED) from None
     out_dir = out if out is not None else default_out_dir(sweep)
@@ -112,7 +114,7 @@ def sweep_command(
     for sig in handlers:
         signal.signal(sig, lambda signum, frame: stop.request(signum))
     try:
-        with open_executor(executor, jobs, scheduler) as pool:
+        with open_executor(executor.value, jobs, scheduler) as pool:
             if bar is not None:
                 bar.start()
             try:

@@ -322,6 +322,10 @@ def load_sweep(path: str | Path) -> Sweep:
     scene_path = (
         (p.parent / model.scene) if not Path(model.scene).is_absolute() else Path(model.scene)
     )
+    if not scene_path.exists():  # a bundled scene's name works too
+        from particlesim import bundled
+
+        scene_path = bundled.find(model.scene) or scene_path
     try:
         base = read_scene_file(scene_path)
     except SceneError as exc:
