@@ -12,7 +12,8 @@ from particlesim.cli.app import app
 from particlesim.config.errors import SceneError
 from particlesim.references.kepler import two_body
 from particlesim.solvers import SOLVERS
-from particlesim.solvers.adaptive import DORMAND_PRINCE_54, EmbeddedPair
+from particlesim.solvers.coefficients import DORMAND_PRINCE_54
+from particlesim.solvers.tableau import EmbeddedPair
 from tests.conftest import scene_text
 
 ADAPTIVE = [name for name, info in SOLVERS.items() if info.adaptive]

@@ -12,18 +12,12 @@ import pytest
 
 from particlesim.build import load
 from particlesim.solvers import SOLVERS
-from particlesim.solvers.adaptive import (
-    _DOP853_BHH,
-    _DOP853_E5,
-    DOP853,
-    DORMAND_PRINCE_54,
-    CombinedEstimateStepper,
-    EmbeddedPair,
-)
+from particlesim.solvers.adaptive import CombinedEstimateStepper
+from particlesim.solvers.coefficients import _DOP853_BHH, _DOP853_E5, DOP853, DORMAND_PRINCE_54, RK4
 from particlesim.solvers.explicit_rk import rk_factory
 from particlesim.solvers.tableau import (
-    RK4,
     ButcherTableau,
+    EmbeddedPair,
     order_conditions,
     order_residuals,
     rooted_trees,

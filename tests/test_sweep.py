@@ -409,8 +409,8 @@ def test_ci_sweep_gate_catches_a_solver_that_lost_its_order(tmp_path, monkeypatc
     import dataclasses
 
     from particlesim import solvers
+    from particlesim.solvers.coefficients import RK3
     from particlesim.solvers.explicit_rk import rk_factory
-    from particlesim.solvers.tableau import RK3
 
     sweep = load_sweep(CONFIGS / "sweeps" / "solvers_kepler.yaml")
     sweep.members = [m for m in sweep.members if m.values["solver"] == "rk4"]

@@ -5,7 +5,8 @@ from fractions import Fraction
 import pytest
 
 from particlesim.solvers import SOLVERS
-from particlesim.solvers.tableau import EULER, MIDPOINT, RK3, RK4, ButcherTableau, order_conditions
+from particlesim.solvers.coefficients import EULER, MIDPOINT, RK3, RK4
+from particlesim.solvers.tableau import ButcherTableau, order_conditions
 
 TABLEAUX = [EULER, MIDPOINT, RK3, RK4]
 

@@ -20,9 +20,9 @@ from particlesim.fast.kernels import (
     split_steps,
 )
 from particlesim.fast.program import ForceProgram
-from particlesim.solvers.adaptive import AdaptiveRKStepper, EmbeddedPair
+from particlesim.solvers.adaptive import AdaptiveRKStepper
 from particlesim.solvers.base import Failure, FixedStepper, first_bad_particles
-from particlesim.solvers.tableau import ButcherTableau
+from particlesim.solvers.tableau import ButcherTableau, EmbeddedPair
 from particlesim.state import FloatArray
 from particlesim.system import System
 

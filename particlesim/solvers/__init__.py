@@ -2,13 +2,9 @@
 
 from __future__ import annotations
 
-from particlesim.solvers.adaptive import (
-    DOP853,
-    DORMAND_PRINCE_54,
-    AdaptiveOptions,
-    adaptive_factory,
-)
+from particlesim.solvers.adaptive import AdaptiveOptions, adaptive_factory
 from particlesim.solvers.base import FixedStepper, SolverInfo, SolverOptions, Stepper, plan_steps
+from particlesim.solvers.coefficients import DOP853, DORMAND_PRINCE_54, EULER, MIDPOINT, RK3, RK4
 from particlesim.solvers.explicit_rk import rk_factory
 from particlesim.solvers.implicit import (
     ImplicitOptions,
@@ -25,7 +21,7 @@ from particlesim.solvers.symplectic import (
     splitting_factory,
     splitting_stability_limit,
 )
-from particlesim.solvers.tableau import EULER, MIDPOINT, RK3, RK4, ButcherTableau
+from particlesim.solvers.tableau import ButcherTableau
 
 SOLVERS: dict[str, SolverInfo] = {}
 

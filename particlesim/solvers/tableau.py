@@ -7,6 +7,11 @@ An explicit s-stage Runge–Kutta method (Hairer, Nørsett & Wanner, *Solving OD
 A tableau verifies on construction that it is explicit, that c_i = sum_j a_ij, and the
 order conditions (rooted trees) up to its declared order (implemented up to order 5), so a
 typo in a coefficient fails at import, not in a long run.
+
+An :class:`EmbeddedPair` adds a second weight vector ``b_hat`` (and optionally a third, ``b_low``)
+on one tableau, for the error estimate of adaptive step size (:mod:`particlesim.solvers.adaptive`).
+The types live here; the coefficients of the shipped methods in
+:mod:`particlesim.solvers.coefficients`.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from fractions import Fraction
+from functools import cached_property
 
 import numpy as np
 
@@ -165,36 +171,6 @@ class ButcherTableau:
         return float(min(positive)) if positive else float("inf")
 
 
-# -- the classic methods ------------------------------------------------------------------------
-EULER = ButcherTableau.from_rows(
-    "euler", 1, [[]], [1], [0], source="Euler (1768); explicit Euler, 1 stage"
-)
-MIDPOINT = ButcherTableau.from_rows(
-    "midpoint",
-    2,
-    [[], ["1/2"]],
-    [0, 1],
-    [0, "1/2"],
-    source="explicit midpoint rule (Runge 1895), 2 stages",
-)
-RK3 = ButcherTableau.from_rows(
-    "rk3",
-    3,
-    [[], ["1/2"], [-1, 2]],
-    ["1/6", "2/3", "1/6"],
-    [0, "1/2", 1],
-    source="Kutta (1901) third order: k3 at y - h k1 + 2 h k2; Hairer-Norsett-Wanner Table II.1.1",
-)
-RK4 = ButcherTableau.from_rows(
-    "rk4",
-    4,
-    [[], ["1/2"], [0, "1/2"], [0, 0, 1]],
-    ["1/6", "1/3", "1/3", "1/6"],
-    [0, "1/2", "1/2", 1],
-    source="classic Runge-Kutta (Kutta 1901), 4 stages",
-)
-
-
 # -- order conditions of any order: all rooted trees --------------------------------------------
 Tree = tuple  # a rooted tree: the (canonically sorted) tuple of its root's subtrees; () = a node
 
@@ -278,3 +254,158 @@ def order_residuals(a: Sequence[Sequence], b: Sequence, order: int) -> list[tupl
 def max_order_residual(a: Sequence[Sequence], b: Sequence, order: int) -> float:
     """max |b . Phi(t) - 1/gamma(t)| over the trees of 1 .. ``order`` nodes (see above)."""
     return max(abs(float(r)) for _, r in order_residuals(a, b, order))  # type: ignore[arg-type]
+
+
+# -- embedded pairs: two weight vectors on one tableau (adaptive step size) ------------------
+@dataclass(frozen=True)
+class EmbeddedPair:
+    """An embedded explicit RK pair: ``tableau`` (a, c, b: order p) and ``b_hat`` (order q);
+    optionally a second embedded solution ``b_low`` (order ``low_order``) for the combined
+    estimator of DOP853 (see the module docstring)."""
+
+    tableau: ButcherTableau
+    b_hat: tuple[Fraction, ...]
+    error_order: int  # q
+    source: str = ""
+    b_low: tuple[Fraction, ...] = ()
+    low_order: int = 0
+
+    @classmethod
+    def from_rows(
+        cls,
+        name: str,
+        order: int,
+        error_order: int,
+        a: Sequence[Sequence[Number | str]],
+        b: Sequence[Number | str],
+        b_hat: Sequence[Number | str],
+        c: Sequence[Number | str],
+        source: str = "",
+        check: bool = True,
+        b_low: Sequence[Number | str] = (),
+        low_order: int = 0,
+        tolerance: float | None = None,
+    ) -> EmbeddedPair:
+        """Build and check a pair. ``check``: the exact checks (shape, explicitness, c = row
+        sums, order conditions up to 5). ``tolerance``: for coefficients published as decimals,
+        instead check c = row sums and ALL order conditions of b (order p), b_hat (q) and b_low
+        (q3) in float64 to within ``tolerance`` (then ``check`` must be False)."""
+        if tolerance is not None and check:
+            raise ValueError(f"{name}: give either exact checks or a tolerance, not both")
+        # the tableau checks shape, explicitness and c = row sums; order conditions up to 5 here
+        tab = ButcherTableau.from_rows(name, min(order, 5), a, b, c, source, check=check)
+        if order > 5:
+            tab = ButcherTableau(tab.name, order, tab.a, tab.b, tab.c, source, check=False)
+        pair = cls(
+            tab,
+            tuple(Fraction(x) for x in b_hat),
+            error_order,
+            source,
+            tuple(Fraction(x) for x in b_low),
+            low_order,
+        )
+        if tolerance is not None:
+            pair.check_numerically(tolerance)
+        if check:
+            if len(pair.b_hat) != tab.stages:
+                raise ValueError(f"{name}: b_hat has {len(pair.b_hat)} entries, need {tab.stages}")
+            for cond, value, required in order_conditions(
+                tab.a, pair.b_hat, tab.c, min(error_order, 5)
+            ):
+                if value != required:
+                    raise ValueError(
+                        f"{name}: embedded order condition {cond} = {value}, needs {required}"
+                    )
+            if pair.b_hat == tab.b:
+                raise ValueError(f"{name}: b_hat equals b, so there is no error estimate")
+        return pair
+
+    def check_numerically(self, tolerance: float) -> None:
+        """Raise ValueError unless, in float64, the tableau is explicit with c = row sums and b,
+        b_hat, b_low satisfy every rooted-tree order condition up to p, q, q3 within
+        ``tolerance``."""
+        tab, s = self.tableau, self.tableau.stages
+        a = [[float(x) for x in row] for row in tab.a]
+        if len(tab.c) != s or len(self.b_hat) != s or (self.b_low and len(self.b_low) != s):
+            raise ValueError(f"{self.name}: inconsistent tableau sizes")
+        for i in range(s):
+            if any(a[i][j] != 0 for j in range(i, s)):
+                raise ValueError(f"{self.name}: not explicit (a[{i}][j>={i}] must be 0)")
+            if abs(sum(a[i]) - float(tab.c[i])) > tolerance * max(1.0, sum(map(abs, a[i]))):
+                raise ValueError(f"{self.name}: c[{i}] = {float(tab.c[i])} but row sum differs")
+        weights = [("b", tab.b, self.order), ("b_hat", self.b_hat, self.error_order)]
+        if self.b_low:
+            weights.append(("b_low", self.b_low, self.low_order))
+        for label, w, p in weights:
+            r = max_order_residual(a, [float(x) for x in w], p)
+            if not r <= tolerance:
+                raise ValueError(
+                    f"{self.name}: {label} misses an order-{p} condition by {r:.3g} "
+                    f"(tolerance {tolerance:g})"
+                )
+        if self.b_hat == tab.b or self.b_low == tab.b:
+            raise ValueError(f"{self.name}: an embedded solution equals b: no error estimate")
+
+    @cached_property
+    def float_terms(
+        self,
+    ) -> tuple[
+        list[float],
+        list[list[tuple[int, float]]],
+        list[tuple[int, float]],
+        list[tuple[int, float]],
+        list[tuple[int, float]],
+    ]:
+        """The nonzero coefficients as floats, in the order the steppers add them: (c, a rows
+        as [(j, a_ij)], b as [(j, b_j)], e = b - b_hat, e_low = b - b_low (empty without
+        b_low)). Cached: converting the Fractions would cost more than a short run."""
+        tab = self.tableau
+
+        def diff(w: tuple[Fraction, ...]) -> list[tuple[int, float]]:
+            return [
+                (j, float(bj - wj))
+                for j, (bj, wj) in enumerate(zip(tab.b, w, strict=True))
+                if bj != wj
+            ]
+
+        return (
+            [float(ci) for ci in tab.c],
+            [
+                [(j, float(aij)) for j, aij in enumerate(row[:i]) if aij != 0]
+                for i, row in enumerate(tab.a)
+            ],
+            [(j, float(bj)) for j, bj in enumerate(tab.b) if bj != 0],
+            diff(self.b_hat),
+            diff(self.b_low) if self.b_low else [],
+        )
+
+    @property
+    def estimate_order(self) -> int:
+        """The error estimate behaves like C h^(estimate_order + 1): min(p, q) for one
+        embedded solution, min(p, 2q - q3) for the combined estimator (7 for DOP853)."""
+        if self.b_low:
+            return min(self.order, 2 * self.error_order - self.low_order)
+        return min(self.order, self.error_order)
+
+    @property
+    def name(self) -> str:
+        return self.tableau.name
+
+    @property
+    def order(self) -> int:
+        return self.tableau.order
+
+    @property
+    def stages(self) -> int:
+        return self.tableau.stages
+
+    @property
+    def fsal(self) -> bool:
+        """Last stage evaluated at the new solution: row s of a equals b and c_s = 1."""
+        t = self.tableau
+        return t.a[-1][:-1] == t.b[:-1] and t.b[-1] == 0 and t.c[-1] == 1
+
+    @property
+    def evals_per_step(self) -> int:
+        """Derivative evaluations per accepted step (without rejections)."""
+        return self.stages - 1 if self.fsal else self.stages
