@@ -1,18 +1,32 @@
-"""Shared argument checks for force builders (raise ParamError with the key path)."""
+"""Which particles an effect acts on, and the shape checks of its per-particle parameters.
+
+Used by every force and collider builder: a scene's ``particles:`` key (an index list or a group
+name) becomes an index array (or None for all particles), vectors and per-item values get the
+scene's dimension and count. Errors are :class:`~particlesim.config.errors.ParamError` with the
+key path, so the loader reports the file, line and key.
+"""
 
 from __future__ import annotations
 
 import difflib
-from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from collections.abc import Mapping, Sequence
+from typing import Protocol
 
 import numpy as np
 
 from particlesim.config.errors import ParamError
 from particlesim.state import FloatArray
 
-if TYPE_CHECKING:
-    from particlesim.forces.base import BuildContext
+
+class SceneGroups(Protocol):
+    """What :func:`select` needs of a build context: the particle count and the named groups."""
+
+    @property
+    def n(self) -> int: ...
+
+    @property
+    def groups(self) -> Mapping[str, np.ndarray]: ...
+
 
 # Scene type of a ``particles:`` key: an index list, or the name of a group under ``groups:``.
 Selection = list[int] | str | None
@@ -44,7 +58,7 @@ def particle_indices(idx: Sequence[int] | None, n: int, key: str) -> np.ndarray 
 
 
 def select(
-    spec: Sequence[int] | str | None, ctx: BuildContext, key: str = "particles"
+    spec: Sequence[int] | str | None, ctx: SceneGroups, key: str = "particles"
 ) -> np.ndarray | None:
     """The particles an effect names: an index list or a group name; None means all of them.
 

@@ -40,7 +40,7 @@ import numpy as np
 from pydantic import Field
 
 from particlesim.config.strict import StrictModel
-from particlesim.forces._checks import Selection
+from particlesim.selection import Selection
 from particlesim.state import FloatArray
 
 _ROOT_ITERATIONS = 60

@@ -13,8 +13,8 @@ import numpy as np
 
 from particlesim.colliders.base import Collider, ColliderParams
 from particlesim.config.errors import ParamError
-from particlesim.forces._checks import select, vector
 from particlesim.forces.base import BuildContext
+from particlesim.selection import select, vector
 from particlesim.state import FloatArray
 
 

@@ -12,8 +12,8 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from particlesim.forces._checks import Selection, select, vector
 from particlesim.forces.base import BuildContext, Force, ForceParams, LinearizedForce
+from particlesim.selection import Selection, select, vector
 from particlesim.state import FloatArray
 
 

@@ -7,8 +7,8 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from particlesim.forces._checks import Selection, select
 from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.selection import Selection, select
 from particlesim.state import FloatArray
 
 

@@ -17,9 +17,9 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from particlesim.forces._checks import Selection, select
 from particlesim.forces._pairwise import BLOCK_ELEMENTS, InverseSquarePairs
 from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.selection import Selection, select
 from particlesim.state import FloatArray
 
 _BLOCK_ELEMENTS = BLOCK_ELEMENTS  # pairs per block (kept under this name for other kernels)

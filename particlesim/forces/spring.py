@@ -16,8 +16,8 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from particlesim.config.errors import ParamError
-from particlesim.forces._checks import per_item
 from particlesim.forces.base import BuildContext, Force, ForceParams, LinearizedForce
+from particlesim.selection import per_item
 from particlesim.state import FloatArray
 
 

@@ -20,8 +20,8 @@ import numpy as np
 from pydantic import Field
 
 from particlesim.config.errors import ParamError
-from particlesim.forces._checks import Selection, select, vector
 from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.selection import Selection, select, vector
 from particlesim.state import FloatArray
 
 

@@ -12,8 +12,8 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from particlesim.forces._checks import Selection, select, vector
 from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.selection import Selection, select, vector
 from particlesim.state import FloatArray
 
 
