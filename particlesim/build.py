@@ -21,7 +21,9 @@ from particlesim.config.overrides import Override
 from particlesim.config.overrides import apply as _apply_overrides
 from particlesim.config.scene import GenerateBlock, GenerateSpec, ParticleSpec, Scene
 from particlesim.forces import BuildContext
+from particlesim.output.sizes import TrajectoryLayout, recorded_observables
 from particlesim.profile import Profiler
+from particlesim.size_limits import check_memory
 from particlesim.solvers import SOLVERS, SolverInfo, Stepper
 from particlesim.state import FloatArray, State
 from particlesim.system import System
@@ -43,6 +45,17 @@ class Setup:
     solver_options: dict[str, Any] = field(default_factory=dict)
     profiler: Profiler | None = None  # set when built with profile=True
     groups: dict[str, np.ndarray] = field(default_factory=dict)  # name -> particle indices
+
+    @property
+    def trajectory_layout(self) -> TrajectoryLayout:
+        """What ``trajectory.h5`` holds per frame for this run (:mod:`particlesim.output.sizes`)."""
+        return TrajectoryLayout(
+            self.state.n,
+            self.state.d,
+            recorded_observables(
+                dissipative=bool(self.system.nonconservative), collides=bool(self.system.post_step)
+            ),
+        )
 
     def make_stepper(self) -> Stepper:
         return self.solver.make(
@@ -93,23 +106,9 @@ def _draw(spec: Any, count: int, d: int, rng: np.random.Generator, path: tuple) 
     return center + r * direction
 
 
-def _dimension(scene: Scene) -> int | None:
-    for entry in scene.particles:
-        if isinstance(entry, ParticleSpec):
-            return len(entry.position)
-        pos = entry.generate.position
-        if isinstance(pos, list):
-            return len(pos)
-        for key in ("low", "mean", "center"):
-            if hasattr(pos, key):
-                return len(getattr(pos, key))
-    return None
-
-
 def build_particles(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Positions (n, d), velocities (n, d) and masses (n,) of the scene, in file order."""
-    d = _dimension(scene)
-    assert d is not None
+    d = scene.dimension
     if not 1 <= d <= 3:
         raise ParamError(
             ("particles", 0, "position"), f"positions must have 1, 2 or 3 coordinates, got {d}"
@@ -246,8 +245,6 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
     Only the forces and colliders the scene lists are constructed. With ``profile`` each is
     wrapped in a timer (see :mod:`particlesim.profile`); without it nothing is.
     """
-    from particlesim.guard import check_memory
-
     check_memory(scene, src)  # before any particle is drawn
     problems: list[Problem] = []
     solver = None

@@ -39,7 +39,7 @@ def integrate(
     every: int,
     observers: Sequence[Observer] = (),
     progress: Callable[[int, float], None] | None = None,
-    guard: Callable[[Stepper], Failure | None] | None = None,
+    check: Callable[[Stepper], Failure | None] | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> Outcome:
     """Run ``stepper`` to its end time, recording every ``every``-th step.
@@ -48,7 +48,7 @@ def integrate(
     frame. On KeyboardInterrupt the current (always consistent) state is recorded and the
     outcome says "interrupted"; so it is when ``should_stop()`` turns true (checked between
     chunks of steps, never inside a step, about every :data:`STOP_CHECK_SECONDS` of work
-    whatever ``every`` is). ``guard`` (optional) is asked after each block of steps (every
+    whatever ``every`` is). ``check`` (optional) is asked after each block of steps (every
     ``every`` steps) whether the finite state is still acceptable (e.g. an energy-growth check);
     a :class:`Failure` it returns stops the run as "diverged", recording that state.
     """
@@ -85,8 +85,8 @@ def integrate(
                 elif spent > STOP_CHECK_SECONDS and chunk > 1:
                     chunk //= 2
             at_block_end = stepper.steps % every == 0 or stepper.done
-            if stepper.failure is None and guard is not None and at_block_end:
-                stepper.failure = guard(stepper)
+            if stepper.failure is None and check is not None and at_block_end:
+                stepper.failure = check(stepper)
             if stepper.failure is not None:
                 status = "diverged"
                 break

@@ -5,12 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from particlesim.build import Setup
-from particlesim.output.h5md import SCALAR_CHUNK, frames_per_chunk
 from particlesim.solvers import plan_steps
-
-# Output datasets that hold one number per frame (besides positions and velocities).
-_ENERGY_OBSERVABLES = 3
-_HDF5_OVERHEAD_BYTES = 32 << 10  # groups, attributes (scene text, versions), chunk indices
 
 
 def _acts_on(spec: Any, setup: Setup, key: str = "particles") -> str:
@@ -74,28 +69,9 @@ def _effects(setup: Setup) -> list[dict[str, Any]]:
 
 
 def output_estimate(setup: Setup, steps: int) -> dict[str, Any]:
-    """Frames and bytes of ``trajectory.h5`` for a run of ``steps`` steps."""
-    every = setup.every
-    frames = steps // every + 1 + (1 if steps % every else 0)
-    n, d = setup.state.n, setup.state.d
-    system = setup.system
-    scalars = _ENERGY_OBSERVABLES
-    if system.nonconservative or system.post_step:
-        scalars += 1  # dissipated_energy
-    if system.post_step:
-        scalars += 1  # collisions
-    per_frame = 2 * (n * d * 8 + 16) + scalars * (8 + 16)  # value + step + time
-    # datasets are stored in whole chunks (see output.h5md)
-    big = frames_per_chunk(n, d)
-    big_frames = -(-frames // big) * big
-    small_frames = -(-frames // SCALAR_CHUNK) * SCALAR_CHUNK
-    total = (
-        2 * big_frames * n * d * 8  # position and velocity values
-        + (2 * 2 + 3 * scalars) * small_frames * 8  # their step/time, observables' value/step/time
-        + 16 * n
-        + _HDF5_OVERHEAD_BYTES
-    )
-    return {"frames": frames, "every": every, "bytes_per_frame": per_frame, "bytes": total}
+    """Frames and bytes of ``trajectory.h5`` for a run of ``steps`` steps
+    (:meth:`particlesim.output.sizes.TrajectoryLayout.estimate`)."""
+    return setup.trajectory_layout.estimate(steps, setup.every)
 
 
 def stability(setup: Setup) -> dict[str, Any]:
@@ -106,7 +82,7 @@ def stability(setup: Setup) -> dict[str, Any]:
     """
     from particlesim.stability import diagnose
 
-    report = diagnose(setup)
+    report = diagnose(setup.system, setup.solver, setup.h)
     if report.omega == 0 and report.gamma == 0:
         verdict = "no-limit"
     else:

@@ -15,9 +15,9 @@ import numpy as np
 from particlesim import jsonutil
 from particlesim.build import Setup
 from particlesim.engine import Outcome, integrate
-from particlesim.guard import DEFAULT_MAX_STEPS, check_size
 from particlesim.interrupt import StopRequest, stop_requests
 from particlesim.output.h5md import TrajectoryWriter
+from particlesim.size_limits import DEFAULT_MAX_STEPS, check_size
 from particlesim.solvers.base import Failure, Stepper
 from particlesim.stability import StabilityReport, diagnose
 from particlesim.state import FloatArray
@@ -94,7 +94,7 @@ def _diagnosis(setup: Setup, outcome: Outcome) -> str:
             f"kept {outcome.steps} good steps. Try a smaller h (now {setup.h:g}) or a more stable "
             f"solver (verlet for conservative scenes, or an implicit one for stiff springs)"
         )
-    # solvers and guards with their own diagnosis (step-size underflow, solve failure, energy)
+    # solvers and checks with their own diagnosis (step-size underflow, solve failure, energy)
     where = f", particle(s) {who}" if f.particles else ""
     return (
         f"diverged at step {f.step} (t = {f.t:.6g} s){where}: {f.reason}; "
@@ -102,8 +102,8 @@ def _diagnosis(setup: Setup, outcome: Outcome) -> str:
     )
 
 
-def energy_guard(setup: Setup, factor: float) -> Callable[[Stepper], Failure | None]:
-    """A guard for :func:`integrate`: fail when |K| + |U| exceeds ``factor`` x its initial value.
+def energy_growth_check(setup: Setup, factor: float) -> Callable[[Stepper], Failure | None]:
+    """A check for :func:`integrate`: fail when |K| + |U| exceeds ``factor`` x its initial value.
 
     The mechanical energy scale |K| + |U| (J) is used rather than K + U, so that scenes with
     E0 = 0 or E0 < 0 (bound orbits) are covered; it is checked at every recorded block of steps.
@@ -151,7 +151,7 @@ def run(
 ) -> RunSummary:
     """Integrate ``setup`` and write ``trajectory.h5`` (and plots) into ``out_dir``.
 
-    Before anything is written the size guard (:mod:`particlesim.guard`) refuses runs of more
+    Before anything is written the size limits (:mod:`particlesim.size_limits`) refuses runs of more
     than ``max_steps`` steps or whose file would not fit on the disk (SceneError). With
     ``handle_signals`` (and in the main thread), SIGINT and SIGTERM stop the integration between
     steps; the file is then saved with status "interrupted" and ``summary.signal`` names the
@@ -159,15 +159,24 @@ def run(
 
     ``animate``: also write ``animation.gif`` (``particlesim.output.animation``), from the file.
     ``max_energy_growth``: stop as "diverged" when |K| + |U| exceeds that factor of its initial
-    value (see :func:`energy_guard`). ``stability``: the pre-run report (computed when None);
+    value (see :func:`energy_growth_check`). ``stability``: the pre-run report (computed when None);
     an unstable verdict becomes a warning in the summary (``particlesim run --strict`` refuses
     such a run before calling this).
     """
     if stability is None:
-        stability = diagnose(setup)
+        stability = diagnose(setup.system, setup.solver, setup.h)
     warnings = [] if stability.ok else [f"stability: {stability.message}"]
     out = Path(out_dir) if out_dir is not None else default_out_dir(setup)
-    check_size(setup, out, max_steps=max_steps, force=force)
+    check_size(
+        duration=setup.duration,
+        h=setup.h,
+        every=setup.every,
+        layout=setup.trajectory_layout,
+        source=setup.source,
+        out_dir=out,
+        max_steps=max_steps,
+        force=force,
+    )
     prepare_out_dir(out, force)
     with stop_requests() if handle_signals else nullcontext(StopRequest()) as stop:
         return _run(
@@ -243,9 +252,9 @@ def _run(
     try:
         # a diverging run overflows on its way to inf: the engine detects and reports that
         with np.errstate(over="ignore", invalid="ignore"):
-            guard = energy_guard(setup, max_energy_growth) if max_energy_growth else None
+            check = energy_growth_check(setup, max_energy_growth) if max_energy_growth else None
             outcome = integrate(
-                stepper, setup.every, [writer], progress, guard, should_stop=should_stop
+                stepper, setup.every, [writer], progress, check, should_stop=should_stop
             )
     except BaseException:
         # keep what was computed: close as "error" (renamed); if even that fails (the disk is

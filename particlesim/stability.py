@@ -35,8 +35,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from particlesim.build import Setup
     from particlesim.solvers.base import SolverInfo
+    from particlesim.system import System
 
 SAFETY = 0.9  # the suggested h is this fraction of the largest stable h
 IMPLICIT_ALTERNATIVES = "backward_euler or implicit_midpoint"
@@ -76,7 +76,7 @@ def mode_eigenvalues(omega: float, gamma: float) -> list[complex]:
 
 def amplification(info: SolverInfo, z: complex) -> float | None:
     """|R(z)| of the solver for z = h lambda, or None when the solver has no formula here."""
-    tab = info.options.get("tableau")
+    tab = info.method.get("tableau")
     if tab is None:
         return None
     coeffs = tab.stability_polynomial()
@@ -221,14 +221,14 @@ def _alternative(info: SolverInfo) -> str:
     return IMPLICIT_ALTERNATIVES if not info.implicit else "a smaller h"
 
 
-def diagnose(setup: Setup) -> StabilityReport:
-    """The stability verdict for a built scene (its solver, h, forces and masses)."""
-    system = setup.system
+def diagnose(system: System, solver: SolverInfo, h: float) -> StabilityReport:
+    """The stability verdict of ``solver`` at step ``h`` (s) on ``system`` (its forces and
+    masses)."""
     # stiffness matrices add, so lambda_max(sum K_f) <= sum lambda_max(K_f) (Weyl): an upper bound
     # on omega^2 over all forces together (an anchor and springs on the same bead stiffen it)
     omega = math.sqrt(sum(f.max_frequency(system.m) ** 2 for f in system.forces))
     gamma = max((f.max_damping_rate(system.m) for f in system.forces), default=0.0)
-    return verdict(setup.solver, setup.h, omega, gamma)
+    return verdict(solver, h, omega, gamma)
 
 
 __all__ = ["StabilityReport", "diagnose", "largest_stable_h", "mode_eigenvalues", "verdict"]

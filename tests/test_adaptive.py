@@ -86,7 +86,7 @@ def test_error_is_proportional_to_tolerance(name):
     the global error scales like tol^(p/(k+1)) (= tol for 5(4) and for 8(5,3)); the fitted slope
     over four decades must be within 0.25 of that, and each error within 100x of its rtol."""
     info = SOLVERS[name]
-    pair = info.options["pair"]
+    pair = info.method["pair"]
     tols = [1e-5, 1e-7, 1e-9, 1e-11]
     errs = [harmonic_run(name, tol, duration=30.0)[0] for tol in tols]
     slope = np.polyfit(np.log(tols), np.log(errs), 1)[0]
@@ -100,7 +100,7 @@ def test_kepler_error_is_proportional_to_tolerance(name):
     """The same on the bundled Kepler scene (e = 0.5, two orbits; the step varies by about 10x
     between pericentre and apocentre): slope within 0.25 of p/(k+1), each final position error
     between rtol and 1000x rtol, and the run reaches a tolerance-sized error, not just any."""
-    pair = SOLVERS[name].options["pair"]
+    pair = SOLVERS[name].method["pair"]
     tols = [1e-6, 1e-8, 1e-10, 1e-12]
     errs = [kepler_run(name, tol)[0] for tol in tols]
     slope = np.polyfit(np.log(tols), np.log(errs), 1)[0]
@@ -149,9 +149,9 @@ def test_max_step_is_respected():
     assert st.steps >= 60 and st.t == 3.0
 
 
-def test_min_step_guard_stops_a_collision_with_a_diagnosis(tmp_path):
+def test_min_step_limit_stops_a_collision_with_a_diagnosis(tmp_path):
     """Two bodies released at rest fall straight into each other (no softening): the force is
-    singular at contact, so rk45 must shrink h without end. The guard stops it with status
+    singular at contact, so rk45 must shrink h without end. The min_step limit stops it with status
     "diverged", a one-line reason, exit code 4 and a valid file."""
     scene = tmp_path / "collide.yaml"
     scene.write_text(

@@ -337,7 +337,7 @@ def test_dense_tableau_compiled_matches_numpy(kinds):
     assert fast.dissipated == pytest.approx(ref.dissipated, rel=1e-10, abs=1e-300)
 
 
-@pytest.mark.parametrize("tab", [SOLVERS["rk4"].options["tableau"], dense_tableau(6)])
+@pytest.mark.parametrize("tab", [SOLVERS["rk4"].method["tableau"], dense_tableau(6)])
 def test_generic_field_kernel_when_no_cache_folder_is_writable(tab, tmp_path, monkeypatch):
     """Without a writable cache folder the generated kernel cannot be stored: the generic fused
     kernel runs instead, and agrees with numpy as well."""

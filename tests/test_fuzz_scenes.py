@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from particlesim.build import load
 from particlesim.config.errors import SceneError
-from particlesim.guard import check_steps
+from particlesim.size_limits import check_steps
 from tests.conftest import CONFIGS
 
 BUNDLED_TEXTS = [p.read_text() for p in sorted(CONFIGS.glob("*.yaml"))]
@@ -150,11 +150,11 @@ def _only_valid_or_scene_error(text: str) -> None:
             line = str(p)
             assert line.startswith("<scene>") and "\n" not in line and p.message
         return
-    # a valid scene: a finite state and a plan the size guard can judge without crashing
+    # a valid scene: a finite state and a plan the size limits can judge without crashing
     assert setup.state.y.size and all(math.isfinite(v) for v in setup.state.y.ravel())
     assert setup.h > 0 and setup.duration > 0
     try:
-        check_steps(setup)
+        check_steps(setup.duration, setup.h, setup.source)
     except SceneError as exc:
         assert "--max-steps" in str(exc)
 

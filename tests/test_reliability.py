@@ -1,4 +1,4 @@
-"""inspect, run --from, reproducibility, the size guard and the top-level error guard."""
+"""inspect, run --from, reproducibility, the size limits and the top-level error handler."""
 
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ from typer.testing import CliRunner
 
 from particlesim.build import load
 from particlesim.cli.app import app
-from particlesim.cli.common import run_guarded
-from particlesim.guard import estimate_output_bytes
+from particlesim.cli.common import run_reporting_errors
 from particlesim.output.h5md import TrajectoryWriter, read_trajectory
+from particlesim.size_limits import estimate_output_bytes
 from tests.conftest import CONFIGS
 
 runner = CliRunner()
@@ -165,7 +165,7 @@ def test_run_from_needs_a_trajectory_and_not_both(tmp_path):
     assert invoke("run").exit_code == 2
 
 
-# -- size guard ---------------------------------------------------------------------------------
+# -- size limits --------------------------------------------------------------------------------
 def test_step_limit_refuses_before_writing_and_max_steps_raises_it(tmp_path):
     out = tmp_path / "o"
     scene = CONFIGS / "harmonic.yaml"
@@ -188,7 +188,7 @@ def test_default_step_limit_is_1e8(tmp_path):
 
 def test_output_larger_than_free_disk_is_refused(tmp_path, monkeypatch):
     free = {"bytes": 4_000_000}
-    monkeypatch.setattr("particlesim.guard.free_bytes", lambda path: free["bytes"])
+    monkeypatch.setattr("particlesim.size_limits.free_bytes", lambda path: free["bytes"])
     out = tmp_path / "o"
     scene = CONFIGS / "cluster.yaml"  # 64 particles in 3-D, every 20
     res = invoke("run", scene, "--h", "1e-4", "--out", out)  # 20000 steps: 1002 frames
@@ -207,19 +207,22 @@ def test_output_larger_than_free_disk_is_refused(tmp_path, monkeypatch):
 
 
 def test_output_estimate_is_close_to_the_real_size(tmp_path):
-    from particlesim.guard import PLOTS_ALLOWANCE_BYTES
+    from particlesim.size_limits import PLOTS_ALLOWANCE_BYTES
 
     for h, duration, n_steps in (("1e-3", "0.2", 200), ("1e-4", "0.3", 3000)):
         s = run_json(CONFIGS / "cluster.yaml", "--duration", duration, "--h", h, "--out",
                      tmp_path / h)  # fmt: skip
         assert s["steps"] == n_steps
         setup = load(str(CONFIGS / "cluster.yaml"), overrides={"h": float(h)})
-        est = estimate_output_bytes(setup, s["steps"]) - PLOTS_ALLOWANCE_BYTES
+        est = (
+            estimate_output_bytes(setup.trajectory_layout, s["steps"], setup.every)
+            - PLOTS_ALLOWANCE_BYTES
+        )
         real = os.path.getsize(s["output"])
         assert 0.9 * real <= est <= 1.1 * real, (h, est, real)
 
 
-# -- top-level guard ----------------------------------------------------------------------------
+# -- top-level error handler ------------------------------------------------------------------------
 def _failing_app(exc: BaseException) -> typer.Typer:
     a = typer.Typer()
 
@@ -236,7 +239,7 @@ def _failing_app(exc: BaseException) -> typer.Typer:
 
 def test_unexpected_error_is_one_line_without_traceback(capsys, monkeypatch):
     monkeypatch.delenv("PARTICLESIM_DEBUG", raising=False)
-    code = run_guarded(_failing_app(RuntimeError("kaput")), ["boom"])
+    code = run_reporting_errors(_failing_app(RuntimeError("kaput")), ["boom"])
     err = capsys.readouterr().err
     assert code == 1
     assert err.strip() == (
@@ -245,22 +248,24 @@ def test_unexpected_error_is_one_line_without_traceback(capsys, monkeypatch):
     )
     monkeypatch.setenv("PARTICLESIM_DEBUG", "1")
     with pytest.raises(RuntimeError, match="kaput"):
-        run_guarded(_failing_app(RuntimeError("kaput")), ["boom"])
+        run_reporting_errors(_failing_app(RuntimeError("kaput")), ["boom"])
 
 
 def test_os_error_and_interrupt_outside_a_run(capsys, tmp_path, monkeypatch):
     monkeypatch.delenv("PARTICLESIM_DEBUG", raising=False)
     blocker = tmp_path / "file"
     blocker.write_text("")
-    code = run_guarded(app, ["run", str(CONFIGS / "harmonic.yaml"), "--out", str(blocker / "sub")])
+    code = run_reporting_errors(
+        app, ["run", str(CONFIGS / "harmonic.yaml"), "--out", str(blocker / "sub")]
+    )
     err = capsys.readouterr().err
     assert (
         code == 1 and err.startswith("error: [Errno 20] Not a directory") and err.count("\n") == 1
     )
-    assert run_guarded(_failing_app(KeyboardInterrupt()), ["boom"]) == 130
+    assert run_reporting_errors(_failing_app(KeyboardInterrupt()), ["boom"]) == 130
     assert "Traceback" not in capsys.readouterr().err
-    assert run_guarded(_failing_app(KeyboardInterrupt()), ["ok"]) == 0
-    assert run_guarded(app, ["run", "--nope"]) == 2
+    assert run_reporting_errors(_failing_app(KeyboardInterrupt()), ["ok"]) == 0
+    assert run_reporting_errors(app, ["run", "--nope"]) == 2
 
 
 def test_disk_full_mid_run_keeps_the_committed_frames(tmp_path, capsys, monkeypatch):
@@ -282,7 +287,7 @@ def test_disk_full_mid_run_keeps_the_committed_frames(tmp_path, capsys, monkeypa
         "forces: [{type: anchor, point: [0.0], k: 4.0}]\noutput: {flush_frames: 100}\n"
     )
     out = tmp_path / "o"
-    code = run_guarded(app, ["run", str(scene), "--out", str(out), "--no-plots"])
+    code = run_reporting_errors(app, ["run", str(scene), "--out", str(out), "--no-plots"])
     err = capsys.readouterr().err
     assert code == 1 and err == "error: [Errno 28] No space left on device\n"
     data = read_trajectory(out / "trajectory.h5.partial")
@@ -306,7 +311,7 @@ def test_a_crash_mid_run_keeps_a_valid_file_with_status_error(tmp_path, capsys, 
 
     monkeypatch.setattr(Anchor, "accumulate", accumulate_then_fail)
     out = tmp_path / "o"
-    code = run_guarded(app, ["run", str(CONFIGS / "harmonic.yaml"), "--out", str(out)])
+    code = run_reporting_errors(app, ["run", str(CONFIGS / "harmonic.yaml"), "--out", str(out)])
     err = capsys.readouterr().err
     assert code == 1 and err.count("\n") == 1
     assert err.startswith("error: internal error (ZeroDivisionError: simulated bug)")

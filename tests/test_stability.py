@@ -95,7 +95,7 @@ def test_frequency_estimate_of_springs():
         ),
         text=True,
     )
-    report = diagnose(pair)
+    report = diagnose(pair.system, pair.solver, pair.h)
     assert report.omega == pytest.approx(math.sqrt(300 / 0.75), rel=1e-12)
     assert report.gamma == pytest.approx(2.0 / 0.75, rel=1e-12)
     n, k = 8, 1e4
@@ -112,7 +112,7 @@ def test_frequency_estimate_of_springs():
         K[i, j] -= k
         K[j, i] -= k
     true = math.sqrt(np.linalg.eigvalsh(K).max())
-    est = diagnose(chain).omega
+    est = diagnose(chain.system, chain.solver, chain.h).omega
     assert true <= est <= 2 * true and est == pytest.approx(2 * math.sqrt(k), rel=1e-12)
 
 
@@ -135,7 +135,7 @@ def test_cli_warns_and_strict_refuses(tmp_path):
     assert ok.exit_code == 0 and "warning" not in ok.stderr
 
 
-def test_energy_growth_guard_stops_a_run(tmp_path):
+def test_energy_growth_check_stops_a_run(tmp_path):
     """Euler on an undamped oscillator gains energy every step: (1 + (h omega)^2)^n; with
     --max-energy-growth 2 the run stops (exit 4) once the energy has doubled, far before any
     overflow, and says why."""
@@ -166,4 +166,4 @@ def test_energy_growth_guard_stops_a_run(tmp_path):
     # (1.01)^n > 2 first at n = 70
     assert s["steps"] == 70
     plain = runner.invoke(app, ["run", str(scene), "--out", str(tmp_path / "p"), "--no-plots"])
-    assert plain.exit_code == 0  # without the guard the (finite) blow-up completes
+    assert plain.exit_code == 0  # without the check the (finite) blow-up completes

@@ -62,8 +62,8 @@ def test_registry_entries_are_consistent():
     for name, info in SOLVERS.items():
         assert info.name == name
         assert info.order >= 1 and info.evals_per_step >= 1
-        tab = info.options.get("tableau")
-        pair = info.options.get("pair")
+        tab = info.method.get("tableau")
+        pair = info.method.get("pair")
         if pair is not None:  # an embedded pair: FSAL saves the last stage of each step
             assert pair.tableau is tab and pair.order == info.order
             assert info.evals_per_step == tab.stages - (1 if pair.fsal else 0)

@@ -46,9 +46,9 @@ def _root(
 
 
 def main() -> None:
-    """Entry point: run the app under the top-level guard (no tracebacks; see run_guarded)."""
+    """Entry point: run the app under the top-level error handler (no tracebacks; see run_reporting_errors)."""
     import sys
 
-    from particlesim.cli.common import run_guarded
+    from particlesim.cli.common import run_reporting_errors
 
-    sys.exit(run_guarded(app))
+    sys.exit(run_reporting_errors(app))

@@ -63,7 +63,7 @@ def scene_errors() -> Iterator[None]:
         raise typer.Exit(EXIT_INVALID) from None
 
 
-def run_guarded(app: Any, args: Sequence[str] | None = None) -> int:
+def run_reporting_errors(app: Any, args: Sequence[str] | None = None) -> int:
     """Run the Typer ``app`` and return its exit code; never lets a traceback through.
 
     Usage errors print Click's message (exit 2); Ctrl-C outside a run prints one line (130);

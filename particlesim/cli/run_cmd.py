@@ -21,7 +21,7 @@ from particlesim.cli.common import (
     is_terminal,
     scene_errors,
 )
-from particlesim.guard import DEFAULT_MAX_STEPS
+from particlesim.size_limits import DEFAULT_MAX_STEPS
 
 
 def _parse_options(items: list[str]) -> dict[str, Any]:
@@ -183,7 +183,7 @@ def run_command(
             setup = load_stored(from_file, overrides, profile=profile)
         else:
             setup = load(str(scene), overrides=overrides, profile=profile)
-    stability = diagnose(setup)
+    stability = diagnose(setup.system, setup.solver, setup.h)
     if not stability.ok:
         where = setup.source.problem(("solver",), "")
         loc = str(where).rsplit(": ", 1)[0]

@@ -65,8 +65,8 @@ def sweep_command(
         open_executor,
         run_sweep,
     )
+    from particlesim.sweep.driver import SweepStop
     from particlesim.sweep.executors import EXECUTORS
-    from particlesim.sweep.runner import StopRequest
 
     if executor not in EXECUTORS:
         raise fail(
@@ -107,7 +107,7 @@ def sweep_command(
         elif not json_out:
             typer.echo(f"[{done}/{total}] {member.name} {note}", err=True)
 
-    stop = StopRequest()
+    stop = SweepStop()
     handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     for sig in handlers:
         signal.signal(sig, lambda signum, frame: stop.request(signum))

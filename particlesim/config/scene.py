@@ -142,7 +142,9 @@ SolverEntry = Annotated[
 ]
 
 
-def _force_union(registry: dict[str, Any] = FORCE_PARAMS) -> Any:
+def _tagged_union(registry: dict[str, Any]) -> Any:
+    """One scene entry of a registry (forces, colliders, references): the union of its
+    parameter models, told apart by their ``type`` key."""
     models = tuple(registry.values())
     union: Any = models[0]
     for m in models[1:]:
@@ -162,14 +164,6 @@ ParticleEntry = Annotated[
 ]
 
 
-def _reference_union() -> Any:
-    models = tuple(REFERENCE_PARAMS.values())
-    union: Any = models[0]
-    for m in models[1:]:
-        union = union | m
-    return Annotated[union, Field(discriminator="type")]
-
-
 class Scene(_Strict):
     """A whole scene file."""
 
@@ -179,13 +173,36 @@ class Scene(_Strict):
     h: PositiveFloat
     solver: SolverEntry = "rk4"
     particles: list[ParticleEntry] = Field(min_length=1)
-    forces: list[_force_union()] = Field(default_factory=list)  # type: ignore[valid-type]
-    colliders: list[_force_union(COLLIDER_PARAMS)] = Field(default_factory=list)  # type: ignore[valid-type]
+    forces: list[_tagged_union(FORCE_PARAMS)] = Field(default_factory=list)  # type: ignore[valid-type]
+    colliders: list[_tagged_union(COLLIDER_PARAMS)] = Field(default_factory=list)  # type: ignore[valid-type]
     # name -> particle indices; particle entries may also join groups with ``group:``
     groups: dict[str, list[int]] = Field(default_factory=dict)
     output: OutputSpec = OutputSpec()
     # what `particlesim convergence` judges runs against (kepler, projectile, harmonic, numerical)
-    reference: _reference_union() | None = None  # type: ignore[valid-type]
+    reference: _tagged_union(REFERENCE_PARAMS) | None = None  # type: ignore[valid-type]
+
+    @property
+    def dimension(self) -> int:
+        """Coordinates per position (1, 2 or 3 once built), read from the first particle entry
+        (a fixed position, or a distribution's low / mean / center); the build checks that
+        every entry agrees."""
+        entry = self.particles[0]
+        if isinstance(entry, ParticleSpec):
+            return len(entry.position)
+        pos = entry.generate.position
+        if isinstance(pos, list):
+            return len(pos)
+        if isinstance(pos, Uniform):
+            return len(pos.low)
+        if isinstance(pos, Normal):
+            return len(pos.mean)
+        return len(pos.center)
+
+    @property
+    def particle_count(self) -> int:
+        """Particles the scene describes: single entries and generated blocks, before any is
+        drawn."""
+        return sum(1 if isinstance(e, ParticleSpec) else e.generate.count for e in self.particles)
 
     @property
     def solver_name(self) -> str:

@@ -41,19 +41,11 @@ from typing import Any
 import h5py
 import numpy as np
 
+from particlesim.output.sizes import ENERGY_NAMES, SCALAR_CHUNK, frames_per_chunk
 from particlesim.state import FloatArray
 
 SCHEMA_VERSION = 1
 _BUFFER_BYTES = 32 << 20
-ENERGY_NAMES = ("kinetic_energy", "potential_energy", "total_energy")
-
-
-SCALAR_CHUNK = 1024  # frames per chunk of the per-frame scalar datasets (step, time, energies)
-
-
-def frames_per_chunk(n: int, d: int) -> int:
-    """Frames per chunk of the (frames, n, d) datasets: about 1 MB, at most 256 frames."""
-    return int(max(1, min(256, (1 << 20) // max(1, n * d * 8))))
 
 
 def _versions() -> dict[str, str]:

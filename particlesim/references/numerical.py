@@ -97,9 +97,7 @@ class NumericalReference(Reference):
         self._cache: dict[float, tuple[FloatArray, float, float]] = {}
 
     def _run(self, h: float, times: FloatArray) -> FloatArray:
-        st = self.solver.make(
-            self.setup.system, self.setup.state.y, self.t0, self.t_end, h, **self.solver.options
-        )
+        st = self.solver.make(self.setup.system, self.setup.state.y, self.t0, self.t_end, h)
         n_steps = int(getattr(st, "n_steps"))  # noqa: B009 - fixed-step steppers have it
         out = np.empty((len(times),) + st.y.shape)
         for i, t in enumerate(times):

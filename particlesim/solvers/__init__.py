@@ -43,7 +43,7 @@ def _register_tableau(tab: ButcherTableau, description: str) -> None:
             description=description,
             make=rk_factory(tab),
             stability_limit_imag=tab.imaginary_stability_limit(),
-            options={"tableau": tab},
+            method={"tableau": tab},
         )
     )
 
@@ -66,7 +66,7 @@ def _register_splitting(name: str, order: int, ops: list[Op], description: str) 
             symplectic=True,
             requires_velocity_independent=True,
             stability_limit_imag=splitting_stability_limit(ops),
-            options={"ops": ops},
+            method={"ops": ops},
         )
     )
 
@@ -94,7 +94,7 @@ register(
         make=adaptive_factory(DORMAND_PRINCE_54),
         adaptive=True,
         stability_limit_imag=DORMAND_PRINCE_54.tableau.imaginary_stability_limit(),
-        options={"tableau": DORMAND_PRINCE_54.tableau, "pair": DORMAND_PRINCE_54},
+        method={"tableau": DORMAND_PRINCE_54.tableau, "pair": DORMAND_PRINCE_54},
         params=AdaptiveOptions,
     )
 )
@@ -111,7 +111,7 @@ register(
         make=adaptive_factory(DOP853),
         adaptive=True,
         stability_limit_imag=DOP853.tableau.imaginary_stability_limit(),
-        options={"tableau": DOP853.tableau, "pair": DOP853},
+        method={"tableau": DOP853.tableau, "pair": DOP853},
         params=AdaptiveOptions,
     )
 )

@@ -22,7 +22,7 @@ with the largest cut.
 FSAL ("first same as last"): when the last row of ``a`` equals ``b`` (and c_s = 1) the last stage
 is f(t + h, y1), the first stage of the next step, so an accepted step costs s - 1 evaluations.
 
-Guards: ``max_step`` caps h; the step never passes ``t_end`` (the last one lands on it exactly);
+Limits: ``max_step`` caps h; the step never passes ``t_end`` (the last one lands on it exactly);
 when the controller asks for h below ``min_step`` (default 1e-12 times the duration, and never
 below a few units in the last place of t) the run stops with a :class:`Failure` that says at
 which time, for which particles, and what to try. ``self.stats`` counts accepted and rejected

@@ -230,7 +230,9 @@ class SolverInfo:
     implicit: bool = False
     requires_velocity_independent: bool = False
     stability_limit_imag: float | None = None  # largest h*omega on the imaginary axis, if bounded
-    options: dict[str, Any] = field(default_factory=dict)  # method data (tableau, ops, ...)
+    # the method as data (tableau, splitting ops, embedded pair), for stability analysis and
+    # compiled steppers; not the user's options (those are ``params``, given as ``solver_options``)
+    method: dict[str, Any] = field(default_factory=dict)
     params: type[SolverOptions] = FixedStepOptions  # the scene options, passed to ``make``
 
     def kinds(self) -> list[str]:

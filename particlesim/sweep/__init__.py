@@ -6,8 +6,8 @@ jobs, scheduler)`` gives a :class:`concurrent.futures.Executor` (local processes
 sweep.png.
 """
 
+from particlesim.sweep.driver import SweepOutputExists, SweepResult, default_out_dir, run_sweep
 from particlesim.sweep.executors import ExecutorUnavailable, default_jobs, open_executor
-from particlesim.sweep.runner import SweepOutputExists, SweepResult, default_out_dir, run_sweep
 from particlesim.sweep.spec import Member, Sweep, load_sweep
 
 __all__ = [

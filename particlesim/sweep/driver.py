@@ -100,7 +100,7 @@ def _row(member: Member, keys: list[str], result: dict[str, Any]) -> dict[str, A
     return row
 
 
-class StopRequest:
+class SweepStop:
     """Set by a signal handler: the sweep stops submitting and cancels queued members.
 
     The first request lets running members finish (on a terminal, Ctrl-C reaches the worker
@@ -140,7 +140,7 @@ def run_sweep(
     resume: bool = False,
     force: bool = False,
     on_member: Callable[[Member, dict[str, Any], bool], None] | None = None,
-    stop: StopRequest | None = None,
+    stop: SweepStop | None = None,
 ) -> SweepResult:
     """Run the members of ``sweep`` on ``executor`` and write the reports into ``out``.
 

@@ -1,12 +1,13 @@
-"""Size guard: refuse, before anything runs or is written, scenes too big to be meant.
+"""Size limits: refuse, before anything runs or is written, scenes too big to be meant.
 
 Three checks, each a :class:`~particlesim.config.errors.SceneError` (exit code 3) whose one line
 gives the numbers and the way to proceed:
 
 * the step count duration / h above a limit (default :data:`DEFAULT_MAX_STEPS`; the CLI's
   ``--max-steps`` raises it);
-* the trajectory file, estimated from the frame count and the particle count (the estimate
-  ``particlesim explain`` shows), larger than the free space of the disk it goes to;
+* the trajectory file, estimated from the frame count and the particle count
+  (:class:`~particlesim.output.sizes.TrajectoryLayout`, the estimate ``particlesim explain``
+  shows), larger than the free space of the disk it goes to;
 * the particles' arrays (state, solver stages, force buffers), estimated from the particle count
   before any is drawn, larger than the memory available.
 """
@@ -20,9 +21,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from particlesim.config.errors import SceneError
+from particlesim.config.scene import GenerateBlock
+from particlesim.output.sizes import TrajectoryLayout
 
 if TYPE_CHECKING:
-    from particlesim.build import Setup
     from particlesim.config.load import SceneSource
     from particlesim.config.scene import Scene
 
@@ -49,18 +51,13 @@ def step_count(duration: float, h: float) -> float:
     return float(math.ceil(with_overflow)) if math.isfinite(with_overflow) else math.inf
 
 
-def estimate_output_bytes(setup: Setup, steps: float, every: int | None = None) -> float:
+def estimate_output_bytes(layout: TrajectoryLayout, steps: float, every: int) -> float:
     """Bytes the run's folder will need: ``trajectory.h5`` for ``steps`` steps recorded every
-    ``every`` (default the scene's; datasets grow in whole chunks, see
-    :func:`particlesim.explain.output_estimate`) plus :data:`PLOTS_ALLOWANCE_BYTES`."""
-    from dataclasses import replace
-
-    from particlesim.explain import output_estimate
-
+    ``every`` (:meth:`TrajectoryLayout.estimate`, the figure ``particlesim explain`` shows)
+    plus :data:`PLOTS_ALLOWANCE_BYTES`; infinite for an infinite step count."""
     if not math.isfinite(steps):
         return math.inf
-    shown = setup if every is None or every == setup.every else replace(setup, every=every)
-    return float(output_estimate(shown, int(steps))["bytes"]) + PLOTS_ALLOWANCE_BYTES
+    return float(layout.estimate(int(steps), every)["bytes"]) + PLOTS_ALLOWANCE_BYTES
 
 
 def free_bytes(path: Path) -> int:
@@ -92,16 +89,18 @@ def _folder_bytes(path: Path) -> int:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
 
 
-def check_steps(setup: Setup, max_steps: float | None = DEFAULT_MAX_STEPS) -> None:
-    """Refuse a run of more than ``max_steps`` steps (None: no limit)."""
-    steps = step_count(setup.duration, setup.h)
+def check_steps(
+    duration: float, h: float, source: SceneSource, max_steps: float | None = DEFAULT_MAX_STEPS
+) -> None:
+    """Refuse a run of more than ``max_steps`` steps (None: no limit); located at ``h``."""
+    steps = step_count(duration, h)
     if max_steps is not None and steps > max_steps:
         shown = f"{steps:.3g}" if math.isfinite(steps) else "too many"
         raise SceneError(
             [
-                setup.source.problem(
+                source.problem(
                     ("h",),
-                    f"{shown} steps (duration {setup.duration:g} s / h {setup.h:g} s) exceed the "
+                    f"{shown} steps (duration {duration:g} s / h {h:g} s) exceed the "
                     f"limit of {max_steps:.3g}; to run it anyway pass --max-steps "
                     f"{_ceil_int(steps)}, or use a larger h or a shorter duration",
                 )
@@ -113,15 +112,21 @@ def _ceil_int(x: float) -> str:
     return str(math.ceil(x)) if math.isfinite(x) else "N"
 
 
-def check_disk(setup: Setup, out_dir: Path, force: bool = False) -> None:
-    """Refuse a run whose trajectory file would not fit on the output disk."""
-    steps = step_count(setup.duration, setup.h)
-    need = estimate_output_bytes(setup, steps)
+def check_disk(
+    layout: TrajectoryLayout,
+    steps: float,
+    every: int,
+    source: SceneSource,
+    out_dir: Path,
+    force: bool = False,
+) -> None:
+    """Refuse a run whose trajectory file (``steps`` steps recorded every ``every``) would not
+    fit on the output disk; with ``force`` the files already in ``out_dir`` count as free."""
+    need = estimate_output_bytes(layout, steps, every)
     free = free_bytes(out_dir) + (_folder_bytes(out_dir) if force else 0)
     if need > free:
-        n, d = setup.state.n, setup.state.d
-        frames = math.floor(steps / setup.every) + 2 if math.isfinite(steps) else math.inf
-        fewer = _every_that_fits(setup, steps, free)
+        frames = math.floor(steps / every) + 2 if math.isfinite(steps) else math.inf
+        fewer = _every_that_fits(layout, steps, free)
         proceed = (
             f"record fewer frames (output.every = {fewer} or more would fit) or write elsewhere "
             "with --out DIR"
@@ -130,26 +135,26 @@ def check_disk(setup: Setup, out_dir: Path, force: bool = False) -> None:
         )
         raise SceneError(
             [
-                setup.source.problem(
+                source.problem(
                     ("output", "every"),
-                    f"the output is estimated at {_human(need)} ({frames:.3g} frames of {n} "
-                    f"particles in {d}-D, every = {setup.every}) but only {_human(free)} are "
-                    f"free under {out_dir}; {proceed}",
+                    f"the output is estimated at {_human(need)} ({frames:.3g} frames of "
+                    f"{layout.n} particles in {layout.d}-D, every = {every}) but only "
+                    f"{_human(free)} are free under {out_dir}; {proceed}",
                 )
             ]
         )
 
 
-def _every_that_fits(setup: Setup, steps: float, free: float) -> int | None:
+def _every_that_fits(layout: TrajectoryLayout, steps: float, free: float) -> int | None:
     """The smallest ``every`` whose file fits in ``free`` bytes, or None if none does."""
     if not math.isfinite(steps):
         return None
     lo, hi = 1, max(1, int(steps))
-    if estimate_output_bytes(setup, steps, hi) > free:
+    if estimate_output_bytes(layout, steps, hi) > free:
         return None
     while lo < hi:  # the estimate only shrinks as every grows
         mid = (lo + hi) // 2
-        if estimate_output_bytes(setup, steps, mid) <= free:
+        if estimate_output_bytes(layout, steps, mid) <= free:
             hi = mid
         else:
             lo = mid + 1
@@ -157,24 +162,19 @@ def _every_that_fits(setup: Setup, steps: float, free: float) -> int | None:
 
 
 def check_size(
-    setup: Setup,
-    out_dir: Path,
     *,
+    duration: float,
+    h: float,
+    every: int,
+    layout: TrajectoryLayout,
+    source: SceneSource,
+    out_dir: Path,
     max_steps: float | None = DEFAULT_MAX_STEPS,
     force: bool = False,
 ) -> None:
-    """All run-size checks for ``setup`` writing into ``out_dir``; raises SceneError."""
-    check_steps(setup, max_steps)
-    check_disk(setup, out_dir, force)
-
-
-def particle_count(scene: Scene) -> int:
-    """Number of particles a scene describes (single ones and generated blocks)."""
-    from particlesim.config.scene import GenerateBlock
-
-    return sum(
-        entry.generate.count if isinstance(entry, GenerateBlock) else 1 for entry in scene.particles
-    )
+    """All run-size checks for a run writing into ``out_dir``; raises SceneError."""
+    check_steps(duration, h, source, max_steps)
+    check_disk(layout, step_count(duration, h), every, source, out_dir, force)
 
 
 def check_memory(scene: Scene, src: SceneSource) -> None:
@@ -182,14 +182,10 @@ def check_memory(scene: Scene, src: SceneSource) -> None:
     avail = available_memory()
     if avail is None:
         return
-    from particlesim.build import _dimension
-
-    n = particle_count(scene)
-    d = _dimension(scene) or 3
+    n = scene.particle_count
+    d = scene.dimension
     need = n * d * 8 * ARRAYS_PER_PARTICLE_COORDINATE
     if need > avail:
-        from particlesim.config.scene import GenerateBlock
-
         where: tuple[str | int, ...] = ("particles",)
         biggest = max(
             (
