@@ -24,7 +24,7 @@ from particlesim.cli.common import (
     scene_errors,
     scene_overrides,
 )
-from particlesim.guard import DEFAULT_MAX_STEPS
+from particlesim.size_limits import DEFAULT_MAX_STEPS
 
 
 def format_profile(profile: dict[str, Any]) -> str:
@@ -150,7 +150,7 @@ def run_command(
             setup = load_stored(from_file, overrides, profile=profile)
         else:
             setup = load(str(scene), overrides=overrides, profile=profile)
-    stability = diagnose(setup)
+    stability = diagnose(setup.system, setup.solver, setup.h)
     if not stability.ok:
         where = setup.source.problem(("solver",), "")
         loc = str(where).rsplit(": ", 1)[0]

@@ -72,7 +72,7 @@ def sweep_command(
         open_executor,
         run_sweep,
     )
-    from particlesim.sweep.runner import StopRequest
+    from particlesim.sweep.driver import SweepStop
 
     if scheduler and executor is not ExecutorChoice.dask:
         raise fail("error: --scheduler needs --executor dask", EXIT_USAGE)
@@ -109,7 +109,7 @@ def sweep_command(
         elif not json_out:
             typer.echo(f"[{done}/{total}] {member.name} {note}", err=True)
 
-    stop = StopRequest()
+    stop = SweepStop()
     handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     for sig in handlers:
         signal.signal(sig, lambda signum, frame: stop.request(signum))
