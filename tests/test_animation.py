@@ -33,7 +33,7 @@ from particlesim.output.animation import (
     parse_size,
     select_frames,
 )
-from particlesim.output.h5md import TrajectoryWriter
+from particlesim.output.h5md import TrajectoryWriter, read_trajectory
 from tests.conftest import CONFIGS
 
 runner = CliRunner()
@@ -328,18 +328,22 @@ def test_time_stamp_changes_every_frame_even_when_nothing_moves(tmp_path):
     assert rows.max() < top + 0.15 * (bottom - top) and cols.max() < left + 0.5 * (right - left)
 
 
-def test_axes_contain_frames_that_are_not_drawn(tmp_path):
+def test_axes_contain_frames_that_are_not_drawn(tmp_path, monkeypatch):
     pos = np.zeros((1000, 1, 2))
     pos[501, 0] = [7.0, -3.0]  # an excursion between drawn frames
-    import particlesim.output.animation as anim
-
     src = write_trajectory(tmp_path / "spike.h5", pos)
-    old = anim._CHUNK_BYTES
-    anim._CHUNK_BYTES = 160 * 16  # force many chunks
-    try:
-        info = animate(src, tmp_path / "spike.gif", max_frames=10, size=(200, 200))
-    finally:
-        anim._CHUNK_BYTES = old
+    reads = []
+    chunks = TrajectoryReader.chunks
+
+    def counted(self, chunk_bytes=None):
+        for block in chunks(self, chunk_bytes):
+            reads.append(len(block))
+            yield block
+
+    monkeypatch.setattr("particlesim.output.animation.reading._CHUNK_BYTES", 160 * 16)
+    monkeypatch.setattr(TrajectoryReader, "chunks", counted)
+    info = animate(src, tmp_path / "spike.gif", max_frames=10, size=(200, 200))
+    assert len(reads) > 1 and sum(reads) == 1000  # streamed in many chunks, every frame seen
     assert 501 not in info.frame_indices.tolist() and info.frames == 10
     assert info.xlim[1] > 7.0 and info.ylim[0] < -3.0
 
@@ -371,6 +375,23 @@ def test_reader_uses_the_partial_file_and_the_common_frame_count(tmp_path):
     assert len(decode(info.path)) == 25
 
 
+def test_only_committed_frames_are_drawn(tmp_path):
+    """A writer killed after appending data but before committing it: the frames past
+    ``committed_frames`` are not drawn, exactly as the other readers of the file see it."""
+    pos = np.zeros((151, 1, 2))
+    pos[:, 0, 0] = np.arange(151)
+    src = write_trajectory(tmp_path / "run.h5", pos)
+    with h5py.File(src, "a") as f:
+        f["parameters/particlesim/committed_frames"][()] = 3
+    assert len(read_trajectory(src)["time"]) == 3
+    with TrajectoryReader(src) as r:
+        assert r.frames == 3
+        assert sum(len(b) for b in r.chunks()) == 3
+    info = animate(src, tmp_path / "run.gif", size=(200, 150))
+    assert info.frames == info.recorded_frames == 3 and len(decode(info.path)) == 3
+    assert info.xlim[1] < 10  # the bounds come from the committed frames only
+
+
 # -- errors -----------------------------------------------------------------------------------
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path):
     pos = np.zeros((3, 1, 2))
@@ -380,7 +401,7 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path):
         f.create_group("particles")
     cases = [
         (["animate", tmp_path / "missing.h5"], 3, "no such file"),
-        (["animate", tmp_path / "junk.h5"], 3, "not an HDF5 file"),
+        (["animate", tmp_path / "junk.h5"], 3, "not a readable HDF5 file"),
         (["animate", tmp_path / "empty.h5"], 3, "not a particlesim trajectory"),
         (["animate", src, "--view", "xz"], 2, "needs a 3-D run"),
         (["animate", src, "--size", "big"], 2, "--size must be WxH"),
