@@ -107,7 +107,7 @@ def _row(member: Member, keys: list[str], result: dict[str, Any]) -> dict[str, A
     return row
 
 
-class StopRequest:
+class SweepStop:
     """Set by a signal handler: the sweep stops submitting and cancels queued members.
 
     The first request lets running members finish (on a terminal, Ctrl-C reaches the worker
@@ -147,7 +147,7 @@ def run_sweep(
     resume: bool = False,
     force: bool = False,
     on_member: Callable[[Member, dict[str, Any], bool], None] | None = None,
-    stop: StopRequest | None = None,
+    stop: SweepStop | None = None,
 ) -> SweepResult:
     """Run the members of ``sweep`` on ``executor`` and write the reports into ``out``.
 
@@ -168,7 +168,7 @@ def _run_sweep(
     out: Path,
     resume: bool,
     on_member: Callable[[Member, dict[str, Any], bool], None] | None,
-    stop: StopRequest | None,
+    stop: SweepStop | None,
 ) -> SweepResult:
     results: dict[str, dict[str, Any]] = {}
     reused: list[str] = []
