@@ -25,7 +25,7 @@ from particlesim.output.sizes import TrajectoryLayout, recorded_observables
 from particlesim.profile import Profiler
 from particlesim.size_limits import check_memory
 from particlesim.solvers import SOLVERS, SolverInfo, Stepper
-from particlesim.state import FloatArray, State
+from particlesim.state import FloatArray, State, position_rows, velocity_rows
 from particlesim.system import System
 
 
@@ -267,8 +267,8 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
         n=state.n,
         d=state.d,
         m=state.m,
-        x0=state.y[0].copy(),
-        v0=state.y[1].copy(),
+        x0=position_rows(state.y).copy(),
+        v0=velocity_rows(state.y).copy(),
         q=build_charges(scene),
         groups=groups,
     )

@@ -20,7 +20,7 @@ from particlesim.output.h5md import TrajectoryWriter
 from particlesim.size_limits import DEFAULT_MAX_STEPS, check_size
 from particlesim.solvers.base import Failure, Stepper
 from particlesim.stability import StabilityReport, diagnose
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, velocity_rows
 
 
 class OutputExistsError(FileExistsError):
@@ -119,7 +119,8 @@ def energy_growth_check(setup: Setup, factor: float) -> Callable[[Stepper], Fail
         e = scale(stepper.y)
         if e <= factor * e0 or (e0 == 0 and e == 0):
             return None
-        ke = 0.5 * system.m * np.einsum("dn,dn->n", stepper.y[1], stepper.y[1])
+        v = velocity_rows(stepper.y)
+        ke = 0.5 * system.m * np.einsum("dn,dn->n", v, v)
         top = [int(i) for i in np.argsort(-ke)[:3]]
         grown = f"{e / e0:.3g}x" if e0 > 0 else f"from 0 to {e:.3g} J"
         return Failure(

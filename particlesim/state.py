@@ -7,7 +7,10 @@ forces see the ``(d, n)`` rows, which keeps the inner loops long and contiguous 
 path, and what a compiled SIMD kernel wants). Users see the familiar ``(n, d)`` arrays through
 :attr:`State.x` and :attr:`State.v`, which are transposed views, not copies.
 
-This module is the only place that converts between ``(x, v)`` and the flat vector.
+This module is the only place that knows the packed layout: everything else converts between
+``(x, v)`` and the buffer with :func:`pack` / :func:`pack_rows` and takes its parts with
+:func:`positions` / :func:`velocities` (``(n, d)``) or :func:`position_rows` /
+:func:`velocity_rows` (``(d, n)``); each accepts a leading batch axis (a series of states).
 """
 
 from __future__ import annotations
@@ -32,14 +35,31 @@ def pack(x: FloatArray, v: FloatArray) -> FloatArray:
     return y
 
 
+def pack_rows(x_rows: FloatArray, v_rows: FloatArray) -> FloatArray:
+    """Build the ``(2, d, n)`` buffer from coordinate-major rows ``(d, n)`` (a copy)."""
+    return np.stack([np.asarray(x_rows, np.float64), np.asarray(v_rows, np.float64)])
+
+
+def position_rows(y: FloatArray) -> FloatArray:
+    """Positions, coordinate-major ``(..., d, n)`` (a view) of ``(..., 2, d, n)`` buffers: what
+    forces take."""
+    return y[..., 0, :, :]
+
+
+def velocity_rows(y: FloatArray) -> FloatArray:
+    """Velocities, coordinate-major ``(..., d, n)`` (a view) of ``(..., 2, d, n)`` buffers."""
+    return y[..., 1, :, :]
+
+
 def positions(y: FloatArray) -> FloatArray:
-    """Positions ``(n, d)`` (a view) of a ``(2, d, n)`` buffer."""
-    return y[0].T
+    """Positions ``(..., n, d)`` (a view) of ``(..., 2, d, n)`` buffers: what users and files
+    see."""
+    return np.swapaxes(y[..., 0, :, :], -1, -2)
 
 
 def velocities(y: FloatArray) -> FloatArray:
-    """Velocities ``(n, d)`` (a view) of a ``(2, d, n)`` buffer."""
-    return y[1].T
+    """Velocities ``(..., n, d)`` (a view) of ``(..., 2, d, n)`` buffers."""
+    return np.swapaxes(y[..., 1, :, :], -1, -2)
 
 
 @dataclass

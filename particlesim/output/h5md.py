@@ -42,7 +42,7 @@ import h5py
 import numpy as np
 
 from particlesim.output.sizes import ENERGY_NAMES, SCALAR_CHUNK, frames_per_chunk
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, positions, velocities
 
 SCHEMA_VERSION = 1
 _BUFFER_BYTES = 32 << 20
@@ -255,8 +255,8 @@ class TrajectoryWriter:
             times = np.asarray(self._buf_t, dtype=np.float64)
             e = np.asarray(self._buf_e, dtype=np.float64)
             values = {
-                "position": ys[:, 0].transpose(0, 2, 1),
-                "velocity": ys[:, 1].transpose(0, 2, 1),
+                "position": positions(ys),
+                "velocity": velocities(ys),
                 "kinetic_energy": e[:, 0],
                 "potential_energy": e[:, 1],
                 "total_energy": e[:, 0] + e[:, 1],

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from particlesim.references.base import Mismatch, Reference, ReferenceParams, as_times
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, position_rows, velocity_rows
 
 if TYPE_CHECKING:
     from particlesim.build import Setup
@@ -107,8 +107,8 @@ class HarmonicReference(Reference):
         self.gamma = C / (2 * m)  # (n,) 1/s
         self.omega0_sq = K / m  # (n,) 1/s^2
         self.Omega_sq = self.omega0_sq - self.gamma**2
-        self.u0 = setup.state.y[0] - self.point  # (d, n)
-        self.v0 = setup.state.y[1].copy()
+        self.u0 = position_rows(setup.state.y) - self.point  # (d, n)
+        self.v0 = velocity_rows(setup.state.y).copy()
 
     def regimes(self) -> list[str]:
         """Per particle: under-damped, critically damped, over-damped or free."""

@@ -17,7 +17,7 @@ import numpy as np
 from pydantic import PositiveInt, field_validator
 
 from particlesim.references.base import Mismatch, Reference, ReferenceParams, as_times
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, position_rows, velocity_rows
 
 if TYPE_CHECKING:
     from particlesim.build import Setup
@@ -129,8 +129,9 @@ class NumericalReference(Reference):
             coarse = self._run(2 * self.h_ref, todo)
             factor = 2.0**self.solver.order - 1
             for t, yf, yc in zip(todo, fine, coarse, strict=True):
-                dpos = float(np.max(np.linalg.norm(yf[0] - yc[0], axis=0))) / factor
-                dvel = float(np.max(np.linalg.norm(yf[1] - yc[1], axis=0))) / factor
+                dy = yf - yc
+                dpos = float(np.max(np.linalg.norm(position_rows(dy), axis=0))) / factor
+                dvel = float(np.max(np.linalg.norm(velocity_rows(dy), axis=0))) / factor
                 self._cache[float(t)] = (yf, dpos, dvel)
         rows = [self._cache[float(t)] for t in ts]
         est_p = np.array([r[1] for r in rows])

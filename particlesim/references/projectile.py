@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from particlesim.references.base import Mismatch, Reference, ReferenceParams, as_times
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, position_rows, velocity_rows
 
 if TYPE_CHECKING:
     from particlesim.build import Setup
@@ -94,8 +94,8 @@ class ProjectileReference(Reference):
         self.g = g  # (d, n) m/s^2
         self.k = k  # (n,) kg/s
         self.gamma = k / setup.state.m  # (n,) 1/s
-        self.x0 = setup.state.y[0].copy()  # (d, n)
-        self.v0 = setup.state.y[1].copy()
+        self.x0 = position_rows(setup.state.y).copy()  # (d, n)
+        self.v0 = velocity_rows(setup.state.y).copy()
 
     def states(self, times: FloatArray) -> FloatArray:
         ts = as_times(times) - self.t0  # (k,)

@@ -55,17 +55,19 @@ def reference_metrics(setup: Any, trajectory: Path) -> dict[str, Any]:
     params = getattr(setup.scene, "reference", None)
     if params is None:
         return {}
-    import h5py
     import numpy as np
 
     from particlesim.analysis.errors import state_error
+    from particlesim.output.h5md import committed_frames, open_h5
     from particlesim.references import make_reference
+    from particlesim.state import pack
 
-    with h5py.File(trajectory, "r") as f:
-        x = f["particles/all/position/value"][-1]  # (n, d)
-        v = f["particles/all/velocity/value"][-1]
-        t = float(f["particles/all/position/time"][-1])
-    y = np.stack([x.T, v.T])  # (2, d, n), the engine's layout
+    with open_h5(trajectory) as f:
+        last = committed_frames(f) - 1
+        x = f["particles/all/position/value"][last]  # (n, d)
+        v = f["particles/all/velocity/value"][last]
+        t = float(f["particles/all/position/time"][last])
+    y = pack(x, v)
     ref = make_reference(setup, finest_h=setup.h)
     y_ref = ref.states(np.array([t]))[0]
     err, verr = state_error(y, y_ref)
