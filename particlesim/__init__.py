@@ -6,6 +6,9 @@ Python API (the CLI is a thin layer over it)::
     setup = particlesim.load("configs/kepler.yaml")          # validate + build
     summary = particlesim.run(setup, "results/kepler")       # integrate, write HDF5 and plots
 
+    r = particlesim.simulate("kepler", h=1e-3)      # in a notebook: arrays r.t, r.x, r.v, ...
+    r = particlesim.read("results/kepler/trajectory.h5")     # the same object from a file
+
 Names are imported lazily so that ``particlesim --help`` starts fast.
 """
 
@@ -27,6 +30,9 @@ _LAZY = {
     "FORCE_PARAMS": "particlesim.forces",
     "SceneError": "particlesim.config.errors",
     "integrate": "particlesim.engine",
+    "simulate": "particlesim.results",
+    "read": "particlesim.results",
+    "Result": "particlesim.results",
 }
 
 __all__ = ["__version__", *_LAZY]

@@ -148,6 +148,7 @@ def run(
     handle_signals: bool = True,
     max_energy_growth: float | None = None,
     stability: StabilityReport | None = None,
+    author: str | None = None,
 ) -> RunSummary:
     """Integrate ``setup`` and write ``trajectory.h5`` (and plots) into ``out_dir``.
 
@@ -161,7 +162,8 @@ def run(
     ``max_energy_growth``: stop as "diverged" when |K| + |U| exceeds that factor of its initial
     value (see :func:`energy_growth_check`). ``stability``: the pre-run report (computed when None);
     an unstable verdict becomes a warning in the summary (``particlesim run --strict`` refuses
-    such a run before calling this).
+    such a run before calling this). ``author``: the file's ``h5md/author@name`` (default
+    :func:`particlesim.output.h5md.default_author`).
     """
     if stability is None:
         stability = diagnose(setup.system, setup.solver, setup.h)
@@ -190,6 +192,7 @@ def run(
             max_energy_growth,
             stability,
             warnings,
+            author,
         )
 
 
@@ -204,6 +207,7 @@ def _run(
     max_energy_growth: float | None,
     stability: StabilityReport,
     warnings: list[str],
+    author: str | None = None,
 ) -> RunSummary:
     system = setup.system
     spec = setup.scene.output
@@ -247,6 +251,8 @@ def _run(
         flush_seconds=spec.flush_seconds,
         observables=observables,
         charges=_charges(setup),
+        author=author,
+        connectivity=connectivity(setup),
     )
     evals0 = system.evaluations
     try:
@@ -336,6 +342,14 @@ def _run(
         collisions=collisions,
         profile=profile,
     )
+
+
+def connectivity(setup: Setup) -> dict[str, np.ndarray]:
+    """The scene's bonds for ``/connectivity`` of the file: ``springs`` (P, 2), the particle
+    index pairs of every spring force in scene order (empty dict: no springs)."""
+    springs: list[Any] = [f for f in setup.system.forces if f.kind == "spring"]
+    pairs = [np.stack([np.asarray(f.i), np.asarray(f.j)], axis=1) for f in springs]
+    return {"springs": np.concatenate(pairs)} if pairs else {}
 
 
 def _charges(setup: Setup) -> np.ndarray | None:

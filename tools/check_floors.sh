@@ -21,6 +21,11 @@ for dep in deps:
     print(f"{name}=={m.group(2)}")
 PY
 echo "floors:"; sed 's/^/  /' "$work/floors.txt"
+# a snapshot of the working tree (tracked and new files), so that edits made while the suite
+# runs do not leak into it
+mkdir "$work/src"
+git ls-files -z --cached --others --exclude-standard | xargs -0 cp --parents -t "$work/src" 2>/dev/null || true
+cd "$work/src"
 "$PYTHON" -m venv "$work/venv"
 pip=("$work/venv/bin/python" -m pip install -q --disable-pip-version-check)
 # the floors exactly; then the package and its test extra, constrained to them

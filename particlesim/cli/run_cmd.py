@@ -123,6 +123,15 @@ def run_command(
     animate: Annotated[
         bool, typer.Option("--animate", help="Also write animation.gif (see `animate`).")
     ] = False,
+    author: Annotated[
+        str | None,
+        typer.Option(
+            "--author",
+            metavar="NAME",
+            help="The file's h5md author (default $PARTICLESIM_AUTHOR, else git's user.name, "
+            "else $USER).",
+        ),
+    ] = None,
 ) -> None:
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
@@ -191,6 +200,7 @@ def run_command(
                 max_steps=max_steps,
                 max_energy_growth=max_energy_growth,
                 stability=stability,
+                author=author,
             )
     except OutputExistsError as exc:
         raise fail(f"error: {exc}", EXIT_USAGE) from None

@@ -2,17 +2,24 @@
 
 Layout::
 
-    h5md/                       attrs version=[1, 1]; author/ creator/ (name, version)
-    particles/all/position/     value (frames, n, d), step (frames,), time (frames,)
-    particles/all/velocity/     the same
-    particles/all/mass          (n,)
-    particles/all/charge        (n,), only when some particle is charged
+    h5md/                       attrs version=[1, 1]; author/ (name), creator/ (name, version);
+                                modules/units/ (version=[1, 0], system="SI")
+    particles/all/position/     value (frames, n, d) [m], step (frames,), time (frames,) [s]
+    particles/all/velocity/     the same, value [m s-1]
+    particles/all/mass          (n,) [kg]
+    particles/all/charge        (n,) [C], only when some particle is charged
     particles/all/box/          attrs dimension=d, boundary=["none"] * d
+    connectivity/springs        (P, 2) particle index pairs of the scene's springs, attr
+                                particles_group (a reference to particles/all); only with springs
     observables/<name>/         value, step, time for kinetic, potential and total energy;
                                 dissipated_energy (J, when the scene has non-conservative
                                 effects) and collisions (impacts since the previous frame, when
                                 it has colliders)
     parameters/particlesim/     attrs: scene text, resolved scene, solver, h, versions, status
+
+Strings in the ``h5md`` group and ``box@boundary`` are fixed-length, as H5MD 1.1 asks; every
+dimensionful dataset carries a ``unit`` attribute of the H5MD units module (fixed-length ASCII:
+``m``, ``s``, ``m s-1``, ``kg``, ``C``, ``J``), so readers such as MDAnalysis can convert them.
 
 Datasets are created once, chunked and resizable; frames are buffered and appended in blocks
 (every ``flush_frames`` frames or ``flush_seconds`` seconds, whichever comes first).
@@ -30,6 +37,7 @@ renamed from ``<name>.partial`` to its final name.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import time
@@ -46,6 +54,51 @@ from particlesim.state import FloatArray
 
 SCHEMA_VERSION = 1
 _BUFFER_BYTES = 32 << 20
+#: units (H5MD units module, SI) of the observables; one without an entry is dimensionless
+OBSERVABLE_UNITS = {
+    "kinetic_energy": "J",
+    "potential_energy": "J",
+    "total_energy": "J",
+    "dissipated_energy": "J",
+}
+AUTHOR_ENV = "PARTICLESIM_AUTHOR"
+
+
+def fixed_string(text: str, encoding: str = "utf-8") -> np.ndarray:
+    """``text`` as a fixed-length HDF5 string (scalar), as H5MD asks for its string attributes."""
+    raw = text.encode(encoding)
+    return np.array(raw, dtype=h5py.string_dtype(encoding, max(1, len(raw))))
+
+
+def _set_unit(obj: h5py.Dataset, unit: str) -> None:
+    obj.attrs["unit"] = fixed_string(unit, "ascii")
+
+
+@functools.lru_cache(maxsize=1)
+def _git_user_name() -> str | None:
+    import subprocess
+
+    try:
+        out = subprocess.run(
+            ["git", "config", "--get", "user.name"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    name = out.stdout.strip()
+    return name if out.returncode == 0 and name else None
+
+
+def default_author() -> str:
+    """The ``h5md/author@name`` of a run: ``$PARTICLESIM_AUTHOR``, else git's ``user.name``,
+    else ``$USER``, else "unknown"."""
+    for name in (os.environ.get(AUTHOR_ENV), _git_user_name(), os.environ.get("USER")):
+        if name and name.strip():
+            return name.strip()
+    return "unknown"
 
 
 def _versions() -> dict[str, str]:
@@ -87,6 +140,8 @@ class TrajectoryWriter:
         crash_safe: bool = True,
         observables: dict[str, Callable[[], float]] | None = None,
         charges: FloatArray | None = None,
+        author: str | None = None,
+        connectivity: dict[str, np.ndarray] | None = None,
     ):
         self.path = Path(path)
         self.partial = self.path.with_name(self.path.name + ".partial")
@@ -113,11 +168,16 @@ class TrajectoryWriter:
         self.max_abs_energy_error = 0.0
         self.energy_magnitude = 0.0
         self.last_energy: float | None = None
-        self._open(masses, parameters, charges)
+        self.author = author if author is not None else default_author()
+        self._open(masses, parameters, charges, connectivity or {})
 
     # -- file structure ---------------------------------------------------------------------
     def _open(
-        self, masses: FloatArray, parameters: dict[str, Any], charges: FloatArray | None
+        self,
+        masses: FloatArray,
+        parameters: dict[str, Any],
+        charges: FloatArray | None,
+        connectivity: dict[str, np.ndarray],
     ) -> None:
         from particlesim import __version__
 
@@ -128,17 +188,26 @@ class TrajectoryWriter:
         self.file = f
         h5 = f.create_group("h5md")
         h5.attrs["version"] = np.array([1, 1], dtype=np.int32)
-        h5.create_group("author").attrs["name"] = os.environ.get("USER", "particlesim user")
+        h5.create_group("author").attrs["name"] = fixed_string(self.author)
         creator = h5.create_group("creator")
-        creator.attrs["name"] = "particlesim"
-        creator.attrs["version"] = __version__
+        creator.attrs["name"] = fixed_string("particlesim")
+        creator.attrs["version"] = fixed_string(__version__)
+        units = h5.create_group("modules/units")
+        units.attrs["version"] = np.array([1, 0], dtype=np.int32)
+        units.attrs["system"] = fixed_string("SI", "ascii")
         part = f.create_group("particles/all")
         box = part.create_group("box")
         box.attrs["dimension"] = np.int32(self.d)
-        box.attrs["boundary"] = np.array(["none"] * self.d, dtype=h5py.string_dtype())
-        part.create_dataset("mass", data=np.asarray(masses, dtype=np.float64))
+        box.attrs["boundary"] = np.array(["none"] * self.d, dtype=h5py.string_dtype("ascii", 4))
+        _set_unit(part.create_dataset("mass", data=np.asarray(masses, dtype=np.float64)), "kg")
         if charges is not None:
-            part.create_dataset("charge", data=np.asarray(charges, dtype=np.float64))
+            charge = part.create_dataset("charge", data=np.asarray(charges, dtype=np.float64))
+            _set_unit(charge, "C")
+        for name, pairs in connectivity.items():
+            links = f.require_group("connectivity").create_dataset(
+                name, data=np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+            )
+            links.attrs["particles_group"] = part.ref
         chunk_frames = frames_per_chunk(self.n, self.d)
         self.elements: dict[str, h5py.Dataset] = {}
         for name in ("position", "velocity"):
@@ -150,6 +219,7 @@ class TrajectoryWriter:
                 chunks=(chunk_frames, self.n, self.d),
                 dtype=np.float64,
             )
+            _set_unit(self.elements[name], "m" if name == "position" else "m s-1")
             self._time_sets(g)
         obs = f.create_group("observables")
         for name in (*ENERGY_NAMES, *self.observables):
@@ -161,6 +231,8 @@ class TrajectoryWriter:
                 chunks=(SCALAR_CHUNK,),
                 dtype="i8" if name == "collisions" else "f8",
             )
+            if name in OBSERVABLE_UNITS:
+                _set_unit(self.elements[name], OBSERVABLE_UNITS[name])
             self._time_sets(g)
         params = f.create_group("parameters/particlesim")
         params.attrs["schema_version"] = SCHEMA_VERSION
@@ -186,9 +258,10 @@ class TrajectoryWriter:
         g.create_dataset(
             "step", shape=(0,), maxshape=(None,), chunks=(SCALAR_CHUNK,), dtype=np.int64
         )
-        g.create_dataset(
+        time = g.create_dataset(
             "time", shape=(0,), maxshape=(None,), chunks=(SCALAR_CHUNK,), dtype=np.float64
         )
+        _set_unit(time, "s")
 
     def set_parameters(self, values: dict[str, Any]) -> None:
         """Store values as attributes of ``parameters/particlesim`` (dicts/lists as JSON).
