@@ -117,6 +117,7 @@ def test_run_author_option(tmp_path):
 
 def test_pyh5md_reads_the_run(k3):
     import pyh5md
+
     r = particlesim.read(k3)
     with pyh5md.File(str(k3), "r") as f:
         pos = pyh5md.element(f["particles/all"], "position")
