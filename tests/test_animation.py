@@ -420,9 +420,30 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path):
 def test_mp4_needs_ffmpeg_named_in_the_error(tmp_path, monkeypatch):
     src = write_trajectory(tmp_path / "ok.h5", np.zeros((3, 1, 2)))
     monkeypatch.setenv("PATH", str(tmp_path / "nothing-here"))
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # no video extra either
     res = runner.invoke(app, ["animate", str(src), "--out", str(tmp_path / "a.mp4")])
     assert res.exit_code == 2 and "ffmpeg" in res.stderr and "not on PATH" in res.stderr
+    assert 'pip install "particlesim[video]"' in res.stderr
     assert not (tmp_path / "a.mp4").exists()
+
+
+def test_mp4_with_the_video_extra_and_no_system_ffmpeg(tmp_path, monkeypatch):
+    """`particlesim[video]` (imageio-ffmpeg) writes a real MP4 with no ffmpeg on PATH."""
+    import imageio_ffmpeg
+
+    monkeypatch.setenv("PATH", str(tmp_path / "nothing-here"))
+    monkeypatch.delenv("IMAGEIO_FFMPEG_EXE", raising=False)
+    src = write_trajectory(tmp_path / "ok.h5", np.zeros((12, 1, 2)))
+    out = tmp_path / "movie.mp4"
+    res = runner.invoke(app, ["animate", str(src), "--out", str(out), "--size", "100x80", "--json"])
+    assert res.exit_code == 0, res.output
+    data = out.read_bytes()
+    assert data[4:8] == b"ftyp" and len(data) > 1000  # an ISO media file
+    info = subprocess.run(
+        [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(out)],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert "Video: h264" in info.stderr and "100x80" in info.stderr
 
 
 FAKE_FFMPEG = """#!{python}

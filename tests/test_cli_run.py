@@ -57,7 +57,7 @@ def test_h5md_layout_and_json_summary(tmp_path):
     assert (out / "trajectory.png").stat().st_size > 0 and (out / "energy.png").stat().st_size > 0
     with h5py.File(s["output"], "r") as f:
         assert list(f["h5md"].attrs["version"]) == [1, 1]
-        assert f["h5md/creator"].attrs["name"] == "particlesim"
+        assert f["h5md/creator"].attrs["name"] == b"particlesim"  # fixed-length (H5MD 1.1)
         assert "version" in f["h5md/creator"].attrs
         pos = f["particles/all/position"]
         assert pos["value"].shape == (201, 1, 2)  # every 10th of 2000 steps, plus the first

@@ -1,5 +1,6 @@
 """Turning RGBA frames into a file: GIF through Pillow, MP4 through an ``ffmpeg`` binary on PATH
-(raw RGBA frames through a pipe); the output format and the image size options."""
+or else the one the ``imageio-ffmpeg`` package ships (the ``video`` extra), fed raw RGBA frames
+through a pipe; the output format and the image size options."""
 
 from __future__ import annotations
 
@@ -47,7 +48,19 @@ def output_format(out: Path) -> str:
 
 
 def ffmpeg_path() -> str | None:
-    return shutil.which("ffmpeg")
+    """An ffmpeg program: the one on PATH, else the binary the ``imageio-ffmpeg`` package ships
+    (``pip install "particlesim[video]"``), else None."""
+    found = shutil.which("ffmpeg")
+    if found is not None:
+        return found
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        return None
+    try:
+        return str(imageio_ffmpeg.get_ffmpeg_exe())
+    except RuntimeError:  # the package is there but its binary is not (an odd platform)
+        return None
 
 
 def _palette_probe(first: np.ndarray, colors: FloatArray) -> np.ndarray:

@@ -130,7 +130,8 @@ def animate(
         if ffmpeg is None:
             raise AnimationUsageError(
                 f"{out}: writing MP4 needs the ffmpeg program, which is not on PATH; "
-                "install ffmpeg or write a .gif"
+                'install ffmpeg or particlesim\'s video extra (pip install "particlesim[video]"), '
+                "or write a .gif"
             )
 
     with TrajectoryReader(path) as reader:
