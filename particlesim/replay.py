@@ -19,6 +19,7 @@ from particlesim.build import Setup, apply_overrides, build
 from particlesim.config.errors import Problem, SceneError
 from particlesim.config.load import SceneSource, read_scene_text, validate_scene
 from particlesim.config.overrides import Override
+from particlesim.config.yaml_loader import check_plain_bounds
 
 
 def stored_scene(path: str | Path) -> dict[str, Any]:
@@ -52,10 +53,11 @@ def load_stored(
     text = str(params["scene_text"])
     try:
         resolved = json.loads(params["resolved_scene"])
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, RecursionError):  # RecursionError: nested too deep
         raise SceneError(
             [Problem(str(path), None, None, (), "its stored scene is not valid JSON")]
         ) from None
+    check_plain_bounds(resolved, label)
     src = read_scene_text(text, label)
     src = SceneSource(src.file, src.text, resolved, src.positions)
     src = apply_overrides(src, overrides or {})

@@ -20,7 +20,7 @@ import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from particlesim.config.errors import SceneError
+from particlesim.config.errors import Problem, SceneError
 from particlesim.config.scene import GenerateBlock
 from particlesim.output.sizes import TrajectoryLayout
 
@@ -83,10 +83,94 @@ def available_memory() -> int | None:
         return None
 
 
+DEFAULT_MAX_MEMBERS = 10_000  # members of one sweep
+
+
 def _folder_bytes(path: Path) -> int:
+    """Bytes that ``--force`` would free in ``path``: particlesim's own files only."""
+    from particlesim.outdir import MEMBERS_DIR, OWN_FILES
+
     if not path.is_dir():
         return 0
-    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+    total = 0
+    for p in path.iterdir():
+        if p.name in OWN_FILES and p.is_file() and not p.is_symlink():
+            total += p.stat().st_size
+        elif p.name == MEMBERS_DIR and p.is_dir() and not p.is_symlink():
+            total += sum(_folder_bytes(m) for m in p.iterdir() if m.is_dir())
+    return total
+
+
+def check_member_count(count: int, source: Problem) -> None:
+    """Refuse a sweep of more than :data:`DEFAULT_MAX_MEMBERS` members, before any is built;
+    ``source`` is the located problem to word (its message is replaced)."""
+    if count > DEFAULT_MAX_MEMBERS:
+        raise SceneError(
+            [
+                Problem(
+                    source.file,
+                    source.line,
+                    source.column,
+                    source.path,
+                    f"the grid has {count:.4g} members, more than the limit of "
+                    f"{DEFAULT_MAX_MEMBERS}; use fewer values per key or split the sweep",
+                )
+            ]
+        )
+
+
+def check_sweep_output(
+    member_bytes: list[float], where: Problem, out_dir: Path, force: bool = False
+) -> None:
+    """Refuse a sweep whose members' files together (``member_bytes``, each as ``run``
+    estimates it) would not fit in the free space under ``out_dir``."""
+    need = sum(member_bytes)
+    free = free_bytes(out_dir) + (_folder_bytes(out_dir) if force else 0)
+    if need > free:
+        raise SceneError(
+            [
+                Problem(
+                    where.file,
+                    where.line,
+                    where.column,
+                    where.path,
+                    f"the {len(member_bytes)} members' output is estimated at {_human(need)} "
+                    f"but only {_human(free)} are free under {out_dir}; record fewer frames "
+                    "(set: {output.every: N}), use fewer members, or write elsewhere with --out DIR",
+                )
+            ]
+        )
+
+
+def check_convergence_steps(
+    duration: float,
+    h0: float,
+    levels: int,
+    source: SceneSource,
+    max_steps: float | None = DEFAULT_MAX_STEPS,
+    refine: int = 1,
+) -> None:
+    """Refuse a convergence study whose finest step h0 / 2^(levels-1) (or its numerical
+    reference, ``refine`` times finer) takes more than ``max_steps`` steps."""
+    finest = h0 / 2.0 ** (levels - 1)
+    steps = step_count(duration, finest) * refine
+    if max_steps is not None and steps > max_steps:
+        shown = f"{steps:.3g}" if math.isfinite(steps) else "too many"
+        ref = f" (its numerical reference {refine}x finer)" if refine > 1 else ""
+        fit = levels
+        while fit > 2 and step_count(duration, h0 / 2.0 ** (fit - 1)) * refine > max_steps:
+            fit -= 1
+        raise SceneError(
+            [
+                source.problem(
+                    ("h",),
+                    f"--levels {levels} from h0 = {h0:g} s: the finest step {finest:.3g} s{ref} "
+                    f"takes {shown} steps over {duration:g} s, more than the limit of "
+                    f"{max_steps:.3g}; use --levels {fit} or fewer, a larger --h0, or pass "
+                    f"--max-steps {_ceil_int(steps)}",
+                )
+            ]
+        )
 
 
 def check_steps(

@@ -22,6 +22,7 @@ from particlesim.cli.common import (
     scene_errors,
     scene_overrides,
 )
+from particlesim.size_limits import DEFAULT_MAX_STEPS
 
 if TYPE_CHECKING:
     from particlesim.analysis.convergence import ConvergenceResult
@@ -189,6 +190,12 @@ def convergence_command(
             help="Replace an earlier study's files in the output folder (nothing else is removed).",
         ),
     ] = False,
+    max_steps: Annotated[
+        int,
+        typer.Option(
+            "--max-steps", min=1, help="Refuse studies whose finest run takes more steps (exit 3)."
+        ),
+    ] = DEFAULT_MAX_STEPS,
 ) -> None:
     """Measure observed orders, errors and cost of solvers as h halves; write tables and plots."""
     from particlesim.analysis.variants import SolverVariant, parse_variant, validated
@@ -230,6 +237,15 @@ def convergence_command(
             raise fail(f"error: {exc}", EXIT_USAGE) from None
 
     from particlesim.outdir import CONVERGENCE_FILES, OutputFolder, OutputFolderError
+    from particlesim.size_limits import check_convergence_steps
+
+    if any(not SOLVERS[v.name].adaptive for v in variants):  # adaptive ones sweep tolerances
+        ref = ref_params if ref_params is not None else setup.scene.reference
+        refine = getattr(ref, "refine", 4) if ref is None or ref.type == "numerical" else 1
+        with scene_errors():  # the size guard, as for run: refused before anything runs
+            check_convergence_steps(
+                setup.duration, h0 or setup.h, levels, setup.source, max_steps, refine
+            )
 
     out_dir = out if out is not None else Path("results") / setup.name / "convergence"
     try:  # checked, marked and locked before anything is measured (particlesim.outdir)

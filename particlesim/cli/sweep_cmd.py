@@ -17,6 +17,7 @@ from particlesim.cli.common import (
     is_terminal,
     scene_errors,
 )
+from particlesim.size_limits import DEFAULT_MAX_STEPS
 
 
 def _label(values: dict[str, Any]) -> str:
@@ -52,6 +53,10 @@ def sweep_command(
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the summary as one JSON object.")
     ] = False,
+    max_steps: Annotated[
+        int,
+        typer.Option("--max-steps", min=1, help="Refuse members of more steps than this (exit 3)."),
+    ] = DEFAULT_MAX_STEPS,
     resume: Annotated[
         bool, typer.Option("--resume", help="Reuse finished members; run only the others.")
     ] = False,
@@ -80,10 +85,14 @@ def sweep_command(
         raise fail("error: --resume and --force exclude each other", EXIT_USAGE)
     try:
         with scene_errors():
-            sweep = load_sweep(bundled.resolve(sweep_file))
+            sweep = load_sweep(bundled.resolve(sweep_file), max_steps=max_steps)
     except KeyboardInterrupt:
         raise typer.Exit(EXIT_INTERRUPTED) from None
     out_dir = out if out is not None else default_out_dir(sweep)
+    from particlesim.sweep.driver import check_output_size
+
+    with scene_errors():  # the size guard, before any worker starts
+        check_output_size(sweep, out_dir, force=force)
     total = len(sweep.members)
 
     bar = task = None

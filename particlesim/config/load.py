@@ -13,7 +13,7 @@ from pydantic import BaseModel, ValidationError
 
 from particlesim.config.errors import KeyPath, Problem, SceneError
 from particlesim.config.scene import Scene
-from particlesim.config.yaml_loader import Positions, load_yaml
+from particlesim.config.yaml_loader import MAX_TEXT_CHARS, Positions, load_yaml, too_big_problem
 
 
 @dataclass
@@ -35,15 +35,28 @@ def read_scene_text(text: str, file: str = "<scene>") -> SceneSource:
     return SceneSource(file, text, data, positions)
 
 
-def read_scene_file(path: str | Path) -> SceneSource:
+def read_text_file(path: str | Path) -> str:
+    """The text of a scene or sweep file (UTF-8), read at most up to the size limit
+    (:data:`~particlesim.config.yaml_loader.MAX_TEXT_CHARS`, in bytes here), so that
+    ``/dev/zero`` or a huge file is refused at once; a SceneError for a file that is missing,
+    unreadable or too big."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        with open(p, "rb") as fh:
+            raw = fh.read(MAX_TEXT_CHARS + 1)
+        if len(raw) > MAX_TEXT_CHARS:
+            raise SceneError([too_big_problem(str(p), None)])
+        text = raw.decode("utf-8")
     except FileNotFoundError:
         raise SceneError([Problem(str(p), None, None, (), "file not found")]) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise SceneError([Problem(str(p), None, None, (), f"cannot read: {exc}")]) from None
-    return read_scene_text(text, str(p))
+    return text
+
+
+def read_scene_file(path: str | Path) -> SceneSource:
+    p = Path(path)
+    return read_scene_text(read_text_file(p), str(p))
 
 
 Branch = tuple[KeyPath, str]  # where a union stands, and which of its members an error is from

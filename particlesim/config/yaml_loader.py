@@ -6,6 +6,10 @@
   ``true``/``false`` are booleans (``yes``, ``no``, ``on``, ``off`` stay strings).
 * Duplicate keys in a mapping are errors.
 * Every node's position is kept, so a problem can name the file, line and column.
+* Bounded: a text of more than :data:`MAX_TEXT_CHARS` characters, a document that expands (YAML
+  aliases, ``*name``, repeat whole subtrees: a "billion laughs") to more than
+  :data:`MAX_VALUES` values, or nesting deeper than :data:`MAX_DEPTH` levels is one error, found
+  before anything is expanded.
 """
 
 from __future__ import annotations
@@ -16,6 +20,10 @@ from typing import Any
 import yaml
 
 from particlesim.config.errors import KeyPath, Problem, SceneError
+
+MAX_TEXT_CHARS = 16 << 20  # 16 Mi characters: a scene of some 10^5 particles written out
+MAX_VALUES = 2_000_000  # keys, values and items after alias expansion
+MAX_DEPTH = 100  # nesting levels of mappings and lists (a scene needs fewer than 10)
 
 _FLOAT_12 = re.compile(
     r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
@@ -109,6 +117,89 @@ def _syntax_problem(exc: yaml.YAMLError, text: str, filename: str) -> Problem:
     return Problem(filename, line, col, (), f"YAML syntax error: {msg}")
 
 
+def too_big_problem(filename: str, chars: int | None) -> Problem:
+    """The file (``chars`` characters; None: read only up to the limit) is too big."""
+    has = f" (it has {chars} characters)" if chars is not None else ""
+    return Problem(
+        filename,
+        None,
+        None,
+        (),
+        f"the file is larger than the limit of {MAX_TEXT_CHARS >> 20} Mi characters{has}; "
+        "generate large particle sets with a generate: block",
+    )
+
+
+def _too_deep(filename: str, node: yaml.Node | None) -> Problem:
+    line, col = _mark(node) if node is not None else (None, None)
+    return Problem(filename, line, col, (), f"nesting deeper than {MAX_DEPTH} levels")
+
+
+def _check_bounds(root: yaml.Node, filename: str) -> None:
+    """Refuse a document nested deeper than MAX_DEPTH or expanding to more than MAX_VALUES
+    values; the graph of nodes (aliases share nodes) is walked once, without expanding it."""
+    size: dict[int, int] = {}  # id(node) -> values in its expansion (itself included)
+    stack: list[tuple[yaml.Node, int, bool]] = [(root, 0, False)]
+    on_path: set[int] = set()
+    while stack:
+        node, depth, done = stack.pop()
+        key = id(node)
+        if done:
+            on_path.discard(key)
+            size[key] = 1 + sum(size[id(c)] for c in _children(node))
+            if size[key] > MAX_VALUES:
+                line, col = _mark(node)
+                raise SceneError(
+                    [
+                        Problem(
+                            filename,
+                            line,
+                            col,
+                            (),
+                            f"the document expands to more than {MAX_VALUES} values (YAML "
+                            "aliases repeat what they name; refusing to expand it)",
+                        )
+                    ]
+                )
+            continue
+        if key in size:
+            continue
+        if depth > MAX_DEPTH:
+            raise SceneError([_too_deep(filename, node)])
+        if key in on_path:  # a recursive alias (PyYAML refuses these; be safe anyway)
+            raise SceneError([_too_deep(filename, node)])
+        on_path.add(key)
+        stack.append((node, depth, True))
+        for child in _children(node):
+            if id(child) not in size:
+                stack.append((child, depth + 1, False))
+
+
+def check_plain_bounds(data: Any, filename: str) -> None:
+    """The same bounds for plain data read otherwise (the JSON scene stored in a trajectory)."""
+    count = 0
+    stack: list[tuple[Any, int]] = [(data, 0)]
+    while stack:
+        value, depth = stack.pop()
+        count += 1
+        if depth > MAX_DEPTH:
+            raise SceneError([_too_deep(filename, None)])
+        if count > MAX_VALUES:
+            raise SceneError([Problem(filename, None, None, (), f"more than {MAX_VALUES} values")])
+        if isinstance(value, dict):
+            stack.extend((v, depth + 1) for v in value.values())
+        elif isinstance(value, list):
+            stack.extend((v, depth + 1) for v in value)
+
+
+def _children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.MappingNode):
+        return [n for pair in node.value for n in pair]
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    return []
+
+
 def load_yaml(text: str, filename: str) -> tuple[Any, Positions]:
     """Parse ``text``; returns the plain data and the positions of its keys and values.
 
@@ -116,6 +207,8 @@ def load_yaml(text: str, filename: str) -> tuple[Any, Positions]:
     """
     pos = Positions()
     problems: list[Problem] = []
+    if len(text) > MAX_TEXT_CHARS:
+        raise SceneError([too_big_problem(filename, len(text))])
     try:
         loader = _Loader(text)
     except yaml.YAMLError as exc:  # an unreadable character (ReaderError)
@@ -124,10 +217,13 @@ def load_yaml(text: str, filename: str) -> tuple[Any, Positions]:
         root = loader.get_single_node()
     except yaml.YAMLError as exc:
         raise SceneError([_syntax_problem(exc, text, filename)]) from None
+    except RecursionError:  # PyYAML composes nested nodes recursively
+        raise SceneError([_too_deep(filename, None)]) from None
     finally:
         loader.dispose()
     if root is None:
         return None, pos
+    _check_bounds(root, filename)
 
     def build(node: yaml.Node, path: KeyPath) -> Any:
         pos.value[path] = _mark(node)

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from particlesim.config.errors import Problem
 from particlesim.outdir import MEMBERS_DIR, OutputExistsError, OutputFolder
 from particlesim.sweep.checks import CheckResult, evaluate
 from particlesim.sweep.member import MemberTask, finished_row, run_member
@@ -86,6 +87,14 @@ def prepare(out: Path, *, resume: bool, force: bool) -> OutputFolder:
     return folder
 
 
+def check_output_size(sweep: Sweep, out: Path, *, force: bool = False) -> None:
+    """Refuse (SceneError, exit 3) a sweep whose members' files would not fit under ``out``."""
+    from particlesim.size_limits import check_sweep_output
+
+    where = Problem(sweep.file, *sweep.positions.lookup(("grid",)), ("grid",), "")
+    check_sweep_output([m.output_bytes for m in sweep.members], where, out, force=force)
+
+
 def task_for(sweep: Sweep, member: Member, out: Path) -> MemberTask:
     src = sweep.scene_source
     return MemberTask(
@@ -95,6 +104,7 @@ def task_for(sweep: Sweep, member: Member, out: Path) -> MemberTask:
         overrides=tuple((ov.key, ov.value) for ov in member.overrides),
         out_dir=str((out / MEMBERS_DIR / member.name).resolve()),
         plots=sweep.model.plots,
+        max_steps=sweep.max_steps,
     )
 
 
@@ -158,6 +168,7 @@ def run_sweep(
     summaries say ``interrupted``.
     """
     out = Path(out)
+    check_output_size(sweep, out, force=force)
     with prepare(out, resume=resume, force=force):
         return _run_sweep(sweep, executor, out, resume, on_member, stop)
 

@@ -35,6 +35,7 @@ class MemberTask:
     overrides: tuple[tuple[str, Any], ...]
     out_dir: str
     plots: bool = False
+    max_steps: float | None = None  # None: run's default limit
 
 
 def _write_json(path: Path, obj: dict[str, Any]) -> None:
@@ -108,6 +109,7 @@ def _run_member(task: MemberTask) -> dict[str, Any]:
         from particlesim.config.load import read_scene_text, validate_scene
         from particlesim.config.overrides import Origin, apply, make_override
         from particlesim.runner import run
+        from particlesim.size_limits import DEFAULT_MAX_STEPS
         from particlesim.sweep.spec import scene_hash
 
         src = read_scene_text(task.scene_text, task.scene_file)
@@ -118,7 +120,12 @@ def _run_member(task: MemberTask) -> dict[str, Any]:
             raise RuntimeError(f"member {task.name} resolved to scene {name} on the worker")
         setup = build(scene, src)
         summary = run(
-            setup, out, plots=task.plots, force=True, setup_time_s=time.perf_counter() - t0
+            setup,
+            out,
+            plots=task.plots,
+            force=True,
+            setup_time_s=time.perf_counter() - t0,
+            max_steps=task.max_steps if task.max_steps is not None else DEFAULT_MAX_STEPS,
         )
         row.update(summary.to_dict())
         if summary.status == "completed":

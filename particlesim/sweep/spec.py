@@ -27,12 +27,20 @@ from particlesim.config.load import (
     _clean_loc,
     describe_error,
     read_scene_file,
+    read_text_file,
     validate_scene,
 )
 from particlesim.config.names import Name, name_problem
 from particlesim.config.overrides import Origin, Override, apply, make_override
 from particlesim.config.strict import StrictModel
 from particlesim.config.yaml_loader import Positions, load_yaml
+from particlesim.size_limits import (
+    DEFAULT_MAX_STEPS,
+    check_member_count,
+    check_steps,
+    estimate_output_bytes,
+    step_count,
+)
 
 
 def _numeric_summary_keys() -> tuple[str, ...]:
@@ -109,6 +117,8 @@ class Member:
     values: dict[str, Any]  # grid key -> value
     overrides: tuple[Override, ...]
     scene: dict[str, Any]  # the resolved scene, validated (JSON form)
+    steps: float = 0.0  # duration / h
+    output_bytes: float = 0.0  # the member folder's estimated size (size_limits)
 
 
 @dataclass
@@ -122,6 +132,7 @@ class Sweep:
     members: list[Member]
     positions: Positions
     keys: list[str] = field(default_factory=list)  # grid keys, in file order
+    max_steps: float | None = DEFAULT_MAX_STEPS  # each member's step limit (run --max-steps)
 
     @property
     def checks(self) -> list[CheckSpec]:
@@ -270,15 +281,14 @@ def _reference_problems(setup: Any) -> list[Problem]:
     return [setup.source.problem(path, msg) for path, msg in mismatches]
 
 
-def load_sweep(path: str | Path) -> Sweep:
-    """Read and validate a sweep file and every member scene; all problems at once."""
+def load_sweep(path: str | Path, *, max_steps: float | None = DEFAULT_MAX_STEPS) -> Sweep:
+    """Read and validate a sweep file and every member scene; all problems at once.
+
+    The size guard of ``run`` applies up front: more than
+    :data:`~particlesim.size_limits.DEFAULT_MAX_MEMBERS` members (counted before any is
+    built), or a member of more than ``max_steps`` steps, is a located SceneError."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SceneError([Problem(str(p), None, None, (), "file not found")]) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SceneError([Problem(str(p), None, None, (), f"cannot read: {exc}")]) from None
+    text = read_text_file(p)  # bounded: /dev/zero or a huge file is refused at once
     data, positions = load_yaml(text, str(p))
     loc = _Locator(str(p), positions)
     model = _validate_model(data, loc)
@@ -339,6 +349,8 @@ def load_sweep(path: str | Path) -> Sweep:
     from particlesim.build import build
 
     keys = list(grid_values(model))
+    count = sum(math.prod(len(values) for values in per) for per in block_overrides)
+    check_member_count(count, loc.problem(("grid",), ""))  # before any member is built
     members: list[Member] = []
     seen: dict[str, int] = {}
     combos = itertools.chain.from_iterable(itertools.product(*per) for per in block_overrides)
@@ -349,6 +361,9 @@ def load_sweep(path: str | Path) -> Sweep:
             scene = validate_scene(src)
             setup = build(scene, src)
             problems += _reference_problems(setup)
+            steps = step_count(setup.duration, setup.h)
+            check_steps(setup.duration, setup.h, src, max_steps)  # as run would, up front
+            size = estimate_output_bytes(setup.trajectory_layout, steps, setup.every)
         except SceneError as exc:
             problems += exc.problems
             continue
@@ -369,7 +384,7 @@ def load_sweep(path: str | Path) -> Sweep:
             )
             continue
         seen[name] = len(members)
-        members.append(Member(name, index, chosen, overrides, resolved))
+        members.append(Member(name, index, chosen, overrides, resolved, steps, size))
     why = name_problem(p.stem) if model.name is None else None
     if why is not None:
         problems.append(
@@ -378,6 +393,7 @@ def load_sweep(path: str | Path) -> Sweep:
     if problems:
         raise SceneError(list(dict.fromkeys(problems)))
     return Sweep(
+        max_steps=max_steps,
         file=str(p),
         name=model.name or p.stem,
         model=model,
