@@ -397,25 +397,61 @@ def open_h5(path: str | Path) -> Iterator[h5py.File]:
     """Open a trajectory for reading, also one whose writer was killed (a ``.partial``).
 
     A file closed properly opens normally. A file still open for writing, or left by a killed
-    writer, is marked "open for write" by HDF5; it is opened in SWMR read mode instead, which
-    is safe because the writer keeps it consistent (see the module docstring).
+    writer, is marked "open for write" by HDF5; only then is it opened in SWMR read mode
+    instead, which is safe because the writer keeps it consistent (see the module docstring).
+    Any other failure (a truncated or corrupt file, not HDF5 at all) is a
+    :class:`TrajectoryFileError` at once, and so is an HDF5 error raised while the file is
+    being read inside the ``with`` block (a damaged dataset or attribute).
     """
     p = Path(path)
     if not p.exists():
+        partial = p.with_name(p.name + ".partial")
+        if partial.exists():
+            raise TrajectoryFileError(
+                f"{p}: file not found, but {partial} exists (a run that is still going, or was "
+                "killed): inspect or use that file"
+            )
         raise TrajectoryFileError(f"{p}: file not found")
+    if p.is_dir():
+        raise TrajectoryFileError(f"{p}: is a folder, not a trajectory file")
     try:
         f = h5py.File(p, "r")
     except OSError as first:
+        if _OPEN_FOR_WRITE not in str(first):  # truncated, corrupt, not HDF5: no retry
+            raise TrajectoryFileError(
+                f"{p}: not a readable HDF5 file ({_h5_reason(first)})"
+            ) from None
         try:
             f = h5py.File(p, "r", swmr=True)
-        except OSError:
-            raise TrajectoryFileError(f"{p}: not a readable HDF5 file ({first})") from None
+        except OSError as exc:
+            raise TrajectoryFileError(
+                f"{p}: not a readable HDF5 file ({_h5_reason(exc)})"
+            ) from None
     try:
-        if "parameters/particlesim" not in f or "particles/all/position/value" not in f:
-            raise TrajectoryFileError(f"{p}: not a particlesim trajectory file")
-        yield f
+        try:
+            if "parameters/particlesim" not in f or "particles/all/position/value" not in f:
+                raise TrajectoryFileError(f"{p}: not a particlesim trajectory file")
+            yield f
+        except TrajectoryFileError:
+            raise
+        except (OSError, RuntimeError, KeyError, ValueError, TypeError) as exc:
+            # h5py raises these for damaged metadata or data (KeyError: a missing dataset)
+            raise TrajectoryFileError(f"{p}: damaged trajectory file ({_h5_reason(exc)})") from None
     finally:
-        f.close()
+        try:
+            f.close()
+        except Exception:  # pragma: no cover - closing a damaged file
+            pass
+
+
+_OPEN_FOR_WRITE = "already open for write"  # HDF5's words for a file whose writer is active
+
+
+def _h5_reason(exc: BaseException) -> str:
+    """HDF5's message without h5py's "Unable to synchronously open file (...)" wrapping."""
+    text = " ".join(str(exc).split())
+    inner = text[text.find("(") + 1 : text.rfind(")")] if "(" in text and text.endswith(")") else ""
+    return inner or text or type(exc).__name__
 
 
 def committed_frames(f: h5py.File) -> int:
