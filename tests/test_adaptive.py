@@ -16,7 +16,7 @@ from particlesim.solvers.coefficients import DORMAND_PRINCE_54
 from particlesim.solvers.tableau import EmbeddedPair
 from tests.conftest import scene_text
 
-ADAPTIVE = [name for name, info in SOLVERS.items() if info.adaptive]
+ADAPTIVE = [name for name, info in SOLVERS.items() if "pair" in info.method]  # embedded pairs
 runner = CliRunner()
 
 HARMONIC = scene_text(

@@ -479,7 +479,7 @@ def test_cli_run_compiled_and_numpy_write_the_same_trajectory(scene, tmp_path):
     assert fast["setup_time_s"] > ref["setup_time_s"]  # numba and the cached kernels load here
 
 
-ADAPTIVE = [name for name, info in SOLVERS.items() if info.adaptive]
+ADAPTIVE = [name for name, info in SOLVERS.items() if "pair" in info.method]  # embedded pairs
 
 
 @pytest.mark.parametrize("name", ADAPTIVE)

@@ -69,7 +69,7 @@ class Row:
     path: str = ""
     role: str = ""  # role in the global-order fit (see analysis.order)
     local_role: str = ""
-    rtol: float | None = None  # adaptive solvers only
+    rtol: float | None = None  # adaptive solvers only: the swept tolerance (ias15: epsilon)
 
 
 @dataclass
@@ -457,15 +457,26 @@ def _fixed(
     }
 
 
+def tolerance_keys(info: SolverInfo) -> tuple[str, str | None]:
+    """The option an adaptive solver's sweep varies (``rtol``; ``epsilon`` for ias15) and the
+    absolute tolerance it holds (``atol``; None when the solver has none): the options class
+    names them (``TOLERANCE``, ``ABSOLUTE_TOLERANCE``)."""
+    return (
+        getattr(info.params, "TOLERANCE", "rtol"),
+        getattr(info.params, "ABSOLUTE_TOLERANCE", "atol"),
+    )
+
+
 def _tolerances(variant: SolverVariant, levels: int) -> list[float]:
-    """The sweep of an adaptive variant: rtol0 10^-i (rtol0 = its ``rtol`` or RTOL0), one per
-    level, down to RTOL_MIN."""
-    rtol0 = float(variant.options.get("rtol", RTOL0))
+    """The sweep of an adaptive variant: rtol0 10^-i (rtol0 = its ``rtol`` (or the option
+    :func:`tolerance_keys` names) or RTOL0), one per level, down to RTOL_MIN."""
+    key, _ = tolerance_keys(variant.info)
+    rtol0 = float(variant.options.get(key, RTOL0))
     rtols = [r for r in (rtol0 * 10.0**-i for i in range(levels)) if r >= RTOL_MIN * (1 - 1e-9)]
     if len(rtols) < 2:
         raise ValueError(
-            f"{variant.label}: the tolerance sweep starts at rtol = {rtol0:g} and may not go "
-            f"below {RTOL_MIN:g}, which leaves fewer than 2 levels; give a looser rtol"
+            f"{variant.label}: the tolerance sweep starts at {key} = {rtol0:g} and may not go "
+            f"below {RTOL_MIN:g}, which leaves fewer than 2 levels; give a looser {key}"
         )
     return rtols
 
@@ -486,10 +497,17 @@ def _adaptive(
     y_end, est_end = ref.get([t_end])
     info = variant.info
     rtols = _tolerances(variant, levels)
-    atol = variant.options.get("atol")
+    key, abs_key = tolerance_keys(info)
+    atol = variant.options.get(abs_key) if abs_key else None
+
+    def tolerances(rtol: float) -> dict[str, float]:
+        if abs_key is None:
+            return {key: rtol}
+        return {key: rtol, abs_key: rtol if atol is None else float(atol)}
+
     for rtol in rtols:
-        say(f"{entry.solver}: rtol = {rtol:.0e}")
-        opts = {"rtol": rtol, "atol": rtol if atol is None else float(atol)}
+        say(f"{entry.solver}: {key} = {rtol:.0e}")
+        opts = tolerances(rtol)
         row = _measure(setup, info, setup.h, opts, y_end[0], repeats)
         row.h = duration / max(1, row.steps)  # adaptive: the mean step
         row.rtol = rtol
@@ -504,7 +522,8 @@ def _adaptive(
     _fill_fit(entry, info, fit, None)
     entry.note += "; " if entry.note else ""
     entry.note += (
-        f"adaptive: swept over rtol{' = atol' if atol is None else f' (atol = {atol:g})'}; "
+        f"adaptive: swept over {key}"
+        f"{'' if abs_key is None else f' = {abs_key}' if atol is None else f' ({abs_key} = {atol:g})'}; "
         "order fitted against the mean step size, not checked"
     )
     if isinstance(ref.reference, NumericalReference):
@@ -513,7 +532,7 @@ def _adaptive(
     mid = entry.rows[len(rtols) // 2]
     assert mid.rtol is not None
     stride = max(1, mid.steps // samples)
-    st = _make(setup, info, t_end, setup.h, rtol=mid.rtol, atol=mid.rtol if atol is None else atol)
+    st = _make(setup, info, t_end, setup.h, **tolerances(mid.rtol))
     ts, ys = [st.t], [st.y.copy()]
     with np.errstate(over="ignore", invalid="ignore"):
         while not st.done:

@@ -29,9 +29,10 @@ from particlesim.solvers.gauss_radau import (
     PC_TOLERANCE,
     SAFETY,
     GaussRadauStepper,
+    StepControl,
     first_bad,
 )
-from particlesim.solvers.gauss_radau_coefficients import C, D, H, RR, SHIFT, V_END, X_END
+from particlesim.solvers.gauss_radau_coefficients import RR, SHIFT, V_END, X_END, C, D, H
 from particlesim.state import FloatArray
 from particlesim.system import System
 
@@ -48,7 +49,7 @@ OK, FAIL_MIN_STEP, FAIL_NONFINITE_STEP, FAIL_NONFINITE_STATE = 0, 1, 2, 3
 
 
 @njit(cache=True, error_model="numpy")
-def _accelerations(x, gm, eps2, gvec, out):  # type: ignore[no-untyped-def]
+def _accelerations(x, gm, eps2, gvec, out):
     """out (d, n) = uniform g + sum_j G m_j (x_j - x_i) / (|x_j - x_i|^2 + eps2)^(3/2)."""
     d, n = x.shape
     for k in range(d):
@@ -70,7 +71,7 @@ def _accelerations(x, gm, eps2, gvec, out):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _cs_add(s, comp, incr):  # type: ignore[no-untyped-def]
+def _cs_add(s, comp, incr):
     """Kahan: returns (s + incr, new comp), comp being minus the carried low part."""
     yv = incr - comp
     tv = s + yv
@@ -78,7 +79,7 @@ def _cs_add(s, comp, incr):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, error_model="numpy")
-def _predict(dt, ctl, b, e, b_last, e_last, shift):  # type: ignore[no-untyped-def]
+def _predict(dt, ctl, b, e, b_last, e_last, shift):
     nb, d, n = b.shape
     if ctl[DT_LAST] == 0.0 or dt / ctl[DT_LAST] > MAX_PREDICT_RATIO:
         b[:] = 0.0
@@ -102,7 +103,7 @@ def _predict(dt, ctl, b, e, b_last, e_last, shift):  # type: ignore[no-untyped-d
 
 
 @njit(cache=True, error_model="numpy")
-def _trial(  # type: ignore[no-untyped-def]
+def _trial(
     dt, y, comp, a0, at, xs, b, g, csb, ist, gm, eps2, gvec, hh, rr, cc, dd, fixed, prs23, eps
 ):
     """Corrector iterations for a step of length dt; the proposed next step (nan: non-finite)."""
@@ -234,7 +235,7 @@ def _trial(  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, error_model="numpy")
-def _finish(dt, y, y_new, comp, a0, b, xe, ve):  # type: ignore[no-untyped-def]
+def _finish(dt, y, y_new, comp, a0, b, xe, ve):
     """y_new = the series at h = 1, added term by term with compensation (as the numpy one)."""
     nb, d, n = b.shape
     for c in range(d):
@@ -257,7 +258,7 @@ def _finish(dt, y, y_new, comp, a0, b, xe, ve):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, error_model="numpy")
-def _advance(  # type: ignore[no-untyped-def]
+def _advance(
     n_max, y, y_new, comp, comp_new, a0, at, xs, b, g, e, csb, b_last, e_last,
     ctl, ist, gm, eps2, gvec, hh, rr, cc, dd, shift, xe, ve, fixed, prs23,
 ):  # fmt: skip
@@ -361,11 +362,9 @@ class CompiledGaussRadauStepper(GaussRadauStepper):
 
     def __init__(self, system: System, y0: FloatArray, t0: float, t_end: float, h: float,
                  epsilon: float = 1e-9, min_step: float | None = None,
-                 max_step: float | None = None, step_control: str = "prs23"):  # fmt: skip
+                 max_step: float | None = None, step_control: StepControl = "prs23"):  # fmt: skip
         self.gm, self.eps2, self.gvec = force_terms(system)  # Unsupported before any work
-        super().__init__(
-            system, y0, t0, t_end, h, epsilon, min_step, max_step, step_control  # type: ignore[arg-type]
-        )
+        super().__init__(system, y0, t0, t_end, h, epsilon, min_step, max_step, step_control)
         duration = self.t_end - self.t0
         self.ctl = np.array(
             [

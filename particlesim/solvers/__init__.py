@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+from particlesim.solvers import gauss_radau
 from particlesim.solvers.adaptive import AdaptiveOptions, adaptive_factory
 from particlesim.solvers.base import FixedStepper, SolverInfo, SolverOptions, Stepper, plan_steps
 from particlesim.solvers.coefficients import DOP853, DORMAND_PRINCE_54, EULER, MIDPOINT, RK3, RK4
-from particlesim.solvers import gauss_radau
 from particlesim.solvers.explicit_rk import rk_factory
 from particlesim.solvers.implicit import (
     ImplicitOptions,

@@ -49,7 +49,7 @@ import numpy as np
 from pydantic import Field
 
 from particlesim.solvers.base import Failure, SolverInfo, SolverOptions, Stepper
-from particlesim.solvers.gauss_radau_coefficients import C, D, H, NODES, RR, SHIFT, V_END, W, X_END
+from particlesim.solvers.gauss_radau_coefficients import NODES, RR, SHIFT, V_END, X_END, C, D, H, W
 from particlesim.state import FloatArray
 from particlesim.system import System
 

@@ -234,7 +234,9 @@ def check() -> None:
     for p in range(2 * NODES):
         err = abs(float(np.dot(W, H**p)) - 1.0 / (p + 1))
         if (err > 1e-14) != (p == 2 * NODES - 1):
-            raise AssertionError(f"Gauss-Radau constants: the quadrature fails on h^{p} ({err:.1e})")
+            raise AssertionError(
+                f"Gauss-Radau constants: the quadrature fails on h^{p} ({err:.1e})"
+            )
 
 
 check()
