@@ -25,10 +25,10 @@ MAX_TEXT_CHARS = 16 << 20  # 16 Mi characters: a scene of some 10^5 particles wr
 MAX_VALUES = 2_000_000  # keys, values and items after alias expansion
 MAX_DEPTH = 100  # nesting levels of mappings and lists (a scene needs fewer than 10)
 
+# YAML 1.2 core schema (no "_" digit separators: ``1_0`` is a string); plain integers are ints
 _FLOAT_12 = re.compile(
-    r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-    |[-+]?\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    r"""^(?:[-+]?(?:\.[0-9]+|[0-9]+\.[0-9]*)(?:[eE][-+]?[0-9]+)?
+    |[-+]?[0-9]+[eE][-+]?[0-9]+
     |[-+]?\.(?:inf|Inf|INF)
     |\.(?:nan|NaN|NAN))$""",
     re.X,
@@ -38,6 +38,14 @@ _FLOAT_12 = re.compile(
 _INT_12 = re.compile(r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$")
 _BOOL_12 = re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$")
 _REPLACED = {"tag:yaml.org,2002:float", "tag:yaml.org,2002:int", "tag:yaml.org,2002:bool"}
+# YAML 1.1 only: timestamps (2024-01-15), merge keys (<<) and the value key (=) are plain
+# strings in the YAML 1.2 core schema
+_DROPPED = {
+    "tag:yaml.org,2002:timestamp",
+    "tag:yaml.org,2002:merge",
+    "tag:yaml.org,2002:value",
+    "tag:yaml.org,2002:yaml",
+}
 
 
 class _Loader(yaml.SafeLoader):
@@ -59,7 +67,7 @@ def _construct_bool(loader: yaml.SafeLoader, node: yaml.Node) -> bool:
 
 # Replace the YAML 1.1 resolvers for numbers and booleans with the YAML 1.2 ones.
 _Loader.yaml_implicit_resolvers = {
-    k: [(tag, rx) for tag, rx in v if tag not in _REPLACED]
+    k: [(tag, rx) for tag, rx in v if tag not in _REPLACED | _DROPPED]
     for k, v in yaml.SafeLoader.yaml_implicit_resolvers.copy().items()
 }
 _Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_12, list("-+0123456789."))
