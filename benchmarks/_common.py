@@ -72,3 +72,24 @@ def main(
     p = argparse.ArgumentParser(description=description)
     p.add_argument("--smoke", action="store_true", help=smoke_help)
     run(p.parse_args().smoke)
+
+
+def make_stepper(setup, t_end=None, h=None, *, compiled: bool, **options):  # type: ignore[no-untyped-def]
+    """A stepper for ``setup`` (to ``t_end`` with step ``h``, by default the scene's) on the
+    compiled engine or the numpy one, through the implementation chooser; ``options`` on top of
+    the scene's solver options."""
+    from particlesim.implementation import Engine
+    from particlesim.implementation import make_stepper as choose
+
+    st, _ = choose(
+        setup.solver,
+        setup.system,
+        setup.state.y,
+        setup.state.t,
+        setup.state.t + setup.duration if t_end is None else t_end,
+        setup.h if h is None else h,
+        {**setup.solver_options, **options},
+        engine=Engine.COMPILED if compiled else Engine.NUMPY,
+        threads=setup.threads,
+    )
+    return st

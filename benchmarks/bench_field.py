@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks._common import interleaved, main, report
+from benchmarks._common import interleaved, main, make_stepper, report
 from particlesim.build import load
 
 SCENE = """
@@ -38,8 +38,8 @@ def run(smoke: bool = False) -> str:
     rounds = 3 if smoke else 11
     setup = load(SCENE.format(n=n), text=True)
     y0 = setup.state.y
-    fast = setup.solver.make(setup.system, y0, 0.0, setup.duration, setup.h, fast=True)
-    ref = setup.solver.make(setup.system, y0, 0.0, setup.duration, setup.h, fast=False)
+    fast = make_stepper(setup, compiled=True)
+    ref = make_stepper(setup, compiled=False)
     assert getattr(fast, "field", False), "the fused field-force kernel should run this scene"
     elements = y0.size + n  # state and masses
     a = np.random.default_rng(0).random(elements)

@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from benchmarks._common import have, interleaved, main, ratio, report
+from benchmarks._common import have, interleaved, main, make_stepper, ratio, report
 from particlesim.build import load
 from particlesim.references.kepler import two_body
 
@@ -33,7 +33,7 @@ def run(smoke: bool = False) -> str:
         setup = load("configs/kepler.yaml", overrides={"duration": T, "solver": solver, "h": h})
 
         def go() -> float:
-            st = setup.solver.make(setup.system, setup.state.y, 0.0, T, h, fast=fast)
+            st = make_stepper(setup, T, h, compiled=fast)
             st.advance(st.n_steps)
             return error(st.y[0].T)
 
@@ -61,16 +61,7 @@ def run(smoke: bool = False) -> str:
             setup = load("configs/kepler.yaml", overrides={"duration": T, "solver": name})
 
             def go() -> float:
-                st = setup.solver.make(
-                    setup.system,
-                    setup.state.y,
-                    0.0,
-                    T,
-                    1e-3,
-                    rtol=rtol,
-                    atol=rtol * 1e-2,
-                    fast=True,
-                )
+                st = make_stepper(setup, T, 1e-3, compiled=True, rtol=rtol, atol=rtol * 1e-2)
                 st.advance(10**9)
                 return error(st.y[0].T)
 

@@ -30,7 +30,7 @@ def run(smoke: bool = False) -> str:
         y = np.zeros((2, 3, n))
         y[0] = x
         out = np.empty_like(y)
-        prog = force_program(system, True)
+        prog = force_program(system)
         assert prog is not None
         args = prog.args()
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks._common import have, interleaved, main, ratio, report
+from benchmarks._common import have, interleaved, main, make_stepper, ratio, report
 from particlesim.build import load
 
 ONE = """
@@ -64,7 +64,7 @@ def run(smoke: bool = False) -> str:
         y0 = setup.state.y
 
         def particlesim_rk4(fast: bool, setup=setup, y0=y0):
-            st = setup.solver.make(setup.system, y0, 0.0, setup.duration, setup.h, fast=fast)
+            st = make_stepper(setup, compiled=fast)
             st.advance(st.n_steps)
             assert st.steps == steps
 

@@ -1,7 +1,7 @@
 """Target 5: start-up. Wall time (and CPU time, robust on a shared machine) of fresh processes: ``particlesim --help`` (< 0.5 s) and
 ``particlesim run`` on the tiny bundled scene configs/projectile.yaml (< 2 s end to end once
-compiled code is cached), in the automatic mode (this short run stays on numpy) and with the
-compiled path forced (``PARTICLESIM_FAST=1``), with its ``--json`` setup_time_s (loading,
+compiled code is cached), on the numpy engine and on the
+compiled engine (``PARTICLESIM_ENGINE=compiled``), with its ``--json`` setup_time_s (loading,
 building, loading or compiling kernels) and wall_time_s (integration). The first-run compile
 time is measured with an empty numba cache (``NUMBA_CACHE_DIR`` pointed at a new folder), so
 the real cache is left alone. ``python -m benchmarks.bench_startup [--smoke]``.
@@ -53,14 +53,14 @@ def run(smoke: bool = False) -> str:
             ]
         )
         scene = str(ROOT / "configs" / "projectile.yaml")
-        cases = [("compiled (PARTICLESIM_FAST=1)", {"PARTICLESIM_FAST": "1"}, rounds)]
+        cases = [("compiled", {"PARTICLESIM_ENGINE": "compiled"}, rounds)]
         if not smoke:
-            cases.insert(0, ("auto", {}, rounds))
+            cases.insert(0, ("numpy", {"PARTICLESIM_ENGINE": "numpy"}, rounds))
             fresh = str(Path(tmp) / "numba-cache")
             cases.append(
                 (
                     "compiled, first run (empty cache)",
-                    {"PARTICLESIM_FAST": "1", "NUMBA_CACHE_DIR": fresh},
+                    {"PARTICLESIM_ENGINE": "compiled", "NUMBA_CACHE_DIR": fresh},
                     1,
                 )
             )

@@ -21,6 +21,7 @@ from particlesim.config.overrides import Override
 from particlesim.config.overrides import apply as _apply_overrides
 from particlesim.config.scene import GenerateBlock, GenerateSpec, ParticleSpec, Scene
 from particlesim.forces import BuildContext
+from particlesim.implementation import Engine, Implementation, Notify
 from particlesim.profile import Profiler
 from particlesim.solvers import SOLVERS, SolverInfo, Stepper
 from particlesim.state import FloatArray, State
@@ -43,15 +44,31 @@ class Setup:
     solver_options: dict[str, Any] = field(default_factory=dict)
     profiler: Profiler | None = None  # set when built with profile=True
     groups: dict[str, np.ndarray] = field(default_factory=dict)  # name -> particle indices
+    # the implementation asked for (None: PARTICLESIM_ENGINE / PARTICLESIM_THREADS, then the
+    # defaults: compiled, every core); see particlesim.implementation
+    engine: Engine | None = None
+    threads: int | None = None
 
-    def make_stepper(self) -> Stepper:
-        return self.solver.make(
+    def make_stepper(self, notify: Notify | None = None) -> Stepper:
+        """A stepper for the whole run, chosen by :func:`particlesim.implementation.make_stepper`
+        (see :meth:`choose_stepper` for which implementation it is)."""
+        return self.choose_stepper(notify)[0]
+
+    def choose_stepper(self, notify: Notify | None = None) -> tuple[Stepper, Implementation]:
+        """A stepper for the whole run and the implementation that steps it."""
+        from particlesim.implementation import make_stepper
+
+        return make_stepper(
+            self.solver,
             self.system,
             self.state.y,
             self.state.t,
             self.state.t + self.duration,
             self.h,
-            **self.solver_options,
+            self.solver_options,
+            engine=self.engine,
+            threads=self.threads,
+            notify=notify,
         )
 
 

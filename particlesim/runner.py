@@ -59,6 +59,9 @@ class RunSummary:
     collisions: int | None = None  # impacts on colliders over the run (scenes with colliders)
     profile: dict[str, Any] | None = None  # per-effect cost (run --profile)
     signal: str | None = None  # "SIGINT" or "SIGTERM" when a signal stopped the run
+    engine: str = "numpy"  # the implementation that stepped the run: "compiled" or "numpy"
+    threads: int = 1  # threads its kernels used
+    engine_note: str | None = None  # why numpy ran when the compiled engine was asked for
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -148,6 +151,7 @@ def run(
     handle_signals: bool = True,
     max_energy_growth: float | None = None,
     stability: StabilityReport | None = None,
+    notify: Callable[[str], None] | None = None,
 ) -> RunSummary:
     """Integrate ``setup`` and write ``trajectory.h5`` (and plots) into ``out_dir``.
 
@@ -161,7 +165,8 @@ def run(
     ``max_energy_growth``: stop as "diverged" when |K| + |U| exceeds that factor of its initial
     value (see :func:`energy_guard`). ``stability``: the pre-run report (computed when None);
     an unstable verdict becomes a warning in the summary (``particlesim run --strict`` refuses
-    such a run before calling this).
+    such a run before calling this). ``notify(message)``: told before kernels are compiled for a
+    scene whose combination is not cached yet (see :mod:`particlesim.implementation`).
     """
     if stability is None:
         stability = diagnose(setup)
@@ -181,6 +186,7 @@ def run(
             max_energy_growth,
             stability,
             warnings,
+            notify,
         )
 
 
@@ -195,12 +201,13 @@ def _run(
     max_energy_growth: float | None,
     stability: StabilityReport,
     warnings: list[str],
+    notify: Callable[[str], None] | None,
 ) -> RunSummary:
     system = setup.system
     spec = setup.scene.output
     # making the stepper may compile or load compiled kernels: that is set-up, not integration
     made = time.perf_counter()
-    stepper = setup.make_stepper()
+    stepper, implementation = setup.choose_stepper(notify)
     setup_time_s += time.perf_counter() - made
     observables: dict[str, Callable[[], float]] = {}
     tracks = bool(system.nonconservative) or bool(system.post_step)
@@ -233,6 +240,9 @@ def _run(
             "every": setup.every,
             "solver_options": setup.solver_options,
             "stability": stability.to_dict(),
+            "engine": implementation.engine.value,
+            "threads": implementation.threads,
+            "engine_note": implementation.note,
         },
         flush_frames=spec.flush_frames,
         flush_seconds=spec.flush_seconds,
@@ -326,6 +336,9 @@ def _run(
         max_relative_energy_balance_error=writer.max_rel_balance_error if tracks else None,
         collisions=collisions,
         profile=profile,
+        engine=implementation.engine.value,
+        threads=implementation.threads,
+        engine_note=implementation.note,
     )
 
 

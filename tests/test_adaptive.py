@@ -50,9 +50,7 @@ def kepler_run(name, rtol, orbits=2.0):
     (final position error against the closed form, stepper)."""
     T = 2 * np.pi * orbits
     setup = load("configs/kepler.yaml", overrides={"duration": T, "solver": name})
-    st = SOLVERS[name].make(
-        setup.system, setup.state.y, 0.0, T, 1e-2, rtol=rtol, atol=rtol, fast=False
-    )
+    st = SOLVERS[name].make(setup.system, setup.state.y, 0.0, T, 1e-2, rtol=rtol, atol=rtol)
     st.advance(10**9)
     assert st.failure is None and st.t == T
     x_exact, _ = two_body(T, a=1.0, e=0.5, G=1.0, m1=0.5, m2=0.5)

@@ -28,18 +28,21 @@ def invoke(*args):
 
 @pytest.fixture(scope="module")
 def floor_run(tmp_path_factory):
-    """rk4 plain and compensated on x'' = -4 x for 1 s, 64 ... 16384 steps (h = 2^-6 ... 2^-14 s;
-    the truncation error 1.5e-8 h^4/h0^4 reaches round-off near 2^11 steps)."""
+    """rk4 plain and compensated on x'' = -4 x for 1 s, 64 ... 65536 steps (h = 2^-6 ... 2^-16 s;
+    the truncation error 1.5e-8 h^4/h0^4 reaches round-off near 2^11 steps). Both on the numpy
+    engine: the comparison is of the update's rounding, so both variants must round alike."""
     out = tmp_path_factory.mktemp("floor")
     res = invoke(
         "convergence",
         FLOOR_SCENE,
+        "--engine",
+        "numpy",
         "--solver",
         "rk4",
         "--solver",
         "rk4:compensated=true",
         "--levels",
-        9,
+        11,
         "--repeats",
         1,
         "--out",
@@ -59,7 +62,9 @@ def test_compensated_variant_lowers_the_round_off_floor(floor_run):
     summation carries the lost bits to the next step, so the compensated run stays within about
     one ulp of x(1) = cos 2. Checked on the series error_per_second.png is drawn from: above the
     floor both variants are the same method (order 4, equal errors); on it the compensated
-    variant's best error is at least 10x lower than the plain one's, and at the finest h too."""
+    variant's error is at least 10x lower than the plain one's at the finest h, where the plain
+    error has grown to many ulps (a single floor level can land near 0 by luck: plain rk4 reads
+    5e-16 at 2^14 steps, so no claim is made on the plain variant's minimum)."""
     out, data = floor_run
     drawn = plot_convergence(data, out)[out / "error_per_second.png"]
     lines = {d["solver"]: d for d in drawn if "solver" in d}
@@ -68,22 +73,22 @@ def test_compensated_variant_lowers_the_round_off_floor(floor_run):
     assert plain["options"] == {} and comp["options"] == {"compensated": True}
     assert plain["label"] != comp["label"] and "compensated=true" in comp["label"]
     # every level drawn (no zero errors dropped): the floor is visible on the log plot
-    assert len(plain["x"]) == len(comp["x"]) == 9
+    assert len(plain["x"]) == len(comp["x"]) == 11
     duration = data["duration"]
     # truncation-dominated levels: the same errors (the option changes round-off only)
     for a, b in zip(plain["y"][:4], comp["y"][:4], strict=True):
         assert b == pytest.approx(a, rel=1e-3)
     # the floor: plain sits well above eps, compensated within a few eps of |x(1)| ~ 0.42
-    assert min(plain["y"]) * duration > 5 * EPS
-    assert min(comp["y"]) * 10 <= min(plain["y"])
-    assert comp["y"][-1] * 10 <= plain["y"][-1]
+    assert plain["y"][-1] * duration > 5 * EPS
+    assert max(comp["y"][-3:]) * 10 <= plain["y"][-1]
     assert min(comp["y"]) * duration <= 2 * EPS
     by = {s["solver"]: s for s in data["solvers"]}
     for s in by.values():
         roles = [r["role"] for r in s["rows"]]
         assert roles[:4] == [ASYMPTOTIC] * 4 and roles[-1] == FLOOR
         assert s["observed_order"] == pytest.approx(4, abs=0.2) and s["check"] == "pass"
-    assert by["rk4:compensated=true"]["best_error"] * 10 <= by["rk4"]["best_error"]
+    assert by["rk4:compensated=true"]["best_error"] < by["rk4"]["best_error"]
+    assert by["rk4:compensated=true"]["rows"][-1]["error"] * 10 <= by["rk4"]["rows"][-1]["error"]
 
 
 def test_variant_labels_and_options_in_json_and_csv(floor_run):
@@ -92,11 +97,12 @@ def test_variant_labels_and_options_in_json_and_csv(floor_run):
     assert got == [("rk4", "rk4", {}), ("rk4:compensated=true", "rk4", {"compensated": True})]
     with (out / "convergence.csv").open() as fh:
         rows = list(csv.DictReader(fh))
-    assert len(rows) == 18
+    assert len(rows) == 22
     assert {(r["solver"], r["options"]) for r in rows} == {
         ("rk4", "{}"),
         ("rk4:compensated=true", '{"compensated": true}'),
     }
+    assert {(r["engine"], r["threads"]) for r in rows} == {("numpy", "1")}  # asked: --engine numpy
     drawn = plot_convergence(data, out)
     eot = {d["solver"]: d for d in drawn[out / "error_over_time.png"]}
     assert set(eot) == {"rk4", "rk4:compensated=true"}
@@ -246,14 +252,21 @@ def test_scene_options_stay_and_are_reported():
     assert midpoint.note == ""  # another solver does not inherit rk4's options
 
 
-def test_rows_say_which_implementation_ran(monkeypatch):
-    """Wall times are only comparable on one code path: each row records the one it used."""
+@pytest.mark.parametrize("engine", ["numpy", "compiled"])
+def test_rows_say_which_implementation_ran(monkeypatch, engine):
+    """Wall times are only comparable on one implementation: every row of a study runs on the
+    one asked for (never switched by the run's length) and records it; the compensated variant
+    has no compiled path, so it runs on numpy in every row, with the reason."""
     from particlesim.analysis.convergence import measure
     from particlesim.build import load
     from tests.conftest import CONFIGS
 
-    monkeypatch.setenv("PARTICLESIM_FAST", "0")
+    monkeypatch.setenv("PARTICLESIM_ENGINE", engine)
     setup = load(str(CONFIGS / "harmonic_floor.yaml"))
-    result = measure(setup, ["rk4"], levels=3, repeats=1)
-    rows = result.solvers[0].rows
-    assert len(rows) == 3 and {r.path for r in rows} == {"numpy"}
+    result = measure(setup, ["rk4", "rk4:compensated=true"], levels=3, repeats=1)
+    plain, compensated = result.solvers
+    assert len(plain.rows) == 3 and {r.engine for r in plain.rows} == {engine}
+    assert plain.engine == engine and plain.engine_note is None
+    assert {r.engine for r in compensated.rows} == {"numpy"} and compensated.engine == "numpy"
+    if engine == "compiled":
+        assert "compensated" in (compensated.engine_note or "")

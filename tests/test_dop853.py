@@ -108,7 +108,7 @@ def fixed_errors(tab, hs):
     errs = []
     for h in hs:
         setup = load(HARMONIC, text=True)
-        st = make(setup.system, setup.state.y, 0.0, 3.0, h, fast=False)
+        st = make(setup.system, setup.state.y, 0.0, 3.0, h)
         st.advance(st.n_steps)
         errs.append(abs(st.y[0, 0, 0] - np.cos(6.0)))
     return np.array(errs)
@@ -134,7 +134,7 @@ def test_registry_entry_and_fsal_evaluations():
     assert info.adaptive and info.order == 8 and info.family == "adaptive"
     assert DOP853.stages == 13 and DOP853.fsal and info.evals_per_step == 12
     assert info.params is SOLVERS["rk45"].params  # rtol, atol, min_step, max_step
-    err, st, evals = harmonic_run("dop853", 1e-9, fast=False)
+    err, st, evals = harmonic_run("dop853", 1e-9)
     assert st.stats["rejected"] == 0 and isinstance(st, CombinedEstimateStepper)
     assert evals == 1 + 12 * st.stats["accepted"]
     assert err < 100 * 1e-9
@@ -146,9 +146,7 @@ def test_combined_estimator_is_hairers():
     k_i, both scaled by atol + rtol max(|y0|, |y1|); norm = S5 / sqrt(N (S5 + 0.01 S3)))."""
     setup = load(HARMONIC, text=True)
     rtol, atol, h = 1e-8, 1e-10, 0.4
-    st = SOLVERS["dop853"].make(
-        setup.system, setup.state.y, 0.0, 3.0, h, rtol=rtol, atol=atol, fast=False
-    )
+    st = SOLVERS["dop853"].make(setup.system, setup.state.y, 0.0, 3.0, h, rtol=rtol, atol=atol)
     norm = st._trial(h)
     k = np.array(st.k)  # (13, 2, d, n)
     b = np.array([float(x) for x in DOP853.tableau.b])

@@ -30,7 +30,9 @@ from particlesim.forces.drag import LinearDrag
 from particlesim.forces.gravity import UniformGravity
 from particlesim.forces.nbody import NBodyGravity
 from particlesim.forces.spring import DampedSprings
+from particlesim.implementation import Engine, make_stepper
 from particlesim.solvers import SOLVERS
+from particlesim.solvers.base import SolverInfo
 from particlesim.solvers.explicit_rk import ExplicitRKStepper, rk_factory
 from particlesim.solvers.symplectic import SplittingStepper
 from particlesim.solvers.tableau import ButcherTableau
@@ -38,6 +40,20 @@ from particlesim.system import System
 from tests.conftest import ROOT
 
 RTOL = 1e-12  # relative to the largest entry: a few hundred ulps of summation-order difference
+
+
+def stepper(info: SolverInfo, system, y0, t0, t_end, h, *, compiled: bool, **options):
+    """A stepper from the implementation chooser on one engine."""
+    engine = Engine.COMPILED if compiled else Engine.NUMPY
+    st_, _ = make_stepper(info, system, y0, t0, t_end, h, options, engine=engine, threads=1)
+    return st_
+
+
+def tableau_info(tab: ButcherTableau) -> SolverInfo:
+    """A registry entry for a tableau that is not registered (as ``register`` would make it)."""
+    from dataclasses import replace
+
+    return replace(SOLVERS["rk4"], name=tab.name, options={"tableau": tab}, make=rk_factory(tab))
 
 
 def random_system(
@@ -87,7 +103,7 @@ def random_state(rng: np.random.Generator, d: int, n: int) -> np.ndarray:
 
 
 def compiled_derivative(system: System, y: np.ndarray) -> np.ndarray:
-    prog = force_program(system, True)
+    prog = force_program(system)
     assert prog is not None
     out = np.empty_like(y)
     derivative(y, system.m, system.inv_m, prog.args(), out)
@@ -131,7 +147,7 @@ def test_a_perturbed_parameter_fails_the_comparison(kind):
     rng = np.random.default_rng(5)
     system = random_system(rng, 3, 17, [kind])
     y = random_state(rng, 3, 17)
-    prog = force_program(system, True)
+    prog = force_program(system)
     assert prog is not None
     for name in ("g", "drag", "an_k", "ai_k", "sp_k", "nb_gm"):
         value = getattr(prog, name)
@@ -163,8 +179,8 @@ def pair(name: str, system_factory, y0: np.ndarray, t_end: float, h: float):
     """(compiled, numpy) steppers of one solver over two identical systems."""
     info = SOLVERS[name]
     s_fast, s_ref = system_factory(), system_factory()
-    fast = info.make(s_fast, y0, 0.0, t_end, h, fast=True)
-    ref = info.make(s_ref, y0, 0.0, t_end, h, fast=False)
+    fast = stepper(info, s_fast, y0, 0.0, t_end, h, compiled=True)
+    ref = stepper(info, s_ref, y0, 0.0, t_end, h, compiled=False)
     assert isinstance(fast, (CompiledRKStepper, CompiledSplittingStepper))
     assert isinstance(ref, (ExplicitRKStepper, SplittingStepper))
     return fast, ref, s_fast, s_ref
@@ -216,12 +232,12 @@ def test_compiled_steppers_match_numpy(name, kinds, n):
 
 def test_evaluation_counts_on_the_fast_path():
     setup = load("configs/cluster.yaml")
-    st_ = SOLVERS["verlet"].make(setup.system, setup.state.y, 0.0, 0.05, 0.01, fast=True)
+    st_ = stepper(SOLVERS["verlet"], setup.system, setup.state.y, 0.0, 0.05, 0.01, compiled=True)
     st_.advance(2)
     st_.advance(3)
     assert setup.system.evaluations == 5 + 1  # steps + 1: the cache spans advance calls
     setup = load("configs/chain.yaml")
-    st_ = SOLVERS["rk4"].make(setup.system, setup.state.y, 0.0, 0.05, 0.01, fast=True)
+    st_ = stepper(SOLVERS["rk4"], setup.system, setup.state.y, 0.0, 0.05, 0.01, compiled=True)
     st_.advance(5)
     assert setup.system.evaluations == 4 * 5
 
@@ -284,8 +300,8 @@ def test_single_step_api_matches_numpy():
     rng = np.random.default_rng(2)
     system = random_system(rng, 2, 5, ["gravity", "spring", "drag"])
     y = random_state(rng, 2, 5)
-    fast = SOLVERS["rk4"].make(system, y, 0.0, 1.0, 0.1, fast=True)
-    ref = SOLVERS["rk4"].make(system, y, 0.0, 1.0, 0.1, fast=False)
+    fast = stepper(SOLVERS["rk4"], system, y, 0.0, 1.0, 0.1, compiled=True)
+    ref = stepper(SOLVERS["rk4"], system, y, 0.0, 1.0, 0.1, compiled=False)
     a, b = np.empty_like(y), np.empty_like(y)
     y_copy = y.copy()
     fast._step(y, a, 0.0, 0.05)
@@ -327,8 +343,8 @@ def test_dense_tableau_compiled_matches_numpy(kinds):
         )
 
     s_fast, s_ref = make(), make()
-    fast = rk_factory(tab)(s_fast, y0, 0.0, 0.05, 0.01, fast=True)
-    ref = rk_factory(tab)(s_ref, y0, 0.0, 0.05, 0.01, fast=False)
+    fast = stepper(tableau_info(tab), s_fast, y0, 0.0, 0.05, 0.01, compiled=True)
+    ref = stepper(tableau_info(tab), s_ref, y0, 0.0, 0.05, 0.01, compiled=False)
     assert isinstance(fast, CompiledRKStepper) and fast.field == ("drag" in kinds)
     fast.advance(5)
     ref.advance(5)
@@ -355,8 +371,8 @@ def test_generic_field_kernel_when_no_cache_folder_is_writable(tab, tmp_path, mo
         return System([UniformGravity(r.normal(size=3), m), LinearDrag(0.2)], m, 3)
 
     s_fast, s_ref = make(), make()
-    fast = rk_factory(tab)(s_fast, y0, 0.0, 0.03, 0.01, fast=True)
-    ref = rk_factory(tab)(s_ref, y0, 0.0, 0.03, 0.01, fast=False)
+    fast = stepper(tableau_info(tab), s_fast, y0, 0.0, 0.03, 0.01, compiled=True)
+    ref = stepper(tableau_info(tab), s_ref, y0, 0.0, 0.03, 0.01, compiled=False)
     assert isinstance(fast, CompiledRKStepper) and fast.field and fast.generated is None
     fast.advance(3)
     ref.advance(3)
@@ -378,9 +394,12 @@ def test_unknown_forces_and_extra_parameters_fall_back_to_numpy():
     assert not supported(selective)
     for forces in ([ScaledDrag(0.1)], [LinearDrag(0.1), selective]):
         system = System(forces, m, 2)
-        assert force_program(system, True) is None
-        st_ = SOLVERS["rk4"].make(system, np.zeros((2, 2, 2)), 0.0, 1.0, 0.1, fast=True)
-        assert isinstance(st_, ExplicitRKStepper)
+        assert force_program(system) is None
+        st_, impl = make_stepper(
+            SOLVERS["rk4"], system, np.zeros((2, 2, 2)), 0.0, 1.0, 0.1, engine=Engine.COMPILED
+        )
+        assert isinstance(st_, ExplicitRKStepper) and impl.engine is Engine.NUMPY
+        assert "has no compiled kernel" in (impl.note or "")
 
 
 class Recorder:
@@ -391,28 +410,40 @@ class Recorder:
 def test_post_step_effects_and_options_fall_back_to_numpy():
     m = np.ones(1)
     system = System([LinearDrag(0.1)], m, 1, post_step=[Recorder()])
-    assert force_program(system, True) is None
+    assert force_program(system) is None
     plain = System([LinearDrag(0.1)], m, 1)
     y = np.zeros((2, 1, 1))
-    assert isinstance(SOLVERS["rk4"].make(plain, y, 0.0, 1.0, 0.1, fast=True), CompiledRKStepper)
-    st_ = SOLVERS["rk4"].make(plain, y, 0.0, 1.0, 0.1, fast=True, compensated=True)
+    assert isinstance(
+        stepper(SOLVERS["rk4"], plain, y, 0.0, 1.0, 0.1, compiled=True), CompiledRKStepper
+    )
+    st_ = stepper(SOLVERS["rk4"], plain, y, 0.0, 1.0, 0.1, compiled=True, compensated=True)
     assert isinstance(st_, ExplicitRKStepper)
 
 
-def test_environment_switch_and_automatic_choice(monkeypatch):
+def test_environment_chooses_the_engine_never_the_run_length(monkeypatch):
+    """PARTICLESIM_ENGINE picks the engine; the choice does not depend on the run's length
+    (the old automatic switch kept short runs on numpy: a 10-step and a 10^6-step run)."""
     m = np.ones(1)
     system = System([LinearDrag(0.1)], m, 1)
     y = np.zeros((2, 1, 1))
-    rk4 = SOLVERS["rk4"].make
-    monkeypatch.setenv("PARTICLESIM_FAST", "0")
-    assert isinstance(rk4(system, y, 0.0, 1e3, 1e-3), ExplicitRKStepper)
-    assert isinstance(rk4(system, y, 0.0, 1e3, 1e-3, fast=True), CompiledRKStepper)
-    monkeypatch.setenv("PARTICLESIM_FAST", "1")
-    assert isinstance(rk4(system, y, 0.0, 0.01, 1e-3), CompiledRKStepper)
-    monkeypatch.delenv("PARTICLESIM_FAST")
-    # automatic: a 10-step run stays on numpy, a 10^6-step run is compiled
-    assert isinstance(rk4(system, y, 0.0, 0.01, 1e-3), ExplicitRKStepper)
-    assert isinstance(rk4(system, y, 0.0, 1e3, 1e-3), CompiledRKStepper)
+    rk4 = SOLVERS["rk4"]
+    for env, engine in (
+        ("numpy", Engine.NUMPY),
+        ("compiled", Engine.COMPILED),
+        (None, Engine.COMPILED),
+    ):
+        if env is None:
+            monkeypatch.delenv("PARTICLESIM_ENGINE", raising=False)
+        else:
+            monkeypatch.setenv("PARTICLESIM_ENGINE", env)
+        for t_end in (0.01, 1e3):
+            st_, impl = make_stepper(rk4, system, y, 0.0, t_end, 1e-3)
+            assert impl.engine is engine and impl.note is None
+            want = CompiledRKStepper if engine is Engine.COMPILED else ExplicitRKStepper
+            assert type(st_) is want
+    monkeypatch.setenv("PARTICLESIM_ENGINE", "numba")
+    with pytest.raises(ValueError, match="PARTICLESIM_ENGINE: unknown engine 'numba'"):
+        make_stepper(rk4, system, y, 0.0, 1.0, 1e-3)
 
 
 @pytest.mark.parametrize(
@@ -423,7 +454,7 @@ def test_every_bundled_scene_has_kernels(scene):
     """A canary: if a force class gains a parameter, its kernel stops claiming it (safely) and
     this test says which scene lost its fast path."""
     setup = load(f"configs/{scene}.yaml")
-    assert force_program(setup.system, True) is not None, [
+    assert force_program(setup.system) is not None, [
         type(f).__name__ for f in setup.system.forces if not supported(f)
     ]
 
@@ -447,7 +478,7 @@ def test_cli_and_build_do_not_import_numba():
 
 @pytest.mark.parametrize("scene", ["chain", "cluster", "projectile_drag"])
 def test_cli_run_compiled_and_numpy_write_the_same_trajectory(scene, tmp_path):
-    """End to end through `particlesim run`: PARTICLESIM_FAST=1 and =0 give the same frames, the
+    """End to end through `particlesim run`: --engine compiled and numpy give the same frames, the
     same evaluation count and the same energy bookkeeping (to round-off), and the compiled run's
     kernel loading is counted in setup_time_s."""
     import json
@@ -458,17 +489,18 @@ def test_cli_run_compiled_and_numpy_write_the_same_trajectory(scene, tmp_path):
     from particlesim.output.h5md import read_trajectory
 
     runs = {}
-    for flag in ("1", "0"):
+    for flag in ("compiled", "numpy"):
         out = tmp_path / flag
         cmd = [sys.executable, "-m", "particlesim", "run", str(ROOT / "configs" / f"{scene}.yaml")]
-        cmd += ["--duration", "0.2", "--no-plots", "--json", "--out", str(out)]
-        env = {**os.environ, "PARTICLESIM_FAST": flag}
+        cmd += ["--duration", "0.2", "--no-plots", "--json", "--out", str(out), "--engine", flag]
+        env = {k: v for k, v in os.environ.items() if k != "PARTICLESIM_ENGINE"}
         done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
         runs[flag] = (
             json.loads(done.stdout.splitlines()[-1]),
             read_trajectory(out / "trajectory.h5"),
         )
-    (fast, tf), (ref, tr) = runs["1"], runs["0"]
+    (fast, tf), (ref, tr) = runs["compiled"], runs["numpy"]
+    assert (fast["engine"], ref["engine"]) == ("compiled", "numpy")
     assert fast["steps"] == ref["steps"] and fast["force_evaluations"] == ref["force_evaluations"]
     np.testing.assert_array_equal(tf["step"], tr["step"])
     for key in ("position", "velocity"):
@@ -507,8 +539,8 @@ def test_compiled_adaptive_matches_numpy(name, kinds, rtol):
     opts = {"rtol": rtol, "atol": rtol * 1e-2}
     # a few dozen steps at least: the 8th-order pair crosses the n-body case in 8 steps of 2 s
     T = 8.0 if SOLVERS[name].order > 5 and kinds == ["nbody"] else 2.0
-    fast = SOLVERS[name].make(s_fast, y0, 0.0, T, 0.1, fast=True, **opts)
-    ref = SOLVERS[name].make(s_ref, y0, 0.0, T, 0.1, fast=False, **opts)
+    fast = stepper(SOLVERS[name], s_fast, y0, 0.0, T, 0.1, compiled=True, **opts)
+    ref = stepper(SOLVERS[name], s_ref, y0, 0.0, T, 0.1, compiled=False, **opts)
     numpy_class = CombinedEstimateStepper if name == "dop853" else AdaptiveRKStepper
     assert isinstance(fast, CompiledAdaptiveStepper) and type(ref) is numpy_class
     for chunk in (1, 7, 10**6):
@@ -540,8 +572,18 @@ forces:
     runs = []
     for fast in (True, False):
         setup = load(text, text=True)
-        st = SOLVERS[name].make(
-            setup.system, setup.state.y, 0.0, 5.0, 0.01, fast=fast, rtol=1e-8, atol=1e-10
+        st = stepper(
+            SOLVERS[name],
+            setup.system,
+            setup.state.y,
+            0.0,
+            5.0,
+            0.01,
+            compiled=fast,
+            rtol=1e-8,
+            atol=1e-10,
+            min_step=None,
+            max_step=None,
         )
         with np.errstate(all="ignore"):
             st.advance(10**6)

@@ -37,6 +37,7 @@ from particlesim.analysis.variants import SolverVariant, as_variant, format_opti
 from particlesim.build import Setup, apply_overrides, build
 from particlesim.config.errors import SceneError
 from particlesim.config.load import validate_scene
+from particlesim.implementation import Implementation, make_stepper
 from particlesim.references import Reference, ReferenceParams, make_reference
 from particlesim.references.numerical import NumericalReference
 from particlesim.solvers import SolverInfo, Stepper, plan_steps
@@ -64,9 +65,10 @@ class Row:
     local_error: float | None  # one step of h from the initial state (m)
     local_velocity_error: float | None
     status: str = "completed"  # or "diverged"
-    # "compiled" or "numpy": which implementation stepped this run (the automatic choice
-    # depends on the run's length, so one sweep can switch between levels; see README)
-    path: str = ""
+    # the implementation that stepped (and was timed on) this row: "compiled" or "numpy", and
+    # its thread count; decided by the scene, solver and options only, so a study's rows agree
+    engine: str = ""
+    threads: int = 1
     role: str = ""  # role in the global-order fit (see analysis.order)
     local_role: str = ""
     rtol: float | None = None  # adaptive solvers only
@@ -93,6 +95,9 @@ class SolverResult:
     fit_h_range: list[float] | None = None
     rows: list[Row] = field(default_factory=list)
     error_over_time: dict[str, Any] | None = None
+    engine: str = ""  # the implementation of every row (see Row.engine)
+    threads: int = 1
+    engine_note: str | None = None  # why numpy ran when the compiled engine was asked for
 
 
 @dataclass
@@ -166,9 +171,12 @@ class _Ref:
 
 def _setup_for(setup: Setup, variant: SolverVariant) -> Setup:
     """The scene built for ``variant`` (raises SceneError when the solver refuses it); the
-    variant's options go on top of the scene's own options for that solver."""
+    variant's options go on top of the scene's own options for that solver. The engine and
+    threads asked for carry over."""
     src = apply_overrides(setup.source, variant.overrides())
-    return build(validate_scene(src), src)
+    built = build(validate_scene(src), src)
+    built.engine, built.threads = setup.engine, setup.threads
+    return built
 
 
 def _scene_options(setup: Setup, variant: SolverVariant) -> str:
@@ -183,15 +191,25 @@ def _scene_options(setup: Setup, variant: SolverVariant) -> str:
     return ", ".join(f"{k}={format_option(v)}" for k, v in extra.items())
 
 
-def _make(setup: Setup, info: SolverInfo, t_end: float, h: float, **options: Any) -> Stepper:
-    return info.make(
-        setup.system, setup.state.y, setup.state.t, t_end, h, **{**setup.solver_options, **options}
+def _choose(
+    setup: Setup, info: SolverInfo, t_end: float, h: float, **options: Any
+) -> tuple[Stepper, Implementation]:
+    """A stepper from the implementation chooser, and which implementation it is."""
+    return make_stepper(
+        info,
+        setup.system,
+        setup.state.y,
+        setup.state.t,
+        t_end,
+        h,
+        {**setup.solver_options, **options},
+        engine=setup.engine,
+        threads=setup.threads,
     )
 
 
-def stepper_path(st: Stepper) -> str:
-    """ "compiled" for the numba steppers of :mod:`particlesim.fast`, else "numpy"."""
-    return "compiled" if type(st).__module__.startswith("particlesim.fast") else "numpy"
+def _make(setup: Setup, info: SolverInfo, t_end: float, h: float, **options: Any) -> Stepper:
+    return _choose(setup, info, t_end, h, **options)[0]
 
 
 def _measure(
@@ -206,7 +224,7 @@ def _measure(
 
     The local (one-step) errors are left None for the caller to fill in.
     """
-    st, wall, evals = _run_to_end(setup, info, h, options)
+    st, wall, evals, impl = _run_to_end(setup, info, h, options)
     diverged = st.failure is not None
     err, verr = (None, None) if diverged else state_error(st.y, y_exact)
     wall_med, count = median_time(
@@ -224,22 +242,25 @@ def _measure(
         local_error=None,
         local_velocity_error=None,
         status="diverged" if diverged else "completed",
-        path=stepper_path(st),
+        engine=impl.engine.value,
+        threads=impl.threads,
     )
 
 
 def _run_to_end(
     setup: Setup, info: SolverInfo, h: float, options: dict[str, Any]
-) -> tuple[Stepper, float, int]:
-    """One run to the end: the stepper, the wall time of the stepping, evaluations used."""
-    st = _make(setup, info, setup.state.t + setup.duration, h, **options)
+) -> tuple[Stepper, float, int, Implementation]:
+    """One run to the end: the stepper, the wall time of the stepping alone (making the
+    stepper, which may compile or load kernels, is not timed), evaluations used, and the
+    implementation that stepped it."""
+    st, impl = _choose(setup, info, setup.state.t + setup.duration, h, **options)
     e0 = setup.system.evaluations
     with np.errstate(over="ignore", invalid="ignore"):
         start = time.perf_counter()
         while not st.done:
             st.advance(_ALL)
         wall = time.perf_counter() - start
-    return st, wall, setup.system.evaluations - e0
+    return st, wall, setup.system.evaluations - e0, impl
 
 
 def _check(info: SolverInfo, fit: OrderFit) -> str:
@@ -260,6 +281,7 @@ def measure(
     repeats: int | None = None,
     samples: int = SAMPLES,
     progress: Callable[[str], None] | None = None,
+    notify: Callable[[str], None] | None = None,
 ) -> ConvergenceResult:
     """Sweep each solver over ``levels`` step sizes h0 / 2^i on ``setup``.
 
@@ -271,6 +293,10 @@ def measure(
     Raises :class:`SceneError` when the reference does not fit the scene or a variant has an
     option its solver does not take (or a bad value), ValueError for bad arguments (an unknown
     solver, a malformed spec). Ctrl-C stops the sweep and returns what was measured (``interrupted``).
+
+    Every row of a variant runs on one implementation (``setup.engine`` / ``setup.threads``, see
+    :mod:`particlesim.implementation`), recorded in the rows; ``notify`` is told before kernels
+    are compiled. Compile and load time is never inside a row's wall time.
     """
     if levels < 2:
         raise ValueError("levels must be at least 2")
@@ -336,6 +362,23 @@ def measure(
             if kept:
                 entry.note = "with the scene's own options for this solver: " + kept
             try:
+                # the implementation is decided once per variant (scene, solver, options; never
+                # the run's length), and making this first stepper compiles or loads its kernels
+                # before anything is timed
+                _, impl = make_stepper(
+                    info,
+                    s_setup.system,
+                    s_setup.state.y,
+                    t0,
+                    t_end,
+                    hs[0] if not info.adaptive else s_setup.h,
+                    s_setup.solver_options,
+                    engine=s_setup.engine,
+                    threads=s_setup.threads,
+                    notify=notify,
+                )
+                entry.engine, entry.threads = impl.engine.value, impl.threads
+                entry.engine_note = impl.note
                 if info.adaptive:
                     _adaptive(entry, variant, s_setup, ref, levels, repeats, samples, scale, say)
                 else:

@@ -10,6 +10,8 @@ from typing import Annotated, Any
 
 import typer
 
+from particlesim.implementation import Engine
+
 EXIT_OK = 0
 EXIT_ERROR = 1  # an I/O error outside the scene (disk full, permission denied) or a bug
 EXIT_USAGE = 2
@@ -28,6 +30,24 @@ SolverOverride = Annotated[
 StepOverride = Annotated[float | None, typer.Option("--h", help="Override the step size h [s].")]
 DurationOverride = Annotated[
     float | None, typer.Option("--duration", help="Override the duration [s].")
+]
+EngineOption = Annotated[
+    Engine | None,
+    typer.Option(
+        "--engine",
+        case_sensitive=False,
+        help="compiled (default: numba kernels; numpy where a scene has none) or numpy "
+        "(the reference steppers); also PARTICLESIM_ENGINE.",
+    ),
+]
+ThreadsOption = Annotated[
+    int | None,
+    typer.Option(
+        "--threads",
+        min=1,
+        help="Threads for the compiled kernels (default: all cores; also PARTICLESIM_THREADS); "
+        "results do not depend on it.",
+    ),
 ]
 JsonInsteadOfText = Annotated[
     bool, typer.Option("--json", help="Print one JSON object instead of text.")
@@ -99,6 +119,22 @@ def run_guarded(app: Any, args: Sequence[str] | None = None) -> int:
         )
         return EXIT_ERROR
     return rv if isinstance(rv, int) else EXIT_OK
+
+
+def implementation_choice(engine: Engine | None, threads: int | None) -> tuple[Engine, int]:
+    """``--engine`` / ``--threads`` resolved (the environment variables when not given); a bad
+    environment value is a usage error (exit 2)."""
+    from particlesim.implementation import resolve_engine, resolve_threads
+
+    try:
+        return resolve_engine(engine), resolve_threads(threads)
+    except ValueError as exc:
+        raise fail(f"error: {exc}", EXIT_USAGE) from None
+
+
+def notify_stderr(message: str) -> None:
+    """Tell the user something on stderr (the compiled engine's "compiling kernels ..." line)."""
+    typer.echo(message, err=True)
 
 
 def is_terminal() -> bool:

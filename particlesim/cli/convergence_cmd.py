@@ -14,8 +14,12 @@ from particlesim.cli.common import (
     EXIT_INVALID,
     EXIT_ORDER_CHECK,
     EXIT_USAGE,
+    EngineOption,
+    ThreadsOption,
     fail,
+    implementation_choice,
     is_terminal,
+    notify_stderr,
     scene_errors,
 )
 
@@ -63,7 +67,11 @@ def print_tables(result: ConvergenceResult) -> None:
         if not s.rows:
             continue
         adaptive = any(r.rtol is not None for r in s.rows)
-        t = Table(title=f"{s.solver} (declared order {s.order}, {', '.join(s.kinds)})")
+        engine = s.engine if s.engine != "compiled" else f"compiled, {s.threads} threads"
+        t = Table(
+            title=f"{s.solver} (declared order {s.order}, {', '.join(s.kinds)}; {engine})"
+            + (f"\nnumpy engine: {s.engine_note}" if s.engine_note else "")
+        )
         if adaptive:
             t.add_column("rtol", justify="right")
         t.add_column(escape("mean h [s]" if adaptive else "h [s]"), justify="right")
@@ -168,6 +176,8 @@ def convergence_command(
         ),
     ] = None,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")] = False,
+    engine: EngineOption = None,
+    threads: ThreadsOption = None,
 ) -> None:
     """Measure observed orders, errors and cost of solvers as h halves; write tables and plots."""
     from particlesim.analysis.convergence import measure
@@ -190,9 +200,11 @@ def convergence_command(
                 EXIT_USAGE,
             )
         ref_params = REFERENCE_PARAMS[reference](type=reference)
+    chosen_engine, chosen_threads = implementation_choice(engine, threads)
     scene_path = scene if scene is not None else bundled_scene()
     with scene_errors():
         setup = load(str(scene_path))
+    setup.engine, setup.threads = chosen_engine, chosen_threads
     variants = []
     for spec in solver or [setup.solver.name]:
         try:
@@ -227,6 +239,7 @@ def convergence_command(
                 reference=ref_params,
                 repeats=repeats,
                 progress=progress,
+                notify=notify_stderr,
             )
     except ValueError as exc:
         raise fail(f"error: {exc}", EXIT_USAGE) from None

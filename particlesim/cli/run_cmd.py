@@ -15,10 +15,14 @@ from particlesim.cli.common import (
     EXIT_TERMINATED,
     EXIT_USAGE,
     DurationOverride,
+    EngineOption,
     SolverOverride,
     StepOverride,
+    ThreadsOption,
     fail,
+    implementation_choice,
     is_terminal,
+    notify_stderr,
     scene_errors,
 )
 from particlesim.guard import DEFAULT_MAX_STEPS
@@ -38,6 +42,13 @@ def _parse_options(items: list[str]) -> dict[str, Any]:
         key = key.strip()
         out[key] = parse_value(value, Origin(f"--solver-option {item}"), ("solver", key))
     return out
+
+
+def _engine_label(engine: str, threads: int) -> str:
+    """``compiled, 2 threads`` or ``numpy``."""
+    from particlesim.implementation import Engine, Implementation
+
+    return Implementation(Engine(engine), threads).label
 
 
 def format_profile(profile: dict[str, Any]) -> str:
@@ -147,6 +158,8 @@ def run_command(
     animate: Annotated[
         bool, typer.Option("--animate", help="Also write animation.gif (see `animate`).")
     ] = False,
+    engine: EngineOption = None,
+    threads: ThreadsOption = None,
 ) -> None:
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
@@ -161,6 +174,7 @@ def run_command(
         )
 
     t0 = time.perf_counter()
+    chosen_engine, chosen_threads = implementation_choice(engine, threads)
     with scene_errors():
         overrides = [
             make_override(key, value, Origin(f"--{option} {value}"))
@@ -183,6 +197,7 @@ def run_command(
             setup = load_stored(from_file, overrides, profile=profile)
         else:
             setup = load(str(scene), overrides=overrides, profile=profile)
+    setup.engine, setup.threads = chosen_engine, chosen_threads
     stability = diagnose(setup)
     if not stability.ok:
         where = setup.source.problem(("solver",), "")
@@ -224,6 +239,7 @@ def run_command(
                 max_steps=max_steps,
                 max_energy_growth=max_energy_growth,
                 stability=stability,
+                notify=notify_stderr,
             )
     except OutputExistsError as exc:
         raise fail(f"error: {exc}", EXIT_USAGE) from None
@@ -237,7 +253,7 @@ def run_command(
         typer.echo(
             f"{summary.name}: {summary.status} — {summary.steps} steps of {summary.solver} (h = {summary.h:g} s) "
             f"to t = {summary.t_final:.6g} s, {summary.force_evaluations} force evaluations, "
-            f"{summary.wall_time_s:.3f} s"
+            f"{summary.wall_time_s:.3f} s ({_engine_label(summary.engine, summary.threads)})"
             + (
                 f" ({summary.stats['accepted']} accepted, {summary.stats['rejected']} rejected steps)"
                 if "accepted" in summary.stats
@@ -255,6 +271,8 @@ def run_command(
             )
         if summary.collisions is not None:
             typer.echo(f"  {summary.collisions} collisions")
+        if summary.engine_note:
+            typer.echo(f"  numpy engine: {summary.engine_note}")
         if summary.profile is not None:
             typer.echo(format_profile(summary.profile))
     if summary.status == "diverged":

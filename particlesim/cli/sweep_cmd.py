@@ -12,14 +12,35 @@ from particlesim.cli.common import (
     EXIT_SWEEP_FAILED,
     EXIT_TERMINATED,
     EXIT_USAGE,
+    EngineOption,
+    ThreadsOption,
     fail,
+    implementation_choice,
     is_terminal,
     scene_errors,
 )
+from particlesim.implementation import Engine
 
 
 def _label(values: dict[str, Any]) -> str:
     return " ".join(f"{k}={v}" for k, v in values.items())
+
+
+def member_implementation(
+    engine: Engine | None, threads: int | None, jobs: int | None
+) -> tuple[str, int]:
+    """The engine and threads every member asks for: ``--engine`` / ``--threads`` (else the
+    environment variables); without either, the cores shared out among the parallel workers
+    (``--jobs``, default one per core), so that members do not compete for them."""
+    import os
+
+    from particlesim.implementation import THREADS_ENV, available_cores
+
+    chosen, count = implementation_choice(engine, threads)
+    if threads is None and not os.environ.get(THREADS_ENV, "").strip():
+        workers = jobs or available_cores()
+        count = max(1, available_cores() // workers)
+    return chosen.value, count
 
 
 def sweep_command(
@@ -52,6 +73,8 @@ def sweep_command(
     force: Annotated[
         bool, typer.Option("--force", help="Remove an earlier sweep in the output folder.")
     ] = False,
+    engine: EngineOption = None,
+    threads: ThreadsOption = None,
 ) -> None:
     """Run every member of a sweep, write summary.csv/json/md and sweep.png, apply the checks."""
     import json
@@ -83,6 +106,7 @@ def sweep_command(
         raise typer.Exit(EXIT_INTERRUPTED) from None
     out_dir = out if out is not None else default_out_dir(sweep)
     total = len(sweep.members)
+    chosen_engine, chosen_threads = member_implementation(engine, threads, jobs)
 
     bar = task = None
     if is_terminal() and not json_out:
@@ -124,6 +148,8 @@ def sweep_command(
                     force=force,
                     on_member=on_member,
                     stop=stop,
+                    engine=chosen_engine,
+                    threads=chosen_threads,
                 )
             finally:
                 if bar is not None:

@@ -7,13 +7,12 @@ of the system is of a kind (exact class) with a kernel *and* carries exactly the
 kernel knows: a force class that later gains a parameter (a particle selection, say) falls back to
 the numpy path automatically instead of being evaluated wrongly. Nothing here imports numba.
 
-Set the environment variable ``PARTICLESIM_FAST=0`` (or pass ``fast=False`` to a solver
-factory) to force the numpy reference path.
+:func:`program_for` raises :class:`Unsupported` with the reason when a system has no compiled
+form; the implementation chooser (:mod:`particlesim.implementation`) then runs numpy.
 """
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -28,41 +27,11 @@ from particlesim.forces.spring import DampedSprings
 from particlesim.state import FloatArray
 from particlesim.system import System
 
-ENV_VAR = "PARTICLESIM_FAST"
-
 IntArray = np.ndarray
 
 
-# Loading numba and the cached kernels costs about 0.5-1 s per process: a run whose numpy
-# estimate (below) is shorter than this stays on numpy when the choice is automatic.
-AUTO_MIN_SECONDS = 0.5
-
-
-def fast_setting(requested: bool | None = None) -> bool | None:
-    """``requested`` if given, else ``PARTICLESIM_FAST`` from the environment: ``0``/``false``/
-    ``no``/``off`` -> False (numpy), ``1``/``true``/``yes``/``on`` -> True (compiled whenever
-    supported), unset or ``auto`` -> None (compiled when the run is long enough to pay off)."""
-    if requested is not None:
-        return bool(requested)
-    value = os.environ.get(ENV_VAR, "auto").strip().lower()
-    if value in {"0", "false", "no", "off"}:
-        return False
-    if value in {"1", "true", "yes", "on"}:
-        return True
-    return None
-
-
-def fast_enabled(requested: bool | None = None) -> bool:
-    """Whether compiled paths may be used at all (False only when switched off)."""
-    return fast_setting(requested) is not False
-
-
-def numpy_seconds(system: System, evaluations: int) -> float:
-    """Rough time the numpy path needs for ``evaluations`` derivative evaluations (s)."""
-    n, d, nf = system.n, system.d, len(system.forces)
-    per_eval = 5e-6 * (1 + nf) + 2e-9 * n * d * (2 + nf)
-    per_eval += sum(2e-8 * n * n for f in system.forces if isinstance(f, NBodyGravity))
-    return evaluations * per_eval
+class Unsupported(Exception):
+    """The compiled engine cannot run this scene, solver or option; the message says why."""
 
 
 @dataclass
@@ -155,18 +124,18 @@ Adder = Callable[[ForceProgram, Force, System], None]
 def _add_gravity(p: ForceProgram, f: Force, system: System) -> None:
     assert isinstance(f, UniformGravity)
     if f.idx is not None:  # a field on selected particles only: not a kernel of its own (yet)
-        raise _Unsupported
+        raise Unsupported("a particle selection has no compiled kernel yet")
     g = np.asarray(f.g, dtype=np.float64)
     # the force precomputes m g; accept it only if it is exactly that for this system's masses
     if g.shape != (p.d,) or not np.array_equal(f.mg, g[:, None] * system.m[None, :]):
-        raise _Unsupported
+        raise Unsupported("its precomputed m g does not match the masses")
     p.g = p.g + g
 
 
 def _add_drag(p: ForceProgram, f: Force, system: System) -> None:
     assert isinstance(f, LinearDrag)
     if f.idx is not None:
-        raise _Unsupported
+        raise Unsupported("a particle selection has no compiled kernel yet")
     p.drag += float(f.k)
 
 
@@ -205,10 +174,10 @@ def _add_nbody(p: ForceProgram, f: Force, system: System) -> None:
     assert isinstance(f, NBodyGravity)
     # mutual gravity of all pairs only (no ``particles:`` / ``sources:`` selection)
     if f.kernel.receivers is not None or f.kernel.sources is not None:
-        raise _Unsupported
+        raise Unsupported("particles: / sources: selections have no compiled kernel yet")
     m = np.asarray(f.m, dtype=np.float64)
     if m.shape != (p.n,):
-        raise _Unsupported
+        raise Unsupported("its masses do not match the system")
     p.nb_gm = np.vstack([p.nb_gm.reshape(-1, p.n), (f.G * m)[None, :]])
     p.nb_eps2 = np.append(p.nb_eps2, float(f.eps2))
 
@@ -222,10 +191,6 @@ ADAPTERS: dict[type, tuple[frozenset[str], Adder]] = {
 }
 
 
-class _Unsupported(Exception):
-    pass
-
-
 def supported(force: Force) -> bool:
     """True when ``force`` has a compiled kernel: its exact class is known and it carries exactly
     the parameter attributes that kernel reads (nothing more, nothing less)."""
@@ -233,28 +198,26 @@ def supported(force: Force) -> bool:
     return entry is not None and set(vars(force)) == entry[0]
 
 
-def force_program(
-    system: System, requested: bool | None = None, evaluations: int | None = None
-) -> ForceProgram | None:
-    """The compiled form of ``system``'s forces, or None when the numpy path should run it.
-
-    None when fast paths are switched off (``requested`` False or ``PARTICLESIM_FAST=0``), when
-    the system has post-step effects, or when any force has no kernel (decided per force, see
-    :func:`supported`). In automatic mode (neither forced on nor off) also None when the run's
-    ``evaluations`` would take numpy less than :data:`AUTO_MIN_SECONDS`.
-    """
-    setting = fast_setting(requested)
-    if setting is False or system.post_step:
-        return None
-    if setting is None and evaluations is not None:
-        if numpy_seconds(system, evaluations) < AUTO_MIN_SECONDS:
-            return None
-    if not all(supported(f) for f in system.forces):
-        return None
+def program_for(system: System) -> ForceProgram:
+    """The compiled form of ``system``'s forces; :class:`Unsupported` (with the force and the
+    reason) when one has no kernel (decided per force, see :func:`supported`)."""
+    for i, f in enumerate(system.forces):
+        if not supported(f):
+            raise Unsupported(f"forces[{i}] ({f.kind}) has no compiled kernel yet")
     prog = ForceProgram(d=system.d, n=system.n, g=np.zeros(system.d))
-    try:
-        for f in system.forces:
+    for i, f in enumerate(system.forces):
+        try:
             ADAPTERS[type(f)][1](prog, f, system)
-    except _Unsupported:
-        return None
+        except Unsupported as exc:
+            raise Unsupported(f"forces[{i}] ({f.kind}): {exc}") from None
     return prog
+
+
+def force_program(system: System) -> ForceProgram | None:
+    """:func:`program_for`, or None when the system has post-step effects or no compiled form."""
+    if system.post_step:
+        return None
+    try:
+        return program_for(system)
+    except Unsupported:
+        return None

@@ -1,7 +1,7 @@
 """Compiled steppers: the numpy steppers' contract, with ``advance`` running compiled loops.
 
-They are chosen by the solver factories at build time (see :func:`particlesim.fast.program.
-force_program`); creating one compiles or loads the cached kernels, so that cost lands in the
+They are made by :func:`particlesim.fast.compiled_stepper` (chosen by
+:mod:`particlesim.implementation`); creating one compiles or loads the cached kernels, so that cost lands in the
 run's set-up time, not in its integration time.
 """
 
@@ -59,6 +59,7 @@ class _CompiledFixed(FixedStepper):
     """Shared bookkeeping: take the compiled loop's result back into the stepper's state."""
 
     compiled = True
+    tracks_every_step = False  # energy statistics over the recorded frames only (I2: to do)
 
     def __init__(
         self,
@@ -306,6 +307,7 @@ class CompiledAdaptiveStepper(AdaptiveRKStepper):
     estimator of :class:`~particlesim.solvers.adaptive.CombinedEstimateStepper`."""
 
     compiled = True
+    tracks_every_step = False  # energy statistics over the recorded frames only (I2: to do)
 
     def __init__(
         self, pair: EmbeddedPair, system: System, program: ForceProgram, *args: Any, **kw: Any

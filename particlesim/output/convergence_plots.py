@@ -70,10 +70,20 @@ def _styles(data: dict[str, Any]) -> dict[str, tuple[str, str, str]]:
     return out
 
 
+def _engine(s: dict[str, Any]) -> str:
+    """``compiled, 2 threads`` / ``numpy``: the implementation every row of ``s`` ran on."""
+    engine = s.get("engine") or ""
+    if engine == "compiled":
+        threads = int(s.get("threads") or 1)
+        return f"compiled, {threads} thread{'s' if threads != 1 else ''}"
+    return engine
+
+
 def _label(s: dict[str, Any]) -> str:
     obs = s.get("observed_order")
     fitted = f"{obs:.2f}" if obs is not None else "n/a"
-    return f"{s['solver']} (order {s['order']}, fitted {fitted})"
+    engine = _engine(s)
+    return f"{s['solver']} (order {s['order']}, fitted {fitted}{'; ' + engine if engine else ''})"
 
 
 def _title(data: dict[str, Any]) -> str:

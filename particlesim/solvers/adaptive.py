@@ -567,6 +567,8 @@ class AdaptiveRKStepper(Stepper):
                 self.stats["accepted"] += 1
                 taken += 1
                 self.last_h = h
+                if self.track_energy:
+                    self._track_energy()
                 fac = self.safety * max(norm, 1e-10) ** (-self.alpha) * self.err_old**self.beta
                 fac = min(self.fac_max, max(self.fac_min, fac))
                 if self.rejected_last:
@@ -623,7 +625,7 @@ def adaptive_factory(
 ) -> StepperFactory:
     """The registry's ``make`` for ``pair`` (``stepper``: a subclass, e.g. another error norm;
     by default :class:`AdaptiveRKStepper`, or :class:`CombinedEstimateStepper` for a pair with
-    ``b_low``). The default steppers have a compiled twin, chosen at build time."""
+    ``b_low``). The default steppers have a compiled twin (see :mod:`particlesim.implementation`)."""
     default = CombinedEstimateStepper if pair.b_low else AdaptiveRKStepper
     cls = stepper or default
 
@@ -637,22 +639,9 @@ def adaptive_factory(
         atol: float = 1e-9,
         min_step: float | None = None,
         max_step: float | None = None,
-        fast: bool | None = None,
         **_: object,
     ) -> AdaptiveRKStepper:
-        # the compiled controller (particlesim.fast) when the forces have kernels and the error
-        # norm is the standard one; ``fast`` as in explicit_rk.rk_factory
-        if cls is default and not system.post_step:
-            from particlesim.fast.program import force_program
-
-            estimate = pair.stages * max(1, int(round((t_end - t0) / h)))
-            program = force_program(system, fast, estimate)
-            if program is not None:
-                from particlesim.fast.steppers import CompiledAdaptiveStepper
-
-                return CompiledAdaptiveStepper(
-                    pair, system, program, y0, t0, t_end, h, rtol, atol, min_step, max_step
-                )
         return cls(pair, system, y0, t0, t_end, h, rtol, atol, min_step, max_step)
 
+    make.stepper_class = cls  # type: ignore[attr-defined]  # which stepper (the compiled engine asks)
     return make

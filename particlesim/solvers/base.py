@@ -6,8 +6,25 @@ buffer and advances it; the engine only asks it to take up to N steps.
 
 Fixed-step solvers implement :meth:`FixedStepper._step` (the maths, from ``y`` into ``out``);
 :meth:`Stepper.advance` does the bookkeeping: step count, time, the finite-state check after every
-step, and keeping the last finite state when a step fails. A compiled fast path may override
+step, and keeping the last finite state when a step fails. A compiled stepper may override
 ``advance`` as a whole, as long as it keeps that contract.
+
+Energies (the contract every stepper keeps, numpy and compiled):
+
+* :meth:`Stepper.energies` -> (kinetic, potential) in J at ``self.y``; the default asks the
+  System, a compiled stepper overrides it with its kernels.
+* per-step tracking, switched on by :meth:`Stepper.start_energy_tracking` (the energy observer
+  does this before the first step): after *every* accepted step the stepper updates
+
+  - ``energy_now``: (K, U) at ``self.y``,
+  - ``energy_max_deviation``: max |K + U - E0| over every step so far (J),
+  - ``energy_max_balance_deviation``: max |K + U + D - E0| with D = ``energy_dissipated`` (J),
+  - ``energy_max_scale``: max |K| + |U| over every step so far (J, the scale when E0 = 0),
+
+  with ``energy_e0`` = K + U at the start. The numpy steppers call :meth:`_track_energy` after
+  each step; a compiled loop computes the same quantities in the loop and stores them back.
+  A stepper that cannot track every step sets ``tracks_every_step = False``; its statistics
+  then cover the recorded frames only (the observer feeds them in with :meth:`note_energy`).
 """
 
 from __future__ import annotations
@@ -77,6 +94,52 @@ class Stepper(ABC):
         self.failure: Failure | None = None
         self.stats: dict[str, int] = {}
         self.dissipated = 0.0  # J: work the non-conservative forces took out, integrated per step
+        # energy tracking (see the module docstring); off until start_energy_tracking()
+        self.track_energy = False
+        self.energy_e0 = 0.0
+        self.energy_now: tuple[float, float] | None = None
+        self.energy_max_deviation = 0.0
+        self.energy_max_balance_deviation = 0.0
+        self.energy_max_scale = 0.0
+
+    threads: int = 1  # threads its kernels use (set by the compiled engine)
+    tracks_every_step: bool = True  # whether the energy statistics cover every step
+
+    # -- energies (I2) ----------------------------------------------------------------------
+    def energies(self) -> tuple[float, float]:
+        """(kinetic, potential) energy in J at ``self.y``."""
+        y = self.y
+        return float(self.system.kinetic_energy(y)), float(self.system.potential_energy(y))
+
+    def start_energy_tracking(self) -> tuple[float, float]:
+        """Track K + U after every step from now on (E0 = the current K + U); (K, U) now."""
+        ke, pe = self.energies()
+        self.track_energy = True
+        self.energy_e0 = ke + pe
+        self.energy_now = (ke, pe)
+        self.energy_max_deviation = 0.0
+        self.energy_max_balance_deviation = abs(self.energy_dissipated)
+        self.energy_max_scale = abs(ke) + abs(pe)
+        return ke, pe
+
+    def note_energy(self, ke: float, pe: float) -> None:
+        """Fold (K, U) at ``self.y`` into the running statistics."""
+        e = ke + pe
+        self.energy_now = (ke, pe)
+        dev = abs(e - self.energy_e0)
+        if dev > self.energy_max_deviation:
+            self.energy_max_deviation = dev
+        bal = abs(e + self.energy_dissipated - self.energy_e0)
+        if bal > self.energy_max_balance_deviation:
+            self.energy_max_balance_deviation = bal
+        scale = abs(ke) + abs(pe)
+        if scale > self.energy_max_scale:
+            self.energy_max_scale = scale
+
+    def _track_energy(self) -> None:
+        """After an accepted step (numpy steppers): update the statistics if tracking."""
+        if self.track_energy:
+            self.note_energy(*self.energies())
 
     @property
     def energy_dissipated(self) -> float:
@@ -184,6 +247,8 @@ class FixedStepper(Stepper):
             self.y, self.out = self.out, self.y
             self.steps = k + 1
             self.t = self.time_at(k + 1)
+            if self.track_energy:
+                self._track_energy()
 
     @abstractmethod
     def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from particlesim.solvers.base import FixedStepper, StepperFactory, plan_steps
+from particlesim.solvers.base import FixedStepper, StepperFactory
 from particlesim.solvers.tableau import ButcherTableau
 from particlesim.state import FloatArray
 from particlesim.system import System
@@ -78,14 +78,9 @@ class ExplicitRKStepper(FixedStepper):
 
 
 def rk_factory(tableau: ButcherTableau) -> StepperFactory:
-    """A factory for ``tableau``: the compiled stepper when the system's forces all have kernels
-    (and no options or post-step effects ask for more), else :class:`ExplicitRKStepper`.
-
-    ``fast=True`` takes the compiled path whenever it is supported, ``fast=False`` the numpy one;
-    by default (or ``PARTICLESIM_FAST=auto``) the compiled path is taken when the run is long
-    enough to pay for loading it (see :func:`particlesim.fast.program.force_program`). The
-    environment variable ``PARTICLESIM_FAST=0``/``1`` sets the default.
-    """
+    """The registry's ``make`` for ``tableau``: an :class:`ExplicitRKStepper` (the numpy
+    stepper; the compiled engine is chosen above the solvers, in
+    :mod:`particlesim.implementation`)."""
 
     def make(
         system: System,
@@ -94,17 +89,8 @@ def rk_factory(tableau: ButcherTableau) -> StepperFactory:
         t_end: float,
         h: float,
         compensated: bool = False,
-        fast: bool | None = None,
-        **options: object,
+        **_: object,
     ) -> FixedStepper:
-        if not compensated and not options:
-            from particlesim.fast.program import force_program
-
-            program = force_program(system, fast, tableau.stages * plan_steps(t_end - t0, h)[0])
-            if program is not None:
-                from particlesim.fast.steppers import CompiledRKStepper
-
-                return CompiledRKStepper(tableau, system, program, y0, t0, t_end, h)
         return ExplicitRKStepper(tableau, system, y0, t0, t_end, h, compensated)
 
     return make

@@ -259,7 +259,7 @@ class ImplicitMidpointStepper(ImplicitStepper):
 
 def _factory(cls: type[ImplicitStepper]) -> StepperFactory:
     """``make`` for an implicit stepper class: the validated solver options go to its
-    constructor; ``fast`` is accepted and ignored (implicit solvers have no compiled path)."""
+    constructor."""
 
     def make(
         system: System,
@@ -267,7 +267,6 @@ def _factory(cls: type[ImplicitStepper]) -> StepperFactory:
         t0: float,
         t_end: float,
         h: float,
-        fast: bool | None = None,
         **options: Any,
     ) -> ImplicitStepper:
         return cls(system, y0, t0, t_end, h, **options)

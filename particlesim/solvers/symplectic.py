@@ -25,7 +25,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from particlesim.solvers.base import FixedStepper, StepperFactory, plan_steps
+from particlesim.solvers.base import FixedStepper, StepperFactory
 from particlesim.state import FloatArray
 from particlesim.system import System
 
@@ -150,9 +150,8 @@ def splitting_stability_limit(ops: Sequence[Op], z_max: float = 10.0) -> float:
 
 
 def splitting_factory(ops: Sequence[Op]) -> StepperFactory:
-    """A factory for the splitting ``ops``: the compiled stepper when the system's forces all
-    have kernels (and no options or post-step effects ask for more), else
-    :class:`SplittingStepper`; ``fast`` as in :func:`particlesim.solvers.explicit_rk.rk_factory`."""
+    """The registry's ``make`` for the splitting ``ops``: a :class:`SplittingStepper` (the numpy
+    stepper; the compiled engine is chosen in :mod:`particlesim.implementation`)."""
 
     def make(
         system: System,
@@ -161,20 +160,8 @@ def splitting_factory(ops: Sequence[Op]) -> StepperFactory:
         t_end: float,
         h: float,
         compensated: bool = False,
-        fast: bool | None = None,
-        **options: object,
+        **_: object,
     ) -> FixedStepper:
-        # (the compiled loop tracks no dissipated work: conservative systems only)
-        if not compensated and not options and not system.nonconservative:
-            from particlesim.fast.program import force_program
-
-            program = force_program(
-                system, fast, force_evaluations_per_step(ops) * plan_steps(t_end - t0, h)[0]
-            )
-            if program is not None:
-                from particlesim.fast.steppers import CompiledSplittingStepper
-
-                return CompiledSplittingStepper(ops, system, program, y0, t0, t_end, h)
         return SplittingStepper(ops, system, y0, t0, t_end, h, compensated)
 
     return make

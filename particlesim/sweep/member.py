@@ -35,6 +35,8 @@ class MemberTask:
     overrides: tuple[tuple[str, Any], ...]
     out_dir: str
     plots: bool = False
+    engine: str | None = None  # "compiled" / "numpy" (None: the worker's environment, default)
+    threads: int | None = None  # threads per member (None: the worker's environment, all cores)
 
 
 def _write_json(path: Path, obj: dict[str, Any]) -> None:
@@ -115,6 +117,11 @@ def _run_member(task: MemberTask) -> dict[str, Any]:
         if name != task.name:
             raise RuntimeError(f"member {task.name} resolved to scene {name} on the worker")
         setup = build(scene, src)
+        if task.engine is not None:
+            from particlesim.implementation import Engine
+
+            setup.engine = Engine(task.engine)
+        setup.threads = task.threads
         summary = run(
             setup, out, plots=task.plots, force=True, setup_time_s=time.perf_counter() - t0
         )

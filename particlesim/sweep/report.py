@@ -19,6 +19,8 @@ MD_COLUMNS = (
     "steps",
     "force_evaluations",
     "wall_time_s",
+    "engine",
+    "threads",
     "max_relative_energy_error",
     "error",
 )
@@ -54,6 +56,15 @@ def _atomic(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)
+
+
+def _series(row: dict[str, Any]) -> str:
+    """One line of sweep.png per solver and implementation: ``rk4 (compiled, 1 thread)``."""
+    engine = row.get("engine")
+    if engine == "compiled":
+        threads = int(row.get("threads") or 1)
+        engine = f"compiled, {threads} thread{'s' if threads != 1 else ''}"
+    return f"{row.get('solver')} ({engine})" if engine else str(row.get("solver"))
 
 
 def markdown(
@@ -121,7 +132,7 @@ def plot_sweep(out: Path, rows: Sequence[dict[str, Any]], title: str) -> Path | 
     groups: dict[str, list[dict[str, Any]]] = {}
     for r in rows:
         if r.get("status") == "completed":
-            groups.setdefault(str(r.get("solver")), []).append(r)
+            groups.setdefault(_series(r), []).append(r)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
     drawn = 0
     for ax, (xk, yk, xl, yl) in zip(axes, panels, strict=True):

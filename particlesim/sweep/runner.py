@@ -79,9 +79,17 @@ def prepare(out: Path, *, resume: bool, force: bool) -> None:
     (out / MEMBERS_DIR).mkdir(parents=True, exist_ok=True)
 
 
-def task_for(sweep: Sweep, member: Member, out: Path) -> MemberTask:
+def task_for(
+    sweep: Sweep,
+    member: Member,
+    out: Path,
+    engine: str | None = None,
+    threads: int | None = None,
+) -> MemberTask:
     src = sweep.scene_source
     return MemberTask(
+        engine=engine,
+        threads=threads,
         name=member.name,
         scene_file=src.file,
         scene_text=src.text,
@@ -141,6 +149,8 @@ def run_sweep(
     force: bool = False,
     on_member: Callable[[Member, dict[str, Any], bool], None] | None = None,
     stop: StopRequest | None = None,
+    engine: str | None = None,
+    threads: int | None = None,
 ) -> SweepResult:
     """Run the members of ``sweep`` on ``executor`` and write the reports into ``out``.
 
@@ -148,7 +158,9 @@ def run_sweep(
     :func:`~particlesim.sweep.member.finished_row`) are reused, not re-run. ``on_member(member,
     row, reused)`` is called as each member finishes (for progress displays). ``stop`` is
     polled a few times a second; once requested, queued members are cancelled and the
-    summaries say ``interrupted``.
+    summaries say ``interrupted``. ``engine`` / ``threads``: the implementation every member
+    asks for (see :mod:`particlesim.implementation`; None: the workers' environment); each row
+    records the one that ran it.
     """
     out = Path(out)
     prepare(out, resume=resume, force=force)
@@ -158,7 +170,7 @@ def run_sweep(
     interrupted = False
     todo: list[tuple[Member, MemberTask]] = []
     for m in sweep.members:
-        task = task_for(sweep, m, out)
+        task = task_for(sweep, m, out, engine, threads)
         row = finished_row(task.out_dir, m.name) if resume else None
         if row is not None:
             results[m.name] = row
