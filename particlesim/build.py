@@ -22,7 +22,9 @@ from particlesim.config.overrides import apply as _apply_overrides
 from particlesim.config.scene import GenerateBlock, GenerateSpec, ParticleSpec, Scene
 from particlesim.forces import BuildContext
 from particlesim.implementation import Engine, Implementation, Notify
+from particlesim.output.sizes import TrajectoryLayout, recorded_observables
 from particlesim.profile import Profiler
+from particlesim.size_limits import check_memory
 from particlesim.solvers import SOLVERS, SolverInfo, Stepper
 from particlesim.state import FloatArray, State
 from particlesim.system import System
@@ -48,6 +50,17 @@ class Setup:
     # defaults: compiled, every core); see particlesim.implementation
     engine: Engine | None = None
     threads: int | None = None
+
+    @property
+    def trajectory_layout(self) -> TrajectoryLayout:
+        """What ``trajectory.h5`` holds per frame for this run (:mod:`particlesim.output.sizes`)."""
+        return TrajectoryLayout(
+            self.state.n,
+            self.state.d,
+            recorded_observables(
+                dissipative=bool(self.system.nonconservative), collides=bool(self.system.post_step)
+            ),
+        )
 
     def make_stepper(self, notify: Notify | None = None) -> Stepper:
         """A stepper for the whole run, chosen by :func:`particlesim.implementation.make_stepper`
@@ -110,23 +123,9 @@ def _draw(spec: Any, count: int, d: int, rng: np.random.Generator, path: tuple) 
     return center + r * direction
 
 
-def _dimension(scene: Scene) -> int | None:
-    for entry in scene.particles:
-        if isinstance(entry, ParticleSpec):
-            return len(entry.position)
-        pos = entry.generate.position
-        if isinstance(pos, list):
-            return len(pos)
-        for key in ("low", "mean", "center"):
-            if hasattr(pos, key):
-                return len(getattr(pos, key))
-    return None
-
-
 def build_particles(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Positions (n, d), velocities (n, d) and masses (n,) of the scene, in file order."""
-    d = _dimension(scene)
-    assert d is not None
+    d = scene.dimension
     if not 1 <= d <= 3:
         raise ParamError(
             ("particles", 0, "position"), f"positions must have 1, 2 or 3 coordinates, got {d}"
@@ -263,8 +262,6 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
     Only the forces and colliders the scene lists are constructed. With ``profile`` each is
     wrapped in a timer (see :mod:`particlesim.profile`); without it nothing is.
     """
-    from particlesim.guard import check_memory
-
     check_memory(scene, src)  # before any particle is drawn
     problems: list[Problem] = []
     solver = None

@@ -25,7 +25,7 @@ from particlesim.cli.common import (
     notify_stderr,
     scene_errors,
 )
-from particlesim.guard import DEFAULT_MAX_STEPS
+from particlesim.size_limits import DEFAULT_MAX_STEPS
 
 
 def _parse_options(items: list[str]) -> dict[str, Any]:
@@ -198,7 +198,7 @@ def run_command(
         else:
             setup = load(str(scene), overrides=overrides, profile=profile)
     setup.engine, setup.threads = chosen_engine, chosen_threads
-    stability = diagnose(setup)
+    stability = diagnose(setup.system, setup.solver, setup.h)
     if not stability.ok:
         where = setup.source.problem(("solver",), "")
         loc = str(where).rsplit(": ", 1)[0]

@@ -136,22 +136,24 @@ def _make(
     options: dict[str, Any],
 ) -> Stepper:
     from particlesim.fast import steppers
+    from particlesim.solvers.adaptive import AdaptiveFactory
+    from particlesim.solvers.explicit_rk import RKFactory
+    from particlesim.solvers.symplectic import SplittingFactory
 
-    data = solver.options
-    if solver.family == "explicit" and "tableau" in data:
-        return steppers.CompiledRKStepper(data["tableau"], system, program, y0, t0, t_end, h)
-    if solver.family == "symplectic" and "ops" in data:
-        return steppers.CompiledSplittingStepper(data["ops"], system, program, y0, t0, t_end, h)
-    if solver.family == "adaptive" and "pair" in data:
-        from particlesim.solvers.adaptive import AdaptiveRKStepper, CombinedEstimateStepper
-
-        pair = data["pair"]
-        default = CombinedEstimateStepper if pair.b_low else AdaptiveRKStepper
-        # a pair registered with its own stepper class (another error norm) has no compiled twin
-        if getattr(solver.make, "stepper_class", default) is not default:
-            raise Unsupported(f"{solver.name}: its stepper has no compiled twin")
+    # the method is read from the factory itself, so the compiled stepper runs exactly what
+    # the numpy one would (a registry entry whose ``make`` is replaced changes both)
+    make = solver.make
+    if isinstance(make, RKFactory):
+        return steppers.CompiledRKStepper(make.tableau, system, program, y0, t0, t_end, h)
+    if isinstance(make, SplittingFactory):
+        return steppers.CompiledSplittingStepper(make.ops, system, program, y0, t0, t_end, h)
+    if isinstance(make, AdaptiveFactory):
+        if not make.default_stepper:  # another error norm: no compiled twin
+            raise Unsupported(
+                f"{solver.name}: its stepper {make.stepper.__name__} has no compiled twin"
+            )
         return steppers.CompiledAdaptiveStepper(
-            pair,
+            make.pair,
             system,
             program,
             y0,
@@ -163,4 +165,4 @@ def _make(
             options.get("min_step"),
             options.get("max_step"),
         )
-    raise Unsupported(f"{solver.name}: no compiled stepper for the {solver.family} family")
+    raise Unsupported(f"{solver.name}: its factory has no compiled twin")

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from particlesim.solvers.base import FixedStepper, StepperFactory
+from particlesim.solvers.base import FixedStepper
 from particlesim.solvers.tableau import ButcherTableau
 from particlesim.state import FloatArray
 from particlesim.system import System
@@ -77,12 +79,16 @@ class ExplicitRKStepper(FixedStepper):
         return -h * sum(bj * self.stage_power[j] for j, bj in self.b)
 
 
-def rk_factory(tableau: ButcherTableau) -> StepperFactory:
+@dataclass(frozen=True, eq=False)
+class RKFactory:
     """The registry's ``make`` for ``tableau``: an :class:`ExplicitRKStepper` (the numpy
-    stepper; the compiled engine is chosen above the solvers, in
-    :mod:`particlesim.implementation`)."""
+    stepper). It carries its tableau, so that the compiled engine (chosen above the solvers, in
+    :mod:`particlesim.implementation`) runs exactly the method this factory makes."""
 
-    def make(
+    tableau: ButcherTableau
+
+    def __call__(
+        self,
         system: System,
         y0: FloatArray,
         t0: float,
@@ -91,6 +97,9 @@ def rk_factory(tableau: ButcherTableau) -> StepperFactory:
         compensated: bool = False,
         **_: object,
     ) -> FixedStepper:
-        return ExplicitRKStepper(tableau, system, y0, t0, t_end, h, compensated)
+        return ExplicitRKStepper(self.tableau, system, y0, t0, t_end, h, compensated)
 
-    return make
+
+def rk_factory(tableau: ButcherTableau) -> RKFactory:
+    """The registry's ``make`` for ``tableau`` (see :class:`RKFactory`)."""
+    return RKFactory(tableau)

@@ -20,12 +20,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from decimal import Decimal, localcontext
 from fractions import Fraction
 
 import numpy as np
 
-from particlesim.solvers.base import FixedStepper, StepperFactory
+from particlesim.solvers.base import FixedStepper
 from particlesim.state import FloatArray
 from particlesim.system import System
 
@@ -149,11 +150,16 @@ def splitting_stability_limit(ops: Sequence[Op], z_max: float = 10.0) -> float:
     return round(lo, 10)
 
 
-def splitting_factory(ops: Sequence[Op]) -> StepperFactory:
+@dataclass(frozen=True, eq=False)
+class SplittingFactory:
     """The registry's ``make`` for the splitting ``ops``: a :class:`SplittingStepper` (the numpy
-    stepper; the compiled engine is chosen in :mod:`particlesim.implementation`)."""
+    stepper). It carries its ops, so that the compiled engine (chosen in
+    :mod:`particlesim.implementation`) runs exactly the method this factory makes."""
 
-    def make(
+    ops: Sequence[Op]
+
+    def __call__(
+        self,
         system: System,
         y0: FloatArray,
         t0: float,
@@ -162,6 +168,9 @@ def splitting_factory(ops: Sequence[Op]) -> StepperFactory:
         compensated: bool = False,
         **_: object,
     ) -> FixedStepper:
-        return SplittingStepper(ops, system, y0, t0, t_end, h, compensated)
+        return SplittingStepper(self.ops, system, y0, t0, t_end, h, compensated)
 
-    return make
+
+def splitting_factory(ops: Sequence[Op]) -> SplittingFactory:
+    """The registry's ``make`` for ``ops`` (see :class:`SplittingFactory`)."""
+    return SplittingFactory(ops)
