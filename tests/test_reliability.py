@@ -300,6 +300,7 @@ def test_a_crash_mid_run_keeps_a_valid_file_with_status_error(tmp_path, capsys, 
     from particlesim.forces.anchor import Anchor
 
     monkeypatch.delenv("PARTICLESIM_DEBUG", raising=False)
+    monkeypatch.setenv("PARTICLESIM_ENGINE", "numpy")  # the numpy steppers call accumulate
     real = Anchor.accumulate
     calls = {"n": 0}
 
