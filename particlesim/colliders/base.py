@@ -25,6 +25,12 @@ step's start state ``y_old`` (time t) and the solver's end state ``y_new`` (time
    constant force over the contact time (it also takes back the tangential creep of the step,
    so static friction holds a particle on a slope exactly).
 
+The same algorithm for one particle, in the form numba compiles, is
+:mod:`particlesim.colliders.law`; a shape gives it only its geometry (distance, normal, segment
+crossing, as plain functions of a point and the shape's numbers) and :meth:`Collider.law` hands
+it to :mod:`particlesim.fast`. The vectorized :meth:`Collider.apply` below is the numpy engine's
+reference and the tests' oracle; the two agree to round-off (tests/test_collider_law.py).
+
 Each collider counts impacts (``collisions``) and the mechanical energy it removed
 (``dissipated``, J): the change of kinetic energy plus the change of potential energy estimated
 to first order in the displacement, -m a . dx with a = (v1 - v0) / h the step's mean
@@ -41,9 +47,21 @@ from pydantic import Field
 
 from particlesim.config.strict import StrictModel
 from particlesim.forces._checks import Selection
+from particlesim.laws import PostLaw
 from particlesim.state import FloatArray
 
 _ROOT_ITERATIONS = 60
+
+
+def rowdot(a: FloatArray, b: FloatArray) -> np.ndarray:
+    """Column-wise dot products (K,) of a (d, K) with b (d, K) or (d,), added in coordinate order
+    (as the per-particle law does: numpy's einsum changes its order with K, so it would make the
+    reference's round-off depend on how many particles are candidates)."""
+    bb = b if b.ndim == 2 else b[:, None]
+    out = a[0] * bb[0]
+    for c in range(1, a.shape[0]):
+        out = out + a[c] * bb[c]
+    return np.asarray(out)
 
 
 def hermite(
@@ -68,6 +86,7 @@ class Collider(ABC):
 
     def __init__(self, m: FloatArray, idx: np.ndarray | None, restitution: float, friction: float):
         self.idx = idx  # (p,) particles it acts on, or None for all
+        self.m_all = m  # (n,) every particle's mass
         self.m = m if idx is None else m[idx]
         self.e = restitution
         self.mu = friction
@@ -88,7 +107,13 @@ class Collider(ABC):
     def normal(self, x: FloatArray, sel: np.ndarray | slice) -> FloatArray:
         """Unit normals (d, K) at (or nearest to) points x (d, K), toward the allowed side."""
 
-    def passes_through(self, x0: FloatArray, x1: FloatArray) -> tuple[FloatArray, FloatArray]:
+    @abstractmethod
+    def law(self) -> PostLaw:
+        """The compiled form of this collider (the convention of :mod:`particlesim.laws`):
+        the shape's ``candidate`` and ``respond`` (see :mod:`particlesim.colliders.law`) and
+        their parameters for this scene."""
+
+    def passes_through(self, x0: FloatArray, x1: FloatArray) -> tuple[np.ndarray, FloatArray]:
         """For segments with both ends allowed: (mask (K,), fraction inside where they cross).
 
         Only convex obstacles can be crossed that way; the default is never.
@@ -124,9 +149,9 @@ class Collider(ABC):
         th = self._hit_fraction(x0, v0, x1, v1, h, hi[k], k)
         xs, vs = hermite(x0, v0, x1, v1, h, th)
         n = self.normal(xs, k)
-        vn = np.einsum("dk,dk->k", n, vs)
+        vn = rowdot(n, vs)
         acc = (v1 - v0) / h  # the step's mean acceleration (d, K)
-        a_n = np.einsum("dk,dk->k", n, acc)
+        a_n = rowdot(n, acc)
         impact = (vn < 0) & (-vn > 2.0 * np.maximum(-a_n, 0.0) * h)
         dv = np.zeros_like(vs)
         if impact.any():
@@ -144,11 +169,11 @@ class Collider(ABC):
         if under.any():
             ne = self.normal(nx1[:, under], k[under])
             nx1[:, under] -= ne * s_end[under]
-            vin = np.einsum("dk,dk->k", ne, nv1[:, under])
+            vin = rowdot(ne, nv1[:, under])
             inward = np.minimum(vin, 0.0)
             cv = nv1[:, under] - ne * inward
             if self.mu:
-                vt = cv - ne * np.einsum("dk,dk->k", ne, cv)
+                vt = cv - ne * rowdot(ne, cv)
                 dvt = vt * _friction_factor(vt, -self.mu * inward)
                 cv -= dvt
                 # friction acts through the contact time r like a constant force: dx = dv r / 2
@@ -215,7 +240,7 @@ class Collider(ABC):
 
 def _friction_factor(vt: FloatArray, limit: FloatArray) -> FloatArray:
     """Fraction (K,) of the tangential velocity vt (d, K) that Coulomb friction removes."""
-    speed = np.sqrt(np.einsum("dk,dk->k", vt, vt))
+    speed = np.sqrt(rowdot(vt, vt))
     with np.errstate(divide="ignore", invalid="ignore"):
         factor = np.where(speed > limit, limit / np.where(speed > 0, speed, 1.0), 1.0)
     return np.asarray(factor)

@@ -11,11 +11,44 @@ from typing import Literal
 
 import numpy as np
 
-from particlesim.colliders.base import Collider, ColliderParams
+from particlesim.colliders.base import Collider, ColliderParams, rowdot
+from particlesim.colliders.law import never_crosses, specialize
 from particlesim.config.errors import ParamError
 from particlesim.forces._checks import select, vector
 from particlesim.forces.base import BuildContext
+from particlesim.laws import PostLaw, pad3
 from particlesim.state import FloatArray
+
+# -- the geometry in the per-particle form of particlesim.colliders.law --------------------------
+# geo = (n0, n1, n2, offset, side): the unit normal, n . point, and the particle's side (+1 / -1
+# for a two-sided plane, 1.0 for a one-sided one).
+
+
+def plane_distance(x0, x1, x2, geo):
+    return (x0 * geo[0] + x1 * geo[1] + x2 * geo[2] - geo[3]) * geo[4]
+
+
+def plane_normal(x0, x1, x2, geo):
+    return geo[0] * geo[4], geo[1] * geo[4], geo[2] * geo[4]
+
+
+# the shared algorithm (particlesim.colliders.law) with this geometry bound in
+_candidate, _respond = specialize(plane_distance, plane_normal, never_crosses)
+
+
+def candidate(a0, a1, a2, b0, b1, b2, n0, n1, n2, offset, side, e, mu):
+    """PostLaw.candidate: the step ends behind the plane."""
+    return _candidate((n0, n1, n2, offset, side), a0, a1, a2, b0, b1, b2)
+
+
+def respond(
+    x00, x01, x02, v00, v01, v02, x10, x11, x12, v10, v11, v12, h, m, n0, n1, n2, offset, side, e, mu
+):  # fmt: skip
+    """PostLaw.respond: the collider's response to one candidate particle."""
+    return _respond(
+        (n0, n1, n2, offset, side), e, mu,
+        x00, x01, x02, v00, v01, v02, x10, x11, x12, v10, v11, v12, h, m,
+    )  # fmt: skip
 
 
 class Plane(Collider):
@@ -40,12 +73,23 @@ class Plane(Collider):
         return 1.0 if self.side is None else self.side[sel]
 
     def distance(self, x: FloatArray, sel: np.ndarray | slice) -> FloatArray:
-        s: FloatArray = (np.einsum("dk,d->k", x, self.n[:, 0]) - self.offset) * self._sign(sel)
+        s: FloatArray = (rowdot(x, self.n[:, 0]) - self.offset) * self._sign(sel)
         return s
 
     def normal(self, x: FloatArray, sel: np.ndarray | slice) -> FloatArray:
         out: FloatArray = np.broadcast_to(self.n, x.shape) * self._sign(sel)
         return np.array(out)
+
+    def law(self) -> PostLaw:
+        """The compiled form: :func:`candidate` and :func:`respond` with this plane's numbers."""
+        n = pad3(self.n[:, 0])
+        side: float | FloatArray = 1.0
+        if self.side is not None:
+            side = np.ones(len(self.m_all))
+            side[self.idx if self.idx is not None else slice(None)] = self.side
+        return PostLaw(
+            candidate, respond, (*n, self.offset, side, self.e, self.mu), particles=self.idx
+        )
 
     def cost_class(self, n: int) -> str:
         return "O(n)"
