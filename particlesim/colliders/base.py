@@ -46,8 +46,8 @@ import numpy as np
 from pydantic import Field
 
 from particlesim.config.strict import StrictModel
-from particlesim.forces._checks import Selection
 from particlesim.laws import PostLaw
+from particlesim.selection import Selection
 from particlesim.state import FloatArray
 
 _ROOT_ITERATIONS = 60

@@ -15,9 +15,9 @@ from pydantic import Field
 
 from particlesim.colliders.base import Collider, ColliderParams, rowdot
 from particlesim.colliders.law import specialize
-from particlesim.forces._checks import select, vector
 from particlesim.forces.base import BuildContext
 from particlesim.laws import PostLaw, pad3
+from particlesim.selection import select, vector
 from particlesim.state import FloatArray
 
 # -- the geometry in the per-particle form of particlesim.colliders.law --------------------------
