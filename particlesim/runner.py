@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import shutil
 import time
 from collections.abc import Callable
 from contextlib import nullcontext
@@ -16,15 +15,14 @@ from particlesim import jsonutil
 from particlesim.build import Setup
 from particlesim.engine import Outcome, integrate
 from particlesim.interrupt import StopRequest, stop_requests
+from particlesim.outdir import OutputExistsError, OutputFolder
 from particlesim.output.h5md import TrajectoryWriter
 from particlesim.size_limits import DEFAULT_MAX_STEPS, check_size
 from particlesim.solvers.base import Failure, Stepper
 from particlesim.stability import StabilityReport, diagnose
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, velocity_rows
 
-
-class OutputExistsError(FileExistsError):
-    """The output folder already holds results and overwriting was not asked for."""
+__all__ = ["OutputExistsError", "RunSummary", "default_out_dir", "run"]
 
 
 @dataclass
@@ -69,18 +67,13 @@ class RunSummary:
 
 
 def default_out_dir(setup: Setup) -> Path:
+    """``results/<name>``; a name that is no folder name (set by hand) is a ValueError."""
+    from particlesim.config.names import name_problem
+
+    problem = name_problem(setup.name)
+    if problem is not None:
+        raise ValueError(f"scene name: {problem}")
     return Path("results") / setup.name
-
-
-def prepare_out_dir(out_dir: Path, force: bool) -> None:
-    """Create ``out_dir``; refuse to reuse a non-empty one unless ``force``."""
-    if out_dir.exists() and any(out_dir.iterdir()):
-        if not force:
-            raise OutputExistsError(
-                f"output folder {out_dir} already holds results; use --force to overwrite or --out DIR"
-            )
-        shutil.rmtree(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
 
 
 def _diagnosis(setup: Setup, outcome: Outcome) -> str:
@@ -119,7 +112,8 @@ def energy_growth_check(setup: Setup, factor: float) -> Callable[[Stepper], Fail
         e = scale(stepper.y)
         if e <= factor * e0 or (e0 == 0 and e == 0):
             return None
-        ke = 0.5 * system.m * np.einsum("dn,dn->n", stepper.y[1], stepper.y[1])
+        v = velocity_rows(stepper.y)
+        ke = 0.5 * system.m * np.einsum("dn,dn->n", v, v)
         top = [int(i) for i in np.argsort(-ke)[:3]]
         grown = f"{e / e0:.3g}x" if e0 > 0 else f"from 0 to {e:.3g} J"
         return Failure(
@@ -148,6 +142,7 @@ def run(
     handle_signals: bool = True,
     max_energy_growth: float | None = None,
     stability: StabilityReport | None = None,
+    author: str | None = None,
 ) -> RunSummary:
     """Integrate ``setup`` and write ``trajectory.h5`` (and plots) into ``out_dir``.
 
@@ -161,7 +156,8 @@ def run(
     ``max_energy_growth``: stop as "diverged" when |K| + |U| exceeds that factor of its initial
     value (see :func:`energy_growth_check`). ``stability``: the pre-run report (computed when None);
     an unstable verdict becomes a warning in the summary (``particlesim run --strict`` refuses
-    such a run before calling this).
+    such a run before calling this). ``author``: the file's ``h5md/author@name`` (default
+    :func:`particlesim.output.h5md.default_author`).
     """
     if stability is None:
         stability = diagnose(setup.system, setup.solver, setup.h)
@@ -177,8 +173,11 @@ def run(
         max_steps=max_steps,
         force=force,
     )
-    prepare_out_dir(out, force)
-    with stop_requests() if handle_signals else nullcontext(StopRequest()) as stop:
+    # the folder is checked, marked and locked for the whole run (particlesim.outdir)
+    with (
+        OutputFolder.claim(out, "run", force=force),
+        stop_requests() if handle_signals else nullcontext(StopRequest()) as stop,
+    ):
         return _run(
             setup,
             out,
@@ -190,6 +189,7 @@ def run(
             max_energy_growth,
             stability,
             warnings,
+            author,
         )
 
 
@@ -204,6 +204,7 @@ def _run(
     max_energy_growth: float | None,
     stability: StabilityReport,
     warnings: list[str],
+    author: str | None = None,
 ) -> RunSummary:
     system = setup.system
     spec = setup.scene.output
@@ -247,6 +248,8 @@ def _run(
         flush_seconds=spec.flush_seconds,
         observables=observables,
         charges=_charges(setup),
+        author=author,
+        connectivity=connectivity(setup),
     )
     evals0 = system.evaluations
     try:
@@ -336,6 +339,14 @@ def _run(
         collisions=collisions,
         profile=profile,
     )
+
+
+def connectivity(setup: Setup) -> dict[str, np.ndarray]:
+    """The scene's bonds for ``/connectivity`` of the file: ``springs`` (P, 2), the particle
+    index pairs of every spring force in scene order (empty dict: no springs)."""
+    springs: list[Any] = [f for f in setup.system.forces if f.kind == "spring"]
+    pairs = [np.stack([np.asarray(f.i), np.asarray(f.j)], axis=1) for f in springs]
+    return {"springs": np.concatenate(pairs)} if pairs else {}
 
 
 def _charges(setup: Setup) -> np.ndarray | None:
