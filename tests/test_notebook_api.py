@@ -12,6 +12,7 @@ import pytest
 
 import particlesim
 from particlesim.config.errors import SceneError
+from particlesim.outdir import MARKER
 from tests.conftest import CONFIGS, ROOT
 
 BALL = {
@@ -62,6 +63,7 @@ def test_overrides_are_scene_keys_or_dotted_paths():
 def test_out_writes_the_usual_files_and_read_returns_the_same_object(tmp_path):
     r = particlesim.simulate("kepler", out=tmp_path / "k", duration=1.0)
     assert {p.name for p in (tmp_path / "k").iterdir()} == {
+        MARKER,  # particlesim's own-folder marker (what --force / force=True may clear)
         "trajectory.h5",
         "trajectory.png",
         "energy.png",
