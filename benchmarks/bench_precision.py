@@ -96,18 +96,13 @@ def ours_dop853(setup: Setup, rtol: float) -> Run:
     T = setup.duration
 
     def make() -> Any:
-        try:  # the implementation chooser, where it exists (compiled engine)
-            from particlesim.implementation import make_stepper  # type: ignore[import-not-found]
+        from particlesim.implementation import make_stepper
 
-            st, _ = make_stepper(
-                info, setup.system, setup.state.y, 0.0, T, 1e-3, {"rtol": rtol, "atol": rtol},
-                engine="compiled", threads=1,
-            )  # fmt: skip
-            return st
-        except ImportError:
-            return info.make(
-                setup.system, setup.state.y, 0.0, T, 1e-3, rtol=rtol, atol=rtol, fast=True
-            )
+        st, _ = make_stepper(
+            info, setup.system, setup.state.y, 0.0, T, 1e-3, {"rtol": rtol, "atol": rtol},
+            engine="compiled", threads=1,
+        )  # fmt: skip
+        return st
 
     def go() -> np.ndarray:
         st = make()

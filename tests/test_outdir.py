@@ -247,7 +247,7 @@ def test_a_second_run_into_the_same_folder_fails_and_leaves_the_first_alone(tmp_
         .read_text()
         .replace("duration: 3.141592653589793", "duration: 1.0e4")
     )
-    env = {**os.environ, "PARTICLESIM_FAST": "0"}
+    env = {**os.environ, "PARTICLESIM_ENGINE": "numpy"}
     cmd = [sys.executable, "-m", "particlesim", "run", str(scene), "--out", str(out), "--no-plots"]
     first = subprocess.Popen(
         [*cmd, "--h", "1e-3", "--set", "output.every=100000", "--set", "output.flush_frames=1"],

@@ -95,9 +95,17 @@ def check_output_size(sweep: Sweep, out: Path, *, force: bool = False) -> None:
     check_sweep_output([m.output_bytes for m in sweep.members], where, out, force=force)
 
 
-def task_for(sweep: Sweep, member: Member, out: Path) -> MemberTask:
+def task_for(
+    sweep: Sweep,
+    member: Member,
+    out: Path,
+    engine: str | None = None,
+    threads: int | None = None,
+) -> MemberTask:
     src = sweep.scene_source
     return MemberTask(
+        engine=engine,
+        threads=threads,
         name=member.name,
         scene_file=src.file,
         scene_text=src.text,
@@ -158,6 +166,8 @@ def run_sweep(
     force: bool = False,
     on_member: Callable[[Member, dict[str, Any], bool], None] | None = None,
     stop: SweepStop | None = None,
+    engine: str | None = None,
+    threads: int | None = None,
 ) -> SweepResult:
     """Run the members of ``sweep`` on ``executor`` and write the reports into ``out``.
 
@@ -165,12 +175,14 @@ def run_sweep(
     :func:`~particlesim.sweep.member.finished_row`) are reused, not re-run. ``on_member(member,
     row, reused)`` is called as each member finishes (for progress displays). ``stop`` is
     polled a few times a second; once requested, queued members are cancelled and the
-    summaries say ``interrupted``.
+    summaries say ``interrupted``. ``engine`` / ``threads``: the implementation every member
+    asks for (see :mod:`particlesim.implementation`; None: the workers' environment); each row
+    records the one that ran it.
     """
     out = Path(out)
     check_output_size(sweep, out, force=force)
     with prepare(out, resume=resume, force=force):
-        return _run_sweep(sweep, executor, out, resume, on_member, stop)
+        return _run_sweep(sweep, executor, out, resume, on_member, stop, engine, threads)
 
 
 def _run_sweep(
@@ -180,6 +192,8 @@ def _run_sweep(
     resume: bool,
     on_member: Callable[[Member, dict[str, Any], bool], None] | None,
     stop: SweepStop | None,
+    engine: str | None,
+    threads: int | None,
 ) -> SweepResult:
     results: dict[str, dict[str, Any]] = {}
     reused: list[str] = []
@@ -187,7 +201,7 @@ def _run_sweep(
     interrupted = False
     todo: list[tuple[Member, MemberTask]] = []
     for m in sweep.members:
-        task = task_for(sweep, m, out)
+        task = task_for(sweep, m, out, engine, threads)
         row = finished_row(task.out_dir, m.name) if resume else None
         if row is not None:
             results[m.name] = row
