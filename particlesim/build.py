@@ -20,6 +20,7 @@ from particlesim.config.load import (
 from particlesim.config.overrides import Override
 from particlesim.config.overrides import apply as _apply_overrides
 from particlesim.config.scene import GenerateBlock, GenerateSpec, ParticleSpec, Scene
+from particlesim.drawing import Drawable
 from particlesim.forces import BuildContext
 from particlesim.output.sizes import TrajectoryLayout, recorded_observables
 from particlesim.profile import Profiler
@@ -45,6 +46,8 @@ class Setup:
     solver_options: dict[str, Any] = field(default_factory=dict)
     profiler: Profiler | None = None  # set when built with profile=True
     groups: dict[str, np.ndarray] = field(default_factory=dict)  # name -> particle indices
+    # what the effects were built from (sizes, masses, initial state, charges, groups)
+    context: BuildContext | None = None
 
     @property
     def trajectory_layout(self) -> TrajectoryLayout:
@@ -56,6 +59,16 @@ class Setup:
                 dissipative=bool(self.system.nonconservative), collides=bool(self.system.post_step)
             ),
         )
+
+    def drawables(self) -> list[Drawable]:
+        """What ``particlesim animate`` draws besides the particles: each force's and
+        collider's own :meth:`drawing` (declared in its file), in scene order."""
+        ctx = self.context
+        if ctx is None:
+            return []
+        return [
+            d for spec in (*self.scene.forces, *self.scene.colliders) for d in spec.drawing(ctx)
+        ]
 
     def make_stepper(self) -> Stepper:
         return self.solver.make(
@@ -242,8 +255,8 @@ def _solver_options(scene: Scene, solver: SolverInfo, src: SceneSource) -> dict[
 def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
     """Build the run objects; problems raise :class:`SceneError` located in the file.
 
-    Only the forces and colliders the scene lists are constructed. With ``profile`` each is
-    wrapped in a timer (see :mod:`particlesim.profile`); without it nothing is.
+    Only the forces and colliders the scene lists are constructed. With ``profile`` the
+    System times each of them (see :mod:`particlesim.profile`); nothing else differs.
     """
     check_memory(scene, src)  # before any particle is drawn
     problems: list[Problem] = []
@@ -284,11 +297,9 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
             colliders.append(cspec.build(ctx))
         except ParamError as exc:
             problems.append(src.problem(("colliders", i) + tuple(exc.path), exc.message))
-    profiler = Profiler() if profile else None
-    if profiler is not None:
-        forces = [profiler.force(f"forces[{i}]", f) for i, f in enumerate(forces)]
-        colliders = [profiler.effect(f"colliders[{i}]", c) for i, c in enumerate(colliders)]
     system = System(forces, state.m, state.d, post_step=colliders)
+    profiler = Profiler(forces, colliders) if profile else None
+    system.profile(profiler)  # times the System's own loops; the effects stay as built
     if solver is not None and solver.requires_velocity_independent and system.velocity_dependent:
         culprits = ", ".join(
             f"forces[{i}] ({f.kind})" for i, f in enumerate(forces) if f.velocity_dependent
@@ -317,6 +328,7 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
         solver_options=options,
         profiler=profiler,
         groups=groups,
+        context=ctx,
     )
 
 

@@ -2,67 +2,67 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from particlesim.build import Setup
+from particlesim.forces.base import Force
+from particlesim.selection import Selection
 from particlesim.solvers import plan_steps
 
 
-def _acts_on(spec: Any, setup: Setup, key: str = "particles") -> str:
+def _who(setup: Setup) -> Callable[[Selection], str]:
+    """How ``explain`` names a ``particles:`` selection: all, a group, or listed indices."""
     n = setup.state.n
-    sel = getattr(spec, key, None)
-    if sel is None:
-        return f"all {n}"
-    if isinstance(sel, str):
-        return f"group {sel!r} ({len(setup.groups.get(sel, ()))})"
-    shown = ", ".join(str(i) for i in sel[:6]) + (", ..." if len(sel) > 6 else "")
-    return f"[{shown}] ({len(sel)})"
+
+    def who(sel: Selection) -> str:
+        if sel is None:
+            return f"all {n}"
+        if isinstance(sel, str):
+            return f"group {sel!r} ({len(setup.groups.get(sel, ()))})"
+        shown = ", ".join(str(i) for i in sel[:6]) + (", ..." if len(sel) > 6 else "")
+        return f"[{shown}] ({len(sel)})"
+
+    return who
+
+
+def _nature(force: Force) -> str:
+    if not force.dissipative:
+        return "conservative"
+    if force.has_potential:
+        return "conservative + damping"
+    return "non-conservative"
 
 
 def _effects(setup: Setup) -> list[dict[str, Any]]:
+    """One row per force and collider, each describing itself (``acts_on``, ``cost_class``,
+    ``nature``: declared in its own file, see :class:`~particlesim.forces.base.ForceParams`)."""
     n = setup.state.n
+    ctx = setup.context
+    who = _who(setup)
     out = []
     for i, (spec, force) in enumerate(zip(setup.scene.forces, setup.system.forces, strict=True)):
-        if spec.type == "spring":
-            acts = f"{len(spec.pairs)} pairs"
-        else:
-            acts = _acts_on(spec, setup)
-            if spec.type == "nbody" and spec.sources is not None:
-                acts += f"; sources {_acts_on(spec, setup, 'sources')}"
-            if spec.type == "coulomb":
-                kernel: Any = force.kernel  # type: ignore[attr-defined]
-                acts += f"; {kernel.n_recv} charged"
-        if not force.dissipative:
-            nature = "conservative"
-        elif force.has_potential:
-            nature = "conservative + damping"
-        else:
-            nature = "non-conservative"
         out.append(
             {
                 "name": f"forces[{i}]",
                 "type": spec.type,
-                "acts_on": acts,
+                "acts_on": spec.acts_on(who, ctx),
                 "cost": force.cost_class(n),
                 "velocity_dependent": bool(force.velocity_dependent),
-                "nature": nature,
+                "nature": _nature(force),
             }
         )
-    for i, (spec, col) in enumerate(
+    for i, (cspec, col) in enumerate(
         zip(setup.scene.colliders, setup.system.post_step, strict=True)
     ):
         out.append(
             {
                 "name": f"colliders[{i}]",
-                "type": spec.type,
-                "acts_on": _acts_on(spec, setup),
-                "cost": getattr(col, "cost_class", lambda n: "O(n)")(n),
+                "type": cspec.type,
+                "acts_on": cspec.acts_on(who, ctx),
+                "cost": col.cost_class(n),
                 "velocity_dependent": False,
-                "nature": (
-                    "elastic"
-                    if spec.restitution == 1 and spec.friction == 0
-                    else f"e = {spec.restitution:g}, mu = {spec.friction:g}"
-                ),
+                "nature": cspec.nature(),
             }
         )
     return out

@@ -1,19 +1,35 @@
-"""Per-effect cost of a run (``particlesim run --profile``), at no cost when not asked for.
+"""Per-effect cost of a run (``particlesim run --profile``), without changing the run.
 
-When profiling is on, the build wraps each listed force and post-step effect in a timing proxy
-(:class:`TimedForce`, :class:`TimedEffect`) before the System sees it; when it is off nothing is
-wrapped, so the step runs exactly the unprofiled code. A proxy counts calls and the wall time
-spent inside them (``time.perf_counter``; its own overhead, two clock reads per call, is part of
-the figure).
+Profiling never wraps or replaces a force or collider: the :class:`~particlesim.system.System`
+is built from exactly the objects an unprofiled run uses, and every decision made from them
+(the stability verdict, ``--strict``, which engine and stepper run, analytic Jacobians, the
+dissipated-energy bookkeeping) is the same with and without ``--profile``. Instead the System
+is handed a :class:`Profiler` (:meth:`System.profile`), and its own evaluation loop
+(:meth:`System.force`) and post-step loop (:meth:`System.after_step`) time each effect:
+calls and wall time (``time.perf_counter``; its own overhead, two clock reads per call, is
+part of the figure).
+
+A compiled stepper evaluates the scene's effects fused in one kernel and does not go through
+those loops: its effects then show no calls, and the report says that the breakdown needs
+``--engine numpy`` (the whole integration time is still reported).
 """
 
 from __future__ import annotations
 
 import time
-from typing import Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
-from particlesim.forces.base import Force
 from particlesim.state import FloatArray
+
+if TYPE_CHECKING:
+    from particlesim.forces.base import Force
+    from particlesim.system import PostStep
+
+NOT_BROKEN_DOWN = (
+    "the compiled engine evaluates the effects fused in one kernel; run with --engine numpy "
+    "for a per-effect breakdown"
+)
 
 
 class Timer:
@@ -26,81 +42,68 @@ class Timer:
         self.seconds = 0.0
 
 
-class TimedForce(Force):
-    """A force that times its evaluations; everything else is the wrapped force's."""
+class Profiler:
+    """The timers of one run (one per force, then one per post-step effect, in scene order),
+    the timed loops the System runs while profiling, and the report built from them."""
 
-    def __init__(self, inner: Force, timer: Timer):
-        self.inner = inner
-        self.timer = timer
-        self.kind = inner.kind  # type: ignore[misc]
-        self.velocity_dependent = inner.velocity_dependent  # type: ignore[misc]
-        self.has_potential = inner.has_potential  # type: ignore[misc]
+    def __init__(self, forces: Sequence[Force] = (), effects: Sequence[PostStep] = ()):
+        self.force_timers = [Timer(f"forces[{i}]", f.kind) for i, f in enumerate(forces)]
+        self.effect_timers = [
+            Timer(f"colliders[{i}]", str(getattr(e, "kind", type(e).__name__)))
+            for i, e in enumerate(effects)
+        ]
 
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.__dict__["inner"], name)
+    @property
+    def timers(self) -> list[Timer]:
+        return self.force_timers + self.effect_timers
 
-    def accumulate(self, x: FloatArray, v: FloatArray, F: FloatArray) -> None:
-        t0 = time.perf_counter()
-        self.inner.accumulate(x, v, F)
-        self.timer.seconds += time.perf_counter() - t0
-        self.timer.calls += 1
-
-    def accumulate_power(self, x: FloatArray, v: FloatArray, F: FloatArray) -> float:
-        t0 = time.perf_counter()
-        p = self.inner.accumulate_power(x, v, F)
-        self.timer.seconds += time.perf_counter() - t0
-        self.timer.calls += 1
+    # -- the timed loops (System.force / System.after_step call these while profiling) -------
+    def accumulate(
+        self,
+        terms: Sequence[tuple[Force, bool]],
+        x: FloatArray,
+        v: FloatArray,
+        out: FloatArray,
+    ) -> float:
+        """Each force into ``out`` (d, n), timed; returns the non-conservative power (W) of the
+        ``(force, non-conservative)`` terms, exactly as the untimed loop does."""
+        clock = time.perf_counter
+        p = 0.0
+        for (f, nc), timer in zip(terms, self.force_timers, strict=True):
+            t0 = clock()
+            if nc:
+                p += f.accumulate_power(x, v, out)
+            else:
+                f.accumulate(x, v, out)
+            timer.seconds += clock() - t0
+            timer.calls += 1
         return p
 
-    def potential(self, x: FloatArray) -> float:
-        return self.inner.potential(x)
+    def apply(
+        self,
+        effects: Sequence[PostStep],
+        y_old: FloatArray,
+        y_new: FloatArray,
+        t: float,
+        h: float,
+    ) -> bool:
+        """Each post-step effect on the finished step, in order, timed; True if one moved it."""
+        clock = time.perf_counter
+        moved = False
+        for e, timer in zip(effects, self.effect_timers, strict=True):
+            t0 = clock()
+            moved = bool(e.apply(y_old, y_new, t, h)) or moved
+            timer.seconds += clock() - t0
+            timer.calls += 1
+        return moved
 
-    def max_frequency(self, m: FloatArray) -> float:
-        return self.inner.max_frequency(m)
-
-    def cost_class(self, n: int) -> str:
-        return self.inner.cost_class(n)
-
-
-class TimedEffect:
-    """A post-step effect (collider) that times its calls."""
-
-    def __init__(self, inner: Any, timer: Timer):
-        self.inner = inner
-        self.timer = timer
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.__dict__["inner"], name)
-
-    def apply(self, y_old: FloatArray, y_new: FloatArray, t: float, h: float) -> bool:
-        t0 = time.perf_counter()
-        changed = bool(self.inner.apply(y_old, y_new, t, h))
-        self.timer.seconds += time.perf_counter() - t0
-        self.timer.calls += 1
-        return changed
-
-
-class Profiler:
-    """The timers of one run, and the report built from them."""
-
-    def __init__(self) -> None:
-        self.timers: list[Timer] = []
-
-    def force(self, name: str, f: Force) -> Force:
-        timer = Timer(name, f.kind)
-        self.timers.append(timer)
-        return TimedForce(f, timer)
-
-    def effect(self, name: str, e: Any) -> Any:
-        timer = Timer(name, getattr(e, "kind", type(e).__name__))
-        self.timers.append(timer)
-        return TimedEffect(e, timer)
-
+    # -- the report ---------------------------------------------------------------------------
     def report(self, wall_time_s: float, steps: int, evaluations: int) -> dict[str, Any]:
         """Per effect: calls, seconds, share of the integration time; and per-step figures.
 
         ``other`` is the rest of the integration time: the solver's own vector arithmetic,
-        the finite-state checks and recording the frames.
+        the finite-state checks and recording the frames. ``note`` (None when the breakdown
+        is complete) says why the effects show no calls: a compiled stepper ran them fused.
         """
         wall = max(wall_time_s, 1e-300)
         effects = [
@@ -115,6 +118,7 @@ class Profiler:
             for t in self.timers
         ]
         spent = sum(t.seconds for t in self.timers)
+        fused = steps > 0 and bool(self.timers) and all(t.calls == 0 for t in self.timers)
         return {
             "effects": effects,
             "other_time_s": max(0.0, wall_time_s - spent),
@@ -123,4 +127,5 @@ class Profiler:
             "steps": steps,
             "evaluations_per_step": evaluations / steps if steps else 0.0,
             "us_per_step": 1e6 * wall_time_s / steps if steps else 0.0,
+            "note": NOT_BROKEN_DOWN if fused else None,
         }

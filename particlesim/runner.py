@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from particlesim import jsonutil
+from particlesim import drawing, jsonutil
 from particlesim.build import Setup
 from particlesim.engine import Outcome, integrate
 from particlesim.interrupt import StopRequest, stop_requests
@@ -243,6 +243,7 @@ def _run(
             "every": setup.every,
             "solver_options": setup.solver_options,
             "stability": stability.to_dict(),
+            "drawables": drawing.to_json(setup.drawables()),  # what `animate` draws
         },
         flush_frames=spec.flush_frames,
         flush_seconds=spec.flush_seconds,

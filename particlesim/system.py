@@ -6,12 +6,15 @@ A :class:`System` holds only the forces the scene lists. It counts every evaluat
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from particlesim.forces.base import Force
 from particlesim.state import FloatArray
+
+if TYPE_CHECKING:
+    from particlesim.profile import Profiler
 
 
 class PostStep(Protocol):
@@ -35,6 +38,10 @@ class PostStep(Protocol):
     dissipated: float
 
     def apply(self, y_old: FloatArray, y_new: FloatArray, t: float, h: float) -> bool: ...
+
+    def cost_class(self, n: int) -> str:
+        """How the cost of one application grows with n (for ``particlesim explain``)."""
+        ...
 
 
 class System:
@@ -63,11 +70,23 @@ class System:
         self._terms = tuple((f, f.dissipative) for f in self.forces)
         self.power = 0.0
         self._scratch: FloatArray | None = None
+        self.profiler: Profiler | None = None  # see profile(); None: nothing is timed
+
+    def profile(self, profiler: Profiler | None) -> None:
+        """Time each force evaluation and post-step effect into ``profiler`` (None: stop).
+
+        Nothing about the forces, the effects or any decision made from them changes: the same
+        loops run, each call between two clock reads (see :mod:`particlesim.profile`).
+        """
+        self.profiler = profiler
 
     # -- evaluation -------------------------------------------------------------------------
     def force(self, x: FloatArray, v: FloatArray, out: FloatArray) -> FloatArray:
         """Total force (d, n) into ``out``; sets :attr:`power` when some force is dissipative."""
         out.fill(0.0)
+        if self.profiler is not None:
+            self.power = self.profiler.accumulate(self._terms, x, v, out)
+            return out
         if not self.nonconservative:
             for f in self.forces:
                 f.accumulate(x, v, out)
@@ -80,6 +99,17 @@ class System:
                 f.accumulate(x, v, out)
         self.power = p
         return out
+
+    def after_step(self, y_old: FloatArray, y_new: FloatArray, t: float, h: float) -> bool:
+        """Apply every post-step effect, in order, to the accepted step ``y_old`` (t) ->
+        ``y_new`` (t + h), both (2, d, n) (the :class:`PostStep` contract); True when one of
+        them changed ``y_new``, so the stepper drops what it cached about it."""
+        if self.profiler is not None:
+            return self.profiler.apply(self.post_step, y_old, y_new, t, h)
+        moved = False
+        for effect in self.post_step:
+            moved = bool(effect.apply(y_old, y_new, t, h)) or moved
+        return moved
 
     def nonconservative_power(self, x: FloatArray, v: FloatArray) -> float:
         """Power (W) of the non-conservative forces alone at (x, v), each (d, n)."""

@@ -24,6 +24,9 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from particlesim.cli.app import app
+from particlesim.colliders import COLLIDER_PARAMS
+from particlesim.drawing import to_json
+from particlesim.forces import FORCE_PARAMS, BuildContext
 from particlesim.output.animation import (
     AnimationError,
     AnimationUsageError,
@@ -59,7 +62,7 @@ def write_trajectory(
         d=d,
         masses=np.ones(n) if masses is None else masses,
         energy=lambda y: (0.0, 0.0),
-        parameters={"name": "test", "resolved_scene": scene or {"forces": []}},
+        parameters={"name": "test", "drawables": drawables_of(scene or {}, positions[0])},
     )
     for k in range(frames):
         y = np.zeros((2, d, n))
@@ -71,6 +74,18 @@ def write_trajectory(
         writer.flush()
         writer.abort()
     return path
+
+
+def drawables_of(scene: dict, x0: np.ndarray) -> list[dict]:
+    """What a run of ``scene``'s forces and colliders stores for ``animate``: each effect's own
+    declared drawing, through the registries (x0: initial positions (n, d))."""
+    n, d = x0.shape
+    ctx = BuildContext(n=n, d=d, m=np.ones(n), x0=x0.T.copy(), v0=np.zeros((d, n)))
+    items = []
+    for key, registry in (("forces", FORCE_PARAMS), ("colliders", COLLIDER_PARAMS)):
+        for entry in scene.get(key, []):
+            items += registry[entry["type"]].model_validate(entry).drawing(ctx)
+    return to_json(items) + scene.get("extra_drawables", [])
 
 
 def decode(path: Path) -> list[np.ndarray]:
@@ -263,7 +278,7 @@ def _pixel(info, xy):
     return int(r), int(c)
 
 
-def test_colliders_from_the_resolved_scene_are_drawn(tmp_path):
+def test_colliders_are_drawn_as_they_declare(tmp_path):
     # a ball bouncing on the floor y = 0 beside a round obstacle, in a round container
     t = np.linspace(0, 1, 11)
     pos = np.stack([np.linspace(-1, 1, 11), 1.0 + 0.5 * np.abs(np.sin(3 * t))], axis=1)[:, None]
@@ -273,7 +288,12 @@ def test_colliders_from_the_resolved_scene_are_drawn(tmp_path):
             {"type": "plane", "point": [0.0, 0.0], "normal": [0.0, 2.0], "restitution": 0.9},
             {"type": "sphere", "center": [0.0, 3.0], "radius": 0.5, "inside": False},
             {"type": "sphere", "center": [0.0, 1.0], "radius": 4.0, "inside": True},
-            {"type": "box", "whatever": 1},  # unknown kinds are skipped
+        ],
+        # shapes this version does not know, and ones that do not fit the file, are skipped
+        "extra_drawables": [
+            {"shape": "hexagon", "center": [0.0, 0.0]},
+            {"shape": "ball", "center": [0.0, 0.0, 0.0], "radius": 1.0},
+            {"shape": "links", "pairs": [[0, 7]]},
         ],
     }
     info = animate(write_trajectory(tmp_path / "c.h5", pos, scene=scene), tmp_path / "c.gif")

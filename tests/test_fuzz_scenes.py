@@ -8,27 +8,69 @@ problems each name the file; the CLI (through CliRunner, few examples) may only 
 from __future__ import annotations
 
 import math
+from typing import get_args
 
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from pydantic import BaseModel
 from typer.testing import CliRunner
 
 from particlesim.build import load
 from particlesim.config.errors import SceneError
+from particlesim.config.scene import Scene
+from particlesim.registry import (
+    COLLIDER_PARAMS,
+    FORCE_PARAMS,
+    REFERENCE_PARAMS,
+    SOLVERS,
+    effects,
+    example_of,
+)
 from particlesim.size_limits import check_steps
 from tests.conftest import CONFIGS
 
-BUNDLED_TEXTS = [p.read_text() for p in sorted(CONFIGS.glob("*.yaml"))]
+# What the mutations start from: every bundled scene, and every registered effect's example
+# scene (so an effect is fuzzed the moment it is registered).
+BUNDLED_TEXTS = [p.read_text() for p in sorted(CONFIGS.glob("*.yaml"))] + [
+    yaml.safe_dump(example_of(section, name)) for section, name, _ in effects()
+]
 
-KEYS = [
-    "name", "description", "duration", "h", "solver", "particles", "forces", "output", "every",
-    "position", "velocity", "mass", "generate", "count", "seed", "distribution", "low", "high",
-    "mean", "std", "center", "radius", "type", "g", "k", "damping", "rest_length", "pairs",
-    "point", "G", "softening", "uniform", "normal", "ball", "gravity", "drag", "spring",
-    "anchor", "nbody", "rk4", "verlet", "flush_frames", "flush_seconds", "colliders", "groups",
-    "plane", "sphere", "charge", "group", "restitution", "friction", "normal", "sources",
-]  # fmt: skip
+
+def _model_keys(model: type[BaseModel], seen: set[type]) -> set[str]:
+    """Every key a model (and the models nested in its fields) accepts."""
+    if model in seen:
+        return set()
+    seen.add(model)
+    keys = set(model.model_fields)
+    for info in model.model_fields.values():
+        for arg in _types_in(info.annotation):
+            keys |= _model_keys(arg, seen)
+    return keys
+
+
+def _types_in(annotation: object) -> list[type[BaseModel]]:
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    return [m for arg in get_args(annotation) for m in _types_in(arg)]
+
+
+# Keys and names the fuzzer splices in: walked from the scene model and the registries, never
+# listed by hand.
+KEYS = sorted(
+    _model_keys(Scene, set())
+    | {k for _, _, model in effects() for k in _model_keys(model, set())}
+    | {k for model in REFERENCE_PARAMS.values() for k in _model_keys(model, set())}
+    | {k for info in SOLVERS.values() for k in info.params.model_fields}
+    | set(FORCE_PARAMS) | set(COLLIDER_PARAMS) | set(REFERENCE_PARAMS) | set(SOLVERS)
+    | {"uniform", "normal", "ball"}
+)  # fmt: skip
+
+
+def test_the_fuzzed_keys_cover_every_registered_effect():
+    for _, name, model in effects():
+        assert name in KEYS and set(model.model_fields) <= set(KEYS)
+
 
 numbers = st.one_of(
     st.integers(min_value=-3, max_value=60),

@@ -59,6 +59,8 @@ def format_profile(profile: dict[str, Any]) -> str:
         f"    {profile['evaluations_per_step']:.3g} derivative evaluations per step, "
         f"{profile['us_per_step']:.2f} µs per step"
     )
+    if profile.get("note"):
+        lines.append(f"    note: {profile['note']}")
     return "\n".join(lines)
 
 

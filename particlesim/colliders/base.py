@@ -34,12 +34,14 @@ acceleration (exact for uniform gravity).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import Field
 
 from particlesim.config.strict import StrictModel
+from particlesim.drawing import Drawable
 from particlesim.selection import Selection
 from particlesim.state import FloatArray
 
@@ -74,6 +76,10 @@ class Collider(ABC):
         self.collisions = 0  # impacts so far
         self.dissipated = 0.0  # mechanical energy removed so far (J)
         self.calls = 0
+
+    def cost_class(self, n: int) -> str:
+        """How the cost of one application grows (for ``particlesim explain``)."""
+        return "O(n)"
 
     # -- geometry (the shapes implement these) ----------------------------------------------
     @abstractmethod
@@ -234,3 +240,26 @@ class ColliderParams(StrictModel):
 
     def build(self, ctx: Any) -> Collider:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    # -- what a collider tells the rest of particlesim about itself -------------------------
+    # Read through the registry (COLLIDER_PARAMS), never by name: the README's colliders table
+    # (``readme``: its "keys" and "surface" cells), the registry-walking tests (``example``: a
+    # valid entry for the 2-D, three-particle scene of particlesim.registry.EXAMPLE_SCENE),
+    # ``particlesim explain`` (:meth:`acts_on`, :meth:`nature`) and ``particlesim animate``
+    # (:meth:`drawing`). A collider that declares no ``readme`` or ``example`` fails the tests.
+    readme: ClassVar[dict[str, str]] = {}
+    example: ClassVar[dict[str, Any]] = {}
+
+    def acts_on(self, who: Callable[[Selection], str], ctx: Any) -> str:
+        """The "acts on" column of ``explain``; ``who`` renders a ``particles:`` selection."""
+        return who(self.particles)
+
+    def nature(self) -> str:
+        """The "kind" column of ``explain``: elastic, or its restitution and friction."""
+        if self.restitution == 1 and self.friction == 0:
+            return "elastic"
+        return f"e = {self.restitution:g}, mu = {self.friction:g}"
+
+    def drawing(self, ctx: Any) -> list[Drawable]:
+        """What ``particlesim animate`` draws for it (:mod:`particlesim.drawing`)."""
+        return []

@@ -7,12 +7,13 @@ starts on (a particle starting exactly on it counts as on the normal's side).
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
 from particlesim.colliders.base import Collider, ColliderParams
 from particlesim.config.errors import ParamError
+from particlesim.drawing import Drawable, Wall
 from particlesim.forces.base import BuildContext
 from particlesim.selection import select, vector
 from particlesim.state import FloatArray
@@ -72,3 +73,18 @@ class PlaneParams(ColliderParams):
             s = (normal / np.linalg.norm(normal)) @ (x0 - point[:, None])
             side = np.where(s < 0, -1.0, 1.0)
         return Plane(point, normal, m, idx, self.restitution, self.friction, side)
+
+    # -- what this collider tells the README, `explain`, `animate` and the tests --------------
+    readme: ClassVar[dict[str, str]] = {
+        "keys": "`point`, `normal`, `two_sided` (default false)",
+        "surface": "one-sided: the allowed side is where the normal points (a particle found behind is put on the plane); `two_sided: true`: a thin sheet, each particle stays on the side it starts on",
+    }
+    example: ClassVar[dict[str, Any]] = {
+        "type": "plane",
+        "point": [0.0, -1.0],
+        "normal": [0.0, 1.0],
+        "restitution": 0.8,
+    }
+
+    def drawing(self, ctx: BuildContext) -> list[Drawable]:
+        return [Wall(tuple(self.point), tuple(self.normal), solid=not self.two_sided)]

@@ -7,12 +7,13 @@ ends are outside. ``inside: true``: a container, particles stay inside.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
 
 from particlesim.colliders.base import Collider, ColliderParams
+from particlesim.drawing import Ball, Drawable
 from particlesim.forces.base import BuildContext
 from particlesim.selection import select, vector
 from particlesim.state import FloatArray
@@ -86,3 +87,19 @@ class SphereParams(ColliderParams):
             self.restitution,
             self.friction,
         )
+
+    # -- what this collider tells the README, `explain`, `animate` and the tests --------------
+    readme: ClassVar[dict[str, str]] = {
+        "keys": "`center`, `radius`, `inside` (default false)",
+        "surface": "`inside: false`: a solid obstacle; `inside: true`: a container",
+    }
+    example: ClassVar[dict[str, Any]] = {
+        "type": "sphere",
+        "center": [0.3, 0.3],
+        "radius": 5.0,
+        "inside": True,
+        "friction": 0.1,
+    }
+
+    def drawing(self, ctx: BuildContext) -> list[Drawable]:
+        return [Ball(tuple(self.center), self.radius, self.inside)]

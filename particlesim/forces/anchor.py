@@ -7,11 +7,12 @@ U = k/2 (|l| - r)^2.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
 
+from particlesim.drawing import Drawable, Tethers
 from particlesim.forces.base import BuildContext, Force, ForceParams, LinearizedForce
 from particlesim.selection import Selection, select, vector
 from particlesim.state import FloatArray
@@ -117,3 +118,23 @@ class AnchorParams(ForceParams):
         return Anchor(
             idx, vector(self.point, ctx.d, "point"), self.k, self.damping, self.rest_length
         )
+
+    # -- what this force tells the README, `explain`, `animate` and the tests --------------
+    readme: ClassVar[dict[str, str]] = {
+        "keys": "`point: [..]`, `k`, `particles` (default all), `damping` (default 0), `rest_length` (default 0)",
+        "law": "damped spring to a fixed point: F = −k(‖l‖ − r) l/‖l‖ − c v, l = x − p (r = 0: F = −k(x − p) − c v)",
+        "potential": "k/2 (‖l‖ − r)²",
+        "velocity_dependent": "when `damping` ≠ 0",
+    }
+    example: ClassVar[dict[str, Any]] = {
+        "type": "anchor",
+        "point": [0.0, 0.0],
+        "k": 5.0,
+        "damping": 0.2,
+        "particles": [1, 2],
+    }
+
+    def drawing(self, ctx: BuildContext) -> list[Drawable]:
+        idx = select(self.particles, ctx)
+        held = range(ctx.n) if idx is None else idx.tolist()
+        return [Tethers(tuple(self.point), tuple(int(i) for i in held))]

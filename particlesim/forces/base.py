@@ -15,12 +15,15 @@ the scene lists it; nothing else is constructed or evaluated.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 
 from particlesim.config.strict import StrictModel
+from particlesim.drawing import Drawable
+from particlesim.selection import Selection
 from particlesim.state import FloatArray
 
 FD_STEP = float(np.finfo(np.float64).eps) ** (1 / 3)  # central differences: balances h^2 and eps/h
@@ -181,6 +184,25 @@ class ForceParams(StrictModel):
 
     def build(self, ctx: BuildContext) -> Force:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    # -- what a force tells the rest of particlesim about itself ----------------------------
+    # Read through the registry (FORCE_PARAMS), never by name: the README's forces table
+    # (``readme``: its "keys", "law", "potential" and "velocity_dependent" cells), the
+    # registry-walking tests (``example``: a valid entry for the 2-D, three-particle scene of
+    # particlesim.registry.EXAMPLE_SCENE), ``particlesim explain`` (:meth:`acts_on`) and
+    # ``particlesim animate`` (:meth:`drawing`). A force that declares no ``readme`` or
+    # ``example`` fails the tests.
+    readme: ClassVar[dict[str, str]] = {}
+    example: ClassVar[dict[str, Any]] = {}
+
+    def acts_on(self, who: Callable[[Selection], str], ctx: BuildContext) -> str:
+        """The "acts on" column of ``explain``; ``who`` renders a ``particles:`` selection
+        ("all 3", "group 'g' (2)", "[0, 1] (2)")."""
+        return who(getattr(self, "particles", None))
+
+    def drawing(self, ctx: BuildContext) -> list[Drawable]:
+        """What ``particlesim animate`` draws for it (:mod:`particlesim.drawing`); none."""
+        return []
 
     def describe(self) -> dict[str, Any]:
         return self.model_dump()

@@ -12,7 +12,8 @@ N m^2/C^2 (CODATA 2018, 1/(4 pi eps0)). Shares its kernel with ``nbody``
 
 from __future__ import annotations
 
-from typing import Literal
+from collections.abc import Callable
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
@@ -57,3 +58,17 @@ class CoulombParams(ForceParams):
 
     def build(self, ctx: BuildContext) -> Force:
         return Coulomb(self.k, self.softening, ctx.charges(), select(self.particles, ctx))
+
+    # -- what this force tells the README, `explain`, `animate` and the tests --------------
+    readme: ClassVar[dict[str, str]] = {
+        "keys": "`k` (default 1; SI 8.9875517923e9 N m²/C²), `softening` ε (default 0); charges from each particle's `charge`",
+        "law": "F_i = k q_i Σ_j q_j (x_i − x_j) / (‖x_i − x_j‖² + ε²)^{3/2}",
+        "potential": "k Σ_{i<j} q_i q_j / √(r² + ε²)",
+        "velocity_dependent": "no",
+    }
+    example: ClassVar[dict[str, Any]] = {"type": "coulomb", "k": 1.0, "softening": 0.01}
+
+    def acts_on(self, who: Callable[[Selection], str], ctx: BuildContext) -> str:
+        idx = select(self.particles, ctx)
+        q = ctx.charges() if idx is None else ctx.charges()[idx]
+        return f"{who(self.particles)}; {int(np.count_nonzero(q))} charged"

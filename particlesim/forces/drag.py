@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
@@ -50,3 +50,12 @@ class DragParams(ForceParams):
 
     def build(self, ctx: BuildContext) -> Force:
         return LinearDrag(self.k, select(self.particles, ctx))
+
+    # -- what this force tells the README, `explain`, `animate` and the tests --------------
+    readme: ClassVar[dict[str, str]] = {
+        "keys": "`k` (kg/s, ≥ 0)",
+        "law": "F = −k v",
+        "potential": "—",
+        "velocity_dependent": "yes",
+    }
+    example: ClassVar[dict[str, Any]] = {"type": "drag", "k": 0.5}

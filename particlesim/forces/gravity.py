@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -46,3 +46,12 @@ class GravityParams(ForceParams):
 
     def build(self, ctx: BuildContext) -> Force:
         return UniformGravity(vector(self.g, ctx.d, "g"), ctx.m, select(self.particles, ctx))
+
+    # -- what this force tells the README, `explain`, `animate` and the tests --------------
+    readme: ClassVar[dict[str, str]] = {
+        "keys": "`g: [..]` (m/s²)",
+        "law": "F = m g",
+        "potential": "U = −m g·x",
+        "velocity_dependent": "no",
+    }
+    example: ClassVar[dict[str, Any]] = {"type": "gravity", "g": [0.0, -9.81]}

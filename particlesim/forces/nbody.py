@@ -12,7 +12,8 @@ massless test particles (the restricted problem). See :mod:`particlesim.forces._
 
 from __future__ import annotations
 
-from typing import Literal
+from collections.abc import Callable
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
@@ -97,3 +98,21 @@ class NBodyParams(ForceParams):
             select(self.particles, ctx, "particles"),
             select(self.sources, ctx, "sources"),
         )
+
+    # -- what this force tells the README, `explain`, `animate` and the tests --------------
+    readme: ClassVar[dict[str, str]] = {
+        "keys": "`G` (default 1), `softening` ε (default 0), `particles` (who feels it, default all), `sources` (who attracts, default all)",
+        "law": "F_i = Σ_{j∈sources} G m_i m_j (x_j − x_i) / (‖x_j − x_i‖² + ε²)^{3/2}",
+        "potential": "−Σ_{pairs with a source} G m_i m_j / √(r² + ε²)",
+        "velocity_dependent": "no",
+    }
+    example: ClassVar[dict[str, Any]] = {
+        "type": "nbody",
+        "G": 1.0,
+        "softening": 0.01,
+        "sources": [0, 1],
+    }
+
+    def acts_on(self, who: Callable[[Selection], str], ctx: BuildContext) -> str:
+        sources = "" if self.sources is None else f"; sources {who(self.sources)}"
+        return who(self.particles) + sources

@@ -5,7 +5,7 @@ No potential; the power -c |v|^3 is always dissipated.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
@@ -41,3 +41,12 @@ class QuadraticDragParams(ForceParams):
 
     def build(self, ctx: BuildContext) -> Force:
         return QuadraticDrag(self.c, select(self.particles, ctx))
+
+    # -- what this force tells the README, `explain`, `animate` and the tests --------------
+    readme: ClassVar[dict[str, str]] = {
+        "keys": "`c` (kg/m, ≥ 0; c = ρ C_d A / 2)",
+        "law": "F = −c ‖v‖ v",
+        "potential": "—",
+        "velocity_dependent": "yes",
+    }
+    example: ClassVar[dict[str, Any]] = {"type": "quadratic_drag", "c": 0.1}

@@ -10,14 +10,16 @@ Dynamics", damped spring). Elastic potential U = k/2 (|l| - r)^2 per pair.
 
 from __future__ import annotations
 
-from typing import Literal
+from collections.abc import Callable
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field, field_validator
 
 from particlesim.config.errors import ParamError
+from particlesim.drawing import Drawable, Links
 from particlesim.forces.base import BuildContext, Force, ForceParams, LinearizedForce
-from particlesim.selection import per_item
+from particlesim.selection import Selection, per_item
 from particlesim.state import FloatArray
 
 
@@ -178,3 +180,23 @@ class SpringParams(ForceParams):
             r = np.sqrt(np.sum(d0 * d0, axis=0))
         assert k is not None and c is not None
         return DampedSprings(ij[:, 0].copy(), ij[:, 1].copy(), k, c, r)
+
+    # -- what this force tells the README, `explain`, `animate` and the tests --------------
+    readme: ClassVar[dict[str, str]] = {
+        "keys": "`pairs: [[i, j], ..]`, `k`, `damping` (default 0), `rest_length` (default: initial distance); each of `k`, `damping`, `rest_length` one value or one per pair",
+        "law": "Witkin–Baraff damped spring: F_i = −[k(‖l‖ − r) + c (l̇·l)/‖l‖] l/‖l‖, F_j = −F_i, l = x_i − x_j",
+        "potential": "k/2 (‖l‖ − r)²",
+        "velocity_dependent": "when `damping` ≠ 0",
+    }
+    example: ClassVar[dict[str, Any]] = {
+        "type": "spring",
+        "pairs": [[0, 1], [1, 2]],
+        "k": 10.0,
+        "damping": 0.1,
+    }
+
+    def acts_on(self, who: Callable[[Selection], str], ctx: BuildContext) -> str:
+        return f"{len(self.pairs)} pairs"
+
+    def drawing(self, ctx: BuildContext) -> list[Drawable]:
+        return [Links(tuple((int(i), int(j)) for i, j in self.pairs))]

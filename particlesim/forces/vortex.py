@@ -14,7 +14,7 @@ up). It does not depend on velocity.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
@@ -91,3 +91,17 @@ class VortexParams(ForceParams):
             self.falloff,
             select(self.particles, ctx),
         )
+
+    # -- what this force tells the README, `explain`, `animate` and the tests --------------
+    readme: ClassVar[dict[str, str]] = {
+        "keys": "`center: [..]`, `strength` s (N, sign = sense), `core` a (m, > 0), `falloff` p (≥ 0, default 1), `axis` (3-D only, default z)",
+        "law": "F = s a^p (â × r⊥) / (‖r⊥‖² + a²)^{(p+1)/2}, r⊥ the part of x − center normal to the axis: solid-body swirl inside the core, ∝ ‖r⊥‖^{−p} outside",
+        "potential": "— (it has a curl)",
+        "velocity_dependent": "no",
+    }
+    example: ClassVar[dict[str, Any]] = {
+        "type": "vortex",
+        "center": [0.5, 0.5],
+        "strength": 1.0,
+        "core": 0.2,
+    }

@@ -7,7 +7,7 @@ particles (negative dissipated energy) as well as take it.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -57,3 +57,17 @@ class WindParams(ForceParams):
         return Wind(
             vector(self.velocity, ctx.d, "velocity"), self.k, self.c, select(self.particles, ctx)
         )
+
+    # -- what this force tells the README, `explain`, `animate` and the tests --------------
+    readme: ClassVar[dict[str, str]] = {
+        "keys": "`velocity: [..]` w (m/s), `k` (kg/s), `c` (kg/m), at least one > 0",
+        "law": "F = −k (v − w) − c ‖v − w‖ (v − w)",
+        "potential": "—",
+        "velocity_dependent": "yes",
+    }
+    example: ClassVar[dict[str, Any]] = {
+        "type": "wind",
+        "velocity": [1.0, 0.0],
+        "k": 0.2,
+        "c": 0.05,
+    }

@@ -33,7 +33,7 @@ def register(info: SolverInfo) -> SolverInfo:
     return info
 
 
-def _register_tableau(tab: ButcherTableau, description: str) -> None:
+def _register_tableau(tab: ButcherTableau, description: str, notes: str) -> None:
     register(
         SolverInfo(
             name=tab.name,
@@ -44,17 +44,34 @@ def _register_tableau(tab: ButcherTableau, description: str) -> None:
             make=rk_factory(tab),
             stability_limit_imag=tab.imaginary_stability_limit(),
             method={"tableau": tab},
+            notes=notes,
         )
     )
 
 
-_register_tableau(EULER, "explicit Euler")
-_register_tableau(MIDPOINT, "explicit midpoint (RK2)")
-_register_tableau(RK3, "Kutta's third-order Runge-Kutta")
-_register_tableau(RK4, "classic fourth-order Runge-Kutta")
+_register_tableau(
+    EULER,
+    "explicit Euler",
+    "unstable on any undamped oscillator",
+)
+_register_tableau(
+    MIDPOINT,
+    "explicit midpoint (RK2)",
+    "two Euler calls: half step, then a full step with the midpoint slope",
+)
+_register_tableau(
+    RK3,
+    "Kutta's third-order Runge-Kutta",
+    "Kutta's: k3 = f(s − h k1 + 2h k2); stable for h·ω ≤ √3 on the imaginary axis",
+)
+_register_tableau(
+    RK4,
+    "classic fourth-order Runge-Kutta",
+    "classic; stable for h·ω ≤ 2√2",
+)
 
 
-def _register_splitting(name: str, order: int, ops: list[Op], description: str) -> None:
+def _register_splitting(name: str, order: int, ops: list[Op], description: str, notes: str) -> None:
     register(
         SolverInfo(
             name=name,
@@ -67,22 +84,31 @@ def _register_splitting(name: str, order: int, ops: list[Op], description: str) 
             requires_velocity_independent=True,
             stability_limit_imag=splitting_stability_limit(ops),
             method={"ops": ops},
+            notes=notes,
         )
     )
 
 
-_register_splitting("symplectic_euler", 1, SYMPLECTIC_EULER, "symplectic Euler (kick, then drift)")
+_register_splitting(
+    "symplectic_euler",
+    1,
+    SYMPLECTIC_EULER,
+    "symplectic Euler (kick, then drift)",
+    "kick then drift; needs velocity-independent forces",
+)
 _register_splitting(
     "verlet",
     2,
     VELOCITY_VERLET,
     "velocity Verlet (half kick, drift, half kick; one force evaluation per step)",
+    "velocity Verlet; one force evaluation per step after the first; needs velocity-independent forces",
 )
 _register_splitting(
     "yoshida4",
     4,
     YOSHIDA4,
     "Yoshida's 4th-order symplectic composition of three Verlet steps (w1, w0, w1)",
+    "Yoshida (1990) composition of three Verlet steps w1 h, w0 h, w1 h, w1 = 1/(2 − 2^{1/3}), w0 = −2^{1/3}/(2 − 2^{1/3}); stable for h·ω ≤ 1.573; needs velocity-independent forces",
 )
 register(
     SolverInfo(
@@ -96,6 +122,7 @@ register(
         stability_limit_imag=DORMAND_PRINCE_54.tableau.imaginary_stability_limit(),
         method={"tableau": DORMAND_PRINCE_54.tableau, "pair": DORMAND_PRINCE_54},
         params=AdaptiveOptions,
+        notes="Dormand–Prince 5(4) with error control (`rtol`, `atol`), Gustafsson PI controller, FSAL (7 stages, 6 new evaluations per accepted step), `min_step` limit, `max_step`; propagates the 5th-order solution",
     )
 )
 register(
@@ -113,6 +140,7 @@ register(
         stability_limit_imag=DOP853.tableau.imaginary_stability_limit(),
         method={"tableau": DOP853.tableau, "pair": DOP853},
         params=AdaptiveOptions,
+        notes="Dormand–Prince 8(5,3) (Hairer's DOP853): the same options and controller as `rk45`, Hairer's combined 5th/3rd-order error estimate, FSAL (12 stages + the next step's first, 12 new evaluations per accepted step); the most accurate per unit of time at tight tolerances (Kepler e = 0.5, 10 orbits, to 1e-9: 0.65× REBOUND IAS15's time, 0.015× scipy DOP853's; benchmarks/README.md)",
     )
 )
 register(
@@ -126,6 +154,8 @@ register(
         implicit=True,
         stability_limit_imag=None,
         params=ImplicitOptions,
+        notes="Baraff–Witkin linearized implicit Euler, matrix-free conjugate gradients on M − hD − h²K; A- and L-stable; damps numerically (see Stability)",
+        evals_label="1 (+ CG)",
     )
 )
 register(
@@ -140,6 +170,8 @@ register(
         symplectic=True,
         stability_limit_imag=None,
         params=MidpointOptions,
+        notes="implicit midpoint rule, Newton iteration (Jacobian by CG) to `tol` = 1e-12; A-stable, symmetric, no numerical damping; handles velocity-dependent forces",
+        evals_label="~3 (+ CG)",
     )
 )
 

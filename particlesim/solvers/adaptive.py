@@ -226,10 +226,10 @@ class AdaptiveRKStepper(Stepper):
                 if self.system.nonconservative:
                     # the pair's b-quadrature of D' = -P, as in ExplicitRKStepper (order p)
                     self.dissipated -= h * sum(bj * self.stage_power[j] for j, bj in self.b)
-                moved = False
-                for effect in self.system.post_step:  # the PostStep contract (system.py)
-                    if effect.apply(self.y, self.y_new, self.t, h):
-                        moved = True
+                # the PostStep contract (system.py)
+                moved = bool(self.system.post_step) and self.system.after_step(
+                    self.y, self.y_new, self.t, h
+                )
                 if moved:
                     self.invalidate()
                 self.y, self.y_new = self.y_new, self.y

@@ -172,11 +172,10 @@ class FixedStepper(Stepper):
             h = self.step_size(k)
             self._step(self.y, self.out, self.t, h)
             work = self._dissipated_in_step(self.y, self.out, self.t, h) if tracks else 0.0
-            for effect in self.system.post_step:
-                if effect.apply(self.y, self.out, self.t, h):
-                    self.invalidate()
-                    if self.compensated:  # the effect moved the state: carried bits are stale
-                        self.comp.fill(0.0)
+            if self.system.post_step and self.system.after_step(self.y, self.out, self.t, h):
+                self.invalidate()
+                if self.compensated:  # an effect moved the state: carried bits are stale
+                    self.comp.fill(0.0)
             if not is_finite(self.out):
                 self.failure = Failure(k + 1, self.t, first_bad_particles(self.out))
                 return
@@ -234,6 +233,10 @@ class SolverInfo:
     # compiled steppers; not the user's options (those are ``params``, given as ``solver_options``)
     method: dict[str, Any] = field(default_factory=dict)
     params: type[SolverOptions] = FixedStepOptions  # the scene options, passed to ``make``
+    # the README's solvers table (particlesim.readme_tables): its "notes" cell, and the
+    # "evaluations / step" cell when it is more than ``evals_per_step`` (linear solves, ...)
+    notes: str = ""
+    evals_label: str | None = None
 
     def kinds(self) -> list[str]:
         out = ["implicit" if self.implicit else "explicit"]

@@ -9,11 +9,11 @@ What is drawn, per frame:
 * particles as discs whose area grows like m^(2/3) (spheres of one density: diameter ∝ m^(1/3));
 * optional fading trails: each particle's positions at the last ``trail`` *drawn* frames (in
   1-D runs the trail runs downward with age, so it draws x(t) like a seismogram);
-* springs (``spring`` forces) as lines between their particles, anchors (``anchor`` forces) as a
-  ``+`` at the anchor point with a thin line to each anchored particle;
-* colliders (``colliders:`` in the resolved scene: ``{type: plane, point, normal}`` with the solid
-  side shaded, ``{type: sphere, center, radius, inside}`` as a disc or, for ``inside`` containers,
-  an outline);
+* what the run's forces and colliders declared (:mod:`particlesim.drawing`, stored in the file
+  as ``parameters/particlesim/drawables``): links between particles (springs), a ``+`` at a
+  fixed point with a thin line to each particle it holds (anchors), walls with their solid side
+  shaded (planes; a two-sided one as a plain line or sheet), balls as a disc or, for containers,
+  an outline (spheres);
 * the simulated time, and fixed axes that contain the whole run.
 
 3-D runs are projected orthographically: ``xy``, ``xz``, ``yz`` or the isometric view ``iso``

@@ -4,11 +4,13 @@ shapes (half-planes, plane sections) colliders are drawn as. No drawing, no file
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from particlesim.drawing import Ball, Drawable, Links, Tethers, Wall
 from particlesim.output.animation.errors import AnimationUsageError
 from particlesim.state import FloatArray
 
@@ -83,6 +85,7 @@ def default_view(d: int) -> str:
 class Plane:
     point: FloatArray  # (d,) m
     normal: FloatArray  # (d,) unit, pointing into the free side
+    solid: bool = True  # shade the side behind the normal (a one-sided wall)
 
 
 @dataclass
@@ -94,75 +97,28 @@ class Sphere:
 
 @dataclass
 class SceneGeometry:
-    """The drawable structure of a scene, from its resolved form (unknown entries are skipped)."""
+    """What is drawn besides the particles, from the effects' declared drawables."""
 
     pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))  # (P, 2)
     anchors: list[tuple[FloatArray, np.ndarray]] = field(default_factory=list)  # point, indices
     colliders: list[Plane | Sphere] = field(default_factory=list)
 
 
-def _vector(value: Any, d: int) -> FloatArray | None:
-    try:
-        arr = np.asarray(value, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        return None
-    return arr if arr.shape == (d,) and np.all(np.isfinite(arr)) else None
-
-
-def _indices(value: Any, n: int, groups: Any) -> np.ndarray | None:
-    """Particle indices from ``particles:`` (absent: all; a list; or a name under ``groups:``)."""
-    if value is None:
-        return np.arange(n)
-    if isinstance(value, str):
-        if isinstance(groups, dict) and value in groups:
-            group = groups[value]
-            if isinstance(group, dict):
-                group = group.get("particles", group.get("indices"))
-            return _indices(group, n, None) if group is not None else None
-        return None
-    try:
-        idx = np.asarray(value, dtype=np.int64).reshape(-1)
-    except (TypeError, ValueError):
-        return None
-    return idx[(idx >= 0) & (idx < n)]
-
-
-def scene_geometry(resolved: dict[str, Any], n: int, d: int) -> SceneGeometry:
-    """Springs, anchors and colliders of a resolved scene (the ``resolved_scene`` attribute)."""
+def scene_geometry(drawables: Sequence[Drawable]) -> SceneGeometry:
+    """Links, tethers, walls and balls (:mod:`particlesim.drawing`, as the run's effects
+    declared them) as arrays for the renderer."""
     geo = SceneGeometry()
-    groups = resolved.get("groups")
-    pairs: list[np.ndarray] = []
-    for force in resolved.get("forces") or []:
-        if not isinstance(force, dict):
-            continue
-        if force.get("type") == "spring":
-            try:
-                p = np.asarray(force.get("pairs") or [], dtype=np.int64).reshape(-1, 2)
-            except (TypeError, ValueError):
-                continue
-            pairs.append(p[np.all((p >= 0) & (p < n), axis=1)])
-        elif force.get("type") == "anchor":
-            point = _vector(force.get("point"), d)
-            idx = _indices(force.get("particles"), n, groups)
-            if point is not None:
-                geo.anchors.append((point, idx if idx is not None else np.zeros(0, np.int64)))
+    pairs = [np.asarray(item.pairs, dtype=np.int64).reshape(-1, 2) for item in drawables
+             if isinstance(item, Links)]  # fmt: skip
     if pairs:
         geo.pairs = np.concatenate(pairs)
-    for c in resolved.get("colliders") or []:
-        if not isinstance(c, dict):
-            continue
-        if c.get("type") == "plane":
-            point, normal = _vector(c.get("point"), d), _vector(c.get("normal"), d)
-            if point is not None and normal is not None and np.linalg.norm(normal) > 0:
-                geo.colliders.append(Plane(point, normal / np.linalg.norm(normal)))
-        elif c.get("type") == "sphere":
-            center = _vector(c.get("center"), d)
-            radius = c.get("radius")
-            if center is not None and isinstance(radius, (int, float)) and radius > 0:
-                inside = c.get("inside")
-                if inside is None:
-                    inside = c.get("side") == "inside"
-                geo.colliders.append(Sphere(center, float(radius), bool(inside)))
+    for item in drawables:
+        if isinstance(item, Tethers):
+            geo.anchors.append((np.asarray(item.point), np.asarray(item.particles, np.int64)))
+        elif isinstance(item, Wall):
+            geo.colliders.append(Plane(np.asarray(item.point), np.asarray(item.normal), item.solid))
+        elif isinstance(item, Ball):
+            geo.colliders.append(Sphere(np.asarray(item.center), item.radius, item.inside))
     return geo
 
 

@@ -141,7 +141,7 @@ def animate(
         indices = select_frames(reader.frames, every, max_frames)
         times = reader.times(indices)
         lo, hi, raw_lo, raw_hi = run_bounds(reader, P)
-        geometry = scene_geometry(reader.resolved_scene, reader.n, reader.d)
+        geometry = scene_geometry(reader.drawables)
         for point, _ in geometry.anchors:
             q = P @ point
             lo, hi = np.minimum(lo, q), np.maximum(hi, q)

@@ -17,6 +17,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from particlesim.drawing import Drawable, from_json
 from particlesim.output.animation.errors import AnimationError
 from particlesim.output.h5md import (
     TrajectoryFileError,
@@ -84,15 +85,14 @@ class TrajectoryReader:
         self.parameters: dict[str, Any] = params
         self.name = str(params.get("name", "") or self.path.name.split(".")[0])
         self.status = str(params.get("status", "unknown"))
-        self.resolved_scene: dict[str, Any] = {}
-        raw = params.get("resolved_scene")
-        if raw is not None:
-            try:
-                scene = json.loads(raw)
-            except (TypeError, ValueError):
-                scene = None
-            if isinstance(scene, dict):
-                self.resolved_scene = scene
+        # what the run's effects asked to be drawn (particlesim.drawing); unknown shapes and
+        # entries that do not fit this file are skipped
+        raw = params.get("drawables")
+        try:
+            stored = json.loads(raw) if isinstance(raw, str) else None
+        except ValueError:
+            stored = None
+        self.drawables: list[Drawable] = from_json(stored, self.n, self.d)
 
     def times(self, indices: np.ndarray) -> FloatArray:
         """Recorded times [s] of the frames ``indices`` (increasing), shape (len(indices),)."""

@@ -220,11 +220,12 @@ class Renderer:
                     p = float(c.point[0])
                     far = (x1 - x0) * 10
                     solid = (p - far, p) if c.normal[0] > 0 else (p, p + far)
-                    ax.axvspan(*solid, color=SOLID, alpha=0.6, lw=0, zorder=1)
+                    if c.solid:
+                        ax.axvspan(*solid, color=SOLID, alpha=0.6, lw=0, zorder=1)
                     ax.axvline(p, color="#666666", lw=1.2, zorder=1)
                 elif self.d == 2:
                     poly = _half_plane_in_rect(c.point, c.normal, (x0, x1, y0, y1))
-                    if len(poly) >= 3:
+                    if c.solid and len(poly) >= 3:
                         ax.add_patch(
                             Polygon(poly, closed=True, fc=SOLID, ec="none", alpha=0.6, zorder=1)
                         )
