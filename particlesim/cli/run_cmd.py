@@ -85,7 +85,12 @@ def run_command(
         bool, typer.Option("--no-plots", help="Skip trajectory.png and energy.png.")
     ] = False,
     force: Annotated[
-        bool, typer.Option("--force", help="Overwrite an existing output folder.")
+        bool,
+        typer.Option(
+            "--force",
+            help="Overwrite the results particlesim wrote in an existing output folder "
+            "(nothing else is removed).",
+        ),
     ] = False,
     from_file: Annotated[
         Path | None,
@@ -125,10 +130,20 @@ def run_command(
     animate: Annotated[
         bool, typer.Option("--animate", help="Also write animation.gif (see `animate`).")
     ] = False,
+    author: Annotated[
+        str | None,
+        typer.Option(
+            "--author",
+            metavar="NAME",
+            help="The file's h5md author (default $PARTICLESIM_AUTHOR, else git's user.name, "
+            "else $USER).",
+        ),
+    ] = None,
 ) -> None:
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
-    from particlesim.runner import OutputExistsError, default_out_dir, run
+    from particlesim.outdir import OutputFolderError
+    from particlesim.runner import default_out_dir, run
     from particlesim.stability import diagnose
 
     if (scene is None) == (from_file is None):
@@ -193,8 +208,9 @@ def run_command(
                 max_steps=max_steps,
                 max_energy_growth=max_energy_growth,
                 stability=stability,
+                author=author,
             )
-    except OutputExistsError as exc:
+    except OutputFolderError as exc:  # exists (no --force), locked, or not particlesim's
         raise fail(f"error: {exc}", EXIT_USAGE) from None
     finally:
         if bar is not None:
