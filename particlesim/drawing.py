@@ -20,10 +20,12 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Links:
-    """Lines between pairs of particles that move with them (springs)."""
+    """Lines between pairs of particles that move with them (springs). ``bonds``: when given,
+    the pairs are also stored as the H5MD connectivity dataset ``/connectivity/<bonds>``."""
 
     shape: ClassVar[str] = "links"
     pairs: tuple[tuple[int, int], ...]
+    bonds: str = ""
 
 
 @dataclass(frozen=True)
@@ -94,7 +96,7 @@ def _parse(entry: dict[str, Any], n: int, d: int) -> Drawable | None:
     if shape == "links":
         p = np.asarray(entry["pairs"], dtype=np.int64).reshape(-1, 2)
         p = p[np.all((p >= 0) & (p < n), axis=1)]
-        return Links(tuple((int(i), int(j)) for i, j in p))
+        return Links(tuple((int(i), int(j)) for i, j in p), str(entry.get("bonds", "")))
     if shape == "tethers":
         idx = np.asarray(entry["particles"], dtype=np.int64).reshape(-1)
         idx = idx[(idx >= 0) & (idx < n)]

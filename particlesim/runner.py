@@ -343,11 +343,14 @@ def _run(
 
 
 def connectivity(setup: Setup) -> dict[str, np.ndarray]:
-    """The scene's bonds for ``/connectivity`` of the file: ``springs`` (P, 2), the particle
-    index pairs of every spring force in scene order (empty dict: no springs)."""
-    springs: list[Any] = [f for f in setup.system.forces if f.kind == "spring"]
-    pairs = [np.stack([np.asarray(f.i), np.asarray(f.j)], axis=1) for f in springs]
-    return {"springs": np.concatenate(pairs)} if pairs else {}
+    """The scene's bonds for ``/connectivity`` of the file: each name an effect declared in its
+    drawing (:class:`particlesim.drawing.Links` ``bonds``; springs: ``springs``) -> the particle
+    index pairs (P, 2), in scene order (empty dict: none)."""
+    bonds: dict[str, list[tuple[int, int]]] = {}
+    for item in setup.drawables():
+        if isinstance(item, drawing.Links) and item.bonds:
+            bonds.setdefault(item.bonds, []).extend(item.pairs)
+    return {name: np.asarray(pairs, dtype=np.int64).reshape(-1, 2) for name, pairs in bonds.items()}
 
 
 def _charges(setup: Setup) -> np.ndarray | None:

@@ -199,4 +199,4 @@ class SpringParams(ForceParams):
         return f"{len(self.pairs)} pairs"
 
     def drawing(self, ctx: BuildContext) -> list[Drawable]:
-        return [Links(tuple((int(i), int(j)) for i, j in self.pairs))]
+        return [Links(tuple((int(i), int(j)) for i, j in self.pairs), bonds="springs")]

@@ -445,4 +445,9 @@ INFO = SolverInfo(
     stability_limit_imag=None,
     method={"gauss_radau": {"H": H, "C": C, "D": D, "W": W}},
     params=GaussRadauOptions,
+    notes=(
+        "IAS15 (Rein & Spiegel 2015): 15th-order Gauss–Radau predictor–corrector for x'' = a, "
+        "the step set from the last series term (`epsilon`, default 1e-9), compensated "
+        "summation; about 15 evaluations per step (1 + 7 per corrector iteration)"
+    ),
 )
