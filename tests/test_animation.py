@@ -536,3 +536,19 @@ def test_parse_size():
     with pytest.raises(AnimationError):
         animate(Path("/nonexistent/x.h5"), Path("/tmp/x.gif"))
     assert issubclass(EncoderError, RuntimeError)
+
+
+def test_a_two_sided_plane_is_a_line_with_no_solid_side(tmp_path):
+    pos = np.stack([np.linspace(-1, 1, 5), np.linspace(1, -1, 5)], axis=1)[:, None]
+    infos = {}
+    for two_sided in (False, True):
+        plane = {"type": "plane", "point": [0.0, 0.0], "normal": [0.0, 1.0]}
+        scene = {"colliders": [{**plane, "two_sided": two_sided}]}
+        path = write_trajectory(tmp_path / f"p{two_sided}.h5", pos, scene=scene)
+        infos[two_sided] = animate(path, tmp_path / f"p{two_sided}.gif")
+    for two_sided, info in infos.items():
+        rgb = decode(info.path)[0]
+        below = rgb[_pixel(info, (0.5, -0.5))]
+        assert bool(np.linalg.norm(below - 255) > 40) is (not two_sided)  # shaded only if one-sided
+        r, c = _pixel(info, (0.5, 0.0))
+        assert rgb[r - 2 : r + 3, c].min() < 160  # the plane's line is drawn either way

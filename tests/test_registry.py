@@ -21,7 +21,7 @@ from particlesim.cli.app import app
 from particlesim.drawing import SHAPES, from_json, to_json
 from particlesim.explain import explain
 from particlesim.readme_tables import COLUMNS, render
-from particlesim.registry import SOLVERS, effects, example_of, example_scene
+from particlesim.registry import FORCE_PARAMS, SOLVERS, effects, example_of, example_scene
 from particlesim.stability import diagnose
 from particlesim.state import position_rows, velocity_rows
 from tests.conftest import ROOT
@@ -153,3 +153,66 @@ def test_readme_tables_are_the_registries():
         assert f"| `{name}` |" in text
     for name in SOLVERS:
         assert f"| `{name}` |" in text
+
+
+def _built(name: str):
+    setup = _load(example_of("forces", name))
+    (force,) = setup.system.forces
+    return force, position_rows(setup.state.y).copy(), velocity_rows(setup.state.y).copy()
+
+
+WITH_POTENTIAL = [n for n in FORCE_PARAMS if _built(n)[0].has_potential]
+
+
+@pytest.mark.parametrize("name", WITH_POTENTIAL)
+def test_each_conservative_force_is_minus_the_gradient_of_its_potential(name):
+    """At rest (v = 0, so a damping part vanishes), F = -grad U, by central differences."""
+    force, x, _ = _built(name)
+    F = force.force(x, np.zeros_like(x))
+    grad = np.zeros_like(x)
+    eps = 1e-6
+    for idx in np.ndindex(*x.shape):
+        xp, xm = x.copy(), x.copy()
+        xp[idx] += eps
+        xm[idx] -= eps
+        grad[idx] = (force.potential(xp) - force.potential(xm)) / (2 * eps)
+    # central differences: error O(eps^2 U''') ; round-off ~ |U| eps_mach / eps
+    np.testing.assert_allclose(F, -grad, rtol=1e-5, atol=1e-6 * (1 + np.abs(F).max()))
+
+
+@pytest.mark.parametrize("name", sorted(FORCE_PARAMS))
+def test_each_force_jacobian_product_matches_its_force(name):
+    """(dF/dx) dx + (dF/dv) dv, as the implicit solvers use it, against central differences of
+    the force itself (an analytic jvp with a wrong sign or factor fails this)."""
+    force, x, v = _built(name)
+    rng = np.random.default_rng(3)
+    dx, dv = rng.normal(size=x.shape), rng.normal(size=v.shape)
+    got = np.zeros_like(x)
+    force.jvp(x, v, dx, dv, got)
+    eps = 1e-6
+    fd = (force.force(x + eps * dx, v + eps * dv) - force.force(x - eps * dx, v - eps * dv)) / (
+        2 * eps
+    )
+    np.testing.assert_allclose(got, fd, rtol=1e-5, atol=1e-6 * (1 + np.abs(fd).max()))
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known bug, reported to the kernels helper: NBodyGravity.jvp sums over every pair, "
+    "ignoring particles:/sources: (the implicit solvers get a wrong Jacobian there), and with "
+    "a sources subset the force is not -grad of the potential it reports",
+)
+def test_nbody_with_a_sources_subset_keeps_its_jacobian_and_potential():
+    scene = example_scene(
+        forces=[{"type": "nbody", "G": 1.0, "softening": 0.01, "sources": [0, 1]}]
+    )
+    setup = _load(scene)
+    (force,) = setup.system.forces
+    x, v = position_rows(setup.state.y).copy(), velocity_rows(setup.state.y).copy()
+    rng = np.random.default_rng(3)
+    dx = rng.normal(size=x.shape)
+    got = np.zeros_like(x)
+    force.jvp(x, v, dx, np.zeros_like(v), got)
+    eps = 1e-6
+    fd = (force.force(x + eps * dx, v) - force.force(x - eps * dx, v)) / (2 * eps)
+    np.testing.assert_allclose(got, fd, rtol=1e-5, atol=1e-6 * (1 + np.abs(fd).max()))

@@ -5,10 +5,18 @@ from fractions import Fraction
 import pytest
 
 from particlesim.solvers import SOLVERS
-from particlesim.solvers.coefficients import EULER, MIDPOINT, RK3, RK4
+from particlesim.solvers.coefficients import RK3
 from particlesim.solvers.tableau import ButcherTableau, order_conditions
 
-TABLEAUX = [EULER, MIDPOINT, RK3, RK4]
+# every registered exact tableau (explicit RK and the embedded pairs' propagating tableaux whose
+# order is within the exact conditions, up to 5), walked from the registry
+TABLEAUX = [
+    info.method["tableau"]
+    for info in SOLVERS.values()
+    if "tableau" in info.method
+    and info.method["tableau"].check
+    and info.method["tableau"].order <= 5
+]
 
 
 @pytest.mark.parametrize("tab", TABLEAUX, ids=lambda t: t.name)
@@ -21,9 +29,10 @@ def test_identities_hold_exactly(tab):
         assert value == required, name
 
 
-@pytest.mark.parametrize("tab", TABLEAUX[1:], ids=lambda t: t.name)
+@pytest.mark.parametrize("tab", [t for t in TABLEAUX if t.order < 5], ids=lambda t: t.name)
 def test_not_higher_order_than_declared(tab):
-    # The classic methods are exactly of their declared order: the next conditions fail.
+    # The methods are exactly of their declared order: the next conditions fail (the exact
+    # conditions reach order 5, so a 5th-order tableau cannot be checked for a 6th).
     conds = order_conditions(tab.a, tab.b, tab.c, tab.order + 1)
     assert any(v != r for _, v, r in conds)
 

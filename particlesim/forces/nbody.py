@@ -106,12 +106,7 @@ class NBodyParams(ForceParams):
         "potential": "−Σ_{pairs with a source} G m_i m_j / √(r² + ε²)",
         "velocity_dependent": "no",
     }
-    example: ClassVar[dict[str, Any]] = {
-        "type": "nbody",
-        "G": 1.0,
-        "softening": 0.01,
-        "sources": [0, 1],
-    }
+    example: ClassVar[dict[str, Any]] = {"type": "nbody", "G": 1.0, "softening": 0.01}
 
     def acts_on(self, who: Callable[[Selection], str], ctx: BuildContext) -> str:
         sources = "" if self.sources is None else f"; sources {who(self.sources)}"
