@@ -61,9 +61,14 @@ def test_force_is_minus_gradient_of_potential(d, n, seed):
     for f in forces:
         assert f.has_potential and not f.velocity_dependent
         F = f.force(x, np.zeros_like(x))
-        # central differences: error O(eps^2 U''') ~ 1e-10 relative; round-off ~ U eps_mach / eps
+        # central differences: relative error O((eps / r)^2) for a potential varying on the
+        # scale r of the closest pair (unsoftened nbody), so eps follows r; round-off
+        # ~ U eps_mach / eps stays far below the tolerance
+        diff = x[:, :, None] - x[:, None, :]
+        gaps = np.sqrt(np.einsum("dij,dij->ij", diff, diff))[np.triu_indices(n, 1)]
+        eps = max(1e-12, min(1e-6, 1e-4 * float(gaps.min())))
         np.testing.assert_allclose(
-            F, -numeric_gradient(f, x), rtol=1e-5, atol=1e-6 * (1 + np.abs(F).max())
+            F, -numeric_gradient(f, x, eps), rtol=1e-5, atol=1e-6 * (1 + np.abs(F).max())
         )
 
 
