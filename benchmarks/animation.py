@@ -40,10 +40,18 @@ def synthetic(path: Path, frames: int, n: int, d: int = 2) -> Path:
             t = np.linspace(0.0, 10.0, frames)[s : s + block, None]
             val[s : s + len(t), :, 0] = radius * np.cos(omega * t)
             val[s : s + len(t), :, 1] = radius * np.sin(omega * t)
+        # the rest of the layout the writer makes (velocities left unwritten: no cost), so the
+        # one trajectory reader (output.h5md.committed_frames) accepts the file
+        vel = part.create_group("velocity")
+        vel.create_dataset(
+            "value", (frames, n, d), maxshape=(None, n, d), chunks=(chunk, n, d), dtype="f8"
+        )
+        vel["time"], vel["step"] = g["time"], g["step"]
+        f.create_group("observables")
         p = f.create_group("parameters/particlesim")
         p.attrs["name"] = "bench"
         p.attrs["status"] = "completed"
-        p.attrs["resolved_scene"] = "{}"
+        p.create_dataset("committed_frames", data=np.int64(frames))
     return path
 
 
