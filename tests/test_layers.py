@@ -83,7 +83,7 @@ RULES = [
     # parameter models) and nothing above them
     ((P + "config",), tuple(m for m in ABOVE_PHYSICS if m != P + "references")),
     # solvers step a System; the compiled engine is chosen above them (implementation.py)
-    ((P + "solvers",), tuple(m for m in ABOVE_PHYSICS if m != P + "fast")),
+    ((P + "solvers",), ABOVE_PHYSICS),
     ((P + "output",), (P + "build", P + "runner", P + "engine", P + "cli", P + "sweep")),
     (
         (P + "build",),

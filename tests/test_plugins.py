@@ -52,6 +52,8 @@ def test_registry_tests_run_on_registered_plugins():
     } | {
         "test_profiling_changes_no_attribute_and_no_decision[all-all]",
         "test_each_solver_runs_the_example_scene[heun]",
+        "test_each_conservative_force_is_minus_the_gradient_of_its_potential[push]",
+        "test_each_force_jacobian_product_matches_its_force[push]",
         "test_the_fuzzed_keys_cover_every_registered_effect",
     }
     assert passed == expected, res.stdout

@@ -15,9 +15,13 @@ from particlesim.cli.common import (
     EXIT_INVALID,
     EXIT_ORDER_CHECK,
     EXIT_USAGE,
+    EngineOption,
     SetAssignments,
+    ThreadsOption,
     fail,
+    implementation_choice,
     is_terminal,
+    notify_stderr,
     parse_solver_options,
     scene_errors,
     scene_overrides,
@@ -67,7 +71,11 @@ def print_tables(result: ConvergenceResult) -> None:
         if not s.rows:
             continue
         adaptive = any(r.rtol is not None for r in s.rows)
-        t = Table(title=f"{s.solver} (declared order {s.order}, {', '.join(s.kinds)})")
+        engine = s.engine if s.engine != "compiled" else f"compiled, {s.threads} threads"
+        t = Table(
+            title=f"{s.solver} (declared order {s.order}, {', '.join(s.kinds)}; {engine})"
+            + (f"\nnumpy engine: {s.engine_note}" if s.engine_note else "")
+        )
         if adaptive:
             t.add_column("rtol", justify="right")
         t.add_column(escape("mean h [s]" if adaptive else "h [s]"), justify="right")
@@ -171,6 +179,8 @@ def convergence_command(
         typer.Option("--reference", help="Override the scene's reference."),
     ] = None,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")] = False,
+    engine: EngineOption = None,
+    threads: ThreadsOption = None,
     set_: SetAssignments = None,
     solver_option: Annotated[
         list[str] | None,
@@ -206,10 +216,12 @@ def convergence_command(
     ref_params = None
     if reference is not None:
         ref_params = REFERENCE_PARAMS[reference.value](type=reference.value)
+    chosen_engine, chosen_threads = implementation_choice(engine, threads)
     scene_path = scene if scene is not None else bundled_scene()
     with scene_errors():
         setup = load(str(scene_path), overrides=scene_overrides(assignments=set_))
         options = parse_solver_options(solver_option) if solver_option else {}
+    setup.engine, setup.threads = chosen_engine, chosen_threads
     variants = []
     for spec in solver or [setup.solver.name]:
         try:
@@ -278,6 +290,7 @@ def _measure_and_write(
                 reference=ref_params,
                 repeats=repeats,
                 progress=progress,
+                notify=notify_stderr,
             )
     except ValueError as exc:
         raise fail(f"error: {exc}", EXIT_USAGE) from None
