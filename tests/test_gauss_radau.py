@@ -40,7 +40,13 @@ def kepler_error(st, t: float) -> float:
 def test_registered_with_its_options():
     info = SOLVERS["ias15"]
     assert info.adaptive and info.order == 15
-    assert set(info.params.model_fields) == {"epsilon", "min_step", "max_step", "step_control"}
+    assert set(info.params.model_fields) == {
+        "epsilon",
+        "min_step",
+        "max_step",
+        "step_control",
+        "corrector",
+    }
     assert info.params.TOLERANCE == "epsilon"
 
 
@@ -133,6 +139,23 @@ def test_both_step_controls_reach_round_off(control):
     st.advance(10**9)
     assert kepler_error(st, setup.duration) < 1e-12
     assert st.stats["unconverged"] == 0
+
+
+def test_the_increment_rule_saves_iterations_not_accuracy():
+    """corrector="increment" stops when the step's result has settled, not b6 (REBOUND's rule):
+    fewer iterations, the same steps and the same round-off-level error."""
+    setup = load(KEPLER, text=True)
+    runs = {}
+    for rule in ("increment", "ias15"):
+        st = gr.make(
+            setup.system, setup.state.y, 0.0, setup.duration, 1e-3, epsilon=1e-9, corrector=rule
+        )
+        st.advance(10**9)
+        assert kepler_error(st, setup.duration) < 1e-12
+        runs[rule] = st.stats
+    assert runs["increment"]["accepted"] == runs["ias15"]["accepted"]
+    assert runs["increment"]["iterations"] < 0.8 * runs["ias15"]["iterations"]
+    assert runs["increment"]["iterations"] >= 2 * runs["increment"]["accepted"]
 
 
 # -- the adaptive contract ------------------------------------------------------------------

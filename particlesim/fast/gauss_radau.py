@@ -25,9 +25,11 @@ from particlesim.solvers.base import Failure
 from particlesim.solvers.gauss_radau import (
     DEFAULT_MIN_STEP_FRACTION,
     EPS,
+    INCREMENT_TOLERANCE,
     MAX_PREDICT_RATIO,
     PC_TOLERANCE,
     SAFETY,
+    Corrector,
     GaussRadauStepper,
     StepControl,
     first_bad,
@@ -42,7 +44,7 @@ class Unsupported(Exception):
 
 
 # ctl: float state of the loop
-T, T0, T_END, H_NEXT, DT_LAST, MIN_STEP, MAX_STEP, EPSILON = range(8)
+T, T0, T_END, H_NEXT, DT_LAST, MIN_STEP, MAX_STEP, EPSILON, INC_TOL = range(9)
 # ist: integer state and statistics
 STEPS, ACCEPTED, REJECTED, ITERATIONS, UNCONVERGED, EVALS, A0_VALID, STATUS = range(8)
 OK, FAIL_MIN_STEP, FAIL_NONFINITE_STEP, FAIL_NONFINITE_STATE = 0, 1, 2, 3
@@ -50,24 +52,69 @@ OK, FAIL_MIN_STEP, FAIL_NONFINITE_STEP, FAIL_NONFINITE_STATE = 0, 1, 2, 3
 
 @njit(cache=True, error_model="numpy")
 def _accelerations(x, gm, eps2, gvec, out):
-    """out (d, n) = uniform g + sum_j G m_j (x_j - x_i) / (|x_j - x_i|^2 + eps2)^(3/2)."""
+    """out (d, n) = uniform g + sum_j G m_j (x_j - x_i) / (|x_j - x_i|^2 + eps2)^(3/2): each pair
+    once (Newton's third law), the receiver's sum in registers; 3-D and 2-D written out."""
     d, n = x.shape
     for k in range(d):
         for i in range(n):
             out[k, i] = gvec[k]
     if gm.shape[0] == 0:
         return
-    for i in range(n):
-        for j in range(i + 1, n):
-            r2 = eps2
-            for k in range(d):
-                dx = x[k, j] - x[k, i]
-                r2 += dx * dx
-            inv3 = 1.0 / (r2 * math.sqrt(r2))
-            for k in range(d):
-                dx = (x[k, j] - x[k, i]) * inv3
-                out[k, i] += gm[j] * dx
-                out[k, j] -= gm[i] * dx
+    if d == 3:
+        for i in range(n):
+            x0, x1, x2 = x[0, i], x[1, i], x[2, i]
+            s0 = s1 = s2 = 0.0
+            gi = gm[i]
+            for j in range(i + 1, n):
+                d0 = x[0, j] - x0
+                d1 = x[1, j] - x1
+                d2 = x[2, j] - x2
+                r2 = eps2 + d0 * d0 + d1 * d1 + d2 * d2
+                inv3 = 1.0 / (r2 * math.sqrt(r2))
+                d0 *= inv3
+                d1 *= inv3
+                d2 *= inv3
+                gj = gm[j]
+                s0 += gj * d0
+                s1 += gj * d1
+                s2 += gj * d2
+                out[0, j] -= gi * d0
+                out[1, j] -= gi * d1
+                out[2, j] -= gi * d2
+            out[0, i] += s0
+            out[1, i] += s1
+            out[2, i] += s2
+    elif d == 2:
+        for i in range(n):
+            x0, x1 = x[0, i], x[1, i]
+            s0 = s1 = 0.0
+            gi = gm[i]
+            for j in range(i + 1, n):
+                d0 = x[0, j] - x0
+                d1 = x[1, j] - x1
+                r2 = eps2 + d0 * d0 + d1 * d1
+                inv3 = 1.0 / (r2 * math.sqrt(r2))
+                d0 *= inv3
+                d1 *= inv3
+                gj = gm[j]
+                s0 += gj * d0
+                s1 += gj * d1
+                out[0, j] -= gi * d0
+                out[1, j] -= gi * d1
+            out[0, i] += s0
+            out[1, i] += s1
+    else:
+        for i in range(n):
+            for j in range(i + 1, n):
+                r2 = eps2
+                for k in range(d):
+                    dx = x[k, j] - x[k, i]
+                    r2 += dx * dx
+                inv3 = 1.0 / (r2 * math.sqrt(r2))
+                for k in range(d):
+                    dx = (x[k, j] - x[k, i]) * inv3
+                    out[k, i] += gm[j] * dx
+                    out[k, j] -= gm[i] * dx
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -104,8 +151,9 @@ def _predict(dt, ctl, b, e, b_last, e_last, shift):
 
 @njit(cache=True, error_model="numpy")
 def _trial(
-    dt, y, comp, a0, at, xs, b, g, csb, ist, gm, eps2, gvec, hh, rr, cc, dd, fixed, prs23, eps
-):
+    dt, y, comp, a0, at, xs, b, g, csb, ist, gm, eps2, gvec, hh, rr, cc, dd, fixed, prs23, eps,
+    by_increment, bb, sx, sv, xe, ve, inc_tol,
+):  # fmt: skip
     """Corrector iterations for a step of length dt; the proposed next step (nan: non-finite)."""
     nb, d, n = b.shape
     x0 = y[0]
@@ -124,17 +172,37 @@ def _trial(
     csb[:] = 0.0
     err = 1e300
     err_last = 2.0
+    change = math.inf
+    change_last = math.inf
     iterations = 0
+    if by_increment:  # the size of each particle's increments (as _increment_scales)
+        for i in range(n):
+            v2 = 0.0
+            a2 = 0.0
+            for c in range(d):
+                v2 += y[1, c, i] * y[1, c, i]
+                a2 += a0[c, i] * a0[c, i]
+            va = math.sqrt(v2)
+            aa = math.sqrt(a2)
+            sx[i] = va * dt + 0.5 * aa * dt * dt
+            sv[i] = aa * dt
     while True:
         if err < PC_TOLERANCE:
             break
         if iterations > 2 and err_last <= err:
             break
+        if by_increment and iterations >= 2:
+            if change == 0.0 or (
+                change < change_last and change * change / (change_last - change) < inc_tol
+            ):
+                break
         if iterations >= 12:
             ist[UNCONVERGED] += 1
             break
         err_last = err
         iterations += 1
+        if by_increment:
+            bb[:] = b
         for nn in range(1, nb + 1):
             hn = hh[nn]
             for c in range(d):  # predicted positions (Horner form, as the numpy stepper)
@@ -175,6 +243,33 @@ def _trial(
                     ist[ITERATIONS] += iterations
                     return math.nan
                 err = maxd / maxa if maxa > 0 else 0.0
+        if by_increment:  # what this iteration changed in the increments (as _increment_change)
+            change_last = change
+            change = 0.0
+            for i in range(n):
+                cx = 0.0
+                cv = 0.0
+                for c in range(d):
+                    px = 0.0
+                    pv = 0.0
+                    for k in range(nb):
+                        dbk = b[k, c, i] - bb[k, c, i]
+                        px += xe[k] * dbk
+                        pv += ve[k] * dbk
+                    px *= dt * dt
+                    pv *= dt
+                    cx += px * px
+                    cv += pv * pv
+                if sx[i] > 0:
+                    r = math.sqrt(cx) / sx[i]
+                    if r > change:
+                        change = r
+                if sv[i] > 0:
+                    r = math.sqrt(cv) / sv[i]
+                    if r > change:
+                        change = r
+            if not math.isfinite(change):
+                change = math.inf
     ist[ITERATIONS] += iterations
     for c in range(d):
         for i in range(n):
@@ -260,7 +355,7 @@ def _finish(dt, y, y_new, comp, a0, b, xe, ve):
 @njit(cache=True, error_model="numpy")
 def _advance(
     n_max, y, y_new, comp, comp_new, a0, at, xs, b, g, e, csb, b_last, e_last,
-    ctl, ist, gm, eps2, gvec, hh, rr, cc, dd, shift, xe, ve, fixed, prs23,
+    ctl, ist, gm, eps2, gvec, hh, rr, cc, dd, shift, xe, ve, fixed, prs23, by_increment, bb, sx, sv,
 ):  # fmt: skip
     """Up to n_max accepted steps; swaps y / y_new itself (the caller's y holds the result).
     Returns the number taken; ist[STATUS] says why it stopped early."""
@@ -284,7 +379,7 @@ def _advance(
         _predict(dt, ctl, b, e, b_last, e_last, shift)
         dt_new = _trial(
             dt, y, comp, a0, at, xs, b, g, csb, ist, gm, eps2, gvec, hh, rr, cc, dd, fixed, prs23,
-            eps,
+            eps, by_increment, bb, sx, sv, xe, ve, ctl[INC_TOL],
         )  # fmt: skip
         if not math.isfinite(dt_new):
             ist[REJECTED] += 1
@@ -362,9 +457,12 @@ class CompiledGaussRadauStepper(GaussRadauStepper):
 
     def __init__(self, system: System, y0: FloatArray, t0: float, t_end: float, h: float,
                  epsilon: float = 1e-9, min_step: float | None = None,
-                 max_step: float | None = None, step_control: StepControl = "prs23"):  # fmt: skip
+                 max_step: float | None = None, step_control: StepControl = "prs23",
+                 corrector: Corrector = "increment"):  # fmt: skip
         self.gm, self.eps2, self.gvec = force_terms(system)  # Unsupported before any work
-        super().__init__(system, y0, t0, t_end, h, epsilon, min_step, max_step, step_control)
+        super().__init__(
+            system, y0, t0, t_end, h, epsilon, min_step, max_step, step_control, corrector
+        )
         duration = self.t_end - self.t0
         self.ctl = np.array(
             [
@@ -376,10 +474,12 @@ class CompiledGaussRadauStepper(GaussRadauStepper):
                 DEFAULT_MIN_STEP_FRACTION * duration if min_step is None else float(min_step),
                 self.max_step,
                 self.epsilon,
+                INCREMENT_TOLERANCE,
             ]
         )
         self.ist = np.zeros(8, dtype=np.int64)
         self.comp_new = np.zeros_like(self.comp)
+        self.sx, self.sv = np.zeros(system.n), np.zeros(system.n)
         self._tables = (H, RR, C, D, SHIFT, X_END, V_END)
         self._run(0)  # compile (or load the cache) now, not in the first timed advance
 
@@ -389,7 +489,8 @@ class CompiledGaussRadauStepper(GaussRadauStepper):
         taken = _advance(
             n, self.y, self.y_new, self.comp, self.comp_new, self.a0, self.at, self.xs, self.b,
             self.g, self.e, self.csb, self.b_last, self.e_last, self.ctl, ist, self.gm, self.eps2,
-            self.gvec, *self._tables, self.fixed, self.step_control == "prs23",
+            self.gvec, *self._tables, self.fixed, self.step_control == "prs23", self.by_increment,
+            self.b_before, self.sx, self.sv,
         )  # fmt: skip
         self.system.evaluations += int(ist[EVALS]) - before
         return int(taken)
@@ -432,7 +533,7 @@ def compiled_gauss_radau(
 ) -> CompiledGaussRadauStepper:
     """The compiled IAS15 stepper for this scene (same options as the registry's ``make``),
     or :class:`Unsupported`."""
-    known = {"epsilon", "min_step", "max_step", "step_control"}
+    known = {"epsilon", "min_step", "max_step", "step_control", "corrector"}
     extra = sorted(set(options) - known)
     if extra:
         raise Unsupported(f"ias15: options {', '.join(extra)} have no compiled path")
