@@ -340,7 +340,7 @@ def run(smoke: bool = False) -> str:
 
     # 2. the 7-body cluster
     xc, vc, mc = cluster_state()
-    Tc = 0.5 if smoke else 3.0
+    Tc = 0.5 if smoke else 1.0  # one close passage (0.014) before t = 0.5
     csetup = load(scene_from(xc, vc, mc, Tc), text=True)
     ref_ours = ours(csetup, 1e-12)()
     ref = reb(xc, vc, mc, Tc, 1e-12)() if have("rebound") else ref_ours

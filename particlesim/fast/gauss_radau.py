@@ -25,7 +25,6 @@ from particlesim.solvers.base import Failure
 from particlesim.solvers.gauss_radau import (
     DEFAULT_MIN_STEP_FRACTION,
     EPS,
-    INCREMENT_TOLERANCE,
     MAX_PREDICT_RATIO,
     PC_TOLERANCE,
     SAFETY,
@@ -474,7 +473,7 @@ class CompiledGaussRadauStepper(GaussRadauStepper):
                 DEFAULT_MIN_STEP_FRACTION * duration if min_step is None else float(min_step),
                 self.max_step,
                 self.epsilon,
-                INCREMENT_TOLERANCE,
+                self.increment_tol,
             ]
         )
         self.ist = np.zeros(8, dtype=np.int64)

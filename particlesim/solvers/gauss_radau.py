@@ -29,8 +29,10 @@ One step, as in the paper's section 2:
    result stops changing about one iteration earlier (2.3 instead of 3.4 iterations per step on
    Kepler e = 0.5 at epsilon 1e-9, a third fewer evaluations, the same energy error after 3000
    orbits). 1e-18, not 1e-16: a remainder of 1e-16 of every step's increment is systematic, and
-   it showed (6x the energy error after 3000 orbits, growing like t^0.7). At least two
-   iterations are taken.
+   it showed (6x the energy error after 3000 orbits, growing like t^0.7). At loose epsilon the
+   level is 1e-9 epsilon when that is larger (:func:`increment_tolerance`: still a million times
+   below the step's truncation error; 3.4 instead of 6.4 iterations per step at epsilon 1e-5).
+   At least two iterations are taken.
 4. Step size (``epsilon > 0``): ``step_control="prs23"`` (REBOUND's default since 2024: Pham,
    Rein & Spiegel 2024, MNRAS 527, 11572) takes the shortest particle timescale
    tau^2 = 2 |a|^2 / (|j|^2 + |a| |s|) from the acceleration a, jerk j and snap s at the end of the
@@ -69,7 +71,18 @@ EPS = float(np.finfo(np.float64).eps)
 DEFAULT_MIN_STEP_FRACTION = 1e-12  # of the duration
 SAFETY = 0.25  # a step shrinking below this ratio is rejected; growth at most 1 / SAFETY
 PC_TOLERANCE = 1e-16  # corrector convergence: change of b6 relative to max |a|
-INCREMENT_TOLERANCE = 1e-18  # corrector="increment": what is still to come, relative
+INCREMENT_TOLERANCE = 1e-18  # corrector="increment": what is still to come, relative ...
+INCREMENT_PER_EPSILON = 1e-9  # ... or this times epsilon, if larger (see increment_tolerance)
+
+
+def increment_tolerance(epsilon: float) -> float:
+    """The corrector's stopping level (``corrector="increment"``) at this epsilon: 1e-18, or
+    1e-9 epsilon where that is larger. The step's truncation error relative to its increment is
+    about epsilon |a| dt / (72 |v|), ~1e-3 epsilon: a remainder a million times below it changes
+    nothing, and at loose epsilon saves the iterations that polish below the method's error."""
+    return max(INCREMENT_TOLERANCE, INCREMENT_PER_EPSILON * epsilon)
+
+
 MAX_PREDICT_RATIO = 20.0  # beyond this step ratio the shifted polynomial is no guess at all
 StepControl = Literal["prs23", "global"]
 Corrector = Literal["increment", "ias15"]
@@ -175,6 +188,7 @@ class GaussRadauStepper(Stepper):
         if corrector not in ("increment", "ias15"):
             raise ValueError(f"unknown corrector {corrector!r}")
         self.by_increment = corrector == "increment"
+        self.increment_tol = increment_tolerance(float(epsilon))
         self.epsilon = float(epsilon)
         self.step_control = step_control
         duration = self.t_end - self.t0
