@@ -76,13 +76,25 @@ def scene_from(x: np.ndarray, v: np.ndarray, m: np.ndarray, duration: float) -> 
 # -- the methods ----------------------------------------------------------------------------
 
 
-def ours(setup: Setup, epsilon: float) -> Run:
-    from particlesim.fast.gauss_radau import compiled_gauss_radau
+def compiled(solver: str, setup: Setup, T: float, options: dict[str, float]) -> Any:
+    """A compiled stepper through the implementation chooser (it must not fall back)."""
+    from particlesim.implementation import make_stepper
+    from particlesim.solvers import get_solver
 
+    st, impl = make_stepper(
+        get_solver(solver), setup.system, setup.state.y, 0.0, T, 1e-3, options, engine="compiled",
+        threads=1,
+    )  # fmt: skip
+    if impl.engine.value != "compiled":
+        raise RuntimeError(f"{solver} ran on numpy: {impl.note}")
+    return st
+
+
+def ours(setup: Setup, epsilon: float) -> Run:
     T = setup.duration
 
     def go() -> np.ndarray:
-        st = compiled_gauss_radau(setup.system, setup.state.y, 0.0, T, 1e-3, {"epsilon": epsilon})
+        st = compiled("ias15", setup, T, {"epsilon": epsilon})
         st.advance(1 << 62)
         return st.y[0].T.copy()
 
@@ -90,22 +102,10 @@ def ours(setup: Setup, epsilon: float) -> Run:
 
 
 def ours_dop853(setup: Setup, rtol: float) -> Run:
-    from particlesim.solvers import get_solver
-
-    info = get_solver("dop853")
     T = setup.duration
 
-    def make() -> Any:
-        from particlesim.implementation import make_stepper
-
-        st, _ = make_stepper(
-            info, setup.system, setup.state.y, 0.0, T, 1e-3, {"rtol": rtol, "atol": rtol},
-            engine="compiled", threads=1,
-        )  # fmt: skip
-        return st
-
     def go() -> np.ndarray:
-        st = make()
+        st = compiled("dop853", setup, T, {"rtol": rtol, "atol": rtol})
         st.advance(1 << 62)
         return st.y[0].T.copy()
 
@@ -231,11 +231,9 @@ def energy(x: np.ndarray, v: np.ndarray, m: np.ndarray) -> float:
 
 
 def energy_series_ours(x, v, m, T: float, samples: np.ndarray, epsilon: float) -> np.ndarray:
-    from particlesim.fast.gauss_radau import compiled_gauss_radau
-
     setup = load(scene_from(x, v, m, T), text=True)
     e0 = energy(x, v, m)
-    st = compiled_gauss_radau(setup.system, setup.state.y, 0.0, T, 1e-3, {"epsilon": epsilon})
+    st = compiled("ias15", setup, T, {"epsilon": epsilon})
     out = []
     for ts in samples:
         while st.t < ts and not st.done:  # run on to the first step at or after ts

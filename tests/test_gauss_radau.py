@@ -274,7 +274,10 @@ def test_compiled_matches_numpy(scene):
         fast.advance(chunk)
         assert fast.steps == ref.steps
     assert fast.done and fast.t == ref.t == setup.duration
-    assert abs(fast.stats["accepted"] - ref.stats["accepted"]) == 0
+    assert fast.stats["accepted"] == ref.stats["accepted"]
+    # the corrector's stopping test compares round-off-sized changes: a borderline step may
+    # take one iteration more in one of them, rarely
+    assert abs(fast.stats["iterations"] - ref.stats["iterations"]) <= 0.02 * ref.stats["iterations"]
     scale = float(np.max(np.abs(ref.y)))
     np.testing.assert_allclose(fast.y, ref.y, rtol=0, atol=1e-12 * scale)
 
@@ -310,3 +313,29 @@ def test_compiled_collision_failure_matches_numpy():
     assert ref.failure is not None and fast.failure is not None
     assert fast.failure.t == pytest.approx(ref.failure.t, rel=1e-9)
     assert "min_step" in fast.failure.reason
+
+
+def test_the_chooser_runs_ias15_compiled_where_it_can():
+    from particlesim.implementation import make_stepper
+
+    setup = load(KEPLER, text=True)
+    info = SOLVERS["ias15"]
+    st, impl = make_stepper(
+        info, setup.system, setup.state.y, 0.0, 1.0, 0.01, {"epsilon": 1e-9}, engine="compiled"
+    )
+    assert impl.engine.value == "compiled" and getattr(st, "compiled", False)
+    text = scene_text(
+        """
+        duration: 1.0
+        h: 0.1
+        solver: ias15
+        particles:
+          - {position: [0.0], velocity: [1.0], mass: 2.0}
+        forces:
+          - {type: drag, k: 0.5}
+        """
+    )
+    drag = load(text, text=True)
+    st, impl = make_stepper(info, drag.system, drag.state.y, 0.0, 1.0, 0.1, {}, engine="compiled")
+    assert impl.engine.value == "numpy" and "drag" in (impl.note or "")
+    assert type(st) is gr.GaussRadauStepper

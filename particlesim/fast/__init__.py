@@ -140,6 +140,10 @@ def _make(
     from particlesim.solvers.explicit_rk import RKFactory
     from particlesim.solvers.symplectic import SplittingFactory
 
+    if "gauss_radau" in solver.method:  # ias15: its own whole-loop kernel (fast/gauss_radau.py)
+        from particlesim.fast.gauss_radau import compiled_gauss_radau
+
+        return compiled_gauss_radau(system, y0, t0, t_end, h, options)
     # the method is read from the factory itself, so the compiled stepper runs exactly what
     # the numpy one would (a registry entry whose ``make`` is replaced changes both)
     make = solver.make

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from particlesim.fast.program import Unsupported
 from particlesim.solvers.base import Failure
 from particlesim.solvers.gauss_radau import (
     DEFAULT_MIN_STEP_FRACTION,
@@ -36,11 +37,6 @@ from particlesim.solvers.gauss_radau import (
 from particlesim.solvers.gauss_radau_coefficients import RR, SHIFT, V_END, X_END, C, D, H
 from particlesim.state import FloatArray
 from particlesim.system import System
-
-
-class Unsupported(Exception):
-    """This scene has no compiled IAS15 (the reason is the message)."""
-
 
 # ctl: float state of the loop
 T, T0, T_END, H_NEXT, DT_LAST, MIN_STEP, MAX_STEP, EPSILON, INC_TOL = range(9)
@@ -453,6 +449,8 @@ class CompiledGaussRadauStepper(GaussRadauStepper):
     """:class:`GaussRadauStepper` whose ``advance`` runs :func:`_advance` (see the module)."""
 
     compiled = True
+    # the loop keeps no per-step energies yet: the observer's statistics cover the frames
+    tracks_every_step = False
 
     def __init__(self, system: System, y0: FloatArray, t0: float, t_end: float, h: float,
                  epsilon: float = 1e-9, min_step: float | None = None,

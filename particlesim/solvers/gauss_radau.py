@@ -325,7 +325,8 @@ class GaussRadauStepper(Stepper):
                 break
             if self.by_increment and iterations >= 2:
                 if change == 0.0 or (
-                    change < change_last and change * change / (change_last - change) < PC_TOLERANCE
+                    change < change_last
+                    and change * change / (change_last - change) < self.increment_tol
                 ):  # theta / (1 - theta) * change, theta = change / change_last
                     break
             if iterations >= 12:
@@ -472,6 +473,8 @@ class GaussRadauStepper(Stepper):
             if moved:
                 self.invalidate()
             self.steps += 1
+            if self.track_energy:
+                self._track_energy()
             if last:
                 self.t = self.t_end
             else:  # fixed steps: the time from the count, no accumulated round-off
