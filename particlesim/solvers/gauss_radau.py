@@ -524,9 +524,12 @@ INFO = SolverInfo(
     stability_limit_imag=None,
     method={"gauss_radau": {"H": H, "C": C, "D": D, "W": W}},
     params=GaussRadauOptions,
+    # its row of the README's solvers table (generated: python -m particlesim.readme_tables)
+    evals_label="1 + 7 per corrector iteration (~15–25)",
     notes=(
-        "IAS15 (Rein & Spiegel 2015): 15th-order Gauss–Radau predictor–corrector for x'' = a, "
-        "the step set from the last series term (`epsilon`, default 1e-9), compensated "
-        "summation; about 15 evaluations per step (1 + 7 per corrector iteration)"
+        "IAS15's design (Rein & Spiegel 2015): Gauss–Radau predictor–corrector on x'' = a(x, v), "
+        "step from the last series term (`epsilon`), compensated summation; for gravitational "
+        "work at tight tolerances: round-off-level error on Kepler e = 0.5 at the default "
+        "`epsilon` 1e-9, in 0.4–0.7× REBOUND IAS15's time (benchmarks/bench_precision.py)"
     ),
 )
