@@ -28,6 +28,7 @@ RUN_FILES = (
     "trajectory.h5",
     "trajectory.h5.partial",
     "trajectory.h5.partial.new",
+    "trajectory.h5.reserve",
     "trajectory.png",
     "energy.png",
     "animation.gif",

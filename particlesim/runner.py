@@ -16,7 +16,7 @@ from particlesim.build import Setup
 from particlesim.engine import Outcome, integrate
 from particlesim.interrupt import StopRequest, stop_requests
 from particlesim.outdir import OutputExistsError, OutputFolder
-from particlesim.output.h5md import TrajectoryWriter
+from particlesim.output.h5md import OutputWriteError, TrajectoryWriter
 from particlesim.size_limits import DEFAULT_MAX_STEPS, check_size
 from particlesim.solvers.base import Failure, Stepper
 from particlesim.stability import StabilityReport, diagnose
@@ -276,6 +276,8 @@ def _run(
         # full, say), leave the .partial, whose committed frames stay readable
         try:
             writer.close("error")
+        except OutputWriteError as saved:  # the disk is full: one line saying what was kept
+            raise saved from None
         except Exception:
             writer.abort()
         raise

@@ -55,4 +55,13 @@ def main() -> None:
 
     from particlesim.cli.common import run_reporting_errors
 
-    sys.exit(run_reporting_errors(app))
+    code = run_reporting_errors(app)
+    h5md = sys.modules.get("particlesim.output.h5md")
+    if h5md is not None and h5md.unclosed_files():
+        # HDF5 could not close a file (the disk is full): its own clean-up at exit would crash
+        import os
+
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)

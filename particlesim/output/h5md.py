@@ -169,6 +169,11 @@ class TrajectoryWriter:
         self.energy_magnitude = 0.0
         self.last_energy: float | None = None
         self.author = author if author is not None else default_author()
+        self.failed = False  # a write failed (see flush / close)
+        self.committed_count = 0  # frames declared complete on disk
+        self._failure = OutputWriteError("")
+        self.reserve = self.path.with_name(self.path.name + ".reserve")
+        _make_reserve(self.reserve)
         self._open(masses, parameters, charges, connectivity or {})
 
     # -- file structure ---------------------------------------------------------------------
@@ -319,7 +324,20 @@ class TrajectoryWriter:
             self.flush()
 
     def flush(self) -> None:
-        """Append buffered frames and flush the file to disk."""
+        """Append buffered frames and flush the file to disk.
+
+        A write that fails (the disk is full, an I/O error) raises :class:`OutputWriteError`
+        (one line) and marks the writer failed: :meth:`close` then saves what it can."""
+        if self.failed:
+            raise self._failure
+        try:
+            self._flush()
+        except (OSError, RuntimeError) as exc:  # h5py raises RuntimeError for some write errors
+            self.failed = True
+            self._failure = _write_failure(self._writing, exc)
+            raise self._failure from None
+
+    def _flush(self) -> None:
         k = len(self._buf_y)
         if k:
             start, stop = self.frames, self.frames + k
@@ -353,29 +371,150 @@ class TrajectoryWriter:
             if self.crash_safe:
                 self.file.flush()
             self.committed[()] = self.frames
+            self.committed_count = self.frames
         self.file.flush()
         self._last_flush = time.monotonic()
 
     def close(self, status: str, extra: dict[str, Any] | None = None) -> Path:
-        """Write what is buffered, set ``status``, close and rename to the final name."""
-        self.flush()
-        self.file.close()
+        """Write what is buffered, set ``status``, close and rename to the final name.
+
+        Never needs exclusive access: a reader holding the file in SWMR mode (as the README
+        suggests for watching a run) does not stop it (HDF5's lock is only taken where it is
+        free; the output folder's own lock already keeps to one writer). If writing failed
+        (:attr:`failed`: the disk is full), the reserve (see :meth:`_open`) is given back so
+        that HDF5 can close the file, the ``.partial`` is kept with status ``error`` and the
+        frames committed so far, and :class:`OutputWriteError` says so in one line."""
+        if not self.failed:
+            try:
+                self.flush()
+            except OutputWriteError:
+                pass
+        if self.failed:
+            self._release_reserve()
+            self._drop_buffers()
+            status = "error"
+            try:
+                self.file.flush()  # what HDF5 still holds, now that there is room
+            except Exception:
+                pass
+        try:
+            self.file.close()
+        except Exception as exc:
+            _UNCLOSED.add(str(self._writing))
+            raise _write_failure(self._writing, exc) from None
         self._swmr = False
         pending = {**self._pending, "frames": self.frames, "status": status, **(extra or {})}
+        if self.failed:
+            pending["message"] = str(self._failure)
         self._pending = {}
-        with h5py.File(self._writing, "r+") as f:
-            self.file = f
-            self.params = f["parameters/particlesim"]
-            self.set_parameters(pending)
+        try:
+            with _reopen(self._writing) as f:
+                self.file = f
+                self.params = f["parameters/particlesim"]
+                self.set_parameters(pending)
+        except (OSError, RuntimeError) as exc:
+            if not self.failed:
+                raise _write_failure(self._writing, exc) from None
+        if self.failed:
+            raise OutputWriteError(
+                f"{self._failure}; kept the {self.committed_count} complete frames in "
+                f"{self._writing} (status error)"
+            )
         os.replace(self._writing, self.path)
+        self._release_reserve()
         return self.path
+
+    def _drop_buffers(self) -> None:
+        for buf in (self._buf_y, self._buf_step, self._buf_t, self._buf_e):
+            buf.clear()
+        for vals in self._buf_obs.values():
+            vals.clear()
+
+    def _release_reserve(self) -> None:
+        try:
+            self.reserve.unlink(missing_ok=True)
+        except OSError:  # pragma: no cover - best effort
+            pass
 
     def abort(self) -> None:
         """Close without renaming (keeps the ``.partial`` file as it is)."""
+        self._release_reserve()
         try:
             self.file.close()
         except Exception:  # pragma: no cover - best effort
-            pass
+            _UNCLOSED.add(str(self._writing))
+
+
+# Room kept free on the output disk while a run writes: when the disk fills up, this file is
+# deleted so that HDF5 can write its last metadata and close the file cleanly (a file HDF5
+# cannot close crashes the interpreter at exit).
+RESERVE_BYTES = 4 << 20
+_UNCLOSED: set[str] = set()  # files HDF5 could not close (see unclosed_files)
+
+
+def unclosed_files() -> list[str]:
+    """Trajectory files HDF5 failed to close in this process. HDF5 retries closing them when
+    the interpreter exits and can crash doing so; the CLI then leaves with os._exit."""
+    return sorted(_UNCLOSED)
+
+
+class OutputWriteError(OSError):
+    """Writing a trajectory failed (disk full, I/O error); its text is one line."""
+
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.message = message
+
+    def __str__(self) -> str:
+        return self.message
+
+
+def _write_failure(path: Path, exc: BaseException) -> OutputWriteError:
+    """One line for an HDF5 write error: ``writing X failed: No space left on device``."""
+    import re
+
+    text = " ".join(str(exc).split())
+    found = re.search(r"error message = '([^']*)'", text)
+    reason = found.group(1) if found else _h5_reason(exc)
+    if isinstance(exc, OSError) and exc.strerror and not found:
+        reason = exc.strerror
+    return OutputWriteError(f"writing {path} failed: {reason}")
+
+
+@contextmanager
+def _reopen(path: Path) -> Iterator[h5py.File]:
+    """``path`` opened for writing its final attributes; a reader holding it (SWMR) keeps
+    HDF5's lock, so without the lock when it is taken (this process is the only writer: the
+    output folder is locked, see particlesim.outdir)."""
+    try:
+        f = h5py.File(path, "r+")
+    except OSError as exc:
+        if "lock" not in str(exc):
+            raise
+        f = h5py.File(path, "r+", locking=False)
+    try:
+        yield f
+    finally:
+        f.close()
+
+
+def _make_reserve(path: Path) -> None:
+    """Set :data:`RESERVE_BYTES` of disk aside (best effort: skipped where it does not fit or
+    the file system cannot allocate)."""
+    try:
+        fd = os.open(path, os.O_CREAT | os.O_WRONLY | getattr(os, "O_CLOEXEC", 0), 0o644)
+    except OSError:
+        return
+    try:
+        if hasattr(os, "posix_fallocate"):
+            os.posix_fallocate(fd, 0, RESERVE_BYTES)
+        else:  # pragma: no cover - not POSIX
+            os.ftruncate(fd, RESERVE_BYTES)
+    except OSError:
+        os.close(fd)
+        path.unlink(missing_ok=True)
+        return
+    os.close(fd)
 
 
 def relative_energy_error(

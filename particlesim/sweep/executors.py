@@ -24,6 +24,29 @@ class ExecutorUnavailable(RuntimeError):
     """The requested executor cannot be used here (missing extra, unreachable scheduler)."""
 
 
+PARENT_POLL_S = 0.5  # how often a worker checks that the sweep process is still there
+PARENT_GRACE_S = 10.0  # after asking the member run to stop, leave anyway after this long
+
+
+def watch_parent(parent: int) -> None:
+    """Worker initializer: stop when the sweep process dies (SIGKILL, a crash), instead of
+    running on as an orphan. A daemon thread polls the parent; when it is gone the worker gets
+    SIGTERM (a running member stops between steps and keeps its data, as ``run`` does), and
+    leaves at the latest :data:`PARENT_GRACE_S` seconds later."""
+    import signal
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_S)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(PARENT_GRACE_S)
+        os._exit(143)
+
+    threading.Thread(target=watch, name="particlesim-parent-watch", daemon=True).start()
+
+
 def default_jobs() -> int:
     """The number of cores this process may use."""
     try:
@@ -48,7 +71,10 @@ def open_executor(
     n = jobs or default_jobs()
     if kind == "local":
         with ProcessPoolExecutor(
-            max_workers=n, mp_context=multiprocessing.get_context("spawn")
+            max_workers=n,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=watch_parent,
+            initargs=(os.getpid(),),
         ) as pool:
             yield pool
         return
