@@ -13,6 +13,7 @@ import numpy as np
 
 from particlesim import jsonutil
 from particlesim.build import Setup
+from particlesim.energy import EnergyObserver
 from particlesim.engine import Outcome, integrate
 from particlesim.interrupt import StopRequest, stop_requests
 from particlesim.outdir import OutputExistsError, OutputFolder
@@ -60,6 +61,9 @@ class RunSummary:
     engine: str = "numpy"  # the implementation that stepped the run: "compiled" or "numpy"
     threads: int = 1  # threads its kernels used
     engine_note: str | None = None  # why numpy ran when the compiled engine was asked for
+    # what max_relative_energy_error covers: "every step", or "recorded frames" for a stepper
+    # that cannot track every step
+    energy_statistics: str = "every step"
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -219,6 +223,7 @@ def _run(
     # making the stepper may compile or load compiled kernels: that is set-up, not integration
     made = time.perf_counter()
     stepper, implementation = setup.choose_stepper(notify)
+    energy = EnergyObserver(stepper)  # tracks K + U after every step from here on
     setup_time_s += time.perf_counter() - made
     observables: dict[str, Callable[[], float]] = {}
     tracks = bool(system.nonconservative) or bool(system.post_step)
@@ -238,7 +243,7 @@ def _run(
         n=setup.state.n,
         d=setup.state.d,
         masses=setup.state.m,
-        energy=lambda y: (system.kinetic_energy(y), system.potential_energy(y)),
+        energy=energy.energies,
         parameters={
             "name": setup.name,
             "scene_file": setup.source.file,
@@ -268,7 +273,7 @@ def _run(
         with np.errstate(over="ignore", invalid="ignore"):
             check = energy_growth_check(setup, max_energy_growth) if max_energy_growth else None
             outcome = integrate(
-                stepper, setup.every, [writer], progress, check, should_stop=should_stop
+                stepper, setup.every, [energy, writer], progress, check, should_stop=should_stop
             )
     except BaseException:
         # keep what was computed: close as "error" (renamed); if even that fails (the disk is
@@ -303,9 +308,14 @@ def _run(
         "stop_signal": stop_signal,
         "stats": outcome.stats,
         "warnings": warnings,
+        "energy_initial": energy.energy_initial,
+        "energy_final": energy.energy_final,
+        "max_relative_energy_error": energy.max_relative_energy_error,
+        "energy_statistics": "every step" if energy.every_step else "recorded frames",
     }
     if tracks:
         extra["energy_dissipated"] = stepper.energy_dissipated
+        extra["max_relative_energy_balance_error"] = energy.max_relative_energy_balance_error
     if collisions is not None:
         extra["collisions"] = collisions
     if profile is not None:
@@ -320,7 +330,6 @@ def _run(
         from particlesim.output.animation import animate as animate_file
 
         plot_files.append(str(animate_file(path, out / "animation.gif").path))
-    assert writer.energy_initial is not None and writer.last_energy is not None
     return RunSummary(
         name=setup.name,
         status=outcome.status,
@@ -332,9 +341,9 @@ def _run(
         wall_time_s=outcome.wall_time_s,
         setup_time_s=setup_time_s,
         t_final=outcome.t_final,
-        energy_initial=writer.energy_initial,
-        energy_final=writer.last_energy,
-        max_relative_energy_error=writer.max_rel_energy_error,
+        energy_initial=energy.energy_initial,
+        energy_final=energy.energy_final,
+        max_relative_energy_error=energy.max_relative_energy_error,
         frames=writer.frames,
         output=str(path),
         plots=plot_files,
@@ -346,12 +355,15 @@ def _run(
         stability=stability.to_dict(),
         warnings=warnings,
         energy_dissipated=stepper.energy_dissipated,
-        max_relative_energy_balance_error=writer.max_rel_balance_error if tracks else None,
+        max_relative_energy_balance_error=(
+            energy.max_relative_energy_balance_error if tracks else None
+        ),
         collisions=collisions,
         profile=profile,
         engine=implementation.engine.value,
         threads=implementation.threads,
         engine_note=implementation.note,
+        energy_statistics="every step" if energy.every_step else "recorded frames",
     )
 
 

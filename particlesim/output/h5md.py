@@ -120,10 +120,10 @@ def _versions() -> dict[str, str]:
 class TrajectoryWriter:
     """Observer that appends frames (positions, velocities, energies) to an H5MD file.
 
-    ``energy(y) -> (kinetic, potential)`` is evaluated on each recorded frame, and so is each
-    of ``observables`` (name -> a function of no arguments giving a number; ``collisions`` is
-    stored as int64, the rest as float64). With a ``dissipated_energy`` observable the writer
-    also tracks the energy balance, max |kinetic + potential + dissipated - E0|.
+    ``energy(y) -> (kinetic, potential)`` gives each recorded frame's energies, and each of
+    ``observables`` (name -> a function of no arguments giving a number; ``collisions`` is
+    stored as int64, the rest as float64) its value. The writer only writes: the run's energy
+    statistics are the energy observer's (:mod:`particlesim.energy`).
     """
 
     def __init__(
@@ -149,7 +149,6 @@ class TrajectoryWriter:
         self.energy = energy
         self.observables = dict(observables or {})
         self._buf_obs: dict[str, list[float]] = {name: [] for name in self.observables}
-        self.max_abs_balance_error = 0.0
         frame_bytes = max(1, 2 * n * d * 8)
         self.block = flush_frames or int(max(1, min(1024, _BUFFER_BYTES // frame_bytes)))
         self.flush_seconds = flush_seconds
@@ -164,10 +163,6 @@ class TrajectoryWriter:
         self._swmr = False
         self._writing = self.partial  # the file's name while it is being written
         self.frames = 0
-        self.energy_initial: float | None = None
-        self.max_abs_energy_error = 0.0
-        self.energy_magnitude = 0.0
-        self.last_energy: float | None = None
         self.author = author if author is not None else default_author()
         self._open(masses, parameters, charges, connectivity or {})
 
@@ -278,36 +273,11 @@ class TrajectoryWriter:
                 val = "null"
             self.params.attrs[key] = val
 
-    @property
-    def max_rel_energy_error(self) -> float:
-        """max |E - E0| / |E0| over the recorded frames.
-
-        When E0 is exactly 0 (a scene that starts at rest at the potentials' zero), the error is
-        taken relative to the largest |kinetic| + |potential| seen in the run instead.
-        """
-        e0 = self.energy_initial or 0.0
-        return float(relative_energy_error(self.max_abs_energy_error, e0, self.energy_magnitude))
-
-    @property
-    def max_rel_balance_error(self) -> float:
-        """max |E + dissipated - E0| / |E0| (same scale rule as :attr:`max_rel_energy_error`)."""
-        e0 = self.energy_initial or 0.0
-        return float(relative_energy_error(self.max_abs_balance_error, e0, self.energy_magnitude))
-
     # -- observer ---------------------------------------------------------------------------
     def record(self, step: int, t: float, y: FloatArray) -> None:
         ke, pe = self.energy(y)
-        e = ke + pe
-        if self.energy_initial is None:
-            self.energy_initial = e
-        self.max_abs_energy_error = max(self.max_abs_energy_error, abs(e - self.energy_initial))
-        self.energy_magnitude = max(self.energy_magnitude, abs(ke) + abs(pe))
-        self.last_energy = e
         for name, fn in self.observables.items():
             self._buf_obs[name].append(fn())
-        if "dissipated_energy" in self._buf_obs:
-            balance = e + self._buf_obs["dissipated_energy"][-1] - self.energy_initial
-            self.max_abs_balance_error = max(self.max_abs_balance_error, abs(balance))
         self._buf_y.append(y.copy())
         self._buf_step.append(step)
         self._buf_t.append(t)
@@ -376,16 +346,6 @@ class TrajectoryWriter:
             self.file.close()
         except Exception:  # pragma: no cover - best effort
             pass
-
-
-def relative_energy_error(
-    abs_error: float | np.ndarray, e0: float, magnitude: float
-) -> float | np.ndarray:
-    """|E - E0| / |E0|, or / magnitude when E0 == 0 (0 when both are 0)."""
-    scale = abs(e0) if e0 != 0 else magnitude
-    if scale == 0:
-        return abs_error * 0.0
-    return abs_error / scale
 
 
 class TrajectoryFileError(OSError):

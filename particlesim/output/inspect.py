@@ -100,7 +100,7 @@ def _opt(params: dict[str, Any], key: str, kind: type) -> Any:
 
 def inspect_file(path: str | Path) -> FileReport:
     """Read what ``path`` holds; raises TrajectoryFileError if it is not a readable trajectory."""
-    from particlesim.output.h5md import relative_energy_error
+    from particlesim.energy import relative_energy_error
 
     p = Path(path)
     with open_h5(p) as f:
@@ -138,6 +138,9 @@ def inspect_file(path: str | Path) -> FileReport:
             float(np.max(np.abs(ke) + np.abs(pe))) if ke is not None and pe is not None else 0.0
         )
         err = float(relative_energy_error(float(np.max(np.abs(energy - e0))), e0, magnitude))
+    stored = params.get("max_relative_energy_error")
+    if isinstance(stored, (int, float)) and not partial:
+        err = float(stored)  # the run's own statistic: over every step, not only the frames
     message = params.get("message")
     signal = params.get("stop_signal")
     return FileReport(

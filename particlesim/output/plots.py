@@ -67,7 +67,7 @@ def plot_energy(data: dict[str, Any], path: Path, title: str) -> Path:
     ax1.legend(loc="best", fontsize=8)
     ax1.grid(alpha=0.3)
     ax1.set_title(f"{title}: energy", fontsize=10)
-    from particlesim.output.h5md import relative_energy_error
+    from particlesim.energy import relative_energy_error
 
     magnitude = float(np.max(np.abs(ke) + np.abs(pe)))
 
