@@ -77,11 +77,15 @@ def test_bundled_kepler_scene_gives_the_declared_orders(kepler_run):
             "steps",
             "force_evaluations",
             "wall_time_s",
+            "cpu_time_s",
+            "engine",
             "error",
             "error_per_second",
             "local_error",
         ):
             assert all(r[key] is not None for r in rows), key
+        # one implementation for every row of a solver, the one the solver records
+        assert {(r["engine"], r["threads"]) for r in rows} == {(s["engine"], s["threads"])}
         assert all(
             r["error_per_second"] == pytest.approx(r["error"] / data["duration"]) for r in rows
         )
@@ -130,7 +134,7 @@ def test_csv_and_plots_hold_the_measured_lines(kepler_run):
         )
     wp = drawn[out / "work_precision.png"]
     assert {(d["solver"], d["axis"]) for d in wp} == {
-        (n, a) for n in SIX for a in ("wall_time_s", "force_evaluations")
+        (n, a) for n in SIX for a in ("cpu_time_s", "force_evaluations")
     }
     for d in wp:
         s = next(s for s in data["solvers"] if s["solver"] == d["solver"])

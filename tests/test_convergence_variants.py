@@ -108,7 +108,7 @@ def test_variant_labels_and_options_in_json_and_csv(floor_run):
     assert set(eot) == {"rk4", "rk4:compensated=true"}
     wp = drawn[out / "work_precision.png"]
     assert {(d["solver"], d["axis"]) for d in wp} == {
-        (n, a) for n in eot for a in ("wall_time_s", "force_evaluations")
+        (n, a) for n in eot for a in ("cpu_time_s", "force_evaluations")
     }
 
 

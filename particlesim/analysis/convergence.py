@@ -32,7 +32,7 @@ import numpy as np
 
 from particlesim.analysis.errors import series_error, solution_scale, state_error
 from particlesim.analysis.order import OrderFit, fit_order
-from particlesim.analysis.timing import median_time
+from particlesim.analysis.timing import median_times
 from particlesim.analysis.variants import SolverVariant, as_variant, format_option
 from particlesim.build import Setup, apply_overrides, build
 from particlesim.config.errors import SceneError
@@ -57,7 +57,7 @@ class Row:
     h: float  # the step size (s); for adaptive solvers the mean step duration / steps
     steps: int
     force_evaluations: int
-    wall_time_s: float  # median over ``repeats`` runs
+    wall_time_s: float  # median over ``repeats`` runs, of the stepping alone
     repeats: int
     error: float | None  # largest position error at the end (m); None: diverged
     velocity_error: float | None  # (m/s)
@@ -69,6 +69,7 @@ class Row:
     # its thread count; decided by the scene, solver and options only, so a study's rows agree
     engine: str = ""
     threads: int = 1
+    cpu_time_s: float | None = None  # median CPU time of this process over the same runs
     role: str = ""  # role in the global-order fit (see analysis.order)
     local_role: str = ""
     rtol: float | None = None  # adaptive solvers only: the swept tolerance (ias15: epsilon)
@@ -224,12 +225,16 @@ def _measure(
 
     The local (one-step) errors are left None for the caller to fill in.
     """
-    st, wall, evals, impl = _run_to_end(setup, info, h, options)
+    st, wall, cpu, evals, impl = _run_to_end(setup, info, h, options)
     diverged = st.failure is not None
     err, verr = (None, None) if diverged else state_error(st.y, y_exact)
-    wall_med, count = median_time(
-        lambda: _run_to_end(setup, info, h, options)[1], first=wall, repeats=repeats
-    )
+
+    def again() -> tuple[float, float]:
+        _, w, c, _, again_impl = _run_to_end(setup, info, h, options)
+        assert again_impl == impl  # one implementation for every run of a row
+        return w, c
+
+    wall_med, cpu_med, count = median_times(again, first=(wall, cpu), repeats=repeats)
     return Row(
         h=h,
         steps=st.steps,
@@ -244,23 +249,26 @@ def _measure(
         status="diverged" if diverged else "completed",
         engine=impl.engine.value,
         threads=impl.threads,
+        cpu_time_s=cpu_med,
     )
 
 
 def _run_to_end(
     setup: Setup, info: SolverInfo, h: float, options: dict[str, Any]
-) -> tuple[Stepper, float, int, Implementation]:
-    """One run to the end: the stepper, the wall time of the stepping alone (making the
+) -> tuple[Stepper, float, float, int, Implementation]:
+    """One run to the end: the stepper, the wall and CPU time of the stepping alone (making the
     stepper, which may compile or load kernels, is not timed), evaluations used, and the
     implementation that stepped it."""
     st, impl = _choose(setup, info, setup.state.t + setup.duration, h, **options)
     e0 = setup.system.evaluations
     with np.errstate(over="ignore", invalid="ignore"):
+        cpu0 = time.process_time()
         start = time.perf_counter()
         while not st.done:
             st.advance(_ALL)
         wall = time.perf_counter() - start
-    return st, wall, setup.system.evaluations - e0, impl
+        cpu = time.process_time() - cpu0
+    return st, wall, cpu, setup.system.evaluations - e0, impl
 
 
 def _check(info: SolverInfo, fit: OrderFit) -> str:

@@ -79,7 +79,7 @@ def print_tables(result: ConvergenceResult) -> None:
         if adaptive:
             t.add_column("rtol", justify="right")
         t.add_column(escape("mean h [s]" if adaptive else "h [s]"), justify="right")
-        for col in ("steps", "evals", "wall [s]", "error [m]", "error/s [m/s]"):
+        for col in ("steps", "evals", "wall [s]", "cpu [s]", "error [m]", "error/s [m/s]"):
             t.add_column(escape(col), justify="right")
         if not adaptive:
             t.add_column(escape("local error [m]"), justify="right")
@@ -91,6 +91,7 @@ def print_tables(result: ConvergenceResult) -> None:
                 str(r.steps),
                 str(r.force_evaluations),
                 f"{r.wall_time_s:.3g}",
+                _fmt(r.cpu_time_s, ".3g"),
                 _fmt(r.error),
                 _fmt(r.error_per_second),
             ]

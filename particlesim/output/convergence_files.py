@@ -21,6 +21,7 @@ CSV_COLUMNS = [
     "steps",
     "force_evaluations",
     "wall_time_s",
+    "cpu_time_s",
     "repeats",
     "error",
     "velocity_error",

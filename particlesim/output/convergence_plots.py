@@ -4,8 +4,11 @@ from the engine.
 * ``error_per_second.png``: log-log error per simulated second against h, one line per solver
   (fitted points filled, points outside the asymptotic range hollow), dashed slopes h^1 ... h^4,
   the fitted order in the legend;
-* ``work_precision.png``: error against wall time and against derivative evaluations
-  ("down and left is better");
+* ``work_precision.png``: error against the CPU time of the stepping and against derivative
+  evaluations ("down and left is better"); CPU time, not wall time, because on a shared
+  machine a run longer than a scheduler time slice also counts the time other processes held
+  the core (a wall-time cliff that has nothing to do with accuracy); the legend names the
+  engine and threads of each line (every row of a line ran on the same one);
 * ``error_over_time.png``: error against simulated time at one step size per solver.
 
 Each solver variant (``rk4``, ``rk4:compensated=true``) is one line labelled by its ``solver``
@@ -150,11 +153,18 @@ def plot_work_precision(data: dict[str, Any], path: Path) -> list[Series]:
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11.0, 4.8), dpi=110, sharey=True)
     drawn: list[Series] = []
     styles = _styles(data)
-    for s in _measured(data):
+    measured = _measured(data)
+    # CPU time where every row has it (results written before it was recorded: wall time)
+    time_key = (
+        "cpu_time_s"
+        if all(r.get("cpu_time_s") is not None for s in measured for r in s["rows"])
+        else "wall_time_s"
+    )
+    for s in measured:
         rows = s["rows"]
         color, ls, mk = styles[s["solver"]]
         label = _label(s)
-        for ax, key in ((ax1, "wall_time_s"), (ax2, "force_evaluations")):
+        for ax, key in ((ax1, time_key), (ax2, "force_evaluations")):
             x, y, _ = _finite([r[key] for r in rows], [r["error"] for r in rows])
             if not x:
                 continue
@@ -169,7 +179,11 @@ def plot_work_precision(data: dict[str, Any], path: Path) -> list[Series]:
                     "y": y,
                 }
             )
-    ax1.set_xlabel("wall time [s] (median of repeats)")
+    ax1.set_xlabel(
+        "CPU time of the stepping [s] (median of repeats)"
+        if time_key == "cpu_time_s"
+        else "wall time [s] (median of repeats)"
+    )
     ax2.set_xlabel("derivative evaluations")
     ax1.set_ylabel("global position error [m]")
     for ax in (ax1, ax2):
