@@ -47,6 +47,13 @@ def _root(
     ),
 ) -> None:
     """Run, check and compare particle-system simulations."""
+    from particlesim.env import problems
+
+    found = problems()  # particlesim's environment variables, before any command runs
+    if found:
+        for message in found:
+            typer.echo(f"error: {message}", err=True)
+        raise typer.Exit(2)
 
 
 def main() -> None:

@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
 
+from particlesim.fast.cache import prepare_numba_cache
 from particlesim.fast.program import (
     ForceProgram,
     Unsupported,
@@ -31,6 +32,8 @@ from particlesim.fast.program import (
 from particlesim.solvers.base import SolverInfo, Stepper
 from particlesim.state import FloatArray
 from particlesim.system import System
+
+prepare_numba_cache()  # before numba is imported: a read-only site-packages still caches
 
 __all__ = [
     "COMPILING_MESSAGE",

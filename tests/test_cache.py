@@ -1,0 +1,70 @@
+"""The compiled path without a writable cache (issue #14, point 5): particlesim.fast.cache
+finds a usable folder (or a temporary one) and makes numba's cache work where the package
+folder cannot be written; results are bit-identical with or without a writable cache."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+
+from particlesim.fast import cache
+from tests.conftest import CONFIGS
+
+
+def test_cache_dir_falls_back_to_a_temporary_folder(tmp_path, monkeypatch):
+    monkeypatch.setenv("PARTICLESIM_CACHE_DIR", str(tmp_path / "mine"))
+    assert cache.cache_dir() == tmp_path / "mine" and (tmp_path / "mine").is_dir()
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    monkeypatch.setenv("PARTICLESIM_CACHE_DIR", str(blocker / "sub"))  # cannot be created
+    monkeypatch.setenv("HOME", str(blocker))
+    got = cache.cache_dir()
+    assert got.is_dir() and cache.usable(got) and "particlesim-cache-" in got.name
+
+
+def test_numba_cache_dir_is_set_only_when_needed(tmp_path, monkeypatch):
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    cache.prepare_numba_cache()  # the package folder is writable here: nothing to do
+    assert "NUMBA_CACHE_DIR" not in os.environ
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "f" / "x"))
+    (tmp_path / "f").write_text("a file, so the folder cannot exist")
+    monkeypatch.setenv("PARTICLESIM_CACHE_DIR", str(tmp_path / "c"))
+    cache.prepare_numba_cache()
+    assert os.environ["NUMBA_CACHE_DIR"] == str(tmp_path / "c" / "numba")
+
+
+RUN = """
+import sys, json
+sys.argv = ["particlesim", "run", {scene!r}, "--out", {out!r}, "--no-plots", "--json",
+            "--engine", "compiled", "--duration", "0.5"]
+from particlesim.cli.app import main
+main()
+"""
+
+
+def _run(out, env):
+    code = RUN.format(scene=str(CONFIGS / "kepler.yaml"), out=str(out))
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, timeout=600)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    with h5py.File(out / "trajectory.h5", "r") as f:
+        return summary, f["particles/all/position/value"][()], f["particles/all/velocity/value"][()]
+
+
+def test_compiled_results_are_bit_identical_without_a_writable_cache(tmp_path):
+    base = {k: v for k, v in os.environ.items() if not k.startswith(("PARTICLESIM_", "NUMBA_"))}
+    normal = _run(tmp_path / "a", base)
+    blocker = tmp_path / "nowhere"
+    blocker.write_text("not a folder")
+    no_cache = {**base, "HOME": str(blocker), "PARTICLESIM_CACHE_DIR": str(blocker / "c"),
+                "NUMBA_CACHE_DIR": str(blocker / "n")}  # fmt: skip
+    other = _run(tmp_path / "b", no_cache)
+    assert "compiled" in json.dumps(normal[0]) and "compiled" in json.dumps(other[0])
+    np.testing.assert_array_equal(normal[1], other[1])
+    np.testing.assert_array_equal(normal[2], other[2])
