@@ -113,6 +113,9 @@ def _draw(spec: Any, count: int, d: int, rng: np.random.Generator, path: tuple) 
                 raise ParamError(path + (key,), f"expected {d} numbers, got {len(arr)}")
         if np.any(hi < lo):
             raise ParamError(path + ("high",), "high must not be below low")
+        with np.errstate(over="ignore"):
+            if not np.all(np.isfinite(hi - lo)):
+                raise ParamError(path + ("high",), "the range high - low overflows a float")
         return rng.uniform(lo, hi, size=(count, d))
     if kind == "normal":
         mean = np.asarray(spec.mean, float)

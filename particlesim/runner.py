@@ -13,6 +13,7 @@ import numpy as np
 
 from particlesim import drawing, jsonutil
 from particlesim.build import Setup
+from particlesim.config.errors import SceneError
 from particlesim.energy import EnergyObserver
 from particlesim.engine import Outcome, integrate
 from particlesim.interrupt import StopRequest, stop_requests
@@ -172,6 +173,11 @@ def run(
     if stability is None:
         stability = diagnose(setup.system, setup.solver, setup.h)
     warnings = [] if stability.ok else [f"stability: {stability.message}"]
+    from particlesim.sanity import start_errors, start_warnings
+
+    if errors := start_errors(setup):  # a non-finite start cannot take a step
+        raise SceneError(errors)
+    warnings += [f"start: {p.message}" for p in start_warnings(setup)]
     out = Path(out_dir) if out_dir is not None else default_out_dir(setup)
     check_size(
         duration=setup.duration,

@@ -47,7 +47,13 @@ def _root(
     ),
 ) -> None:
     """Run, check and compare particle-system simulations."""
+    import warnings
+
     from particlesim.env import problems
+
+    # numpy's and matplotlib's RuntimeWarnings (overflow in a diverging run, ...) never reach
+    # the terminal: the engine's checks turn divergence into the one-line diagnosis
+    warnings.filterwarnings("ignore", category=RuntimeWarning)
 
     found = problems()  # particlesim's environment variables, before any command runs
     if found:

@@ -115,8 +115,10 @@ def scene_overrides(
 
 
 def fail(message: str, code: int) -> typer.Exit:
-    """Print ``message`` to stderr and return the Exit to raise."""
-    typer.echo(message, err=True)
+    """Print ``message`` to stderr (control characters escaped) and return the Exit to raise."""
+    from particlesim.config.names import escape
+
+    typer.echo("\n".join(escape(line) for line in message.split("\n")), err=True)
     return typer.Exit(code)
 
 

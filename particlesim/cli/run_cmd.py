@@ -189,6 +189,16 @@ def run_command(
         if strict:
             raise fail(f"error: {loc}: {stability.message} (--strict)", EXIT_INVALID)
         typer.echo(f"warning: {loc}: {stability.message}", err=True)
+    from particlesim.config.errors import SceneError
+    from particlesim.sanity import start_errors, start_warnings
+
+    with scene_errors():  # a non-finite start (exit 3)
+        if errors := start_errors(setup):
+            raise SceneError(errors)
+    for problem in start_warnings(setup):  # inside a collider, outside a container
+        if strict:
+            raise fail(f"error: {problem} (--strict)", EXIT_INVALID)
+        typer.echo(f"warning: {problem}", err=True)
     out_dir = out if out is not None else default_out_dir(setup)
     setup_time = time.perf_counter() - t0
 

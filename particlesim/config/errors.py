@@ -36,6 +36,11 @@ class Problem:
     message: str
 
     def __str__(self) -> str:
+        from particlesim.config.names import escape  # control characters never reach a terminal
+
+        return escape(self._text())
+
+    def _text(self) -> str:
         where = self.file
         if self.line is not None:
             where += f":{self.line}"
