@@ -78,7 +78,11 @@ class FileReport:
                 f"  frames     {self.frames}, last at step {self.last_step}, "
                 f"t = {self.last_time:.6g} s{pct}"
             )
-        if self.max_relative_energy_error is not None:
+        if (
+            self.max_relative_energy_error is not None
+            and self.energy_initial is not None
+            and self.energy_final is not None
+        ):
             out.append(
                 f"  energy     {self.energy_initial:.9g} -> {self.energy_final:.9g} J, "
                 f"max relative error {self.max_relative_energy_error:.3e}"
