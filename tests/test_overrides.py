@@ -167,7 +167,7 @@ def test_a_control_character_is_a_located_error_not_a_traceback(tmp_path):
     res = invoke("run", CONFIGS / "harmonic.yaml", "--set", "h=0.1\x01", "--out", tmp_path / "o")
     assert res.exit_code == 3
     assert res.stderr.startswith(
-        "error: --set h=0.1\x01: h: character #x0001 is not allowed in YAML"
+        "error: --set h=0.1\\x01: h: character #x0001 is not allowed in YAML"  # escaped
     )
 
 

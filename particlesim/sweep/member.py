@@ -101,6 +101,10 @@ def _listening_to_ctrl_c() -> Iterator[None]:
 
 
 def _run_member(task: MemberTask) -> dict[str, Any]:
+    import warnings
+
+    # as in the CLI: a diverging member is reported by its diagnosis, not numpy's warnings
+    warnings.filterwarnings("ignore", category=RuntimeWarning)
     out = Path(task.out_dir)
     t0 = time.perf_counter()
     row: dict[str, Any] = {"member": task.name}
