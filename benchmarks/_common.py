@@ -1,9 +1,11 @@
-"""Shared helpers: interleaved timing with medians, optional peers, table printing.
+"""Shared helpers: interleaved timing with medians, optional peers, table printing, the
+streaming bandwidth.
 
-Times are CPU seconds of this process (``time.process_time``): the benchmark machine is shared,
-and CPU time does not count the moments another process holds the core. Variants of one
-comparison run in the same process, interleaved round by round, and are compared by the ratio
-of their medians.
+:func:`interleaved` times CPU seconds of this process (``time.process_time``): the benchmark
+machine is shared, and CPU time does not count the moments another process holds the core.
+:func:`wall_interleaved` times wall seconds, for multi-threaded kernels (whose CPU time adds
+the threads up). Variants of one comparison run in the same process, interleaved round by
+round, and are compared by the ratio of their medians.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import importlib.util
 import statistics
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 
 def have(module: str) -> bool:
@@ -93,3 +96,70 @@ def make_stepper(setup, t_end=None, h=None, *, compiled: bool, **options):  # ty
         threads=setup.threads,
     )
     return st
+
+
+ROOT = Path(__file__).resolve().parents[1]
+STREAM_BYTES = 256 << 20  # arrays at least this large: no cache holds them
+
+
+def wall_time(fn: Callable[[], object]) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def wall_interleaved(variants: dict[str, Callable[[], object]], rounds: int) -> dict[str, float]:
+    """Median wall time of each variant over ``rounds`` rounds, the variants taking turns
+    (multi-threaded kernels: their CPU time would add the threads up)."""
+    for fn in variants.values():  # warm-up (compilation, caches, first touch)
+        fn()
+    samples: dict[str, list[float]] = {name: [] for name in variants}
+    for _ in range(rounds):
+        for name, fn in variants.items():
+            samples[name].append(wall_time(fn))
+    return {name: statistics.median(ts) for name, ts in samples.items()}
+
+
+def streaming_bandwidth(
+    *, smoke: bool = False, rounds: int = 7, threads: int | None = None
+) -> tuple[list[tuple[str, float]], float, int]:
+    """The machine's streaming bandwidth, measured now: ([(variant, bytes/s)], the best, the
+    threads of the compiled copy). Arrays of at least 256 MB each (8 MB with ``smoke``):
+    a numpy copy (16 B moved per element), a numpy triad b = a + s c (two passes, 40 B) and a compiled
+    parallel copy on ``threads`` threads (default: what the compiled engine uses), counting
+    the bytes the operation names (no write-allocate traffic)."""
+    import numba
+    import numpy as np
+
+    from particlesim.implementation import resolve_threads
+
+    size = (8 << 20 if smoke else STREAM_BYTES) // 8
+    a = np.random.default_rng(0).random(size)
+    b = np.empty_like(a)
+    c = np.random.default_rng(1).random(size)
+    count = min(resolve_threads(threads), int(numba.config.NUMBA_NUM_THREADS))
+    numba.set_num_threads(count)
+
+    @numba.njit(parallel=True, cache=False)
+    def parallel_copy(src, dst):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+        for i in numba.prange(src.shape[0]):
+            dst[i] = src[i]
+
+    def triad() -> None:
+        np.multiply(c, 1.5, out=b)
+        np.add(b, a, out=b)
+
+    med = wall_interleaved(
+        {
+            "numpy copy (1 thread)": lambda: np.copyto(b, a),
+            "numpy triad (1 thread)": triad,
+            f"compiled copy ({count} threads)": lambda: parallel_copy(a, b),
+        },
+        rounds,
+    )
+    # the numpy triad is two passes: b = s c (16 B), then b += a (24 B)
+    moved = {"numpy copy (1 thread)": 16, "numpy triad (1 thread)": 40}
+    rows = [
+        (f"{k}, {size * 8 >> 20} MB arrays", moved.get(k, 16) * size / t) for k, t in med.items()
+    ]
+    return rows, max(r[1] for r in rows), count

@@ -1,72 +1,161 @@
-"""Target 3: one direct n-body force evaluation at n = 500 and 2000, against REBOUND
-``gravity="basic"`` (its direct O(n^2) sum; timed as one leapfrog step, whose drift and kick are
-O(n) and negligible next to the O(n^2) force).
+"""n-body against REBOUND doing the same work.
 
-particlesim's compiled kernel loops over pairs without temporaries (memory O(n)); its numpy
-reference works in row blocks of about 1.5 MB. ``python -m benchmarks.bench_nbody [--smoke]``.
+1. One force evaluation at n = 500 and 2000: particlesim's compiled engine (one Verlet step:
+   one evaluation, the drift and kicks are O(n)) against REBOUND ``gravity="basic"`` (its
+   direct O(n^2) sum) timed the same way, one leapfrog step. Target: at most 0.35x REBOUND's.
+2. A whole run, n = 2000: Verlet (REBOUND: leapfrog), 50 steps, the total energy every 5
+   steps (particlesim: the energy observer of ``particlesim run``, which also tracks the
+   energy after every step; REBOUND: ``sim.energy()``). Target: at most 0.5x REBOUND's time.
+   Also the numpy engine, and ``particlesim run`` end to end (its wall_time_s: integration,
+   energies and the HDF5 writing, not the set-up).
+
+Same initial state (a Gaussian cluster, softening 0.01, G = 1), the first step compiled or
+loaded before timing. Wall-clock medians of interleaved rounds; the machine may be shared.
+``python -m benchmarks.bench_nbody [--smoke]``.
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 
-from benchmarks._common import have, interleaved, main, ratio, report
-from particlesim.fast import force_program
-from particlesim.fast.kernels import derivative
-from particlesim.forces.nbody import NBodyGravity
-from particlesim.system import System
+from benchmarks._common import have, main, make_stepper, ratio, report, wall_interleaved
+from particlesim.build import Setup, load
+from particlesim.energy import EnergyObserver
+from particlesim.engine import integrate
+
+EPS = 0.01
+SCENE = """
+duration: {duration}
+h: 1.0e-3
+solver: verlet
+particles:
+  - generate:
+      count: {n}
+      seed: 3
+      position: {{distribution: normal, mean: [0, 0, 0], std: 1.0}}
+      velocity: {{distribution: normal, mean: [0, 0, 0], std: 0.1}}
+      mass: {mass}
+forces:
+  - {{type: nbody, G: 1.0, softening: {eps}}}
+output:
+  every: 5
+"""
+
+
+def scene(n: int, steps: int) -> str:
+    return SCENE.format(n=n, duration=steps * 1e-3, mass=1.0 / n, eps=EPS)
+
+
+def rebound_sim(setup: Setup) -> Any:
+    import rebound
+
+    sim = rebound.Simulation()
+    sim.gravity = "basic"
+    sim.integrator = "leapfrog"
+    sim.softening = EPS
+    sim.dt = setup.h
+    x, v, m = setup.state.x, setup.state.v, setup.state.m
+    for i in range(setup.state.n):
+        sim.add(m=m[i], x=x[i, 0], y=x[i, 1], z=x[i, 2], vx=v[i, 0], vy=v[i, 1], vz=v[i, 2])
+    return sim
+
+
+def one_evaluation(sizes: list[int], rounds: int) -> list[list[Any]]:
+    rows = []
+    for n in sizes:
+        setup = load(scene(n, 10**6), text=True)
+        fast = make_stepper(setup, compiled=True)
+        ref = make_stepper(setup, compiled=False)
+        variants = {
+            f"particlesim verlet step (compiled, {fast.threads} threads)": lambda f=fast: f.advance(
+                1
+            ),
+            "particlesim verlet step (numpy)": lambda r=ref: r.advance(1),
+        }
+        if have("rebound"):
+            sim = rebound_sim(setup)
+            variants["REBOUND basic, leapfrog step"] = lambda s=sim: s.steps(1)
+        med = wall_interleaved(variants, rounds)
+        peer = med.get("REBOUND basic, leapfrog step")
+        for name, t in med.items():
+            target = ""
+            if "compiled" in name and peer:
+                target = "≤ 0.35x: " + ("met" if t <= 0.35 * peer else "NOT met")
+            rows.append([f"one evaluation, n = {n}", name, t * 1e3, ratio(t, peer), target])
+    return rows
+
+
+def whole_run(n: int, steps: int, rounds: int) -> list[list[Any]]:
+    setup = load(scene(n, steps), text=True)
+
+    def particlesim(compiled: bool) -> Any:
+        def go() -> None:
+            st = make_stepper(setup, compiled=compiled)
+            energy = EnergyObserver(st)
+            integrate(st, 5, [energy])
+            assert st.steps == steps
+
+        return go
+
+    variants = {
+        "particlesim verlet, energy every 5 steps (compiled)": particlesim(True),
+    }
+    if have("rebound"):
+
+        def reb() -> None:
+            sim = rebound_sim(setup)
+            energies = [sim.energy()]
+            for _ in range(steps // 5):
+                sim.steps(5)
+                energies.append(sim.energy())
+
+        variants["REBOUND basic leapfrog, sim.energy() every 5 steps"] = reb
+    med = wall_interleaved(variants, rounds)
+    med.update(
+        wall_interleaved(
+            {"particlesim verlet, energy every 5 steps (numpy)": particlesim(False)},
+            max(1, rounds // 3),
+        )
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        text = Path(tmp) / "nbody.yaml"
+        text.write_text(scene(n, steps))
+        cmd = [sys.executable, "-m", "particlesim", "run", str(text), "--json", "--no-plots"]
+        times = []
+        for i in range(max(1, rounds // 2)):
+            out = Path(tmp) / f"o{i}"
+            done = subprocess.run(
+                [*cmd, "--out", str(out)], capture_output=True, text=True, check=True
+            )
+            times.append(json.loads(done.stdout.splitlines()[-1])["wall_time_s"])
+        med["`particlesim run` (wall_time_s: integration, energies, HDF5)"] = float(
+            np.median(times)
+        )
+    peer = med.get("REBOUND basic leapfrog, sim.energy() every 5 steps")
+    rows = []
+    for name, t in med.items():
+        target = ""
+        if "compiled" in name and peer:
+            target = "≤ 0.5x: " + ("met" if t <= 0.5 * peer else "NOT met")
+        rows.append([f"whole run, n = {n}, {steps} steps", name, t * 1e3, ratio(t, peer), target])
+    return rows
 
 
 def run(smoke: bool = False) -> str:
     sizes = [50, 200] if smoke else [500, 2000]
     rounds = 3 if smoke else 9
-    rows = []
-    for n in sizes:
-        rng = np.random.default_rng(1)
-        x = rng.normal(size=(3, n))
-        m = rng.uniform(0.5, 1.5, n) / n
-        eps = 0.01
-        system = System([NBodyGravity(1.0, eps, m)], m, 3)
-        y = np.zeros((2, 3, n))
-        y[0] = x
-        out = np.empty_like(y)
-        prog = force_program(system)
-        assert prog is not None
-        args = prog.args()
-
-        def compiled(y=y, out=out, system=system, args=args):
-            derivative(y, system.m, system.inv_m, args, out)
-
-        def numpy_ref(y=y, out=out, system=system):
-            system.derive(0.0, y, out)
-
-        compiled()
-        check = out[1].copy()
-        numpy_ref()
-        np.testing.assert_allclose(check, out[1], rtol=0, atol=1e-12 * np.abs(out[1]).max())
-        variants = {"particlesim compiled": compiled, "particlesim numpy (blocks)": numpy_ref}
-        if have("rebound"):
-            import rebound
-
-            sim = rebound.Simulation()
-            sim.gravity = "basic"
-            sim.integrator = "leapfrog"
-            sim.softening = eps
-            sim.dt = 1e-12
-            for i in range(n):
-                sim.add(m=m[i], x=x[0, i], y=x[1, i], z=x[2, i])
-
-            def reb(sim=sim):
-                sim.steps(1)
-
-            variants["REBOUND basic"] = reb
-        med = interleaved(variants, rounds)
-        ref = med.get("REBOUND basic")
-        for name, t in med.items():
-            rows.append([n, name, t * 1e3, ratio(t, ref, "n/a (rebound not installed)")])
+    rows = one_evaluation(sizes, rounds)
+    rows += whole_run(200 if smoke else 2000, 10 if smoke else 50, rounds)
     return report(
-        "Target 3: one n-body force evaluation (ms); target ≤ 1.0× REBOUND basic",
-        ["n", "variant", "ms", "× REBOUND basic"],
+        "n-body against REBOUND (ms)",
+        ["case", "variant", "ms", "× REBOUND", "target"],
         rows,
     )
 

@@ -1,5 +1,5 @@
 """Target 5: start-up. Wall time (and CPU time, robust on a shared machine) of fresh processes: ``particlesim --help`` (< 0.5 s) and
-``particlesim run`` on the tiny bundled scene configs/projectile.yaml (< 2 s end to end once
+``particlesim run`` on the tiny bundled scene configs/projectile.yaml (≤ 1.5 s end to end once
 compiled code is cached), on the numpy engine and on the
 compiled engine (``PARTICLESIM_ENGINE=compiled``), with its ``--json`` setup_time_s (loading,
 building, loading or compiling kernels) and wall_time_s (integration). The first-run compile
@@ -74,7 +74,7 @@ def run(smoke: bool = False) -> str:
                 summary = json.loads(out.splitlines()[-1])
                 samples.append((t, cpu, summary["setup_time_s"], summary["wall_time_s"]))
             med = [statistics.median(s[k] for s in samples) for k in range(4)]
-            goal = "< 2 s" if "first" not in label else "(one-off)"
+            goal = "≤ 1.5 s" if "first" not in label else "≤ 10 s (one-off)"
             rows.append([f"particlesim run projectile.yaml, {label}", *med, goal])
     return report(
         "Target 5: start-up (wall seconds of a fresh process; medians)",

@@ -14,13 +14,28 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks import bench_field, bench_kepler, bench_nbody, bench_small, bench_startup
+from benchmarks import (
+    bench_convergence_timing,
+    bench_field,
+    bench_kepler,
+    bench_nbody,
+    bench_small,
+    bench_startup,
+    effects_cost,
+)
 from benchmarks._common import main
 
-BENCHMARKS = [bench_small, bench_kepler, bench_nbody, bench_field, bench_startup]
-# scripts of other issues (a scene pays only for what it lists; rk45 against scipy; Kahan floor;
-# animation cost), run as they are
-OTHER_SCRIPTS = ["effects_cost.py", "adaptive_vs_scipy.py", "compensated_floor.py", "animation.py"]
+BENCHMARKS = [
+    bench_small,
+    bench_kepler,
+    bench_nbody,
+    bench_field,
+    effects_cost,
+    bench_convergence_timing,
+    bench_startup,
+]
+# scripts of other issues (rk45 against scipy; Kahan floor; animation cost), run as they are
+OTHER_SCRIPTS = ["adaptive_vs_scipy.py", "compensated_floor.py", "animation.py"]
 
 
 def run(smoke: bool = False) -> str:
