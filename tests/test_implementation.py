@@ -169,3 +169,43 @@ def test_first_compile_is_announced_once(tmp_path):
         said.append(done.stderr.count("compiling kernels for this scene, once"))
         assert json.loads(done.stdout)["engine"] == "compiled"
     assert said == [1, 0]
+
+
+@pytest.mark.parametrize(
+    "scene,overrides",
+    [
+        ("fountain.yaml", {"particles.0.generate.count": 5000, "duration": 0.05}),
+        ("cluster.yaml", {"duration": 0.02}),
+        ("chain.yaml", {"duration": 0.05}),
+        ("projectile_drag.yaml", {"duration": 0.05}),
+    ],
+)
+def test_results_are_bit_identical_for_any_thread_count(scene, overrides):
+    """Each particle's sums are done by one thread in a fixed order: 1 and 2 threads give the
+    same bits (state, evaluations, dissipated energy, collisions, energy statistics)."""
+    import numba
+
+    runs = []
+    for threads in (1, 2):
+        setup = load(str(CONFIGS / scene), overrides=overrides)
+        st, impl = make_stepper(
+            setup.solver, setup.system, setup.state.y, 0.0, setup.duration, setup.h,
+            setup.solver_options, engine=Engine.COMPILED, threads=threads,
+        )  # fmt: skip
+        if impl.engine is Engine.COMPILED and getattr(st, "parallel", False):
+            assert impl.threads == min(threads, numba.config.NUMBA_NUM_THREADS)
+        st.start_energy_tracking()
+        st.advance(10**9)
+        runs.append(
+            (
+                st.y.copy(),
+                st.steps,
+                setup.system.evaluations,
+                st.energy_dissipated,
+                [c.collisions for c in setup.system.post_step],
+                st.energy_max_deviation,
+            )
+        )
+    one, two = runs
+    np.testing.assert_array_equal(one[0], two[0])
+    assert one[1:] == two[1:]
