@@ -18,6 +18,7 @@ from particlesim.engine import Outcome, integrate
 from particlesim.interrupt import StopRequest, stop_requests
 from particlesim.outdir import OutputExistsError, OutputFolder
 from particlesim.output.h5md import TrajectoryWriter
+from particlesim.output.plot_worker import PlotWorker
 from particlesim.size_limits import DEFAULT_MAX_STEPS, check_size
 from particlesim.solvers.base import Failure, Stepper
 from particlesim.stability import StabilityReport, diagnose
@@ -151,6 +152,7 @@ def run(
     stability: StabilityReport | None = None,
     notify: Callable[[str], None] | None = None,
     author: str | None = None,
+    plot_worker: PlotWorker | None = None,
 ) -> RunSummary:
     """Integrate ``setup`` and write ``trajectory.h5`` (and plots) into ``out_dir``.
 
@@ -167,7 +169,9 @@ def run(
     such a run before calling this). ``notify(message)``: told before kernels are compiled for a
     scene whose combination is not cached yet (see :mod:`particlesim.implementation`).
     ``author``: the file's ``h5md/author@name`` (default
-    :func:`particlesim.output.h5md.default_author`).
+    :func:`particlesim.output.h5md.default_author`). ``plot_worker``: a helper process that
+    draws the plots (:mod:`particlesim.output.plot_worker`, started early by the CLI so that
+    matplotlib loads while the run runs); the same files either way.
     """
     if stability is None:
         stability = diagnose(setup.system, setup.solver, setup.h)
@@ -201,6 +205,7 @@ def run(
             warnings,
             notify,
             author,
+            plot_worker,
         )
 
 
@@ -217,6 +222,7 @@ def _run(
     warnings: list[str],
     notify: Callable[[str], None] | None,
     author: str | None = None,
+    plot_worker: PlotWorker | None = None,
 ) -> RunSummary:
     system = setup.system
     spec = setup.scene.output
@@ -326,7 +332,12 @@ def _run(
     if plots and writer.frames > 0:
         from particlesim.output.plots import plot_run
 
-        plot_files = [str(p) for p in plot_run(path, out, setup.name)]
+        drawn = (
+            plot_worker.draw(path, out, setup.name)
+            if plot_worker is not None
+            else plot_run(path, out, setup.name)
+        )
+        plot_files = [str(p) for p in drawn]
     if animate and writer.frames > 0:
         from particlesim.output.animation import animate as animate_file
 

@@ -192,6 +192,11 @@ def run_command(
     out_dir = out if out is not None else default_out_dir(setup)
     setup_time = time.perf_counter() - t0
 
+    # the plots' matplotlib import, in a helper process while the kernels load and the run runs
+    # (started before the progress bar's thread: a process with other threads is not forked)
+    from particlesim.output import plot_worker
+
+    worker = plot_worker.start() if not no_plots else None
     progress_cb = None
     bar = None
     if is_terminal() and not json_out:
@@ -224,6 +229,7 @@ def run_command(
                 max_energy_growth=max_energy_growth,
                 stability=stability,
                 notify=notify_stderr,
+                plot_worker=worker,
                 author=author,
             )
     except OutputFolderError as exc:  # exists (no --force), locked, or not particlesim's
@@ -231,6 +237,8 @@ def run_command(
     finally:
         if bar is not None:
             bar.stop()
+        if worker is not None:
+            worker.close()  # (a no-op once it has drawn)
 
     if json_out:
         typer.echo(summary.to_json())
