@@ -139,7 +139,7 @@ def inspect_file(path: str | Path) -> FileReport:
         )
         err = float(relative_energy_error(float(np.max(np.abs(energy - e0))), e0, magnitude))
     stored = params.get("max_relative_energy_error")
-    if isinstance(stored, (int, float)) and not partial:
+    if err is not None and isinstance(stored, (int, float)) and not partial:
         err = float(stored)  # the run's own statistic: over every step, not only the frames
     message = params.get("message")
     signal = params.get("stop_signal")
