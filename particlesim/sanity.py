@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from particlesim.config.errors import Problem
+from particlesim.state import position_rows
 
 if TYPE_CHECKING:
     from particlesim.build import Setup
@@ -50,7 +51,7 @@ def _colliders(setup: Setup) -> list[Any]:
 def start_warnings(setup: Setup) -> list[Problem]:
     """Particles that start where a collider does not allow them, one problem per collider,
     located at ``colliders[i]``."""
-    x = setup.state.y[0]  # (d, n)
+    x = position_rows(setup.state.y)  # (d, n)
     scale = max(1.0, float(np.max(np.abs(x))) if x.size else 1.0)
     found = []
     for i, collider in enumerate(_colliders(setup)):
