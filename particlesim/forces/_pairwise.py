@@ -14,11 +14,52 @@ O(|P| |S|), so a few sources among many test particles cost O(n |S|), not O(n^2)
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from particlesim.laws import PairLaw
 from particlesim.state import FloatArray
 
 BLOCK_ELEMENTS = 1 << 16  # pairs per block: 3 * 65536 * 8 B = 1.5 MB per (d, B, S) temporary
+
+
+def pair_row(xi0, xi1, xi2, sx0, sx1, sx2, ss, lo, hi, eps2):  # type: ignore[no-untyped-def]
+    """The law for one receiver at (xi0, xi1, xi2), summed over the sources lo .. hi-1 (rows
+    sx0, sx1, sx2 of their positions, strengths ss), in order:
+
+    a   = sum_j ss_j (x_j - x_i) / (|x_j - x_i|^2 + eps2)^(3/2)
+    phi = sum_j ss_j / (|x_j - x_i|^2 + eps2)^(1/2)
+
+    Branch-free, so the compiled loop is a SIMD reduction over j.
+    """
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    phi = 0.0
+    for j in range(lo, hi):
+        dx = sx0[j] - xi0
+        dy = sx1[j] - xi1
+        dz = sx2[j] - xi2
+        r2 = dx * dx + dy * dy + dz * dz + eps2
+        w = ss[j] / (r2 * math.sqrt(r2))
+        a0 += w * dx
+        a1 += w * dy
+        a2 += w * dz
+        phi += w * r2
+    return a0, a1, a2, phi
+
+
+def pair_potential_row(xi0, xi1, xi2, sx0, sx1, sx2, ss, ws, lo, hi, eps2):  # type: ignore[no-untyped-def]
+    """sum_j ws_j ss_j / (|x_j - x_i|^2 + eps2)^(1/2) over the sources lo .. hi-1 (per-source
+    weights ws: 1/2 for a pair counted from both ends)."""
+    phi = 0.0
+    for j in range(lo, hi):
+        dx = sx0[j] - xi0
+        dy = sx1[j] - xi1
+        dz = sx2[j] - xi2
+        phi += ws[j] * ss[j] / math.sqrt(dx * dx + dy * dy + dz * dz + eps2)
+    return phi
 
 
 class InverseSquarePairs:
@@ -52,6 +93,17 @@ class InverseSquarePairs:
             stop = min(self.n_recv, start + self.step)
             local = np.flatnonzero(self.self_col[start:stop] >= 0)
             self.blocks.append((start, stop, local, self.self_col[start:stop][local]))
+
+    def law(self) -> PairLaw:
+        return PairLaw(
+            pair_row,
+            float(self.c),
+            np.ascontiguousarray(self.s, np.float64),
+            float(self.eps2),
+            self.receivers,
+            self.sources,
+            pair_potential_row,
+        )
 
     def _rows(self, start: int, stop: int) -> slice | np.ndarray:
         return slice(start, stop) if self.receivers is None else self.receivers[start:stop]

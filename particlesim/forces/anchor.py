@@ -7,6 +7,7 @@ U = k/2 (|l| - r)^2.
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import numpy as np
@@ -14,7 +15,34 @@ from pydantic import Field
 
 from particlesim.forces._checks import Selection, select, vector
 from particlesim.forces.base import BuildContext, Force, ForceParams, LinearizedForce
+from particlesim.laws import PointLaw, pad3
 from particlesim.state import FloatArray
+
+
+def _anchor_stretch(x0, x1, x2, p0, p1, p2, r):  # type: ignore[no-untyped-def]
+    """l = x - p, scaled by (|l| - r)/|l| (r = 0: l itself)."""
+    l0, l1, l2 = x0 - p0, x1 - p1, x2 - p2
+    if r == 0.0:
+        return l0, l1, l2
+    dist = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
+    q = (dist - r) / (dist if dist > 0 else 1.0)
+    return l0 * q, l1 * q, l2 * q
+
+
+def anchor_force(x0, x1, x2, v0, v1, v2, m, p0, p1, p2, k, c, r):  # type: ignore[no-untyped-def]
+    """The law on one particle: F = -k (|l| - r) l/|l| - c v (N); power of the damping
+    -c |v|^2 (W)."""
+    s0, s1, s2 = _anchor_stretch(x0, x1, x2, p0, p1, p2, r)
+    f0, f1, f2 = -k * s0, -k * s1, -k * s2
+    if c != 0.0:
+        return f0 - c * v0, f1 - c * v1, f2 - c * v2, -c * (v0 * v0 + v1 * v1 + v2 * v2)
+    return f0, f1, f2, 0.0
+
+
+def anchor_potential(x0, x1, x2, m, p0, p1, p2, k, c, r):  # type: ignore[no-untyped-def]
+    """U = k/2 (|l| - r)^2 (J)."""
+    s0, s1, s2 = _anchor_stretch(x0, x1, x2, p0, p1, p2, r)
+    return 0.5 * k * (s0 * s0 + s1 * s1 + s2 * s2)
 
 
 class Anchor(LinearizedForce):
@@ -45,6 +73,10 @@ class Anchor(LinearizedForce):
             F += f
         else:
             F[:, self.idx] += f
+
+    def law(self) -> PointLaw:
+        params = (*pad3(self.point[:, 0]), float(self.k), float(self.c), float(self.r))
+        return PointLaw(anchor_force, params, anchor_potential, self.idx)
 
     def _jvp(
         self,

@@ -21,6 +21,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from particlesim.config.strict import StrictModel
+from particlesim.laws import Law
 from particlesim.state import FloatArray
 
 FD_STEP = float(np.finfo(np.float64).eps) ** (1 / 3)  # central differences: balances h^2 and eps/h
@@ -120,6 +121,11 @@ class Force(ABC):
     def cost_class(self, n: int) -> str:
         """How the cost of one evaluation grows (for ``particlesim explain``)."""
         return "O(n)"
+
+    def law(self) -> Law | None:
+        """The compiled form of this force (:mod:`particlesim.laws`), or None when it has none
+        (the compiled engine then runs the scene on numpy and says why)."""
+        return None
 
     def definite_jvp(
         self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray

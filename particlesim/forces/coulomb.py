@@ -20,6 +20,7 @@ from pydantic import Field
 from particlesim.forces._checks import Selection, select
 from particlesim.forces._pairwise import InverseSquarePairs
 from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.laws import PairLaw
 from particlesim.state import FloatArray
 
 
@@ -41,6 +42,9 @@ class Coulomb(Force):
 
     def potential(self, x: FloatArray) -> float:
         return self.kernel.potential(x)
+
+    def law(self) -> PairLaw:
+        return self.kernel.law()
 
     def cost_class(self, n: int) -> str:
         q = self.kernel.n_recv

@@ -9,7 +9,13 @@ from pydantic import Field
 
 from particlesim.forces._checks import Selection, select
 from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.laws import PointLaw
 from particlesim.state import FloatArray
+
+
+def drag_force(x0, x1, x2, v0, v1, v2, m, k):  # type: ignore[no-untyped-def]
+    """The law on one particle: F = -k v (N) and its power -k |v|^2 (W)."""
+    return -k * v0, -k * v1, -k * v2, -k * (v0 * v0 + v1 * v1 + v2 * v2)
 
 
 class LinearDrag(Force):
@@ -30,6 +36,9 @@ class LinearDrag(Force):
         self.accumulate(x, v, F)
         vs = v if self.idx is None else v[:, self.idx]
         return -self.k * float(np.einsum("dn,dn->", vs, vs))
+
+    def law(self) -> PointLaw:
+        return PointLaw(drag_force, (float(self.k),), None, self.idx)
 
     def jvp(
         self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray

@@ -8,7 +8,18 @@ import numpy as np
 
 from particlesim.forces._checks import Selection, select, vector
 from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.laws import PointLaw, pad3
 from particlesim.state import FloatArray
+
+
+def gravity_force(x0, x1, x2, v0, v1, v2, m, g0, g1, g2):  # type: ignore[no-untyped-def]
+    """The law on one particle: F = m g (N); no non-conservative power."""
+    return m * g0, m * g1, m * g2, 0.0
+
+
+def gravity_potential(x0, x1, x2, m, g0, g1, g2):  # type: ignore[no-untyped-def]
+    """U = -m g . x (J)."""
+    return -(m * g0 * x0 + m * g1 * x1 + m * g2 * x2)
 
 
 class UniformGravity(Force):
@@ -30,6 +41,9 @@ class UniformGravity(Force):
     def potential(self, x: FloatArray) -> float:
         xs = x if self.idx is None else x[:, self.idx]
         return -float(np.sum(self.mg * xs))
+
+    def law(self) -> PointLaw:
+        return PointLaw(gravity_force, pad3(self.g), gravity_potential, self.idx)
 
     def jvp(
         self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray

@@ -20,6 +20,7 @@ from pydantic import Field
 from particlesim.forces._checks import Selection, select
 from particlesim.forces._pairwise import BLOCK_ELEMENTS, InverseSquarePairs
 from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.laws import PairLaw
 from particlesim.state import FloatArray
 
 _BLOCK_ELEMENTS = BLOCK_ELEMENTS  # pairs per block (kept under this name for other kernels)
@@ -71,6 +72,9 @@ class NBodyGravity(Force):
 
     def potential(self, x: FloatArray) -> float:
         return self.kernel.potential(x)
+
+    def law(self) -> PairLaw:
+        return self.kernel.law()
 
     def cost_class(self, n: int) -> str:
         return self.kernel.cost_class()

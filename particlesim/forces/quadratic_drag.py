@@ -5,6 +5,7 @@ No potential; the power -c |v|^3 is always dissipated.
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import numpy as np
@@ -12,7 +13,15 @@ from pydantic import Field
 
 from particlesim.forces._checks import Selection, select
 from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.laws import PointLaw
 from particlesim.state import FloatArray
+
+
+def quadratic_drag_force(x0, x1, x2, v0, v1, v2, m, c):  # type: ignore[no-untyped-def]
+    """The law on one particle: F = -c |v| v (N) and its power F . v (W)."""
+    w = -c * math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    f0, f1, f2 = v0 * w, v1 * w, v2 * w
+    return f0, f1, f2, f0 * v0 + f1 * v1 + f2 * v2
 
 
 class QuadraticDrag(Force):
@@ -30,6 +39,9 @@ class QuadraticDrag(Force):
             F += f
         else:
             F[:, self.idx] += f
+
+    def law(self) -> PointLaw:
+        return PointLaw(quadratic_drag_force, (float(self.c),), None, self.idx)
 
 
 class QuadraticDragParams(ForceParams):

@@ -10,6 +10,7 @@ Dynamics", damped spring). Elastic potential U = k/2 (|l| - r)^2 per pair.
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import numpy as np
@@ -18,7 +19,52 @@ from pydantic import Field, field_validator
 from particlesim.config.errors import ParamError
 from particlesim.forces._checks import per_item
 from particlesim.forces.base import BuildContext, Force, ForceParams, LinearizedForce
+from particlesim.laws import ArrayLaw
 from particlesim.state import FloatArray
+
+
+def springs_force(x, v, out, si, sj, k, c, r, damped):  # type: ignore[no-untyped-def]
+    """The law on whole (d, n) arrays: adds each pair's F_a = f, F_b = -f into out, pair by pair
+    in order; returns the damping power -sum c (l_dot . l/|l|)^2 (W), 0 unless ``damped``."""
+    d = x.shape[0]
+    power = 0.0
+    for s in range(si.shape[0]):
+        i = si[s]
+        j = sj[s]
+        s2 = 0.0
+        for q in range(d):
+            lq = x[q, i] - x[q, j]
+            s2 += lq * lq
+        dist = math.sqrt(s2)
+        safe = dist if dist > 0 else 1.0
+        mag = k[s] * (dist - r[s])
+        if damped:
+            dot = 0.0
+            for q in range(d):
+                dot += (v[q, i] - v[q, j]) * (x[q, i] - x[q, j])
+            rate = dot / safe
+            mag = mag + c[s] * rate
+            power -= c[s] * rate * rate
+        w = -(mag / safe)
+        for q in range(d):
+            f = w * (x[q, i] - x[q, j])
+            out[q, i] += f
+            out[q, j] -= f
+    return power
+
+
+def springs_potential(x, si, sj, k, c, r, damped):  # type: ignore[no-untyped-def]
+    """U = sum k/2 (|l| - r)^2 (J)."""
+    d = x.shape[0]
+    u = 0.0
+    for s in range(si.shape[0]):
+        s2 = 0.0
+        for q in range(d):
+            lq = x[q, si[s]] - x[q, sj[s]]
+            s2 += lq * lq
+        e = math.sqrt(s2) - r[s]
+        u += 0.5 * k[s] * e * e
+    return u
 
 
 class DampedSprings(LinearizedForce):
@@ -99,6 +145,18 @@ class DampedSprings(LinearizedForce):
 
     def cost_class(self, n: int) -> str:
         return f"O(pairs) = {len(self.i)}"
+
+    def law(self) -> ArrayLaw:
+        f = np.ascontiguousarray
+        params = (
+            f(self.i, np.int64),
+            f(self.j, np.int64),
+            f(np.broadcast_to(self.k, self.i.shape), np.float64),
+            f(np.broadcast_to(self.c, self.i.shape), np.float64),
+            f(np.broadcast_to(self.r, self.i.shape), np.float64),
+            bool(self.velocity_dependent),
+        )
+        return ArrayLaw(springs_force, params, springs_potential)
 
     def potential(self, x: FloatArray) -> float:
         _, dist, _ = self._geometry(x)

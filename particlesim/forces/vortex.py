@@ -14,6 +14,7 @@ up). It does not depend on velocity.
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import numpy as np
@@ -22,7 +23,23 @@ from pydantic import Field
 from particlesim.config.errors import ParamError
 from particlesim.forces._checks import Selection, select, vector
 from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.laws import PointLaw, pad3
 from particlesim.state import FloatArray
+
+
+def vortex_force(  # type: ignore[no-untyped-def]
+    x0, x1, x2, v0, v1, v2, m, c0, c1, c2, a0, a1, a2, pre, core2, expo
+):
+    """The law on one particle: F = pre (a x r) (rho^2 + core^2)^expo with r the part of
+    x - center perpendicular to the unit axis a, pre = strength core^p, expo = -(p + 1)/2;
+    all of it is non-conservative (power F . v)."""
+    r0, r1, r2 = x0 - c0, x1 - c1, x2 - c2
+    ar = a0 * r0 + a1 * r1 + a2 * r2
+    r0, r1, r2 = r0 - a0 * ar, r1 - a1 * ar, r2 - a2 * ar
+    s0, s1, s2 = a1 * r2 - a2 * r1, a2 * r0 - a0 * r2, a0 * r1 - a1 * r0
+    scale = pre * math.pow(r0 * r0 + r1 * r1 + r2 * r2 + core2, expo)
+    f0, f1, f2 = s0 * scale, s1 * scale, s2 * scale
+    return f0, f1, f2, f0 * v0 + f1 * v1 + f2 * v2
 
 
 class Vortex(Force):
@@ -57,6 +74,17 @@ class Vortex(Force):
             F += f
         else:
             F[:, self.idx] += f
+
+    def law(self) -> PointLaw:
+        axis = (0.0, 0.0, 1.0) if self.axis is None else pad3(self.axis[:, 0])
+        params = (
+            *pad3(self.center[:, 0]),
+            *axis,
+            float(self.strength * self.core**self.p),
+            float(self.core**2),
+            float(-(self.p + 1) / 2),
+        )
+        return PointLaw(vortex_force, params, None, self.idx)
 
 
 class VortexParams(ForceParams):

@@ -7,6 +7,7 @@ particles (negative dissipated energy) as well as take it.
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import numpy as np
@@ -14,7 +15,18 @@ from pydantic import Field, model_validator
 
 from particlesim.forces._checks import Selection, select, vector
 from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.laws import PointLaw, pad3
 from particlesim.state import FloatArray
+
+
+def wind_force(x0, x1, x2, v0, v1, v2, m, w0, w1, w2, k, c):  # type: ignore[no-untyped-def]
+    """The law on one particle: F = -(k + c |v - w|) (v - w) (N) and its power F . v (W)."""
+    r0, r1, r2 = v0 - w0, v1 - w1, v2 - w2
+    coeff = k
+    if c != 0.0:
+        coeff = k + c * math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    f0, f1, f2 = r0 * -coeff, r1 * -coeff, r2 * -coeff
+    return f0, f1, f2, f0 * v0 + f1 * v1 + f2 * v2
 
 
 class Wind(Force):
@@ -36,6 +48,10 @@ class Wind(Force):
             F += f
         else:
             F[:, self.idx] += f
+
+    def law(self) -> PointLaw:
+        w = pad3(self.w[:, 0])
+        return PointLaw(wind_force, (*w, float(self.k), float(self.c)), None, self.idx)
 
 
 class WindParams(ForceParams):
