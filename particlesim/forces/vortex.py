@@ -21,9 +21,9 @@ import numpy as np
 from pydantic import Field
 
 from particlesim.config.errors import ParamError
-from particlesim.forces._checks import Selection, select, vector
 from particlesim.forces.base import BuildContext, Force, ForceParams
 from particlesim.laws import PointLaw, pad3
+from particlesim.selection import Selection, select, vector
 from particlesim.state import FloatArray
 
 
