@@ -1,0 +1,333 @@
+"""Templates of the generic compiled step loops, copied into every generated kernel module.
+
+:mod:`particlesim.fast.generate` writes, per combination of effects, a module that defines
+``accel`` (one evaluation of the scene's derivative), ``post_pass`` (the post-step effects),
+``nc_power`` and ``energies``, and then appends the text of this file below the ``TEMPLATE``
+marker. These loops call those functions by name, so one text serves every scene; everything
+above the marker only makes this file importable for linting (it is never imported at run time).
+
+Conventions shared by every loop (the numpy steppers' contract, see solvers/base.py):
+
+* states ``y``, ``out``: (2, d, n); a loop writes each step from ``y`` into ``out`` and swaps
+  the two; on a non-finite step it stops with ``y`` holding the last finite state and ``out`` the
+  failed one (after an odd number of steps taken the caller swaps its buffers);
+* the post-step effects run after every (accepted) step, before the finite check;
+* ``comp`` (2, d, n) is the Kahan carry of a compensated run, a (2, d, 1) dummy otherwise;
+* they return the dissipated energy of the steps taken (the method's own quadrature of the
+  non-conservative power) and whether a post-step effect changed the state.
+"""
+
+# ruff: noqa: F821
+# mypy: ignore-errors
+# fmt: off
+from __future__ import annotations
+
+import numpy as np
+
+from particlesim.fast._lintstubs import kernel, kernel_fm  # noqa: F401 - not used at run time
+
+# TEMPLATE: everything below is copied into the generated modules.
+
+
+@kernel_fm
+def nonfinite(a):  # pragma: no cover - compiled
+    """True when any entry of the 1-D array ``a`` is inf or nan (a * 0 is nan exactly then)."""
+    z = 0.0
+    for e in range(a.shape[0]):
+        z += a[e] * 0.0
+    return not (z == 0.0)
+
+
+@kernel
+def step_work(P, b_idx, b_cf, b_cnt, hk):  # pragma: no cover - compiled
+    """-h sum_j b_j P_j: the method's quadrature of the stage powers P (energy removed, J)."""
+    z = 0.0
+    for t in range(b_cnt):
+        z += b_cf[t] * P[b_idx[t]]
+    return -hk * z
+
+
+@kernel
+def rk_steps(y, out, K, xs, a_idx, a_cf, a_cnt, b_idx, b_cf, b_cnt, h, h_last, k0, k1,
+             n_steps, m, inv_m, prm, comp):  # pragma: no cover - compiled
+    """Steps k0 .. k1-1 of an explicit RK tableau on whole stage arrays (coupled scenes).
+
+    K: (s, 2, d, n) stage derivatives (K[i, 0] is also stage i's velocity), xs: (d, n) stage
+    positions. The tableau as its nonzero coefficients: stage i uses a_cnt[i] terms a_cf[i, t]
+    on stages a_idx[i, t]; the update b_cnt terms b_cf[t] on stages b_idx[t]. Stage states are
+    y + sum_j (h a_ij) K_j added left to right, the update y + delta with delta = sum_j (h b_j)
+    K_j, as the numpy stepper forms them. Returns (steps taken, failed, work, changed).
+    """
+    s = a_cnt.shape[0]
+    d = y.shape[1]
+    n = y.shape[2]
+    kahan = comp.shape[2] == n and n > 0
+    done = 0
+    work = 0.0
+    changed = False
+    P = np.zeros(s)
+    for k in range(k0, k1):
+        hk = h_last if k == n_steps - 1 else h
+        for i in range(s):
+            cnt = a_cnt[i]
+            for cc in range(d):
+                for p in range(n):
+                    xv = y[0, cc, p]
+                    vv = y[1, cc, p]
+                    for t in range(cnt):
+                        j = a_idx[i, t]
+                        coef = hk * a_cf[i, t]
+                        xv += coef * K[j, 0, cc, p]
+                        vv += coef * K[j, 1, cc, p]
+                    xs[cc, p] = xv
+                    K[i, 0, cc, p] = vv
+            P[i] = accel(xs, K[i, 0], m, inv_m, prm, K[i, 1])
+        for q in range(2):
+            for cc in range(d):
+                for p in range(n):
+                    delta = 0.0
+                    for t in range(b_cnt):
+                        delta += (hk * b_cf[t]) * K[b_idx[t], q, cc, p]
+                    if kahan:
+                        yk = delta + comp[q, cc, p]
+                        tt = y[q, cc, p] + yk
+                        comp[q, cc, p] = (y[q, cc, p] - tt) + yk
+                        out[q, cc, p] = tt
+                    else:
+                        out[q, cc, p] = y[q, cc, p] + delta
+        w = step_work(P, b_idx, b_cf, b_cnt, hk)
+        if post_pass(y, out, hk, m, prm, comp):
+            changed = True
+        if nonfinite(out.reshape(-1)):
+            return done, True, work, changed
+        work += w
+        y, out = out, y
+        done += 1
+    return done, False, work, changed
+
+
+@kernel
+def split_steps(y, out, acc, acc_valid, kinds, coefs, h, h_last, k0, k1, n_steps, m, inv_m,
+                prm, comp, track):  # pragma: no cover - compiled
+    """Steps k0 .. k1-1 of a drift (kind 0) / kick (kind 1) splitting method.
+
+    acc (d, n) caches a(x) for the positions of ``y`` when ``acc_valid`` (a kick right after a
+    kick reuses it). ``track``: add the trapezoidal rule of the non-conservative power over each
+    step to the work (as FixedStepper._dissipated_in_step). Returns (steps taken, failed, force
+    evaluations, acc_valid, work, changed).
+    """
+    d = y.shape[1]
+    n = y.shape[2]
+    L = d * n
+    kahan = comp.shape[2] == n and n > 0
+    done = 0
+    evals = 0
+    work = 0.0
+    changed = False
+    for k in range(k0, k1):
+        hk = h_last if k == n_steps - 1 else h
+        out[:, :, :] = y
+        x = out[0]
+        v = out[1]
+        xf = x.reshape(-1)
+        vf = v.reshape(-1)
+        af = acc.reshape(-1)
+        cx = comp[0].reshape(-1)
+        cv = comp[1].reshape(-1)
+        valid = acc_valid
+        for o in range(kinds.shape[0]):
+            ch = coefs[o] * hk
+            if kinds[o] == 0:
+                if kahan:
+                    for e in range(L):
+                        yk = ch * vf[e] + cx[e]
+                        tt = xf[e] + yk
+                        cx[e] = (xf[e] - tt) + yk
+                        xf[e] = tt
+                else:
+                    for e in range(L):
+                        xf[e] += ch * vf[e]
+                valid = False
+            else:
+                if not valid:
+                    accel(x, v, m, inv_m, prm, acc)
+                    evals += 1
+                    valid = True
+                if kahan:
+                    for e in range(L):
+                        yk = ch * af[e] + cv[e]
+                        tt = vf[e] + yk
+                        cv[e] = (vf[e] - tt) + yk
+                        vf[e] = tt
+                else:
+                    for e in range(L):
+                        vf[e] += ch * af[e]
+        w = 0.0
+        if track:
+            w = -0.5 * hk * (nc_power(y[0], y[1], m, prm) + nc_power(out[0], out[1], m, prm))
+        if post_pass(y, out, hk, m, prm, comp):
+            valid = False
+            changed = True
+        if nonfinite(out.reshape(-1)):
+            return done, True, evals, valid, work, changed
+        work += w
+        acc_valid = valid
+        y, out = out, y
+        done += 1
+    return done, False, evals, acc_valid, work, changed
+
+
+@kernel
+def adaptive_steps(y, y_new, K, xs, err, a_idx, a_cf, a_cnt, c, b_idx, b_cf, b_cnt, e_idx,
+                   e_cf, e_cnt, e3_idx, e3_cf, e3_cnt, fsal, t, t_end, h_next, max_step,
+                   min_step, rtol, atol, err_old, rejected_last, k1_valid, P, n_max, safety,
+                   fac_min, fac_max, alpha, beta, k_exp, m, inv_m, prm, comp):  # pragma: no cover
+    """Up to n_max accepted steps of an embedded pair: the controller of
+    :class:`particlesim.solvers.adaptive.AdaptiveRKStepper` (same formulae, same order).
+
+    K: (s, 2, d, n) stages (K[0] = f(t, y) when k1_valid), xs: (d, n), err: (2, d, n) receives
+    the scaled error of the last trial, P: (s,) stage powers. ``e3_cnt`` > 0 selects DOP853's
+    combined estimator (S5 / sqrt(N (S5 + 0.01 S3))). The post-step effects run after every
+    accepted step; when they change the state the FSAL stage is dropped. Returns (accepted
+    steps, t, next h, err_old, rejected_last, k1_valid, last accepted h (0 if none),
+    rejections, evaluations, dissipated energy, swaps (parity of y <-> y_new exchanges), status
+    (0 ok, 1 below min_step), h at the failure, whether the failing trials were non-finite,
+    changed).
+    """
+    EPS = 2.220446049250313e-16
+    s = a_cnt.shape[0]
+    d = y.shape[1]
+    n = y.shape[2]
+    taken = 0
+    rejected = 0
+    evals = 0
+    work = 0.0
+    swaps = 0
+    last_h = 0.0
+    changed = False
+    h = h_next
+    half = d * n
+    L = 2 * half
+    Kf = K.reshape((s, L))
+    xsf = xs.reshape(half)
+    errf = err.reshape(L)
+    st = np.empty(L)
+    e3f = np.empty(L)
+    while taken < n_max and t < t_end:
+        remaining = t_end - t
+        h = min(h_next, max_step)
+        last = 1.01 * h >= remaining and remaining <= max_step
+        floor = max(min_step, 4 * EPS * max(abs(t), abs(t_end)))
+        if last:
+            h = remaining
+        elif h < floor:
+            return (taken, t, h_next, err_old, rejected_last, k1_valid, last_h, rejected, evals,
+                    work, swaps, 1, h, False, changed)
+        yf = y.reshape(L)
+        ynf = y_new.reshape(L)
+        for i in range(0 if not k1_valid else 1, s):
+            if i > 0:
+                last_stage = fsal and i == s - 1
+                for e_ in range(L):
+                    st[e_] = yf[e_]
+                cnt = b_cnt if last_stage else a_cnt[i]
+                for t_ in range(cnt):
+                    if last_stage:
+                        j = b_idx[t_]
+                        coef = h * b_cf[t_]
+                    else:
+                        j = a_idx[i, t_]
+                        coef = h * a_cf[i, t_]
+                    for e_ in range(L):
+                        st[e_] += coef * Kf[j, e_]
+                if last_stage:
+                    for e_ in range(L):
+                        ynf[e_] = st[e_]
+            else:
+                for e_ in range(L):
+                    st[e_] = yf[e_]
+            for e_ in range(half):
+                xsf[e_] = st[e_]
+                Kf[i, e_] = st[half + e_]
+            P[i] = accel(xs, K[i, 0], m, inv_m, prm, K[i, 1])
+            evals += 1
+        k1_valid = True
+        if not fsal:
+            for e_ in range(L):
+                ynf[e_] = yf[e_]
+            for t_ in range(b_cnt):
+                coef = h * b_cf[t_]
+                j = b_idx[t_]
+                for e_ in range(L):
+                    ynf[e_] += coef * Kf[j, e_]
+        for e_ in range(L):
+            errf[e_] = 0.0
+            e3f[e_] = 0.0
+        for t_ in range(e_cnt):
+            coef = h * e_cf[t_]
+            j = e_idx[t_]
+            for e_ in range(L):
+                errf[e_] += coef * Kf[j, e_]
+        for t_ in range(e3_cnt):
+            coef = h * e3_cf[t_]
+            j = e3_idx[t_]
+            for e_ in range(L):
+                e3f[e_] += coef * Kf[j, e_]
+        acc = 0.0
+        acc3 = 0.0
+        for e_ in range(L):
+            sc = max(abs(yf[e_]), abs(ynf[e_])) * rtol + atol
+            ev = errf[e_] / sc
+            errf[e_] = ev
+            acc += ev * ev
+            if e3_cnt:
+                e3 = e3f[e_] / sc
+                acc3 += e3 * e3
+        if e3_cnt == 0:
+            norm = np.sqrt(acc / (2 * d * n))
+        elif acc == 0.0 and acc3 == 0.0:
+            norm = 0.0
+        else:
+            norm = acc / np.sqrt((2 * d * n) * (acc + 0.01 * acc3))
+        if not np.isfinite(norm):
+            norm = np.inf
+        if norm <= 1.0:
+            z = 0.0
+            for t_ in range(b_cnt):
+                z += b_cf[t_] * P[b_idx[t_]]
+            work -= h * z
+            moved = post_pass(y, y_new, h, m, prm, comp)
+            if moved:
+                changed = True
+            y, y_new = y_new, y
+            swaps += 1
+            if fsal and not moved:
+                for e_ in range(L):
+                    Kf[0, e_] = Kf[s - 1, e_]
+                P[0] = P[s - 1]
+            else:
+                k1_valid = False
+            t = t_end if last else t + h
+            taken += 1
+            last_h = h
+            fac = safety * max(norm, 1e-10) ** (-alpha) * err_old**beta
+            fac = min(fac_max, max(fac_min, fac))
+            if rejected_last:
+                fac = min(fac, 1.0)
+            err_old = max(norm, 1e-4)
+            rejected_last = False
+            if not last or h >= h_next:
+                h_next = h * fac
+        else:
+            rejected += 1
+            rejected_last = True
+            if np.isinf(norm):
+                fac = fac_min
+            else:
+                fac = max(fac_min, safety * norm ** (-k_exp))
+            h_next = h * fac
+            if h_next < max(min_step, 4 * EPS * max(abs(t), abs(t_end))):
+                return (taken, t, h_next, err_old, rejected_last, k1_valid, last_h, rejected,
+                        evals, work, swaps, 1, h_next, bool(np.isinf(norm)), changed)
+    return (taken, t, h_next, err_old, rejected_last, k1_valid, last_h, rejected, evals, work,
+            swaps, 0, 0.0, False, changed)
