@@ -62,6 +62,7 @@ class Kernels:
         self.prm = self.plan.args()
         self.threads = max(1, int(threads))
         self.notify = notify
+        self.notified = False
         self.system = system
         lines = self.plan.lines
         index = {name: int(slot[1:]) for name, slot in lines.items()}
@@ -78,8 +79,9 @@ class Kernels:
         fn = getattr(self.module, name)
         self.set_threads()
         if not fn.signatures and not gen.is_cached(self.key, name):
-            if self.notify is not None:
+            if self.notify is not None and not self.notified:
                 self.notify(COMPILING)
+                self.notified = True
             result = fn(*args)
             gen.mark_cached(self.key, name)
             return result
@@ -94,6 +96,10 @@ class Kernels:
             e.dissipated += float(diss)
         self.hits[:] = 0
         self.diss[:] = 0.0
+
+    def warm(self, y: FloatArray) -> None:
+        """Compile or load the energy kernel now (set-up time, not the run's)."""
+        self.energies(y, fresh=True)
 
     def energies(self, y: FloatArray, fresh: bool = True) -> tuple[float, float]:
         kin, pot = self.call("energies", y, self.system.m, self.prm, fresh)
@@ -122,7 +128,37 @@ def _padded_terms(terms: Sequence[tuple[int, float]]) -> tuple[np.ndarray, np.nd
     )
 
 
-class _CompiledFixed(FixedStepper):
+class _EnergyTracking:
+    """The per-step energy statistics (PLAN.md I2) packed for the compiled loops: et (8,) =
+    [track, E0, max |E - E0|, max |E + D - E0|, max |K| + |U|, K, U, D at the call's start]."""
+
+    tracks_every_step = True
+
+    def _energy_in(self) -> np.ndarray:
+        st: Any = self
+        et = np.zeros(8)
+        if getattr(st, "track_energy", False):
+            et[:] = (
+                1.0,
+                st.energy_e0,
+                st.energy_max_deviation,
+                st.energy_max_balance_deviation,
+                st.energy_max_scale,
+                *st.energy_now,
+                st.energy_dissipated,
+            )
+        return et
+
+    def _energy_out(self, et: np.ndarray) -> None:
+        st: Any = self
+        if et[0] != 0.0:
+            st.energy_max_deviation = float(et[2])
+            st.energy_max_balance_deviation = float(et[3])
+            st.energy_max_scale = float(et[4])
+            st.energy_now = (float(et[5]), float(et[6]))
+
+
+class _CompiledFixed(_EnergyTracking, FixedStepper):
     """Shared bookkeeping of the fixed-step compiled steppers."""
 
     compiled = True
@@ -156,9 +192,11 @@ class _CompiledFixed(FixedStepper):
         if self.failure is not None:
             return
         stop = min(self.n_steps, self.steps + max(n, 0))
+        self.et = self._energy_in()
         done, failed, evals, work, _ = self._run(
             self.y, self.out, self.h, self.h_last, self.steps, stop, self.n_steps
         )
+        self._energy_out(self.et)
         self.kernels.collect()
         self.dissipated += work
         if done % 2:  # the loop swaps its two buffers after every good step
@@ -171,6 +209,7 @@ class _CompiledFixed(FixedStepper):
 
     def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
         """One step of length h from ``y`` into ``out`` (the FixedStepper API)."""
+        self.et = np.zeros(8)
         _, _, evals, _, _ = self._run(np.ascontiguousarray(y), out, h, h, 0, 1, 1)
         self.system.evaluations += evals
 
@@ -213,6 +252,7 @@ class CompiledRK(_CompiledFixed):
             self.K = np.zeros((s, 2, system.d, system.n))
             self.xs = np.empty((system.d, system.n))
         self.advance(0)  # compile or load the loop now (set-up time)
+        kernels.warm(self.y)
 
     def _run(
         self, y: FloatArray, out: FloatArray, h: float, h_last: float, k0: int, k1: int, n: int
@@ -220,13 +260,14 @@ class CompiledRK(_CompiledFixed):
         kern = self.kernels
         if self.fused:
             done, failed, work, changed = kern.call(
-                "rk_fused", y, out, h, h_last, k0, k1, n, self.m, self.inv_m, kern.prm, self.comp
+                "rk_fused", y, out, h, h_last, k0, k1, n, self.m, self.inv_m, kern.prm, self.comp,
+                self.et,
             )
         else:
             done, failed, work, changed = kern.call(
                 "rk_steps", y, out, self.K, self.xs, self.a_idx, self.a_cf, self.a_cnt,
                 self.b_idx, self.b_cf, self.b_cnt, h, h_last, k0, k1, n, self.m, self.inv_m,
-                kern.prm, self.comp,
+                kern.prm, self.comp, self.et,
             )  # fmt: skip
         return done, bool(failed), self.tableau.stages * (done + int(failed)), work, changed
 
@@ -257,6 +298,7 @@ class CompiledSplitting(_CompiledFixed):
         self.acc = np.empty_like(self.y[1])
         self.track = bool(system.nonconservative)
         self.advance(0)
+        kernels.warm(self.y)
 
     def invalidate(self) -> None:
         self.acc_valid = False
@@ -268,13 +310,13 @@ class CompiledSplitting(_CompiledFixed):
         valid_in = self.acc_valid and y is self.y  # the cache describes self.y only
         done, failed, evals, valid, work, changed = kern.call(
             "split_steps", y, out, self.acc, valid_in, self.kinds, self.coefs, h, h_last, k0,
-            k1, n, self.m, self.inv_m, kern.prm, self.comp, self.track,
+            k1, n, self.m, self.inv_m, kern.prm, self.comp, self.track, self.et,
         )  # fmt: skip
         self.acc_valid = bool(valid) if y is self.y else False
         return done, bool(failed), evals, work, changed
 
 
-class CompiledAdaptive(AdaptiveRKStepper):
+class CompiledAdaptive(_EnergyTracking, AdaptiveRKStepper):
     """An embedded pair with the step controller compiled
     (:func:`particlesim.fast.loops.adaptive_steps`); state, stats and failure messages are the
     numpy stepper's. A pair with ``b_low`` (DOP853) runs the combined estimator."""
@@ -307,11 +349,13 @@ class CompiledAdaptive(AdaptiveRKStepper):
         self.P = np.zeros(pair.stages)
         self.comp = np.zeros((2, system.d, 1))
         self.advance(0)
+        self.kernels.warm(self.y)
 
     def advance(self, n: int) -> None:
         if self.done:
             return
         kern = self.kernels
+        et = self._energy_in()
         out = kern.call(
             "adaptive_steps", self.y, self.y_new, self.K, self.xs, self.err, self.a_idx,
             self.a_cf, self.a_cnt, self.c_arr, self.b_idx, self.b_cf, len(self.b), self.e_idx,
@@ -319,8 +363,9 @@ class CompiledAdaptive(AdaptiveRKStepper):
             self.t, self.t_end, self.h, self.max_step, self.min_step, self.rtol, self.atol,
             self.err_old, self.rejected_last, self.k1_valid, self.P, max(n, 0), self.safety,
             self.fac_min, self.fac_max, self.alpha, self.beta, self.k_exp, self.system.m,
-            self.inv_m, kern.prm, self.comp,
+            self.inv_m, kern.prm, self.comp, et,
         )  # fmt: skip
+        self._energy_out(et)
         (taken, t, h, err_old, rejected_last, k1_valid, last_h, rejected, evals, work, swaps,
          status, h_fail, nonfinite, _changed) = out  # fmt: skip
         kern.collect()

@@ -279,6 +279,7 @@ class _Writer:
             src_idx = np.arange(n) if src is None else np.asarray(src, np.int64)
             info["wsrc"] = plan.slot(np.where(in_recv[src_idx], 0.5, 1.0))
             info["insrc"] = plan.slot(in_src[rows].astype(np.uint8))
+            info["ones"] = plan.slot(np.ones(max(n_src, 1)))
             self._pair_calls.append(info)
         for law in plan.post:
             c = plan.bind(law.candidate, "C")
@@ -298,6 +299,8 @@ class _Writer:
             "diss": plan.slot(np.zeros(npost)),
             "flags": plan.slot(np.zeros(max(plan.n, 1), np.uint8)),
             "zrow": plan.slot(np.zeros(max(plan.n, 1))),
+            "wek": plan.slot(np.zeros(nblk)),
+            "wep": plan.slot(np.zeros(nblk)),
         }
 
     # -- text helpers ----------------------------------------------------------------------
@@ -343,8 +346,25 @@ class _Writer:
             terms.append(f"(({mk}[p] != 0) & {call})" if mk is not None else f"({call})")
         self.out.append(f"{pad}flag = {' | '.join(terms) if terms else 'False'}")
 
-    def respond_block(self, y0: str, y1: str, indent: int) -> None:
-        """Lines answering the flagged particles lo .. hi-1 of block b (scalar, in order)."""
+    def energy_terms(self, X: list[str], V: list[str], indent: int, sign: str) -> None:
+        """Lines adding (sign "+") or removing ("-") particle p's kinetic and point-law
+        potential energy to/from the block sums ek, ep."""
+        d = self.plan.d
+        pad = " " * indent
+        o = self.out
+        o.append(f"{pad}ek {sign}= 0.5 * mp * ({' + '.join(f'{V[c]} * {V[c]}' for c in range(d))})")
+        for _f, mk, args, _diss, u, _x in self._point_calls:
+            if u is None:
+                continue
+            call = f"{u}({', '.join(X)}, mp{''.join(', ' + a for a in args)})"
+            if mk is None:
+                o.append(f"{pad}ep {sign}= {call}")
+            else:
+                o.append(f"{pad}ep {sign}= {call} if {mk}[p] != 0 else 0.0")
+
+    def respond_block(self, y0: str, y1: str, indent: int, energy: bool = False) -> None:
+        """Lines answering the flagged particles lo .. hi-1 of block b (scalar, in order);
+        ``energy``: keep the block's energy sums ek, ep up to date (when ``track``)."""
         d = self.plan.d
         L = self.plan.lines
         o = self.out
@@ -359,6 +379,9 @@ class _Writer:
             o.append(f"{p2}bv{c} = {y1}[1, {c}, p]")
         o.append(f"{p2}mp = m[p]")
         A, AV, B, BV = _vec("a", d), _vec("av", d), _vec("b", d), _vec("bv", d)
+        if energy:
+            o.append(f"{p2}if track:")
+            self.energy_terms(B, BV, len(p2) + 4, "-")
         for k, (cand, resp, mk, args) in enumerate(self._post_calls):
             extra = "".join(", " + a for a in args)
             test = f"{cand}({', '.join(A)}, {', '.join(B)}{extra})"
@@ -373,6 +396,9 @@ class _Writer:
             )
             o.append(f"{p2}    {L['whits']}[b, {k}] += hh")
             o.append(f"{p2}    {L['wdiss']}[b, {k}] += dd")
+        if energy:
+            o.append(f"{p2}if track:")
+            self.energy_terms(B, BV, len(p2) + 4, "+")
         for c in range(d):
             o.append(f"{p2}{y1}[0, {c}, p] = b{c}")
             o.append(f"{p2}{y1}[1, {c}, p] = bv{c}")
@@ -427,6 +453,7 @@ class _Writer:
         self.accel()
         self.nc_power()
         self.post_pass()
+        self.post_dissipated()
         self.energies()
         if self.tableau is not None and plan.local:
             self.rk_fused()
@@ -601,6 +628,20 @@ class _Writer:
         self.post_totals(4)
         o.append("    return moved")
 
+    def post_dissipated(self) -> None:
+        """post_dissipated(prm): energy the post-step effects removed in this call (J)."""
+        o = self.out
+        o += [
+            "",
+            "@kernel",
+            "def post_dissipated(prm):  # pragma: no cover - compiled",
+            f"    tot = prm[{int(self.plan.lines['diss'][1:])}]",
+            "    z = 0.0",
+            "    for k in range(tot.shape[0]):",
+            "        z += tot[k]",
+            "    return z",
+        ]
+
     def energies(self) -> None:
         """energies(y, m, prm, fresh) -> (kinetic, potential): the pair potentials from a pair
         pass when ``fresh``, else from the phi of the last evaluation (at these positions)."""
@@ -648,7 +689,7 @@ class _Writer:
                 ]
             else:  # receivers that are sources weigh their pairs with other receivers by 1/2
                 rows = self._gather_rows(info, 4)
-                ones = plan.slot(np.ones(max(info["nsrc"], 1)))
+                ones = info["ones"]
                 o += [
                     "    up = 0.0",
                     f"    for r in range({nrecv}):",
@@ -697,7 +738,7 @@ class _Writer:
         o += [
             "",
             deco,
-            "def rk_fused(y, out, h, h_last, k0, k1, n_steps, m, inv_m, prm, comp):"
+            "def rk_fused(y, out, h, h_last, k0, k1, n_steps, m, inv_m, prm, comp, et):"
             "  # pragma: no cover - compiled",
             '    """Steps k0 .. k1-1; returns (steps taken, failed, work, changed)."""',
             "    n = y.shape[2]",
@@ -705,6 +746,7 @@ class _Writer:
             "    done = 0",
             "    work = 0.0",
             "    changed = False",
+            "    track = et[0] != 0.0",
         ]
         self.unpack(4)
         o += ["    for k in range(k0, k1):", "        hk = h_last if k == n_steps - 1 else h"]
@@ -717,6 +759,8 @@ class _Writer:
             "            bp = 0.0",
             "            z = 0.0",
             "            cnt = 0",
+            "            ek = 0.0",
+            "            ep = 0.0",
             "            for p in range(lo, hi):",
         ]
         p3 = " " * 16
@@ -754,6 +798,8 @@ class _Writer:
         if power:
             terms = [f"{bw[j]!r} * P{j}" for j in range(s) if bw[j] != 0]
             o.append(f"{p3}bp += {' + '.join(terms)}")
+        o.append(f"{p3}if track:")
+        self.energy_terms(_vec("nx", d), _vec("nv", d), 20, "+")
         if self._post_calls:
             self.candidates(_vec("x", d), _vec("nx", d), 16)
             o.append(f"{p3}{L['flags']}[p] = flag")
@@ -764,21 +810,29 @@ class _Writer:
         ]
         if self._post_calls:
             o.append("            if cnt != 0:")
-            self.respond_block("y", "out", 16)
+            self.respond_block("y", "out", 16, energy=True)
             o += [
                 "                z = 0.0",
                 "                for p in range(lo, hi):",
             ]
             for c in range(d):
                 o.append(f"                    z += out[0, {c}, p] * 0.0 + out[1, {c}, p] * 0.0")
-        o += [f"            {L['wz']}[b] = z"]
+        o += [
+            f"            {L['wz']}[b] = z",
+            f"            {L['wek']}[b] = ek",
+            f"            {L['wep']}[b] = ep",
+        ]
         o += [
             "        bad = False",
             "        q = 0.0",
+            "        ke = 0.0",
+            "        pe = 0.0",
             "        for b in range(nblk):",
             f"            if not ({L['wz']}[b] == 0.0):",
             "                bad = True",
             f"            q += {L['wpw']}[b]",
+            f"            ke += {L['wek']}[b]",
+            f"            pe += {L['wep']}[b]",
         ]
         if self._post_calls:
             o.append("        moved = False")
@@ -789,6 +843,8 @@ class _Writer:
             "        if bad:",
             "            return done, True, work, changed",
             "        work -= hk * q",
+            "        if track:",
+            "            note_energy(et, ke, pe, et[7] + work + post_dissipated(prm))",
             "        y, out = out, y",
             "        done += 1",
             "    return done, False, work, changed",

@@ -39,6 +39,25 @@ def nonfinite(a):  # pragma: no cover - compiled
 
 
 @kernel
+def note_energy(et, ke, pe, dissipated):  # pragma: no cover - compiled
+    """Fold (K, U) of the state just reached into the energy statistics ``et`` (8,): [track,
+    E0, max |E - E0|, max |E + D - E0|, max |K| + |U|, K, U, D at the call's start] (the rule
+    of Stepper.note_energy)."""
+    e = ke + pe
+    et[5] = ke
+    et[6] = pe
+    dev = abs(e - et[1])
+    if dev > et[2]:
+        et[2] = dev
+    bal = abs(e + dissipated - et[1])
+    if bal > et[3]:
+        et[3] = bal
+    sc = abs(ke) + abs(pe)
+    if sc > et[4]:
+        et[4] = sc
+
+
+@kernel
 def step_work(P, b_idx, b_cf, b_cnt, hk):  # pragma: no cover - compiled
     """-h sum_j b_j P_j: the method's quadrature of the stage powers P (energy removed, J)."""
     z = 0.0
@@ -49,7 +68,7 @@ def step_work(P, b_idx, b_cf, b_cnt, hk):  # pragma: no cover - compiled
 
 @kernel
 def rk_steps(y, out, K, xs, a_idx, a_cf, a_cnt, b_idx, b_cf, b_cnt, h, h_last, k0, k1,
-             n_steps, m, inv_m, prm, comp):  # pragma: no cover - compiled
+             n_steps, m, inv_m, prm, comp, et):  # pragma: no cover - compiled
     """Steps k0 .. k1-1 of an explicit RK tableau on whole stage arrays (coupled scenes).
 
     K: (s, 2, d, n) stage derivatives (K[i, 0] is also stage i's velocity), xs: (d, n) stage
@@ -101,6 +120,9 @@ def rk_steps(y, out, K, xs, a_idx, a_cf, a_cnt, b_idx, b_cf, b_cnt, h, h_last, k
         if nonfinite(out.reshape(-1)):
             return done, True, work, changed
         work += w
+        if et[0] != 0.0:
+            ke, pe = energies(out, m, prm, True)
+            note_energy(et, ke, pe, et[7] + work + post_dissipated(prm))
         y, out = out, y
         done += 1
     return done, False, work, changed
@@ -108,7 +130,7 @@ def rk_steps(y, out, K, xs, a_idx, a_cf, a_cnt, b_idx, b_cf, b_cnt, h, h_last, k
 
 @kernel
 def split_steps(y, out, acc, acc_valid, kinds, coefs, h, h_last, k0, k1, n_steps, m, inv_m,
-                prm, comp, track):  # pragma: no cover - compiled
+                prm, comp, track, et):  # pragma: no cover - compiled
     """Steps k0 .. k1-1 of a drift (kind 0) / kick (kind 1) splitting method.
 
     acc (d, n) caches a(x) for the positions of ``y`` when ``acc_valid`` (a kick right after a
@@ -126,7 +148,10 @@ def split_steps(y, out, acc, acc_valid, kinds, coefs, h, h_last, k0, k1, n_steps
     changed = False
     for k in range(k0, k1):
         hk = h_last if k == n_steps - 1 else h
-        out[:, :, :] = y
+        yf = y.reshape(-1)
+        of = out.reshape(-1)
+        for e in range(2 * L):  # (a plain loop: an array assignment costs seconds to compile)
+            of[e] = yf[e]
         x = out[0]
         v = out[1]
         xf = x.reshape(-1)
@@ -172,6 +197,9 @@ def split_steps(y, out, acc, acc_valid, kinds, coefs, h, h_last, k0, k1, n_steps
             return done, True, evals, valid, work, changed
         work += w
         acc_valid = valid
+        if et[0] != 0.0:  # the pair potentials of the last kick's evaluation, when it was here
+            ke, pe = energies(out, m, prm, not valid)
+            note_energy(et, ke, pe, et[7] + work + post_dissipated(prm))
         y, out = out, y
         done += 1
     return done, False, evals, acc_valid, work, changed
@@ -181,7 +209,7 @@ def split_steps(y, out, acc, acc_valid, kinds, coefs, h, h_last, k0, k1, n_steps
 def adaptive_steps(y, y_new, K, xs, err, a_idx, a_cf, a_cnt, c, b_idx, b_cf, b_cnt, e_idx,
                    e_cf, e_cnt, e3_idx, e3_cf, e3_cnt, fsal, t, t_end, h_next, max_step,
                    min_step, rtol, atol, err_old, rejected_last, k1_valid, P, n_max, safety,
-                   fac_min, fac_max, alpha, beta, k_exp, m, inv_m, prm, comp):  # pragma: no cover
+                   fac_min, fac_max, alpha, beta, k_exp, m, inv_m, prm, comp, et):  # pragma: no cover
     """Up to n_max accepted steps of an embedded pair: the controller of
     :class:`particlesim.solvers.adaptive.AdaptiveRKStepper` (same formulae, same order).
 
@@ -307,6 +335,9 @@ def adaptive_steps(y, y_new, K, xs, err, a_idx, a_cf, a_cnt, c, b_idx, b_cf, b_c
                 P[0] = P[s - 1]
             else:
                 k1_valid = False
+            if et[0] != 0.0:  # FSAL: the last stage was evaluated at y_new
+                ke, pe = energies(y, m, prm, not (fsal and not moved))
+                note_energy(et, ke, pe, et[7] + work + post_dissipated(prm))
             t = t_end if last else t + h
             taken += 1
             last_h = h

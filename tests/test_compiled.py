@@ -1,0 +1,500 @@
+"""The compiled engine (generated kernels) agrees with the numpy reference, walking the registries.
+
+* Forces: for every registered force (random parameters and selections, 1-3 dimensions, random
+  states), the generated kernel's F/m, non-conservative power, kinetic and potential energy
+  equal the numpy force's to round-off, alone and in random combinations; a parameter
+  perturbed by 1e-9 fails the comparison (the tolerance sees a wrong kernel); F = -grad U of the
+  compiled potential wherever the force has one.
+* Steppers: every registered explicit, splitting and adaptive solver, compiled and numpy, from
+  the same random state, agree step for step (state, time, evaluations, dissipated energy,
+  energies) and fail identically (step, time, particles, last finite state kept); compensated
+  runs agree too; results are bit-identical for 1 and 2 threads.
+* Post-step hook, cache keys (an edited law source gives a new kernel) and the read-only cache.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from particlesim.build import load
+from particlesim.fast import generate as gen
+from particlesim.fast.compiled import Kernels, compiled_stepper
+from particlesim.forces import FORCE_PARAMS, BuildContext
+from particlesim.laws import PostLaw
+from particlesim.solvers import SOLVERS
+from particlesim.system import System
+
+RTOL = 1e-12  # relative to the largest entry: summation-order differences only
+
+
+def _selection(rng: np.random.Generator, n: int) -> list[int] | str | None:
+    pick = rng.integers(1, 3)
+    if pick == 1:
+        size = int(rng.integers(1, n))  # never all of them (that is no selection)
+        return sorted(int(i) for i in rng.choice(n, size=size, replace=False))
+    return "some"
+
+
+def _vec(rng: np.random.Generator, d: int, scale: float = 1.0) -> list[float]:
+    return [float(c) for c in rng.normal(scale=scale, size=d)]
+
+
+# One random scene entry per registered force kind (a new force must add its maker here).
+MAKERS = {
+    "gravity": lambda r, d, n: {"g": _vec(r, d, 5.0), "particles": _selection(r, n)},
+    "drag": lambda r, d, n: {"k": float(r.uniform(0, 1)), "particles": _selection(r, n)},
+    "quadratic_drag": lambda r, d, n: {"c": float(r.uniform(0, 1)), "particles": _selection(r, n)},
+    "wind": lambda r, d, n: {
+        "velocity": _vec(r, d),
+        "k": float(r.uniform(0, 1)),
+        "c": float(r.choice([0.0, r.uniform(0.1, 1)])),
+        "particles": _selection(r, n),
+    },
+    "vortex": lambda r, d, n: {
+        "center": _vec(r, d),
+        "strength": float(r.normal()),
+        "core": float(r.uniform(0.1, 1)),
+        "falloff": float(r.choice([0.0, 1.0, r.uniform(0, 3)])),
+        **({"axis": _vec(r, 3)} if d == 3 else {}),
+        "particles": _selection(r, n),
+    },
+    "anchor": lambda r, d, n: {
+        "point": _vec(r, d),
+        "k": float(r.uniform(1, 10)),
+        "damping": float(r.choice([0.0, r.uniform(0, 1)])),
+        "rest_length": float(r.choice([0.0, r.uniform(0.1, 1)])),
+        "particles": _selection(r, n),
+    },
+    "spring": lambda r, d, n: {
+        "pairs": [[int(i), int((i + r.integers(1, n)) % n)] for i in r.integers(0, n, n)],
+        "k": float(r.uniform(1, 50)),
+        "damping": float(r.choice([0.0, r.uniform(0, 1)])),
+        "rest_length": float(r.uniform(0, 1)),
+    },
+    "nbody": lambda r, d, n: {
+        "G": float(r.uniform(0.5, 2)),
+        "softening": float(r.uniform(0, 0.1)),
+        "particles": _selection(r, n),
+        "sources": _selection(r, n),
+    },
+    "coulomb": lambda r, d, n: {
+        "k": float(r.uniform(0.5, 2)),
+        "softening": float(r.uniform(0, 0.1)),
+        "particles": _selection(r, n),
+    },
+}
+
+
+def test_every_registered_force_has_a_maker_and_a_law():
+    assert set(MAKERS) == set(FORCE_PARAMS)
+
+
+def build_system(
+    rng: np.random.Generator,
+    d: int,
+    n: int,
+    kinds: list[str],
+    everyone: bool = False,
+    selected: bool = False,
+) -> System:
+    """A system of the given force kinds with random parameters (``everyone``: no
+    selections, every particle feels and exerts every force)."""
+    m = rng.uniform(0.5, 2.0, n)
+    q = rng.choice([-1.0, 0.0, 1.0, 2.5], size=n)
+    q[0] = 0.0  # some particle neutral: coulomb always has a selection of receivers
+    x0 = rng.normal(size=(d, n))
+    some = np.sort(rng.choice(n, size=max(1, n // 2), replace=False))
+    ctx = BuildContext(n=n, d=d, m=m, x0=x0, v0=x0 * 0, q=q, groups={"some": some})
+    forces = []
+    for kind in kinds:
+        if kind == "vortex" and d == 1:
+            continue
+        spec = {"type": kind, **MAKERS[kind](rng, d, n)}
+        if everyone or not selected:
+            spec = {key: val for key, val in spec.items() if key not in ("particles", "sources")}
+        forces.append(FORCE_PARAMS[kind].model_validate(spec).build(ctx))
+    return System(forces, m, d)
+
+
+def compiled_eval(system: System, y: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+    """(F/m (d, n), power, kinetic, potential) from the generated kernels."""
+    k = Kernels(system, 1, None)
+    out = np.empty_like(y[0])
+    power = k.module.accel(y[0], y[1], system.m, system.inv_m, k.prm, out)
+    kin, pot = k.energies(y)
+    return out, float(power), kin, pot
+
+
+def reference_eval(system: System, y: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+    out = np.empty_like(y[0])
+    system.power = 0.0
+    system.accelerate(y[0], y[1], out)
+    return out, system.power, system.kinetic_energy(y), system.potential_energy(y)
+
+
+def assert_close(got: float | np.ndarray, want: float | np.ndarray, scale: float) -> None:
+    np.testing.assert_allclose(got, want, rtol=0, atol=RTOL * max(scale, 1e-300))
+
+
+def check_system(system: System, y: np.ndarray) -> None:
+    a, p, kin, pot = compiled_eval(system, y)
+    ra, rp, rkin, rpot = reference_eval(system, y)
+    assert_close(a, ra, float(np.max(np.abs(ra), initial=0.0)))
+    # powers and potentials are sums of terms of either sign: compare against their sizes
+    terms = np.abs(ra * y[1] * system.m).sum() + abs(rp)
+    assert_close(p, rp, float(terms))
+    assert_close(kin, rkin, rkin)
+    assert_close(pot, rpot, float(abs(rpot) + np.abs(a * y[0] * system.m).sum() + 1.0))
+
+
+ALL = sorted(FORCE_PARAMS)
+CONSERVATIVE = ["anchor", "coulomb", "gravity", "nbody", "spring"]  # forces with a potential
+
+
+@pytest.mark.parametrize("d", [1, 2, 3])
+@pytest.mark.parametrize("selected", [False, True])
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 30))
+def test_every_force_compiled_equals_reference(d, selected, seed, n):
+    """Every registered force, one at a time and all together (one generated kernel per
+    dimension and selection pattern; parameters, selections and states random)."""
+    rng = np.random.default_rng(seed)
+    y = rng.normal(size=(2, d, n))
+    system = build_system(rng, d, n, ALL, everyone=not selected, selected=selected)
+    check_system(system, y)
+    kernels = Kernels(system, 1, None)
+    for f in system.forces:  # each force alone through the same kernel: zero the others
+        alone = System([f], system.m, d)
+        ref_a, ref_p, _, _ = reference_eval(alone, y)
+        got = np.empty_like(y[0])
+        mute = {id(g) for g in system.forces if g is not f}
+        prm = _muted(kernels, system, mute)
+        power = kernels.module.accel(y[0], y[1], system.m, system.inv_m, prm, got)
+        assert_close(got, ref_a, float(np.max(np.abs(ref_a), initial=0.0)))
+        assert_close(power, ref_p, float(np.abs(ref_a * y[1] * system.m).sum() + abs(ref_p)))
+
+
+def _muted(kernels: Kernels, system: System, mute: set[int]) -> tuple:
+    """The kernel's parameters with the forces in ``mute`` switched off (their strength 0)."""
+    plan = gen.make_plan(
+        System([f if id(f) not in mute else _Zero(f) for f in system.forces], system.m, system.d)
+    )
+    gen.module_source(plan, False, False, None)
+    return plan.args()
+
+
+class _Zero:
+    """A force with the same law structure as ``f`` and every float parameter 0."""
+
+    def __init__(self, f):  # type: ignore[no-untyped-def]
+        self.f = f
+        self.kind = f.kind
+        self.dissipative = f.dissipative
+
+    def law(self):  # type: ignore[no-untyped-def]
+        from dataclasses import replace
+
+        from particlesim.laws import ArrayLaw, PairLaw, PointLaw
+
+        law = self.f.law()
+        if isinstance(law, PointLaw):
+            zero = tuple(0.0 * v if isinstance(v, float) else v for v in law.params)
+            if law.force.__name__ == "vortex_force":  # strength is its one scale
+                zero = law.params[:6] + (0.0,) + law.params[7:]
+            elif law.force.__name__ == "anchor_force":
+                zero = law.params[:3] + (0.0, 0.0) + law.params[5:]
+            return replace(law, params=zero)
+        if isinstance(law, PairLaw):
+            return replace(law, c=0.0)
+        assert isinstance(law, ArrayLaw)
+        params = list(law.params)
+        params[2] = params[2] * 0.0  # springs: k
+        params[3] = params[3] * 0.0  # damping
+        return replace(law, params=tuple(params))
+
+
+@pytest.mark.parametrize("kind", ["gravity", "quadratic_drag", "vortex", "anchor", "nbody", "wind"])
+def test_a_wrong_parameter_fails_the_comparison(kind):
+    rng = np.random.default_rng(3)
+    system = build_system(rng, 3, 6, ALL, everyone=True)
+    y = rng.normal(size=(2, 3, 6))
+    a, *_ = compiled_eval(system, y)
+    force = next(f for f in system.forces if f.kind == kind)
+    if kind == "gravity":
+        force.mg = force.mg * (1 + 1e-9)  # type: ignore[attr-defined]
+    elif kind == "nbody":
+        force.kernel.c *= 1 + 1e-9  # type: ignore[attr-defined]
+    else:
+        name = {"quadratic_drag": "c", "vortex": "strength", "anchor": "k", "wind": "k"}[kind]
+        setattr(force, name, getattr(force, name) * (1 + 1e-9))
+    ra, *_ = reference_eval(system, y)
+    with pytest.raises(AssertionError):
+        assert_close(a, ra, float(np.max(np.abs(ra))))
+
+
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_compiled_force_is_minus_gradient_of_compiled_potential(d):
+    rng = np.random.default_rng(11 + d)
+    n = 5
+    system = build_system(rng, d, n, CONSERVATIVE, everyone=True)
+    y = rng.normal(size=(2, d, n))
+    y[1] = 0.0  # no velocity: damping terms vanish, F is the conservative force
+    k = Kernels(system, 1, None)
+    acc = np.empty_like(y[0])
+    k.module.accel(y[0], y[1], system.m, system.inv_m, k.prm, acc)
+    force = acc * system.m
+    eps = 1e-6
+    grad = np.zeros_like(y[0])
+    for c in range(d):
+        for i in range(n):
+            yp, ym = y.copy(), y.copy()
+            yp[0, c, i] += eps
+            ym[0, c, i] -= eps
+            grad[c, i] = (k.energies(yp)[1] - k.energies(ym)[1]) / (2 * eps)
+    scale = float(np.max(np.abs(force))) + 1.0
+    np.testing.assert_allclose(-grad, force, rtol=0, atol=1e-6 * scale)
+
+
+# -- steppers --------------------------------------------------------------------------------
+COMPILED_SOLVERS = [
+    name for name, info in SOLVERS.items() if info.family in ("explicit", "symplectic", "adaptive")
+]
+
+
+def stepper_pair(name, make_system, y0, t_end, h, **options):
+    info = SOLVERS[name]
+    s_c, s_r = make_system(), make_system()
+    c = compiled_stepper(info, s_c, y0, 0.0, t_end, h, options, threads=1)
+    r = info.make(s_r, y0, 0.0, t_end, h, **options)
+    return c, r, s_c, s_r
+
+
+def assert_state(got: np.ndarray, want: np.ndarray) -> None:
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-11 * float(np.max(np.abs(want))))
+
+
+# one fixed structure per solver family (so each family compiles once), random values
+FAMILY_KINDS = {
+    "explicit": ["gravity", "drag", "spring", "nbody", "anchor"],
+    "adaptive": ["gravity", "drag", "spring", "nbody", "anchor"],
+    "symplectic": ["gravity", "nbody", "spring", "vortex"],
+}
+
+
+@pytest.mark.parametrize("name", COMPILED_SOLVERS)
+@pytest.mark.parametrize("local", [False, True])
+@settings(max_examples=3, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 12))
+def test_compiled_steppers_equal_numpy(name, local, seed, n):
+    """Coupled scenes (stage arrays) and point-law scenes (the fused pass for tableaux)."""
+    info = SOLVERS[name]
+    if local:
+        kinds = ["gravity", "vortex", "anchor"]
+        if not info.requires_velocity_independent:
+            kinds += ["quadratic_drag", "wind"]
+    else:
+        kinds = FAMILY_KINDS[info.family]
+    d = 2
+    rng = np.random.default_rng(seed)
+    state = rng.bit_generator.state
+
+    def make() -> System:
+        r = np.random.default_rng()
+        r.bit_generator.state = state
+        system = build_system(r, d, n, kinds, selected=True)
+        if info.requires_velocity_independent:
+            for f in system.forces:  # undamped, for the splitting methods
+                if f.kind in ("spring", "anchor"):
+                    f.c = f.c * 0.0  # type: ignore[attr-defined]
+                    f.velocity_dependent = False  # type: ignore[misc]
+        return system
+
+    y0 = 0.3 * rng.normal(size=(2, d, n))
+    y0[0] += 2.0 * np.arange(n)[None, :] / n  # keep pair distances away from zero
+    c, r, s_c, s_r = stepper_pair(name, make, y0, 0.05, 0.004)
+    with np.errstate(all="ignore"):
+        for chunk in (1, 3, 100):
+            c.advance(chunk)
+            r.advance(chunk)
+            assert (c.steps, c.t) == (r.steps, r.t)
+            assert (c.failure is None) == (r.failure is None)
+            if r.failure is not None:
+                break
+            assert_state(c.y, r.y)
+            assert s_c.evaluations == s_r.evaluations
+            scale = abs(r.dissipated) + float(np.sum(s_r.m * r.y[1] ** 2)) + 1e-300
+            assert abs(c.dissipated - r.dissipated) <= 1e-10 * scale
+    kin, pot = c.energies()
+    assert kin == pytest.approx(s_r.kinetic_energy(r.y), rel=1e-10, abs=1e-12)
+    assert pot == pytest.approx(s_r.potential_energy(r.y), rel=1e-9, abs=1e-9)
+
+
+DIVERGING = """
+duration: 1.0
+h: 0.5
+solver: euler
+particles:
+  - {position: [1.0, 0.0], velocity: [0.0, 0.0], mass: 1.0}
+  - {position: [0.0, 1.0], velocity: [0.0, 0.0], mass: 1.0}
+forces:
+  - {type: anchor, particles: [1], point: [0.0, 0.0], k: 1.0e300}
+"""
+
+
+@pytest.mark.parametrize("name", ["euler", "rk4", "verlet"])
+def test_failure_contract_matches_numpy(name):
+    setup = load(DIVERGING, text=True)
+    c, r, s_c, s_r = stepper_pair(
+        name, lambda: load(DIVERGING, text=True).system, setup.state.y, 10.0, 0.5
+    )
+    with np.errstate(all="ignore"):
+        c.advance(20)
+        r.advance(20)
+    assert r.failure is not None and c.failure == r.failure
+    assert c.failure.particles == [1]
+    assert (c.steps, c.t) == (r.steps, r.t)
+    np.testing.assert_array_equal(c.y, r.y)  # the last finite state is kept
+    assert s_c.evaluations == s_r.evaluations
+    steps = c.steps
+    c.advance(5)
+    assert c.steps == steps
+
+
+@pytest.mark.parametrize("name", ["rk4", "verlet"])
+def test_compensated_runs_agree(name):
+    rng = np.random.default_rng(5)
+    y0 = rng.normal(size=(2, 2, 4))
+
+    def make() -> System:
+        return build_system(np.random.default_rng(9), 2, 4, ["anchor", "gravity"])
+
+    c, r, *_ = stepper_pair(name, make, y0, 0.5, 1e-3, compensated=True)
+    c.advance(10**6)
+    r.advance(10**6)
+    assert c.steps == r.steps == 500
+    assert_state(c.y, r.y)
+
+
+def test_results_are_bit_identical_for_any_thread_count(monkeypatch):
+    import particlesim.fast.compiled as compiled
+
+    monkeypatch.setattr(compiled, "PARALLEL_POINTS", 0)  # the threaded variant at this size
+    rng = np.random.default_rng(2)
+    n = 3 * gen.BLOCK + 5
+    y0 = rng.normal(size=(2, 2, n))
+    runs = []
+    for threads in (1, 2):
+        system = build_system(np.random.default_rng(4), 2, n, ["gravity", "quadratic_drag"])
+        st_ = compiled_stepper(SOLVERS["rk4"], system, y0, 0.0, 0.1, 0.01, {}, threads=threads)
+        st_.advance(10)
+        runs.append((st_.y.copy(), st_.dissipated))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    assert runs[0][1] == runs[1][1]
+
+
+# -- the post-step hook ------------------------------------------------------------------------
+def floor_candidate(a0, a1, a2, b0, b1, b2, level):  # type: ignore[no-untyped-def]
+    return b1 < level
+
+
+def floor_respond(  # type: ignore[no-untyped-def]
+    x00, x01, x02, v00, v01, v02, x10, x11, x12, v10, v11, v12, h, m, level
+):
+    """Mirror the end point in the floor y = level, reverse the normal velocity."""
+    return x10, 2 * level - x11, x12, v10, -v11, v12, 1, 0.0
+
+
+class Floor:
+    """A test post-step effect with a compiled law and a numpy apply (the reference)."""
+
+    kind = "floor"
+
+    def __init__(self, level: float) -> None:
+        self.level = level
+        self.collisions = 0
+        self.dissipated = 0.0
+
+    def apply(self, y_old, y_new, t, h):  # type: ignore[no-untyped-def]
+        hit = y_new[0, 1] < self.level
+        if not hit.any():
+            return False
+        y_new[0, 1, hit] = 2 * self.level - y_new[0, 1, hit]
+        y_new[1, 1, hit] *= -1
+        self.collisions += int(hit.sum())
+        return True
+
+    def law(self) -> PostLaw:
+        return PostLaw(floor_candidate, floor_respond, (self.level,))
+
+
+@pytest.mark.parametrize("name", ["rk4", "verlet", "rk45"])
+def test_post_step_hook_matches_the_reference(name):
+    rng = np.random.default_rng(8)
+    n = 7
+    y0 = rng.normal(size=(2, 2, n))
+    y0[0, 1] = np.abs(y0[0, 1]) + 0.1
+
+    def make() -> System:
+        m = np.ones(n)
+        g = FORCE_PARAMS["gravity"].model_validate({"type": "gravity", "g": [0.0, -9.81]})
+        ctx = BuildContext(n=n, d=2, m=m, x0=y0[0], v0=y0[1])
+        return System([g.build(ctx)], m, 2, post_step=[Floor(0.0)])
+
+    c, r, s_c, s_r = stepper_pair(name, make, y0, 1.0, 0.01)
+    c.advance(10**6)
+    r.advance(10**6)
+    assert c.steps == r.steps
+    assert_state(c.y, r.y)
+    assert s_c.post_step[0].collisions == s_r.post_step[0].collisions > 0
+
+
+# -- cache -------------------------------------------------------------------------------------
+def test_editing_a_law_source_changes_the_kernel_key(tmp_path, monkeypatch):
+    import importlib
+    import sys
+
+    mod = tmp_path / "my_law_module.py"
+    mod.write_text("def f(x):\n    return x + 1.0\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    first = gen.source_key("text", [importlib.import_module("my_law_module").f])
+    mod.write_text("def f(x):\n    return x + 2.0\n")
+    sys.modules.pop("my_law_module")
+    second = gen.source_key("text", [importlib.import_module("my_law_module").f])
+    assert first != second
+    assert gen.source_key("text", [importlib.import_module("my_law_module").f]) == second
+
+
+def test_unwritable_cache_falls_back_to_a_temporary_folder(tmp_path, monkeypatch):
+    blocked = tmp_path / "file"
+    blocked.write_text("")  # a file where the folder should be: cannot be created
+    monkeypatch.setenv("PARTICLESIM_CACHE_DIR", str(blocked))
+    folder = gen.cache_dir()
+    assert folder.is_dir() and not str(folder).startswith(str(blocked))
+
+
+def test_a_force_without_a_law_is_unsupported():
+    from particlesim.forces.base import Force
+
+    class Odd(Force):
+        kind = "odd"
+
+        def accumulate(self, x, v, F):  # type: ignore[no-untyped-def]
+            F += 1.0
+
+    system = System([Odd()], np.ones(2), 2)
+    with pytest.raises(gen.Unsupported, match="odd"):
+        compiled_stepper(SOLVERS["rk4"], system, np.zeros((2, 2, 2)), 0.0, 1.0, 0.1, {})
+
+
+def test_the_laws_run_as_python():
+    """The debugging path: a law is a plain function."""
+    from particlesim.forces.quadratic_drag import quadratic_drag_force
+
+    f0, f1, f2, p = quadratic_drag_force(0.0, 0.0, 0.0, 3.0, 4.0, 0.0, 1.0, 0.5)
+    assert (f0, f1, f2) == (-7.5, -10.0, -0.0) and p == pytest.approx(-62.5)
+    assert math.isclose(p, -0.5 * 5.0**3)
