@@ -181,9 +181,10 @@ def test_every_force_compiled_equals_reference(d, selected, seed, n):
 
 def _muted(kernels: Kernels, system: System, mute: set[int]) -> tuple:
     """The kernel's parameters with the forces in ``mute`` switched off (their strength 0)."""
-    plan = gen.make_plan(
-        System([f if id(f) not in mute else _Zero(f) for f in system.forces], system.m, system.d)
-    )
+    from types import SimpleNamespace
+
+    forces = [f if id(f) not in mute else _Zero(f) for f in system.forces]
+    plan = gen.make_plan(SimpleNamespace(forces=forces, post_step=(), d=system.d, n=system.n))
     gen.module_source(plan, False, False, None)
     return plan.args()
 

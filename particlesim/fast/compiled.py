@@ -12,7 +12,8 @@ colliders' tallies are added to each collider's ``collisions`` and ``dissipated`
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -72,20 +73,17 @@ class Kernels:
     def set_threads(self) -> None:
         import numba
 
-        numba.set_num_threads(min(self.threads, int(numba.config.NUMBA_NUM_THREADS)))
+        numba.set_num_threads(min(self.threads, int(numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]
 
     def call(self, name: str, *args: Any) -> Any:
-        """Call kernel ``name`` (compiling it first, with the notice, if it is not cached)."""
+        """Call kernel ``name``; the first call in a process loads it from numba's cache or
+        compiles it, and a compile is announced (once per scene) through ``notify``."""
         fn = getattr(self.module, name)
         self.set_threads()
-        if not fn.signatures and not gen.is_cached(self.key, name):
-            if self.notify is not None and not self.notified:
-                self.notify(COMPILING)
-                self.notified = True
-            result = fn(*args)
-            gen.mark_cached(self.key, name)
-            return result
-        return fn(*args)
+        if fn.signatures or self.notify is None or self.notified:
+            return fn(*args)
+        with _announce(self):
+            return fn(*args)
 
     def collect(self) -> None:
         """Add the post-step tallies of the last call to the colliders; reset them."""
@@ -104,6 +102,25 @@ class Kernels:
     def energies(self, y: FloatArray, fresh: bool = True) -> tuple[float, float]:
         kin, pot = self.call("energies", y, self.system.m, self.prm, fresh)
         return float(kin), float(pot)
+
+
+@contextmanager
+def _announce(kernels: Kernels) -> Iterator[None]:
+    """Tell ``kernels.notify`` (once) right before numba compiles anything; a kernel loaded
+    from numba's on-disk cache compiles nothing and says nothing."""
+    from numba.core import event
+
+    class _Listener(event.Listener):
+        def on_start(self, ev: Any) -> None:
+            if not kernels.notified and kernels.notify is not None:
+                kernels.notified = True
+                kernels.notify(COMPILING)
+
+        def on_end(self, ev: Any) -> None:
+            pass
+
+    with event.install_listener("numba:compile", _Listener()):
+        yield
 
 
 def _stage_tables(
@@ -260,7 +277,18 @@ class CompiledRK(_CompiledFixed):
         kern = self.kernels
         if self.fused:
             done, failed, work, changed = kern.call(
-                "rk_fused", y, out, h, h_last, k0, k1, n, self.m, self.inv_m, kern.prm, self.comp,
+                "rk_fused",
+                y,
+                out,
+                h,
+                h_last,
+                k0,
+                k1,
+                n,
+                self.m,
+                self.inv_m,
+                kern.prm,
+                self.comp,
                 self.et,
             )
         else:
@@ -410,9 +438,7 @@ def compiled_stepper(
     if family == "explicit" and "tableau" in data:
         compensated = bool(opts.pop("compensated", False))
         _no_more(solver, opts)
-        return CompiledRK(
-            data["tableau"], system, y0, t0, t_end, h, threads, notify, compensated
-        )
+        return CompiledRK(data["tableau"], system, y0, t0, t_end, h, threads, notify, compensated)
     if family == "symplectic" and "ops" in data:
         compensated = bool(opts.pop("compensated", False))
         _no_more(solver, opts)
@@ -432,3 +458,35 @@ def _no_more(solver: Any, opts: Mapping[str, Any]) -> None:
     if opts:
         keys = ", ".join(sorted(opts))
         raise Unsupported(f"{getattr(solver, 'name', solver)}: options {keys} run on numpy")
+
+
+def post_apply(
+    law: Any, m: FloatArray, d: int
+) -> Callable[[FloatArray, FloatArray, float], tuple[int, float, bool]]:
+    """One post-step law alone, compiled: ``apply(y_old, y_new, h) -> (hits, dissipated,
+    changed)`` corrects y_new (2, d, n) in place, as the generated loops do after a step (for
+    the colliders' compiled-vs-reference tests)."""
+
+    class _Effect:
+        kind = "post"
+        collisions = 0
+        dissipated = 0.0
+
+        def law(self) -> Any:
+            return law
+
+        def apply(self, *args: Any) -> bool:  # pragma: no cover - the numpy path is not used
+            raise NotImplementedError
+
+    system = System([], np.ascontiguousarray(m, np.float64), d, post_step=[_Effect()])
+    kernels = Kernels(system, 1, None)
+    comp = np.zeros((2, d, 1))
+
+    def apply(y_old: FloatArray, y_new: FloatArray, h: float) -> tuple[int, float, bool]:
+        changed = kernels.call("post_pass", y_old, y_new, h, system.m, kernels.prm, comp)
+        hits, diss = int(kernels.hits[0]), float(kernels.diss[0])
+        kernels.hits[:] = 0
+        kernels.diss[:] = 0.0
+        return hits, diss, bool(changed)
+
+    return apply

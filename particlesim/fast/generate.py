@@ -34,6 +34,7 @@ import importlib
 import importlib.util
 import inspect
 import os
+import re
 import sys
 import tempfile
 import types
@@ -199,6 +200,9 @@ def make_plan(system: System, compensated: bool = False) -> Plan:
 
 
 # -- source generation ------------------------------------------------------------------------
+_ROW = re.compile(r"\b([A-Za-z_]\w*)\[((?:\d+, )*)p\]")
+
+
 def _vec(prefix: str, d: int) -> list[str]:
     """Names of a 3-vector's components: real variables below d, the literal 0.0 above."""
     return [f"{prefix}{c}" if c < d else "0.0" for c in range(3)]
@@ -230,7 +234,7 @@ class _Writer:
 
     def _build_params(self) -> None:
         plan = self.plan
-        n, d = plan.n, plan.d
+        n = plan.n
         for law, diss in plan.point:
             f = plan.bind(law.force, "F")
             u = plan.bind(law.potential, "U") if law.potential is not None else None
@@ -238,21 +242,22 @@ class _Writer:
             mname = plan.slot(mk) if mk is not None else None
             self._point_calls.append((f, mname, self._param_exprs(law.params), diss, u, []))
         self._array_calls: list[tuple[str, str | None, list[str], bool]] = []
-        for law, diss in plan.array:
-            f = plan.bind(law.force, "A")
-            u = plan.bind(law.potential, "AU") if law.potential is not None else None
-            names = [plan.slot(v) for v in law.params]
+        for arr_law, diss in plan.array:
+            f = plan.bind(arr_law.force, "A")
+            u = plan.bind(arr_law.potential, "AU") if arr_law.potential is not None else None
+            names = [plan.slot(v) for v in arr_law.params]
             self._array_calls.append((f, u, names, diss))
         self._pair_calls: list[dict[str, Any]] = []
-        for law in plan.pair:
-            info: dict[str, Any] = {"row": plan.bind(law.row, "PR")}
-            if law.potential_row is not None:
-                info["prow"] = plan.bind(law.potential_row, "PP")
-            s = np.ascontiguousarray(law.s, np.float64)
-            recv = law.receivers
-            src = law.sources
-            info["c"] = plan.slot(float(law.c))
-            info["eps2"] = plan.slot(float(law.eps2))
+        for pair_law in plan.pair:
+            law_p = pair_law
+            info: dict[str, Any] = {"row": plan.bind(law_p.row, "PR")}
+            if law_p.potential_row is not None:
+                info["prow"] = plan.bind(law_p.potential_row, "PP")
+            s = np.ascontiguousarray(law_p.s, np.float64)
+            recv = law_p.receivers
+            src = law_p.sources
+            info["c"] = plan.slot(float(law_p.c))
+            info["eps2"] = plan.slot(float(law_p.eps2))
             info["s"] = plan.slot(s)
             n_src = n if src is None else len(src)
             col = np.full(n, -1, dtype=np.int64)
@@ -281,12 +286,12 @@ class _Writer:
             info["insrc"] = plan.slot(in_src[rows].astype(np.uint8))
             info["ones"] = plan.slot(np.ones(max(n_src, 1)))
             self._pair_calls.append(info)
-        for law in plan.post:
-            c = plan.bind(law.candidate, "C")
-            r = plan.bind(law.respond, "R")
-            mk = _mask(n, law.particles)
+        for post_law in plan.post:
+            c = plan.bind(post_law.candidate, "C")
+            r = plan.bind(post_law.respond, "R")
+            mk = _mask(n, post_law.particles)
             mname = plan.slot(mk) if mk is not None else None
-            self._post_calls.append((c, r, mname, self._param_exprs(law.params)))
+            self._post_calls.append((c, r, mname, self._param_exprs(post_law.params)))
         nblk = plan.nblk
         npost = max(1, len(plan.post))
         plan.lines = {
@@ -304,6 +309,36 @@ class _Writer:
         }
 
     # -- text helpers ----------------------------------------------------------------------
+    def localize(self, start: int) -> None:
+        """Rewrite every ``for p in range(lo, hi):`` loop emitted since line ``start`` to run
+        over contiguous 1-D views of the block (``name[..., p]`` -> ``name_..[p]``, the views
+        made before the loop): LLVM vectorizes that form, not the offset one."""
+        o = self.out
+        i = start
+        while i < len(o):
+            line = o[i]
+            if line.strip() != "for p in range(lo, hi):":
+                i += 1
+                continue
+            indent = len(line) - len(line.lstrip())
+            j = i + 1
+            while j < len(o) and (not o[j].strip() or len(o[j]) - len(o[j].lstrip()) > indent):
+                j += 1
+            views: dict[str, str] = {}
+
+            def view(m: re.Match[str], views: dict[str, str] = views) -> str:
+                name, lead = m.group(1), m.group(2)
+                key = f"{name}_{lead.replace(', ', '_')}" if lead else f"{name}_"
+                views[key] = f"{name}[{lead}lo:hi]"
+                return f"{key}[p]"
+
+            body = [_ROW.sub(view, b) for b in o[i + 1 : j]]
+            pad = " " * indent
+            head = [f"{pad}{k} = {v}" for k, v in views.items()]
+            o[i:j] = [*head, f"{pad}for p in range(hi - lo):", *body]
+            i += len(head) + 1 + len(body)
+
+
     def emit(self, text: str, indent: int = 0) -> None:
         pad = " " * indent
         for line in text.splitlines():
@@ -413,13 +448,13 @@ class _Writer:
         pad = " " * indent
         self.emit(
             f"""for b in range(nblk):
-    if {L['wcnt']}[b] != 0:
+    if {L["wcnt"]}[b] != 0:
         moved = True
         for k in range({len(self._post_calls)}):
-            {L['hits']}[k] += {L['whits']}[b, k]
-            {L['diss']}[k] += {L['wdiss']}[b, k]
-            {L['whits']}[b, k] = 0
-            {L['wdiss']}[b, k] = 0.0""",
+            {L["hits"]}[k] += {L["whits"]}[b, k]
+            {L["diss"]}[k] += {L["wdiss"]}[b, k]
+            {L["whits"]}[b, k] = 0
+            {L["wdiss"]}[b, k] = 0.0""",
             indent,
         )
         del pad
@@ -444,7 +479,7 @@ class _Writer:
             'kernel = njit(cache=True, error_model="numpy")',
             'kernel_fm = njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})',
             'pkernel = njit(cache=True, error_model="numpy", parallel=PARALLEL)',
-            "pkernel_fm = njit(cache=True, error_model=\"numpy\", parallel=PARALLEL, "
+            'pkernel_fm = njit(cache=True, error_model="numpy", parallel=PARALLEL, '
             'fastmath={"reassoc", "contract"})',
             "",
         ]
@@ -477,6 +512,7 @@ class _Writer:
         ]
         self.unpack(4)
         power = any(diss for _, _, _, diss, _, _ in self._point_calls)
+        mark = len(o)
         o += [
             "    for b in prange(nblk):",
             "        lo = b * BLOCK",
@@ -490,10 +526,15 @@ class _Writer:
         o.append("            mp = m[p]")
         self.point_forces(_vec("X", d), _vec("V", d), 12, power)
         for c in range(d):
-            o.append(f"            out[{c}, p] = f{c} * inv_m[p]" if alone else f"            out[{c}, p] = f{c}")
+            o.append(
+                f"            out[{c}, p] = f{c} * inv_m[p]"
+                if alone
+                else f"            out[{c}, p] = f{c}"
+            )
         if power:
             o.append("            bp += pw")
         o.append(f"        {L['wpw']}[b] = bp")
+        self.localize(mark)
         o += [
             "    power = 0.0",
             "    for b in range(nblk):",
@@ -505,6 +546,7 @@ class _Writer:
         for info in self._pair_calls:
             self.pair_pass(info, 4, force=True)
         if not alone:
+            mark = len(o)
             o += [
                 "    for b in prange(nblk):",
                 "        lo = b * BLOCK",
@@ -514,6 +556,7 @@ class _Writer:
             ]
             for c in range(d):
                 o.append(f"            out[{c}, p] *= im")
+            self.localize(mark)
         o.append("    return power")
 
     def pair_pass(self, info: dict[str, Any], indent: int, force: bool) -> None:
@@ -584,7 +627,7 @@ class _Writer:
             self.point_forces(_vec("X", d), _vec("V", d), 8, True)
             o.append("        power += pw")
         if any(diss for *_, diss in self._array_calls):
-            o.append(f"    scr = np.zeros((x.shape[0], n))")
+            o.append("    scr = np.zeros((x.shape[0], n))")
             for f, _u, names, diss in self._array_calls:
                 if diss:
                     o.append(f"    power += {f}(x, v, scr{''.join(', ' + a for a in names)})")
@@ -606,6 +649,7 @@ class _Writer:
             return
         o += ["    n = y0.shape[2]", "    nblk = (n + BLOCK - 1) // BLOCK"]
         self.unpack(4)
+        mark = len(o)
         o += [
             "    for b in prange(nblk):",
             "        lo = b * BLOCK",
@@ -621,8 +665,9 @@ class _Writer:
             f"            {L['flags']}[p] = flag",
             "            cnt += flag",
             f"        {L['wcnt']}[b] = cnt",
-            "        if cnt != 0:",
         ]
+        self.localize(mark)
+        o.append("        if cnt != 0:")
         self.respond_block("y0", "y1", 12)
         o.append("    moved = False")
         self.post_totals(4)
@@ -697,14 +742,14 @@ class _Writer:
                     f"        col = {info['col']}[r]",
                     f"        w = {info['wsrc']} if {info['insrc']}[r] != 0 else {ones}",
                 ]
-                xi = [f"x[{c}, i]" if c < d else "0.0" for c in range(3)]
-                args = f"{', '.join(xi)}, {', '.join(rows)}, {info['ss']}, w"
+                xis = [f"x[{c}, i]" if c < d else "0.0" for c in range(3)]
+                pargs = f"{', '.join(xis)}, {', '.join(rows)}, {info['ss']}, w"
                 pp, eps2, ns = info["prow"], info["eps2"], info["nsrc"]
                 o += [
                     "        if col < 0:",
-                    f"            ph = {pp}({args}, 0, {ns}, {eps2})",
+                    f"            ph = {pp}({pargs}, 0, {ns}, {eps2})",
                     "        else:",
-                    f"            ph = {pp}({args}, 0, col, {eps2}) + {pp}({args}, col + 1, {ns}, {eps2})",
+                    f"            ph = {pp}({pargs}, 0, col, {eps2}) + {pp}({pargs}, col + 1, {ns}, {eps2})",
                     f"        up += {info['s']}[i] * ph",
                     f"    pot -= {info['c']} * up",
                 ]
@@ -750,8 +795,14 @@ class _Writer:
         ]
         self.unpack(4)
         o += ["    for k in range(k0, k1):", "        hk = h_last if k == n_steps - 1 else h"]
-        o += [f"        c{i}_{j} = hk * {a[i][j]!r}" for i in range(s) for j in range(i) if a[i][j] != 0]
+        o += [
+            f"        c{i}_{j} = hk * {a[i][j]!r}"
+            for i in range(s)
+            for j in range(i)
+            if a[i][j] != 0
+        ]
         o += [f"        w{j} = hk * {bw[j]!r}" for j in range(s) if bw[j] != 0]
+        mark = len(o)
         o += [
             "        for b in prange(nblk):",
             "            lo = b * BLOCK",
@@ -804,6 +855,7 @@ class _Writer:
             self.candidates(_vec("x", d), _vec("nx", d), 16)
             o.append(f"{p3}{L['flags']}[p] = flag")
             o.append(f"{p3}cnt += flag")
+        self.localize(mark)
         o += [
             f"            {L['wpw']}[b] = bp",
             f"            {L['wcnt']}[b] = cnt",
@@ -925,15 +977,3 @@ def load(text: str, key: str) -> types.ModuleType:
     spec.loader.exec_module(module)
     _LOADED[key] = module
     return module
-
-
-def is_cached(key: str, function: str) -> bool:
-    """Whether ``function`` of the module ``key`` was compiled before (its marker exists)."""
-    return (cache_dir() / f"k_{key}.{function}.ok").exists()
-
-
-def mark_cached(key: str, function: str) -> None:
-    try:
-        (cache_dir() / f"k_{key}.{function}.ok").write_text("")
-    except OSError:  # pragma: no cover - a read-only cache only loses the marker
-        pass

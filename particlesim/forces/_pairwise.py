@@ -24,7 +24,7 @@ from particlesim.state import FloatArray
 BLOCK_ELEMENTS = 1 << 16  # pairs per block: 3 * 65536 * 8 B = 1.5 MB per (d, B, S) temporary
 
 
-def pair_row(xi0, xi1, xi2, sx0, sx1, sx2, ss, lo, hi, eps2):  # type: ignore[no-untyped-def]
+def pair_row(xi0, xi1, xi2, sx0, sx1, sx2, ss, lo, hi, eps2):
     """The law for one receiver at (xi0, xi1, xi2), summed over the sources lo .. hi-1 (rows
     sx0, sx1, sx2 of their positions, strengths ss), in order:
 
@@ -50,7 +50,7 @@ def pair_row(xi0, xi1, xi2, sx0, sx1, sx2, ss, lo, hi, eps2):  # type: ignore[no
     return a0, a1, a2, phi
 
 
-def pair_potential_row(xi0, xi1, xi2, sx0, sx1, sx2, ss, ws, lo, hi, eps2):  # type: ignore[no-untyped-def]
+def pair_potential_row(xi0, xi1, xi2, sx0, sx1, sx2, ss, ws, lo, hi, eps2):
     """sum_j ws_j ss_j / (|x_j - x_i|^2 + eps2)^(1/2) over the sources lo .. hi-1 (per-source
     weights ws: 1/2 for a pair counted from both ends)."""
     phi = 0.0

@@ -19,7 +19,7 @@ from particlesim.selection import Selection, select, vector
 from particlesim.state import FloatArray
 
 
-def _anchor_stretch(x0, x1, x2, p0, p1, p2, r):  # type: ignore[no-untyped-def]
+def _anchor_stretch(x0, x1, x2, p0, p1, p2, r):
     """l = x - p, scaled by (|l| - r)/|l| (r = 0: l itself)."""
     l0, l1, l2 = x0 - p0, x1 - p1, x2 - p2
     if r == 0.0:
@@ -29,7 +29,7 @@ def _anchor_stretch(x0, x1, x2, p0, p1, p2, r):  # type: ignore[no-untyped-def]
     return l0 * q, l1 * q, l2 * q
 
 
-def anchor_force(x0, x1, x2, v0, v1, v2, m, p0, p1, p2, k, c, r):  # type: ignore[no-untyped-def]
+def anchor_force(x0, x1, x2, v0, v1, v2, m, p0, p1, p2, k, c, r):
     """The law on one particle: F = -k (|l| - r) l/|l| - c v (N); power of the damping
     -c |v|^2 (W)."""
     s0, s1, s2 = _anchor_stretch(x0, x1, x2, p0, p1, p2, r)
@@ -39,7 +39,7 @@ def anchor_force(x0, x1, x2, v0, v1, v2, m, p0, p1, p2, k, c, r):  # type: ignor
     return f0, f1, f2, 0.0
 
 
-def anchor_potential(x0, x1, x2, m, p0, p1, p2, k, c, r):  # type: ignore[no-untyped-def]
+def anchor_potential(x0, x1, x2, m, p0, p1, p2, k, c, r):
     """U = k/2 (|l| - r)^2 (J)."""
     s0, s1, s2 = _anchor_stretch(x0, x1, x2, p0, p1, p2, r)
     return 0.5 * k * (s0 * s0 + s1 * s1 + s2 * s2)

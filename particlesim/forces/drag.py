@@ -13,7 +13,7 @@ from particlesim.selection import Selection, select
 from particlesim.state import FloatArray
 
 
-def drag_force(x0, x1, x2, v0, v1, v2, m, k):  # type: ignore[no-untyped-def]
+def drag_force(x0, x1, x2, v0, v1, v2, m, k):
     """The law on one particle: F = -k v (N) and its power -k |v|^2 (W)."""
     return -k * v0, -k * v1, -k * v2, -k * (v0 * v0 + v1 * v1 + v2 * v2)
 

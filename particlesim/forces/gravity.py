@@ -12,12 +12,12 @@ from particlesim.selection import Selection, select, vector
 from particlesim.state import FloatArray
 
 
-def gravity_force(x0, x1, x2, v0, v1, v2, m, g0, g1, g2):  # type: ignore[no-untyped-def]
+def gravity_force(x0, x1, x2, v0, v1, v2, m, g0, g1, g2):
     """The law on one particle: F = m g (N); no non-conservative power."""
     return m * g0, m * g1, m * g2, 0.0
 
 
-def gravity_potential(x0, x1, x2, m, g0, g1, g2):  # type: ignore[no-untyped-def]
+def gravity_potential(x0, x1, x2, m, g0, g1, g2):
     """U = -m g . x (J)."""
     return -(m * g0 * x0 + m * g1 * x1 + m * g2 * x2)
 

@@ -17,7 +17,7 @@ from particlesim.selection import Selection, select
 from particlesim.state import FloatArray
 
 
-def quadratic_drag_force(x0, x1, x2, v0, v1, v2, m, c):  # type: ignore[no-untyped-def]
+def quadratic_drag_force(x0, x1, x2, v0, v1, v2, m, c):
     """The law on one particle: F = -c |v| v (N) and its power F . v (W)."""
     w = -c * math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
     f0, f1, f2 = v0 * w, v1 * w, v2 * w

@@ -23,7 +23,7 @@ from particlesim.selection import per_item
 from particlesim.state import FloatArray
 
 
-def springs_force(x, v, out, si, sj, k, c, r, damped):  # type: ignore[no-untyped-def]
+def springs_force(x, v, out, si, sj, k, c, r, damped):
     """The law on whole (d, n) arrays: adds each pair's F_a = f, F_b = -f into out, pair by pair
     in order; returns the damping power -sum c (l_dot . l/|l|)^2 (W), 0 unless ``damped``."""
     d = x.shape[0]
@@ -53,7 +53,7 @@ def springs_force(x, v, out, si, sj, k, c, r, damped):  # type: ignore[no-untype
     return power
 
 
-def springs_potential(x, si, sj, k, c, r, damped):  # type: ignore[no-untyped-def]
+def springs_potential(x, si, sj, k, c, r, damped):
     """U = sum k/2 (|l| - r)^2 (J)."""
     d = x.shape[0]
     u = 0.0

@@ -27,9 +27,7 @@ from particlesim.selection import Selection, select, vector
 from particlesim.state import FloatArray
 
 
-def vortex_force(  # type: ignore[no-untyped-def]
-    x0, x1, x2, v0, v1, v2, m, c0, c1, c2, a0, a1, a2, pre, core2, expo
-):
+def vortex_force(x0, x1, x2, v0, v1, v2, m, c0, c1, c2, a0, a1, a2, pre, core2, expo):
     """The law on one particle: F = pre (a x r) (rho^2 + core^2)^expo with r the part of
     x - center perpendicular to the unit axis a, pre = strength core^p, expo = -(p + 1)/2;
     all of it is non-conservative (power F . v)."""

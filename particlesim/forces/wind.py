@@ -19,7 +19,7 @@ from particlesim.selection import Selection, select, vector
 from particlesim.state import FloatArray
 
 
-def wind_force(x0, x1, x2, v0, v1, v2, m, w0, w1, w2, k, c):  # type: ignore[no-untyped-def]
+def wind_force(x0, x1, x2, v0, v1, v2, m, w0, w1, w2, k, c):
     """The law on one particle: F = -(k + c |v - w|) (v - w) (N) and its power F . v (W)."""
     r0, r1, r2 = v0 - w0, v1 - w1, v2 - w2
     coeff = k
