@@ -21,9 +21,11 @@ from particlesim.config.overrides import Override
 from particlesim.config.overrides import apply as _apply_overrides
 from particlesim.config.scene import GenerateBlock, GenerateSpec, ParticleSpec, Scene
 from particlesim.forces import BuildContext
+from particlesim.output.sizes import TrajectoryLayout, recorded_observables
 from particlesim.profile import Profiler
+from particlesim.size_limits import check_memory
 from particlesim.solvers import SOLVERS, SolverInfo, Stepper
-from particlesim.state import FloatArray, State
+from particlesim.state import FloatArray, State, position_rows, velocity_rows
 from particlesim.system import System
 
 
@@ -43,6 +45,17 @@ class Setup:
     solver_options: dict[str, Any] = field(default_factory=dict)
     profiler: Profiler | None = None  # set when built with profile=True
     groups: dict[str, np.ndarray] = field(default_factory=dict)  # name -> particle indices
+
+    @property
+    def trajectory_layout(self) -> TrajectoryLayout:
+        """What ``trajectory.h5`` holds per frame for this run (:mod:`particlesim.output.sizes`)."""
+        return TrajectoryLayout(
+            self.state.n,
+            self.state.d,
+            recorded_observables(
+                dissipative=bool(self.system.nonconservative), collides=bool(self.system.post_step)
+            ),
+        )
 
     def make_stepper(self) -> Stepper:
         return self.solver.make(
@@ -93,23 +106,9 @@ def _draw(spec: Any, count: int, d: int, rng: np.random.Generator, path: tuple) 
     return center + r * direction
 
 
-def _dimension(scene: Scene) -> int | None:
-    for entry in scene.particles:
-        if isinstance(entry, ParticleSpec):
-            return len(entry.position)
-        pos = entry.generate.position
-        if isinstance(pos, list):
-            return len(pos)
-        for key in ("low", "mean", "center"):
-            if hasattr(pos, key):
-                return len(getattr(pos, key))
-    return None
-
-
 def build_particles(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Positions (n, d), velocities (n, d) and masses (n,) of the scene, in file order."""
-    d = _dimension(scene)
-    assert d is not None
+    d = scene.dimension
     if not 1 <= d <= 3:
         raise ParamError(
             ("particles", 0, "position"), f"positions must have 1, 2 or 3 coordinates, got {d}"
@@ -246,8 +245,6 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
     Only the forces and colliders the scene lists are constructed. With ``profile`` each is
     wrapped in a timer (see :mod:`particlesim.profile`); without it nothing is.
     """
-    from particlesim.guard import check_memory
-
     check_memory(scene, src)  # before any particle is drawn
     problems: list[Problem] = []
     solver = None
@@ -270,8 +267,8 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
         n=state.n,
         d=state.d,
         m=state.m,
-        x0=state.y[0].copy(),
-        v0=state.y[1].copy(),
+        x0=position_rows(state.y).copy(),
+        v0=velocity_rows(state.y).copy(),
         q=build_charges(scene),
         groups=groups,
     )
@@ -303,10 +300,16 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
                 f"but {culprits} do; use rk4 or another explicit solver",
             )
         )
+    name = scene.name or _stem(src.file)
+    if scene.name is None:
+        from particlesim.config.names import name_problem
+
+        why = name_problem(name)
+        if why is not None:  # a file such as '...yaml' (stem '..'): the name must be given
+            problems.append(src.problem((), f"scene named after its file: {why}; add a name: key"))
     if problems:
         raise SceneError(problems)
     assert solver is not None
-    name = scene.name or _stem(src.file)
     return Setup(
         name=name,
         scene=scene,
@@ -344,6 +347,29 @@ def apply_overrides(
     return _apply_overrides(src, overrides)
 
 
+def _read_scene(path: str) -> SceneSource:
+    """Read a scene file, or the bundled scene of that name when no such file exists."""
+    from particlesim import bundled
+
+    try:
+        return read_scene_file(bundled.resolve(path))
+    except SceneError as exc:
+        if [p.message for p in exc.problems] == ["file not found"]:
+            raise SceneError(
+                [
+                    Problem(
+                        str(path),
+                        None,
+                        None,
+                        (),
+                        "file not found, and no bundled scene has that name "
+                        "(`particlesim scenes` lists them)",
+                    )
+                ]
+            ) from None
+        raise
+
+
 def load(
     path_or_text: str,
     *,
@@ -351,11 +377,12 @@ def load(
     overrides: Mapping[str, Any] | Iterable[Override] | None = None,
     profile: bool = False,
 ) -> Setup:
-    """Read, validate and build a scene from a file path (or from YAML text with ``text=True``).
+    """Read, validate and build a scene from a file path or a bundled scene's name (``kepler``;
+    an existing path wins), or from YAML text with ``text=True``.
 
     ``profile`` times each effect of the run (``particlesim run --profile``).
     """
-    src = read_scene_text(path_or_text) if text else read_scene_file(path_or_text)
+    src = read_scene_text(path_or_text) if text else _read_scene(path_or_text)
     src = apply_overrides(src, overrides or ())
     scene = validate_scene(src)
     return build(scene, src, profile=profile)

@@ -15,29 +15,16 @@ from particlesim.cli.common import (
     EXIT_TERMINATED,
     EXIT_USAGE,
     DurationOverride,
+    SetAssignments,
+    SolverOptionAssignments,
     SolverOverride,
     StepOverride,
     fail,
     is_terminal,
     scene_errors,
+    scene_overrides,
 )
-from particlesim.guard import DEFAULT_MAX_STEPS
-
-
-def _parse_options(items: list[str]) -> dict[str, Any]:
-    """``["rtol=1e-10", "compensated=true"]`` -> {"rtol": 1e-10, "compensated": True}; the values
-    are read as YAML 1.2 like ``--set`` values (:func:`config.overrides.parse_value`: a value
-    that cannot be read is a located SceneError)."""
-    from particlesim.config.overrides import Origin, parse_value
-
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise fail(f"error: --solver-option expects KEY=VALUE, got {item!r}", EXIT_USAGE)
-        key = key.strip()
-        out[key] = parse_value(value, Origin(f"--solver-option {item}"), ("solver", key))
-    return out
+from particlesim.size_limits import DEFAULT_MAX_STEPS
 
 
 def format_profile(profile: dict[str, Any]) -> str:
@@ -77,7 +64,11 @@ def format_profile(profile: dict[str, Any]) -> str:
 
 def run_command(
     scene: Annotated[
-        Path | None, typer.Argument(help="Scene file (YAML); or give --from instead.")
+        Path | None,
+        typer.Argument(
+            help="Scene file (YAML) or a bundled scene's name (`particlesim scenes`); "
+            "or give --from instead."
+        ),
     ] = None,
     solver: SolverOverride = None,
     h: StepOverride = None,
@@ -92,7 +83,12 @@ def run_command(
         bool, typer.Option("--no-plots", help="Skip trajectory.png and energy.png.")
     ] = False,
     force: Annotated[
-        bool, typer.Option("--force", help="Overwrite an existing output folder.")
+        bool,
+        typer.Option(
+            "--force",
+            help="Overwrite the results particlesim wrote in an existing output folder "
+            "(nothing else is removed).",
+        ),
     ] = False,
     from_file: Annotated[
         Path | None,
@@ -105,23 +101,8 @@ def run_command(
         int,
         typer.Option("--max-steps", min=1, help="Refuse runs of more steps than this (exit 3)."),
     ] = DEFAULT_MAX_STEPS,
-    set_: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--set",
-            metavar="KEY=VALUE",
-            help="Override any scene key by dotted path, e.g. --set forces.0.G=2 "
-            "(value read as YAML; repeatable).",
-        ),
-    ] = None,
-    solver_option: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--solver-option",
-            "-O",
-            help="Set a solver option, KEY=VALUE (repeatable), e.g. -O rtol=1e-10 -O atol=1e-13.",
-        ),
-    ] = None,
+    set_: SetAssignments = None,
+    solver_option: SolverOptionAssignments = None,
     strict: Annotated[
         bool,
         typer.Option(
@@ -147,11 +128,20 @@ def run_command(
     animate: Annotated[
         bool, typer.Option("--animate", help="Also write animation.gif (see `animate`).")
     ] = False,
+    author: Annotated[
+        str | None,
+        typer.Option(
+            "--author",
+            metavar="NAME",
+            help="The file's h5md author (default $PARTICLESIM_AUTHOR, else git's user.name, "
+            "else $USER).",
+        ),
+    ] = None,
 ) -> None:
     """Run a scene and store its trajectory (H5MD), energies and plots."""
     from particlesim.build import load
-    from particlesim.config.overrides import Origin, make_override, parse_assignment
-    from particlesim.runner import OutputExistsError, default_out_dir, run
+    from particlesim.outdir import OutputFolderError
+    from particlesim.runner import default_out_dir, run
     from particlesim.stability import diagnose
 
     if (scene is None) == (from_file is None):
@@ -162,28 +152,20 @@ def run_command(
 
     t0 = time.perf_counter()
     with scene_errors():
-        overrides = [
-            make_override(key, value, Origin(f"--{option} {value}"))
-            for key, option, value in (
-                ("solver", "solver", solver),
-                ("h", "h", h),
-                ("duration", "duration", duration),
-            )
-            if value is not None
-        ]
-        options = _parse_options(solver_option) if solver_option else {}
-        overrides += [
-            make_override(f"solver.{key}", value, Origin(f"--solver-option {key}={value}"))
-            for key, value in options.items()
-        ]
-        overrides += [parse_assignment(text) for text in set_ or []]
+        overrides = scene_overrides(
+            solver=solver,
+            h=h,
+            duration=duration,
+            solver_options=solver_option,
+            assignments=set_,
+        )
         if from_file is not None:
             from particlesim.replay import load_stored
 
             setup = load_stored(from_file, overrides, profile=profile)
         else:
             setup = load(str(scene), overrides=overrides, profile=profile)
-    stability = diagnose(setup)
+    stability = diagnose(setup.system, setup.solver, setup.h)
     if not stability.ok:
         where = setup.source.problem(("solver",), "")
         loc = str(where).rsplit(": ", 1)[0]
@@ -224,8 +206,9 @@ def run_command(
                 max_steps=max_steps,
                 max_energy_growth=max_energy_growth,
                 stability=stability,
+                author=author,
             )
-    except OutputExistsError as exc:
+    except OutputFolderError as exc:  # exists (no --force), locked, or not particlesim's
         raise fail(f"error: {exc}", EXIT_USAGE) from None
     finally:
         if bar is not None:
