@@ -499,3 +499,44 @@ def test_the_laws_run_as_python():
     f0, f1, f2, p = quadratic_drag_force(0.0, 0.0, 0.0, 3.0, 4.0, 0.0, 1.0, 0.5)
     assert (f0, f1, f2) == (-7.5, -10.0, -0.0) and p == pytest.approx(-62.5)
     assert math.isclose(p, -0.5 * 5.0**3)
+
+
+BOX = """
+duration: 1.5
+h: 2.0e-3
+solver: rk4
+particles:
+  - generate:
+      count: 40
+      seed: 3
+      position: {distribution: ball, center: [0.0, 0.6], radius: 0.3}
+      velocity: {distribution: normal, mean: [0.0, 2.0], std: [3.0, 2.0]}
+      mass: 0.01
+forces:
+  - {type: gravity, g: [0.0, -9.81]}
+  - {type: quadratic_drag, c: 1.0e-4}
+colliders:
+  - {type: plane, point: [0.0, 0.0], normal: [0.0, 1.0], restitution: 0.7, friction: 0.2}
+  - {type: plane, point: [-1.0, 0.0], normal: [1.0, 0.0], restitution: 0.7, friction: 0.2}
+  - {type: plane, point: [1.0, 0.0], normal: [-1.0, 0.0], restitution: 0.7, friction: 0.2}
+  - {type: sphere, center: [0.3, 0.4], radius: 0.15, restitution: 0.9, particles: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]}
+"""
+
+
+@pytest.mark.parametrize("name", ["rk4", "midpoint", "rk45"])
+def test_colliders_through_the_compiled_steppers(name):
+    """The registered colliders' laws in the generated loops: same bounces, counts and
+    dissipated energy as the numpy reference (the fused pass for rk4, midpoint)."""
+    setup = load(BOX, text=True)
+    c, r, s_c, s_r = stepper_pair(
+        name, lambda: load(BOX, text=True).system, setup.state.y, 1.5, 2e-3
+    )
+    for _ in range(5):
+        c.advance(150)
+        r.advance(150)
+        assert (c.steps, c.t) == (r.steps, r.t)
+        np.testing.assert_allclose(c.y, r.y, rtol=0, atol=1e-8)
+    for ec, er in zip(s_c.post_step, s_r.post_step, strict=True):
+        assert ec.collisions == er.collisions
+        assert ec.dissipated == pytest.approx(er.dissipated, rel=1e-8, abs=1e-12)
+    assert sum(e.collisions for e in s_r.post_step) > 20

@@ -433,7 +433,12 @@ def compiled_stepper(
     """The compiled stepper of registered ``solver`` (a SolverInfo) for this run, or
     :class:`Unsupported` with the reason when the compiled engine cannot run it."""
     opts = dict(options or {})
-    data = getattr(solver, "options", {}) or {}
+    # the method as data: the factory's own (what the numpy stepper would run), else the entry's
+    make = getattr(solver, "make", None)
+    data = dict(getattr(solver, "method", None) or {})
+    for key in ("tableau", "ops", "pair"):
+        if getattr(make, key, None) is not None:
+            data[key] = getattr(make, key)
     family = getattr(solver, "family", "")
     if family == "explicit" and "tableau" in data:
         compensated = bool(opts.pop("compensated", False))

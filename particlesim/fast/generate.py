@@ -338,7 +338,6 @@ class _Writer:
             o[i:j] = [*head, f"{pad}for p in range(hi - lo):", *body]
             i += len(head) + 1 + len(body)
 
-
     def emit(self, text: str, indent: int = 0) -> None:
         pad = " " * indent
         for line in text.splitlines():
