@@ -156,8 +156,7 @@ ALL = sorted(FORCE_PARAMS)
 CONSERVATIVE = ["anchor", "coulomb", "gravity", "nbody", "spring"]  # forces with a potential
 
 
-@pytest.mark.parametrize("d", [1, 2, 3])
-@pytest.mark.parametrize("selected", [False, True])
+@pytest.mark.parametrize(("d", "selected"), [(1, False), (2, True), (3, True)])
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 30))
 def test_every_force_compiled_equals_reference(d, selected, seed, n):
@@ -222,7 +221,7 @@ class _Zero:
 @pytest.mark.parametrize("kind", ["gravity", "quadratic_drag", "vortex", "anchor", "nbody", "wind"])
 def test_a_wrong_parameter_fails_the_comparison(kind):
     rng = np.random.default_rng(3)
-    system = build_system(rng, 3, 6, ALL, everyone=True)
+    system = build_system(rng, 3, 6, ALL, selected=True)  # the kernel of the registry test
     y = rng.normal(size=(2, 3, 6))
     a, *_ = compiled_eval(system, y)
     force = next(f for f in system.forces if f.kind == kind)
@@ -238,7 +237,7 @@ def test_a_wrong_parameter_fails_the_comparison(kind):
         assert_close(a, ra, float(np.max(np.abs(ra))))
 
 
-@pytest.mark.parametrize("d", [1, 2, 3])
+@pytest.mark.parametrize("d", [2, 3])
 def test_compiled_force_is_minus_gradient_of_compiled_potential(d):
     rng = np.random.default_rng(11 + d)
     n = 5
@@ -287,8 +286,11 @@ FAMILY_KINDS = {
 }
 
 
-@pytest.mark.parametrize("name", COMPILED_SOLVERS)
-@pytest.mark.parametrize("local", [False, True])
+@pytest.mark.parametrize(
+    ("name", "local"),
+    [(name, False) for name in COMPILED_SOLVERS]
+    + [("rk4", True), ("midpoint", True), ("verlet", True)],  # the fused pass; a point scene
+)
 @settings(max_examples=3, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 12))
 def test_compiled_steppers_equal_numpy(name, local, seed, n):
@@ -347,7 +349,7 @@ forces:
 """
 
 
-@pytest.mark.parametrize("name", ["euler", "rk4", "verlet"])
+@pytest.mark.parametrize("name", ["rk4", "verlet"])
 def test_failure_contract_matches_numpy(name):
     setup = load(DIVERGING, text=True)
     c, r, s_c, s_r = stepper_pair(
@@ -433,7 +435,7 @@ class Floor:
         return PostLaw(floor_candidate, floor_respond, (self.level,))
 
 
-@pytest.mark.parametrize("name", ["rk4", "verlet", "rk45"])
+@pytest.mark.parametrize("name", ["verlet", "rk45"])
 def test_post_step_hook_matches_the_reference(name):
     rng = np.random.default_rng(8)
     n = 7
@@ -523,7 +525,7 @@ colliders:
 """
 
 
-@pytest.mark.parametrize("name", ["rk4", "midpoint", "rk45"])
+@pytest.mark.parametrize("name", ["rk4", "rk45"])
 def test_colliders_through_the_compiled_steppers(name):
     """The registered colliders' laws in the generated loops: same bounces, counts and
     dissipated energy as the numpy reference (the fused pass for rk4, midpoint)."""

@@ -56,7 +56,7 @@ class Kernels:
         compensated: bool = False,
     ):
         self.plan = gen.make_plan(system, compensated)
-        parallel = _parallel(self.plan)
+        self.parallel = parallel = _parallel(self.plan)
         text = gen.module_source(self.plan, parallel, compensated, tableau)
         self.key = gen.source_key(text, self.plan.functions)
         self.module = gen.load(text, self.key)
@@ -179,6 +179,11 @@ class _CompiledFixed(_EnergyTracking, FixedStepper):
     """Shared bookkeeping of the fixed-step compiled steppers."""
 
     compiled = True
+
+    @property
+    def parallel(self) -> bool:
+        """Whether the kernels run over threads (the scene is big enough)."""
+        return self.kernels.parallel
 
     def __init__(
         self,
@@ -350,6 +355,10 @@ class CompiledAdaptive(_EnergyTracking, AdaptiveRKStepper):
     numpy stepper's. A pair with ``b_low`` (DOP853) runs the combined estimator."""
 
     compiled = True
+
+    @property
+    def parallel(self) -> bool:
+        return self.kernels.parallel
 
     def __init__(
         self,
