@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 
 from benchmarks._common import have, interleaved, main, ratio, report
-from particlesim.fast import force_program
-from particlesim.fast.kernels import derivative
+from particlesim.fast.compiled import Kernels
 from particlesim.forces.nbody import NBodyGravity
+from particlesim.implementation import resolve_threads
 from particlesim.system import System
 
 
@@ -30,12 +30,12 @@ def run(smoke: bool = False) -> str:
         y = np.zeros((2, 3, n))
         y[0] = x
         out = np.empty_like(y)
-        prog = force_program(system, True)
-        assert prog is not None
-        args = prog.args()
+        kernels = Kernels(system, resolve_threads(None), None)  # the generated scene kernel
+        kernels.set_threads()
 
-        def compiled(y=y, out=out, system=system, args=args):
-            derivative(y, system.m, system.inv_m, args, out)
+        def compiled(y=y, out=out, system=system, k=kernels):
+            out[0] = y[1]
+            k.module.accel(y[0], y[1], system.m, system.inv_m, k.prm, out[1])
 
         def numpy_ref(y=y, out=out, system=system):
             system.derive(0.0, y, out)

@@ -542,3 +542,129 @@ def test_colliders_through_the_compiled_steppers(name):
         assert ec.collisions == er.collisions
         assert ec.dissipated == pytest.approx(er.dissipated, rel=1e-8, abs=1e-12)
     assert sum(e.collisions for e in s_r.post_step) > 20
+
+
+# -- through the implementation chooser and the CLI ---------------------------------------------
+def test_every_bundled_scene_runs_compiled():
+    """Every effect of every bundled scene has a compiled law (no scene falls back)."""
+    from particlesim.implementation import Engine, make_stepper
+    from tests.conftest import ROOT
+
+    for path in sorted((ROOT / "configs").glob("*.yaml")):
+        setup = load(str(path))
+        gen.make_plan(setup.system)  # raises Unsupported naming the effect without a law
+        if setup.solver.family == "explicit" and setup.system.n <= 64:
+            st_, impl = make_stepper(
+                setup.solver,
+                setup.system,
+                setup.state.y,
+                0.0,
+                1e-3,
+                1e-3,
+                {},
+                engine=Engine.COMPILED,
+            )
+            assert impl.engine is Engine.COMPILED and impl.note is None, path.name
+
+
+def dense_tableau(stages: int):  # type: ignore[no-untyped-def]
+    """A consistent explicit tableau with every coefficient nonzero (more than four terms per
+    stage). Not of any particular order: only agreement counts."""
+    from fractions import Fraction
+
+    from particlesim.solvers.tableau import ButcherTableau
+
+    rng = np.random.default_rng(stages)
+    a = [[Fraction(int(rng.integers(1, 9)), 16) for _ in range(i)] for i in range(stages)]
+    c = [sum(row, Fraction(0)) for row in a]
+    b = [Fraction(int(rng.integers(1, 9)), 16) for _ in range(stages)]
+    return ButcherTableau.from_rows("dense", 1, a, b, c, check=False)
+
+
+def test_a_dense_tableau_through_the_fused_pass():
+    from dataclasses import replace
+
+    from particlesim.solvers.explicit_rk import rk_factory
+
+    tab = dense_tableau(6)
+    info = replace(SOLVERS["rk4"], name="dense", method={"tableau": tab}, make=rk_factory(tab))
+    rng = np.random.default_rng(1)
+    y0 = rng.normal(size=(2, 2, 5))
+
+    def make() -> System:
+        return build_system(np.random.default_rng(2), 2, 5, ["gravity", "quadratic_drag"])
+
+    s_c, s_r = make(), make()
+    c = compiled_stepper(info, s_c, y0, 0.0, 0.05, 0.01, {}, threads=1)
+    r = info.make(s_r, y0, 0.0, 0.05, 0.01)
+    c.advance(10)
+    r.advance(10)
+    assert c.steps == r.steps == 5 and s_c.evaluations == s_r.evaluations == 30
+    assert_state(c.y, r.y)
+
+
+def test_nbody_coincident_particles_give_nonfinite_like_numpy():
+    from particlesim.forces.nbody import NBodyGravity
+
+    m = np.ones(3)
+    system = System([NBodyGravity(1.0, 0.0, m)], m, 2)
+    y = np.zeros((2, 2, 3))
+    y[0, 0] = [0.0, 0.0, 1.0]  # particles 0 and 1 coincide
+    with np.errstate(divide="ignore", invalid="ignore"):
+        want, *_ = reference_eval(system, y)
+        got, *_ = compiled_eval(system, y)
+    np.testing.assert_array_equal(np.isfinite(got), np.isfinite(want))
+
+
+def test_cli_and_build_do_not_import_numba():
+    """`particlesim --help` stays fast: numba loads only when a compiled stepper is made."""
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    code = (
+        "import sys, particlesim.cli.app, particlesim.build, particlesim.fast\n"
+        "from particlesim.build import load\n"
+        "load('configs/projectile.yaml')\n"
+        "print('numba' in sys.modules)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
+    )
+    assert out.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("scene", ["chain", "fountain", "projectile_drag"])
+def test_cli_run_compiled_and_numpy_write_the_same_trajectory(scene, tmp_path):
+    """End to end through `particlesim run`: --engine compiled and numpy give the same frames,
+    evaluation count and energy bookkeeping (to round-off); kernel loading is set-up time."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from particlesim.output.h5md import read_trajectory
+    from tests.conftest import ROOT
+
+    runs = {}
+    for flag in ("compiled", "numpy"):
+        out = tmp_path / flag
+        cmd = [sys.executable, "-m", "particlesim", "run", str(ROOT / "configs" / f"{scene}.yaml")]
+        cmd += ["--duration", "0.2", "--no-plots", "--json", "--out", str(out), "--engine", flag]
+        env = {k: v for k, v in os.environ.items() if k != "PARTICLESIM_ENGINE"}
+        done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+        runs[flag] = (
+            json.loads(done.stdout.splitlines()[-1]),
+            read_trajectory(out / "trajectory.h5"),
+        )
+    (fast, tf), (ref, tr) = runs["compiled"], runs["numpy"]
+    assert (fast["engine"], ref["engine"]) == ("compiled", "numpy")
+    assert fast["steps"] == ref["steps"] and fast["force_evaluations"] == ref["force_evaluations"]
+    np.testing.assert_array_equal(tf["step"], tr["step"])
+    for key in ("position", "velocity"):
+        np.testing.assert_allclose(tf[key], tr[key], rtol=0, atol=1e-9 * np.abs(tr[key]).max())
+    assert fast["energy_final"] == pytest.approx(ref["energy_final"], rel=1e-9)
+    if "energy_dissipated" in ref:
+        assert fast["energy_dissipated"] == pytest.approx(ref["energy_dissipated"], rel=1e-8)
+    assert fast["setup_time_s"] > ref["setup_time_s"]  # numba and the cached kernels load here

@@ -40,7 +40,13 @@ def kepler_error(st, t: float) -> float:
 def test_registered_with_its_options():
     info = SOLVERS["ias15"]
     assert info.adaptive and info.order == 15
-    assert set(info.params.model_fields) == {"epsilon", "min_step", "max_step", "step_control"}
+    assert set(info.params.model_fields) == {
+        "epsilon",
+        "min_step",
+        "max_step",
+        "step_control",
+        "corrector",
+    }
     assert info.params.TOLERANCE == "epsilon"
 
 
@@ -133,6 +139,23 @@ def test_both_step_controls_reach_round_off(control):
     st.advance(10**9)
     assert kepler_error(st, setup.duration) < 1e-12
     assert st.stats["unconverged"] == 0
+
+
+def test_the_increment_rule_saves_iterations_not_accuracy():
+    """corrector="increment" stops when the step's result has settled, not b6 (REBOUND's rule):
+    fewer iterations, the same steps and the same round-off-level error."""
+    setup = load(KEPLER, text=True)
+    runs = {}
+    for rule in ("increment", "ias15"):
+        st = gr.make(
+            setup.system, setup.state.y, 0.0, setup.duration, 1e-3, epsilon=1e-9, corrector=rule
+        )
+        st.advance(10**9)
+        assert kepler_error(st, setup.duration) < 1e-12
+        runs[rule] = st.stats
+    assert runs["increment"]["accepted"] == runs["ias15"]["accepted"]
+    assert runs["increment"]["iterations"] < 0.8 * runs["ias15"]["iterations"]
+    assert runs["increment"]["iterations"] >= 2 * runs["increment"]["accepted"]
 
 
 # -- the adaptive contract ------------------------------------------------------------------
@@ -251,7 +274,10 @@ def test_compiled_matches_numpy(scene):
         fast.advance(chunk)
         assert fast.steps == ref.steps
     assert fast.done and fast.t == ref.t == setup.duration
-    assert abs(fast.stats["accepted"] - ref.stats["accepted"]) == 0
+    assert fast.stats["accepted"] == ref.stats["accepted"]
+    # the corrector's stopping test compares round-off-sized changes: a borderline step may
+    # take one iteration more in one of them, rarely
+    assert abs(fast.stats["iterations"] - ref.stats["iterations"]) <= 0.02 * ref.stats["iterations"]
     scale = float(np.max(np.abs(ref.y)))
     np.testing.assert_allclose(fast.y, ref.y, rtol=0, atol=1e-12 * scale)
 
@@ -287,3 +313,29 @@ def test_compiled_collision_failure_matches_numpy():
     assert ref.failure is not None and fast.failure is not None
     assert fast.failure.t == pytest.approx(ref.failure.t, rel=1e-9)
     assert "min_step" in fast.failure.reason
+
+
+def test_the_chooser_runs_ias15_compiled_where_it_can():
+    from particlesim.implementation import make_stepper
+
+    setup = load(KEPLER, text=True)
+    info = SOLVERS["ias15"]
+    st, impl = make_stepper(
+        info, setup.system, setup.state.y, 0.0, 1.0, 0.01, {"epsilon": 1e-9}, engine="compiled"
+    )
+    assert impl.engine.value == "compiled" and getattr(st, "compiled", False)
+    text = scene_text(
+        """
+        duration: 1.0
+        h: 0.1
+        solver: ias15
+        particles:
+          - {position: [0.0], velocity: [1.0], mass: 2.0}
+        forces:
+          - {type: drag, k: 0.5}
+        """
+    )
+    drag = load(text, text=True)
+    st, impl = make_stepper(info, drag.system, drag.state.y, 0.0, 1.0, 0.1, {}, engine="compiled")
+    assert impl.engine.value == "numpy" and "drag" in (impl.note or "")
+    assert type(st) is gr.GaussRadauStepper

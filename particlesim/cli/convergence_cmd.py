@@ -15,13 +15,18 @@ from particlesim.cli.common import (
     EXIT_INVALID,
     EXIT_ORDER_CHECK,
     EXIT_USAGE,
+    EngineOption,
     SetAssignments,
+    ThreadsOption,
     fail,
+    implementation_choice,
     is_terminal,
+    notify_stderr,
     parse_solver_options,
     scene_errors,
     scene_overrides,
 )
+from particlesim.size_limits import DEFAULT_MAX_STEPS
 
 if TYPE_CHECKING:
     from particlesim.analysis.convergence import ConvergenceResult
@@ -67,7 +72,11 @@ def print_tables(result: ConvergenceResult) -> None:
         if not s.rows:
             continue
         adaptive = any(r.rtol is not None for r in s.rows)
-        t = Table(title=f"{s.solver} (declared order {s.order}, {', '.join(s.kinds)})")
+        engine = s.engine if s.engine != "compiled" else f"compiled, {s.threads} threads"
+        t = Table(
+            title=f"{s.solver} (declared order {s.order}, {', '.join(s.kinds)}; {engine})"
+            + (f"\nnumpy engine: {s.engine_note}" if s.engine_note else "")
+        )
         if adaptive:
             t.add_column("rtol", justify="right")
         t.add_column(escape("mean h [s]" if adaptive else "h [s]"), justify="right")
@@ -171,6 +180,8 @@ def convergence_command(
         typer.Option("--reference", help="Override the scene's reference."),
     ] = None,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")] = False,
+    engine: EngineOption = None,
+    threads: ThreadsOption = None,
     set_: SetAssignments = None,
     solver_option: Annotated[
         list[str] | None,
@@ -189,6 +200,12 @@ def convergence_command(
             help="Replace an earlier study's files in the output folder (nothing else is removed).",
         ),
     ] = False,
+    max_steps: Annotated[
+        int,
+        typer.Option(
+            "--max-steps", min=1, help="Refuse studies whose finest run takes more steps (exit 3)."
+        ),
+    ] = DEFAULT_MAX_STEPS,
 ) -> None:
     """Measure observed orders, errors and cost of solvers as h halves; write tables and plots."""
     from particlesim.analysis.variants import SolverVariant, parse_variant, validated
@@ -206,10 +223,12 @@ def convergence_command(
     ref_params = None
     if reference is not None:
         ref_params = REFERENCE_PARAMS[reference.value](type=reference.value)
+    chosen_engine, chosen_threads = implementation_choice(engine, threads)
     scene_path = scene if scene is not None else bundled_scene()
     with scene_errors():
         setup = load(str(scene_path), overrides=scene_overrides(assignments=set_))
         options = parse_solver_options(solver_option) if solver_option else {}
+    setup.engine, setup.threads = chosen_engine, chosen_threads
     variants = []
     for spec in solver or [setup.solver.name]:
         try:
@@ -230,6 +249,15 @@ def convergence_command(
             raise fail(f"error: {exc}", EXIT_USAGE) from None
 
     from particlesim.outdir import CONVERGENCE_FILES, OutputFolder, OutputFolderError
+    from particlesim.size_limits import check_convergence_steps
+
+    if any(not SOLVERS[v.name].adaptive for v in variants):  # adaptive ones sweep tolerances
+        ref = ref_params if ref_params is not None else setup.scene.reference
+        refine = getattr(ref, "refine", 4) if ref is None or ref.type == "numerical" else 1
+        with scene_errors():  # the size guard, as for run: refused before anything runs
+            check_convergence_steps(
+                setup.duration, h0 or setup.h, levels, setup.source, max_steps, refine
+            )
 
     out_dir = out if out is not None else Path("results") / setup.name / "convergence"
     try:  # checked, marked and locked before anything is measured (particlesim.outdir)
@@ -278,6 +306,7 @@ def _measure_and_write(
                 reference=ref_params,
                 repeats=repeats,
                 progress=progress,
+                notify=notify_stderr,
             )
     except ValueError as exc:
         raise fail(f"error: {exc}", EXIT_USAGE) from None

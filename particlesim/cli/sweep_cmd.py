@@ -13,14 +13,36 @@ from particlesim.cli.common import (
     EXIT_SWEEP_FAILED,
     EXIT_TERMINATED,
     EXIT_USAGE,
+    EngineOption,
+    ThreadsOption,
     fail,
+    implementation_choice,
     is_terminal,
     scene_errors,
 )
+from particlesim.implementation import Engine
+from particlesim.size_limits import DEFAULT_MAX_STEPS
 
 
 def _label(values: dict[str, Any]) -> str:
     return " ".join(f"{k}={v}" for k, v in values.items())
+
+
+def member_implementation(
+    engine: Engine | None, threads: int | None, jobs: int | None
+) -> tuple[str, int]:
+    """The engine and threads every member asks for: ``--engine`` / ``--threads`` (else the
+    environment variables); without either, the cores shared out among the parallel workers
+    (``--jobs``, default one per core), so that members do not compete for them."""
+    import os
+
+    from particlesim.implementation import THREADS_ENV, available_cores
+
+    chosen, count = implementation_choice(engine, threads)
+    if threads is None and not os.environ.get(THREADS_ENV, "").strip():
+        workers = jobs or available_cores()
+        count = max(1, available_cores() // workers)
+    return chosen.value, count
 
 
 def sweep_command(
@@ -52,12 +74,18 @@ def sweep_command(
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the summary as one JSON object.")
     ] = False,
+    max_steps: Annotated[
+        int,
+        typer.Option("--max-steps", min=1, help="Refuse members of more steps than this (exit 3)."),
+    ] = DEFAULT_MAX_STEPS,
     resume: Annotated[
         bool, typer.Option("--resume", help="Reuse finished members; run only the others.")
     ] = False,
     force: Annotated[
         bool, typer.Option("--force", help="Remove an earlier sweep in the output folder.")
     ] = False,
+    engine: EngineOption = None,
+    threads: ThreadsOption = None,
 ) -> None:
     """Run every member of a sweep, write summary.csv/json/md and sweep.png, apply the checks."""
     import json
@@ -80,11 +108,16 @@ def sweep_command(
         raise fail("error: --resume and --force exclude each other", EXIT_USAGE)
     try:
         with scene_errors():
-            sweep = load_sweep(bundled.resolve(sweep_file))
+            sweep = load_sweep(bundled.resolve(sweep_file), max_steps=max_steps)
     except KeyboardInterrupt:
         raise typer.Exit(EXIT_INTERRUPTED) from None
     out_dir = out if out is not None else default_out_dir(sweep)
+    from particlesim.sweep.driver import check_output_size
+
+    with scene_errors():  # the size guard, before any worker starts
+        check_output_size(sweep, out_dir, force=force)
     total = len(sweep.members)
+    chosen_engine, chosen_threads = member_implementation(engine, threads, jobs)
 
     bar = task = None
     if is_terminal() and not json_out:
@@ -126,6 +159,8 @@ def sweep_command(
                     force=force,
                     on_member=on_member,
                     stop=stop,
+                    engine=chosen_engine,
+                    threads=chosen_threads,
                 )
             finally:
                 if bar is not None:

@@ -1,17 +1,105 @@
-"""Compiled (numba) fast paths for the hot loops, chosen transparently at build time.
+"""The compiled engine: kernels generated per combination of effects, and their steppers.
 
-* :mod:`particlesim.fast.program`: which systems the kernels support, as flat arrays (no numba);
-* :mod:`particlesim.fast.kernels`: the force kernels (gravity, drag, spring, anchor, nbody) on
-  the coordinate-major (d, n) layout, and the fused fixed-step loops (any explicit RK tableau;
-  splitting), all in one file so that numba's on-disk cache never mixes old and new code;
-* :mod:`particlesim.fast.fieldgen`: the register-fused field-force kernel, generated per tableau;
-* :mod:`particlesim.fast.steppers`: steppers with the numpy steppers' contract.
+The one entry point is :func:`compiled_stepper`, called by the implementation chooser
+(:mod:`particlesim.implementation`); it raises :class:`Unsupported` with a reason for a scene,
+solver or option the compiled engine cannot run, and the chooser then runs the numpy stepper.
+The decision depends on the scene, the solver and its options only, never on the run's length.
 
-The numpy formulations in :mod:`particlesim.forces` and :mod:`particlesim.solvers` stay the
-readable references; the tests check that both paths agree to round-off. ``PARTICLESIM_FAST=0``
-forces the numpy path.
+* :mod:`particlesim.fast.generate`: the scene's laws (``Force.law()``, ``Collider.law()``, see
+  :mod:`particlesim.laws`) fused into ONE generated module per combination of effects, cached
+  under a hash of its text and of every source it is built from;
+* :mod:`particlesim.fast.loops`: the templates of the generic step loops (stage arrays,
+  splitting, the adaptive controller) that every generated module includes;
+* :mod:`particlesim.fast.compiled`: the steppers on those kernels (numpy steppers' contract);
+* :mod:`particlesim.fast.gauss_radau` (ias15): a whole-loop kernel of its own;
+* :mod:`particlesim.fast.colliders`: the colliders' post-step pass on its own (for steppers
+  that apply it after their own step).
+
+Importing this package does not import numba: that happens when a compiled stepper is made.
 """
 
-from particlesim.fast.program import ENV_VAR, ForceProgram, fast_enabled, force_program, supported
+from __future__ import annotations
 
-__all__ = ["ENV_VAR", "ForceProgram", "fast_enabled", "force_program", "supported"]
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from typing import Any
+
+from particlesim.fast.generate import Unsupported
+from particlesim.solvers.base import SolverInfo, Stepper
+from particlesim.state import FloatArray
+from particlesim.system import System
+
+__all__ = ["COMPILING_MESSAGE", "Unsupported", "compiled_stepper"]
+
+COMPILING_MESSAGE = "compiling kernels for this scene, once"
+
+
+def _set_threads(threads: int) -> int:
+    """Let numba's parallel kernels use ``threads`` threads (at most what numba has): the
+    number set."""
+    import numba
+
+    count = max(1, min(int(threads), int(numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]
+    numba.set_num_threads(count)
+    return count
+
+
+@contextmanager
+def _announce_compiles(notify: Callable[[str], None] | None) -> Iterator[None]:
+    """Call ``notify(COMPILING_MESSAGE)`` once, right before numba compiles anything (a kernel
+    loaded from numba's on-disk cache triggers no compile event and says nothing)."""
+    if notify is None:
+        yield
+        return
+    from numba.core import event
+
+    told = [False]
+    say = notify
+
+    class _Listener(event.Listener):
+        def on_start(self, ev: Any) -> None:
+            if not told[0]:
+                told[0] = True
+                say(COMPILING_MESSAGE)
+
+        def on_end(self, ev: Any) -> None:
+            pass
+
+    with event.install_listener("numba:compile", _Listener()):
+        yield
+
+
+def compiled_stepper(
+    solver: SolverInfo,
+    system: System,
+    y0: FloatArray,
+    t0: float,
+    t_end: float,
+    h: float,
+    options: Mapping[str, Any],
+    *,
+    threads: int,
+    notify: Callable[[str], None] | None = None,
+) -> Stepper:
+    """A compiled stepper for ``solver`` on ``system`` (same contract as ``solver.make``), or
+    :class:`Unsupported` with the reason the compiled engine cannot run it.
+
+    Making it compiles (first time for this combination: ``notify`` is told first) or loads the
+    cached kernels. ``threads``: numba's thread count for the parallel kernels (the stepper's
+    ``threads`` attribute says how many it uses; results do not depend on it).
+    """
+    opts = dict(options)
+    if solver.family == "implicit":
+        raise Unsupported(f"{solver.name}: the implicit solvers have no compiled path yet")
+    used = _set_threads(threads)
+    with _announce_compiles(notify):
+        if "gauss_radau" in solver.method:  # ias15: its own whole-loop kernel
+            from particlesim.fast.gauss_radau import compiled_gauss_radau
+
+            stepper: Stepper = compiled_gauss_radau(system, y0, t0, t_end, h, opts)
+        else:
+            from particlesim.fast.compiled import compiled_stepper as generated
+
+            stepper = generated(solver, system, y0, t0, t_end, h, opts, threads=used)
+    stepper.threads = used if getattr(stepper, "parallel", False) else 1
+    return stepper

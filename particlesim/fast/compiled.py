@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from particlesim.fast import generate as gen
+import particlesim.fast.generate as gen
 from particlesim.fast.generate import Unsupported
 from particlesim.solvers.adaptive import AdaptiveRKStepper
 from particlesim.solvers.base import Failure, FixedStepper, Stepper, first_bad_particles
@@ -491,6 +491,9 @@ def post_apply(
 
         def apply(self, *args: Any) -> bool:  # pragma: no cover - the numpy path is not used
             raise NotImplementedError
+
+        def cost_class(self, n: int) -> str:  # pragma: no cover
+            return "O(n)"
 
     system = System([], np.ascontiguousarray(m, np.float64), d, post_step=[_Effect()])
     kernels = Kernels(system, 1, None)

@@ -926,9 +926,9 @@ def cache_dir() -> Path:
     ``$PARTICLESIM_CACHE_DIR`` or ``~/.cache/particlesim``; a temporary folder for this process
     when that cannot be written."""
     try:
-        from particlesim.fast import cache as shared  # type: ignore[attr-defined]
+        from particlesim.fast.cache import cache_dir as shared_dir
 
-        folder = Path(shared.cache_dir())
+        folder = Path(shared_dir())
     except (ImportError, AttributeError):
         env = os.environ.get("PARTICLESIM_CACHE_DIR")
         folder = Path(env) if env else Path.home() / ".cache" / "particlesim"

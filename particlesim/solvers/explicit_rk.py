@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from particlesim.solvers.base import FixedStepper, StepperFactory, plan_steps
+from particlesim.solvers.base import FixedStepper
 from particlesim.solvers.tableau import ButcherTableau
 from particlesim.state import FloatArray
 from particlesim.system import System
@@ -77,34 +79,27 @@ class ExplicitRKStepper(FixedStepper):
         return -h * sum(bj * self.stage_power[j] for j, bj in self.b)
 
 
-def rk_factory(tableau: ButcherTableau) -> StepperFactory:
-    """A factory for ``tableau``: the compiled stepper when the system's forces all have kernels
-    (and no options or post-step effects ask for more), else :class:`ExplicitRKStepper`.
+@dataclass(frozen=True, eq=False)
+class RKFactory:
+    """The registry's ``make`` for ``tableau``: an :class:`ExplicitRKStepper` (the numpy
+    stepper). It carries its tableau, so that the compiled engine (chosen above the solvers, in
+    :mod:`particlesim.implementation`) runs exactly the method this factory makes."""
 
-    ``fast=True`` takes the compiled path whenever it is supported, ``fast=False`` the numpy one;
-    by default (or ``PARTICLESIM_FAST=auto``) the compiled path is taken when the run is long
-    enough to pay for loading it (see :func:`particlesim.fast.program.force_program`). The
-    environment variable ``PARTICLESIM_FAST=0``/``1`` sets the default.
-    """
+    tableau: ButcherTableau
 
-    def make(
+    def __call__(
+        self,
         system: System,
         y0: FloatArray,
         t0: float,
         t_end: float,
         h: float,
         compensated: bool = False,
-        fast: bool | None = None,
-        **options: object,
+        **_: object,
     ) -> FixedStepper:
-        if not compensated and not options:
-            from particlesim.fast.program import force_program
+        return ExplicitRKStepper(self.tableau, system, y0, t0, t_end, h, compensated)
 
-            program = force_program(system, fast, tableau.stages * plan_steps(t_end - t0, h)[0])
-            if program is not None:
-                from particlesim.fast.steppers import CompiledRKStepper
 
-                return CompiledRKStepper(tableau, system, program, y0, t0, t_end, h)
-        return ExplicitRKStepper(tableau, system, y0, t0, t_end, h, compensated)
-
-    return make
+def rk_factory(tableau: ButcherTableau) -> RKFactory:
+    """The registry's ``make`` for ``tableau`` (see :class:`RKFactory`)."""
+    return RKFactory(tableau)
