@@ -40,7 +40,7 @@ def run(smoke: bool = False) -> str:
     y0 = setup.state.y
     fast = make_stepper(setup, compiled=True)
     ref = make_stepper(setup, compiled=False)
-    assert getattr(fast, "field", False), "the fused field-force kernel should run this scene"
+    assert getattr(fast, "fused", False), "the fused per-particle pass should run this scene"
     elements = y0.size + n  # state and masses
     a = np.random.default_rng(0).random(elements)
     b = np.empty_like(a)

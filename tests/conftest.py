@@ -50,3 +50,11 @@ def kepler_setup_text(
         output: {{every: 1000000}}
         """
     )
+
+
+def without_notices(stderr: str) -> str:
+    """stderr without the compiled engine's one-time notice (printed when a scene's kernels are
+    compiled for the first time on this machine: present or not depending on the cache)."""
+    from particlesim.fast import COMPILING_MESSAGE
+
+    return "".join(line for line in stderr.splitlines(True) if line.strip() != COMPILING_MESSAGE)

@@ -14,7 +14,7 @@ from particlesim.references.kepler import two_body
 from particlesim.solvers import SOLVERS
 from particlesim.solvers.coefficients import DORMAND_PRINCE_54
 from particlesim.solvers.tableau import EmbeddedPair
-from tests.conftest import scene_text
+from tests.conftest import scene_text, without_notices
 
 ADAPTIVE = [name for name, info in SOLVERS.items() if "pair" in info.method]  # embedded pairs
 runner = CliRunner()
@@ -173,7 +173,8 @@ def test_min_step_limit_stops_a_collision_with_a_diagnosis(tmp_path):
     summary = json.loads(res.stdout)
     assert summary["status"] == "diverged"
     assert "fell below min_step" in summary["failure"]["reason"]
-    assert "softening" in res.stderr and "\n" not in res.stderr.strip()
+    err = without_notices(res.stderr)
+    assert "softening" in err and "\n" not in err.strip()
     # radial free fall of two unit masses from rest at distance d = 1 (G = 1, M = m1 + m2 = 2)
     # hits at t = pi/2 sqrt(d^3 / (2 G M)) = pi/4 s; the run stops just before it
     assert summary["t_final"] == pytest.approx(np.pi / 4, abs=1e-3)
