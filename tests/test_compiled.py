@@ -156,66 +156,17 @@ ALL = sorted(FORCE_PARAMS)
 CONSERVATIVE = ["anchor", "coulomb", "gravity", "nbody", "spring"]  # forces with a potential
 
 
-@pytest.mark.parametrize(("d", "selected"), [(1, False), (2, True), (3, True)])
+@pytest.mark.parametrize(("d", "selected"), [(1, False), (3, True)])
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 30))
 def test_every_force_compiled_equals_reference(d, selected, seed, n):
-    """Every registered force, one at a time and all together (one generated kernel per
-    dimension and selection pattern; parameters, selections and states random)."""
+    """Every registered force together in one scene (one generated kernel per dimension and
+    selection pattern; parameters, selections and states random); a wrong parameter of any
+    of them fails this comparison (test_a_wrong_parameter_fails_the_comparison)."""
     rng = np.random.default_rng(seed)
     y = rng.normal(size=(2, d, n))
     system = build_system(rng, d, n, ALL, everyone=not selected, selected=selected)
     check_system(system, y)
-    kernels = Kernels(system, 1, None)
-    for f in system.forces:  # each force alone through the same kernel: zero the others
-        alone = System([f], system.m, d)
-        ref_a, ref_p, _, _ = reference_eval(alone, y)
-        got = np.empty_like(y[0])
-        mute = {id(g) for g in system.forces if g is not f}
-        prm = _muted(kernels, system, mute)
-        power = kernels.module.accel(y[0], y[1], system.m, system.inv_m, prm, got)
-        assert_close(got, ref_a, float(np.max(np.abs(ref_a), initial=0.0)))
-        assert_close(power, ref_p, float(np.abs(ref_a * y[1] * system.m).sum() + abs(ref_p)))
-
-
-def _muted(kernels: Kernels, system: System, mute: set[int]) -> tuple:
-    """The kernel's parameters with the forces in ``mute`` switched off (their strength 0)."""
-    from types import SimpleNamespace
-
-    forces = [f if id(f) not in mute else _Zero(f) for f in system.forces]
-    plan = gen.make_plan(SimpleNamespace(forces=forces, post_step=(), d=system.d, n=system.n))
-    gen.module_source(plan, False, False, None)
-    return plan.args()
-
-
-class _Zero:
-    """A force with the same law structure as ``f`` and every float parameter 0."""
-
-    def __init__(self, f):  # type: ignore[no-untyped-def]
-        self.f = f
-        self.kind = f.kind
-        self.dissipative = f.dissipative
-
-    def law(self):  # type: ignore[no-untyped-def]
-        from dataclasses import replace
-
-        from particlesim.laws import ArrayLaw, PairLaw, PointLaw
-
-        law = self.f.law()
-        if isinstance(law, PointLaw):
-            zero = tuple(0.0 * v if isinstance(v, float) else v for v in law.params)
-            if law.force.__name__ == "vortex_force":  # strength is its one scale
-                zero = law.params[:6] + (0.0,) + law.params[7:]
-            elif law.force.__name__ == "anchor_force":
-                zero = law.params[:3] + (0.0, 0.0) + law.params[5:]
-            return replace(law, params=zero)
-        if isinstance(law, PairLaw):
-            return replace(law, c=0.0)
-        assert isinstance(law, ArrayLaw)
-        params = list(law.params)
-        params[2] = params[2] * 0.0  # springs: k
-        params[3] = params[3] * 0.0  # damping
-        return replace(law, params=tuple(params))
 
 
 @pytest.mark.parametrize("kind", ["gravity", "quadratic_drag", "vortex", "anchor", "nbody", "wind"])

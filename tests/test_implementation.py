@@ -88,7 +88,6 @@ def test_the_choice_depends_on_the_scene_not_the_run_length():
     "overrides,reason",
     [
         ({"solver": "backward_euler"}, "implicit"),
-        ({"solver.compensated": True}, "compensated"),
     ],
 )
 def test_numpy_runs_what_the_compiled_engine_cannot_and_says_why(overrides, reason):

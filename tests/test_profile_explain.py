@@ -70,9 +70,9 @@ def test_profile_reports_every_effect(tmp_path):
     out = tmp_path / "o"
     scene = tmp_path / "s.yaml"
     scene.write_text(scene_text(LISTED))
-    res = runner.invoke(
-        app, ["run", str(scene), "--out", str(out), "--json", "--no-plots", "--profile"]
-    )
+    # the per-effect breakdown is a numpy-engine feature (the compiled engine fuses the effects)
+    args = ["--json", "--no-plots", "--profile", "--engine", "numpy"]
+    res = runner.invoke(app, ["run", str(scene), "--out", str(out), *args])
     assert res.exit_code == 0, res.output
     prof = json.loads(res.stdout)["profile"]
     names = [(e["name"], e["kind"], e["calls"]) for e in prof["effects"]]
@@ -85,7 +85,9 @@ def test_profile_reports_every_effect(tmp_path):
         stored = json.loads(f["parameters/particlesim"].attrs["profile"])
     assert stored["effects"][0]["calls"] == 200
     human = runner.invoke(
-        app, ["run", str(scene), "--out", str(out), "--force", "--no-plots", "--profile"]
+        app,
+        ["run", str(scene), "--out", str(out), "--force", "--no-plots", "--profile"]
+        + ["--engine", "numpy"],
     )
     assert "profile:" in human.stdout and "colliders[0]" in human.stdout
     assert "derivative evaluations per step" in human.stdout
