@@ -89,7 +89,7 @@ def test_a_bad_choice_is_a_usage_error_listing_the_choices(args, choices):
         assert c.value in res.output
 
 
-@pytest.mark.parametrize("name", ["run", "explain", "convergence"])
+@pytest.mark.parametrize("name", ["run", "explain", "convergence", "sweep"])
 def test_commands_that_read_a_scene_take_set_and_solver_options(name):
     shown = _help_of([name])
     assert "--set KEY=VALUE" in shown and "-O" in shown and "--solver-option" in shown

@@ -13,9 +13,11 @@ from particlesim.cli.common import (
     EXIT_SWEEP_FAILED,
     EXIT_TERMINATED,
     EXIT_USAGE,
+    SetAssignments,
     fail,
     is_terminal,
     scene_errors,
+    scene_overrides,
 )
 
 
@@ -58,6 +60,16 @@ def sweep_command(
     force: Annotated[
         bool, typer.Option("--force", help="Remove an earlier sweep in the output folder.")
     ] = False,
+    set_: SetAssignments = None,
+    solver_option: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--solver-option",
+            "-O",
+            metavar="KEY=VALUE",
+            help="Set a solver option on every member's solver (repeatable), e.g. -O rtol=1e-9.",
+        ),
+    ] = None,
 ) -> None:
     """Run every member of a sweep, write summary.csv/json/md and sweep.png, apply the checks."""
     import json
@@ -80,7 +92,11 @@ def sweep_command(
         raise fail("error: --resume and --force exclude each other", EXIT_USAGE)
     try:
         with scene_errors():
-            sweep = load_sweep(bundled.resolve(sweep_file))
+            sweep = load_sweep(
+                bundled.resolve(sweep_file),
+                scene_overrides(assignments=set_),
+                scene_overrides(solver_options=solver_option),
+            )
     except KeyboardInterrupt:
         raise typer.Exit(EXIT_INTERRUPTED) from None
     out_dir = out if out is not None else default_out_dir(sweep)

@@ -15,6 +15,7 @@ import hashlib
 import itertools
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
@@ -269,8 +270,16 @@ def _reference_problems(setup: Any) -> list[Problem]:
     return [setup.source.problem(path, msg) for path, msg in mismatches]
 
 
-def load_sweep(path: str | Path) -> Sweep:
-    """Read and validate a sweep file and every member scene; all problems at once."""
+def load_sweep(
+    path: str | Path,
+    overrides: Sequence[Override] = (),
+    solver_options: Sequence[Override] = (),
+) -> Sweep:
+    """Read and validate a sweep file and every member scene; all problems at once.
+
+    ``overrides`` (``sweep --set``) apply to every member after the file's ``set:`` (a grid
+    key cannot be given there too); ``solver_options`` (``solver.KEY`` overrides, ``sweep -O``)
+    after the member's grid values, so that they reach whichever solver the member runs."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -296,6 +305,17 @@ def load_sweep(path: str | Path) -> Sweep:
         if key in grid_values(model):
             problems.append(
                 loc.problem(("set", key), f"{key!r} is also a grid key; give it in one place")
+            )
+    for ov in overrides:
+        if ov.key in grid_values(model):
+            problems.append(
+                Problem(
+                    ov.origin.file,
+                    None,
+                    None,
+                    (),
+                    f"{ov.key!r} is a grid key of {p}; it varies there",
+                )
             )
     for key, value in model.set.items():
         try:
@@ -342,9 +362,9 @@ def load_sweep(path: str | Path) -> Sweep:
     seen: dict[str, int] = {}
     combos = itertools.chain.from_iterable(itertools.product(*per) for per in block_overrides)
     for index, combo in enumerate(combos):
-        overrides = (*fixed, *combo)
+        applied = (*fixed, *overrides, *combo, *solver_options)
         try:
-            src = apply(base, overrides)
+            src = apply(base, applied)
             scene = validate_scene(src)
             setup = build(scene, src)
             problems += _reference_problems(setup)
@@ -368,7 +388,7 @@ def load_sweep(path: str | Path) -> Sweep:
             )
             continue
         seen[name] = len(members)
-        members.append(Member(name, index, chosen, overrides, resolved))
+        members.append(Member(name, index, chosen, applied, resolved))
     if problems:
         raise SceneError(list(dict.fromkeys(problems)))
     return Sweep(
