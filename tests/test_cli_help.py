@@ -93,3 +93,28 @@ def test_a_bad_choice_is_a_usage_error_listing_the_choices(args, choices):
 def test_commands_that_read_a_scene_take_set_and_solver_options(name):
     shown = _help_of([name])
     assert "--set KEY=VALUE" in shown and "-O" in shown and "--solver-option" in shown
+
+
+def test_shell_completion_completes_commands_and_choices():
+    import os
+    import subprocess
+    import sys
+
+    def complete(words: str, cword: int) -> list[str]:
+        env = {
+            **os.environ,
+            "_PARTICLESIM_COMPLETE": "complete_bash",
+            "COMP_WORDS": words,
+            "COMP_CWORD": str(cword),
+        }
+        code = (
+            "import sys; sys.argv[0] = 'particlesim'; from particlesim.cli.app import main; main()"
+        )
+        res = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=False
+        )
+        assert res.returncode == 0, res.stderr
+        return res.stdout.split()
+
+    assert complete("particlesim sc", 1) == ["scenes"]
+    assert complete("particlesim convergence --reference ", 3) == [c.value for c in ReferenceChoice]
