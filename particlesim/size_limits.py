@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from particlesim.config.errors import SceneError
-from particlesim.config.scene import GenerateBlock
 from particlesim.output.sizes import TrajectoryLayout
 
 if TYPE_CHECKING:
@@ -186,6 +185,10 @@ def check_memory(scene: Scene, src: SceneSource) -> None:
     d = scene.dimension
     need = n * d * 8 * ARRAYS_PER_PARTICLE_COORDINATE
     if need > avail:
+        # imported here: this module is imported by the CLI for its defaults, and the scene
+        # model (pydantic, every registry) costs about a second that `--help` must not pay
+        from particlesim.config.scene import GenerateBlock
+
         where: tuple[str | int, ...] = ("particles",)
         biggest = max(
             (
