@@ -118,3 +118,18 @@ def test_shell_completion_completes_commands_and_choices():
 
     assert complete("particlesim sc", 1) == ["scenes"]
     assert complete("particlesim convergence --reference ", 3) == [c.value for c in ReferenceChoice]
+
+
+def test_the_command_line_starts_without_the_heavy_libraries():
+    """`particlesim --help` (and every command's start) imports no numpy, pydantic, h5py,
+    matplotlib or numba: each command imports what it needs when it runs."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, particlesim.cli.app; "
+        "print(sorted(m for m in ('numpy', 'pydantic', 'h5py', 'matplotlib', 'numba') "
+        "if m in sys.modules))"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert res.stdout.strip() == "[]"
