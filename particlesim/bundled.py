@@ -100,5 +100,12 @@ def copy(name: str, folder: str | Path = ".", *, overwrite: bool = False) -> Pat
     if target.exists() and not overwrite:
         raise BundledSceneError(f"{target} already exists (remove it or choose another folder)")
     target.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(source, target)
+    if source.parent.name == "sweeps":
+        # a bundled sweep names its scene relative to configs/ (scene: ../kepler.yaml); the copy
+        # names it by its bundled name instead, so that it runs from any folder
+        text = source.read_text(encoding="utf-8")
+        text = re.sub(r"(?m)^scene:\s*\.\./([\w-]+)\.yaml\s*$", r"scene: \1", text)
+        target.write_text(text, encoding="utf-8")
+    else:
+        shutil.copyfile(source, target)
     return target

@@ -161,3 +161,13 @@ def test_headline_commands_from_an_empty_folder(tmp_path):
     data = json.loads(conv.stdout)
     assert data["scene"] == "kepler_orbit" and [s["solver"] for s in data["solvers"]] == ["rk4"]
     assert (tmp_path / "results/kepler_orbit/convergence/convergence.json").is_file()
+
+
+def test_a_copied_sweep_runs_from_its_new_folder(tmp_path):
+    target = bundled.copy("sweeps/solvers_kepler", tmp_path)
+    assert target == tmp_path / "solvers_kepler.yaml"
+    assert "scene: kepler\n" in target.read_text()
+    from particlesim.sweep import load_sweep
+
+    sweep = load_sweep(target)
+    assert sweep.scene_source.file == str(CONFIGS.resolve() / "kepler.yaml")
