@@ -61,7 +61,8 @@ def test_overrides_are_scene_keys_or_dotted_paths():
 
 def test_out_writes_the_usual_files_and_read_returns_the_same_object(tmp_path):
     r = particlesim.simulate("kepler", out=tmp_path / "k", duration=1.0)
-    assert {p.name for p in (tmp_path / "k").iterdir()} == {
+    # (hidden entries are particlesim's own bookkeeping: the folder's marker)
+    assert {p.name for p in (tmp_path / "k").iterdir() if not p.name.startswith(".")} == {
         "trajectory.h5",
         "trajectory.png",
         "energy.png",
