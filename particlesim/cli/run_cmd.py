@@ -15,16 +15,27 @@ from particlesim.cli.common import (
     EXIT_TERMINATED,
     EXIT_USAGE,
     DurationOverride,
+    EngineOption,
     SetAssignments,
     SolverOptionAssignments,
     SolverOverride,
     StepOverride,
+    ThreadsOption,
     fail,
+    implementation_choice,
     is_terminal,
+    notify_stderr,
     scene_errors,
     scene_overrides,
 )
 from particlesim.size_limits import DEFAULT_MAX_STEPS
+
+
+def _engine_label(engine: str, threads: int) -> str:
+    """``compiled, 2 threads`` or ``numpy``."""
+    from particlesim.implementation import Engine, Implementation
+
+    return Implementation(Engine(engine), threads).label
 
 
 def format_profile(profile: dict[str, Any]) -> str:
@@ -59,6 +70,8 @@ def format_profile(profile: dict[str, Any]) -> str:
         f"    {profile['evaluations_per_step']:.3g} derivative evaluations per step, "
         f"{profile['us_per_step']:.2f} µs per step"
     )
+    if profile.get("note"):
+        lines.append(f"    note: {profile['note']}")
     return "\n".join(lines)
 
 
@@ -128,6 +141,8 @@ def run_command(
     animate: Annotated[
         bool, typer.Option("--animate", help="Also write animation.gif (see `animate`).")
     ] = False,
+    engine: EngineOption = None,
+    threads: ThreadsOption = None,
     author: Annotated[
         str | None,
         typer.Option(
@@ -151,6 +166,7 @@ def run_command(
         )
 
     t0 = time.perf_counter()
+    chosen_engine, chosen_threads = implementation_choice(engine, threads)
     with scene_errors():
         overrides = scene_overrides(
             solver=solver,
@@ -165,6 +181,7 @@ def run_command(
             setup = load_stored(from_file, overrides, profile=profile)
         else:
             setup = load(str(scene), overrides=overrides, profile=profile)
+    setup.engine, setup.threads = chosen_engine, chosen_threads
     stability = diagnose(setup.system, setup.solver, setup.h)
     if not stability.ok:
         where = setup.source.problem(("solver",), "")
@@ -206,6 +223,7 @@ def run_command(
                 max_steps=max_steps,
                 max_energy_growth=max_energy_growth,
                 stability=stability,
+                notify=notify_stderr,
                 author=author,
             )
     except OutputFolderError as exc:  # exists (no --force), locked, or not particlesim's
@@ -220,7 +238,7 @@ def run_command(
         typer.echo(
             f"{summary.name}: {summary.status} — {summary.steps} steps of {summary.solver} (h = {summary.h:g} s) "
             f"to t = {summary.t_final:.6g} s, {summary.force_evaluations} force evaluations, "
-            f"{summary.wall_time_s:.3f} s"
+            f"{summary.wall_time_s:.3f} s ({_engine_label(summary.engine, summary.threads)})"
             + (
                 f" ({summary.stats['accepted']} accepted, {summary.stats['rejected']} rejected steps)"
                 if "accepted" in summary.stats
@@ -238,6 +256,8 @@ def run_command(
             )
         if summary.collisions is not None:
             typer.echo(f"  {summary.collisions} collisions")
+        if summary.engine_note:
+            typer.echo(f"  numpy engine: {summary.engine_note}")
         if summary.profile is not None:
             typer.echo(format_profile(summary.profile))
     if summary.status == "diverged":

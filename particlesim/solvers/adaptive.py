@@ -48,12 +48,13 @@ exponent 1 / (2q - q3 + 1) (see :attr:`EmbeddedPair.estimate_order`).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from pydantic import Field, field_validator
 
-from particlesim.solvers.base import Failure, SolverOptions, Stepper, StepperFactory
+from particlesim.solvers.base import Failure, SolverOptions, Stepper
 from particlesim.solvers.tableau import EmbeddedPair
 from particlesim.state import FloatArray
 from particlesim.system import System
@@ -226,10 +227,10 @@ class AdaptiveRKStepper(Stepper):
                 if self.system.nonconservative:
                     # the pair's b-quadrature of D' = -P, as in ExplicitRKStepper (order p)
                     self.dissipated -= h * sum(bj * self.stage_power[j] for j, bj in self.b)
-                moved = False
-                for effect in self.system.post_step:  # the PostStep contract (system.py)
-                    if effect.apply(self.y, self.y_new, self.t, h):
-                        moved = True
+                # the PostStep contract (system.py)
+                moved = bool(self.system.post_step) and self.system.after_step(
+                    self.y, self.y_new, self.t, h
+                )
                 if moved:
                     self.invalidate()
                 self.y, self.y_new = self.y_new, self.y
@@ -243,6 +244,8 @@ class AdaptiveRKStepper(Stepper):
                 self.stats["accepted"] += 1
                 taken += 1
                 self.last_h = h
+                if self.track_energy:
+                    self._track_energy()
                 fac = self.safety * max(norm, 1e-10) ** (-self.alpha) * self.err_old**self.beta
                 fac = min(self.fac_max, max(self.fac_min, fac))
                 if self.rejected_last:
@@ -294,16 +297,24 @@ class CombinedEstimateStepper(AdaptiveRKStepper):
         return s5 / math.sqrt(self.err.size * (s5 + 0.01 * s3))
 
 
-def adaptive_factory(
-    pair: EmbeddedPair, stepper: type[AdaptiveRKStepper] | None = None
-) -> StepperFactory:
-    """The registry's ``make`` for ``pair`` (``stepper``: a subclass, e.g. another error norm;
-    by default :class:`AdaptiveRKStepper`, or :class:`CombinedEstimateStepper` for a pair with
-    ``b_low``). The default steppers have a compiled twin, chosen at build time."""
-    default = CombinedEstimateStepper if pair.b_low else AdaptiveRKStepper
-    cls = stepper or default
+@dataclass(frozen=True, eq=False)
+class AdaptiveFactory:
+    """The registry's ``make`` for ``pair``: a ``stepper`` (the numpy stepper class:
+    :class:`AdaptiveRKStepper`, or :class:`CombinedEstimateStepper` for a pair with ``b_low``,
+    or a subclass with another error norm). It carries both, so that the compiled engine (see
+    :mod:`particlesim.implementation`) runs exactly what this factory makes, and only for the
+    default steppers, which have a compiled twin."""
 
-    def make(
+    pair: EmbeddedPair
+    stepper: type[AdaptiveRKStepper]
+
+    @property
+    def default_stepper(self) -> bool:
+        """Whether ``stepper`` is the pair's default class (which has a compiled twin)."""
+        return self.stepper is (CombinedEstimateStepper if self.pair.b_low else AdaptiveRKStepper)
+
+    def __call__(
+        self,
         system: System,
         y0: FloatArray,
         t0: float,
@@ -313,22 +324,15 @@ def adaptive_factory(
         atol: float = 1e-9,
         min_step: float | None = None,
         max_step: float | None = None,
-        fast: bool | None = None,
         **_: object,
     ) -> AdaptiveRKStepper:
-        # the compiled controller (particlesim.fast) when the forces have kernels and the error
-        # norm is the standard one; ``fast`` as in explicit_rk.rk_factory
-        if cls is default and not system.post_step:
-            from particlesim.fast.program import force_program
+        return self.stepper(self.pair, system, y0, t0, t_end, h, rtol, atol, min_step, max_step)
 
-            estimate = pair.stages * max(1, int(round((t_end - t0) / h)))
-            program = force_program(system, fast, estimate)
-            if program is not None:
-                from particlesim.fast.steppers import CompiledAdaptiveStepper
 
-                return CompiledAdaptiveStepper(
-                    pair, system, program, y0, t0, t_end, h, rtol, atol, min_step, max_step
-                )
-        return cls(pair, system, y0, t0, t_end, h, rtol, atol, min_step, max_step)
-
-    return make
+def adaptive_factory(
+    pair: EmbeddedPair, stepper: type[AdaptiveRKStepper] | None = None
+) -> AdaptiveFactory:
+    """The registry's ``make`` for ``pair`` (see :class:`AdaptiveFactory`; ``stepper``: a
+    subclass, e.g. another error norm; by default the pair's default class)."""
+    default = CombinedEstimateStepper if pair.b_low else AdaptiveRKStepper
+    return AdaptiveFactory(pair, stepper or default)
