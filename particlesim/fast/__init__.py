@@ -90,6 +90,18 @@ def _announce_compiles(notify: Callable[[str], None] | None) -> Iterator[None]:
         yield
 
 
+def _require_numba() -> None:
+    """Unsupported("numba is not installed") when numba cannot be imported, so that the chooser
+    runs the numpy engine with that note instead of failing."""
+    try:
+        import numba  # noqa: F401
+    except ImportError as exc:
+        missing = isinstance(exc, ModuleNotFoundError) and exc.name == "numba"
+        raise Unsupported(
+            "numba is not installed" if missing else f"numba cannot be imported ({exc})"
+        ) from None
+
+
 def compiled_stepper(
     solver: SolverInfo,
     system: System,
@@ -109,6 +121,7 @@ def compiled_stepper(
     cached kernels. ``threads``: numba's thread count for the parallel kernels (the stepper's
     ``threads`` attribute says how many it uses).
     """
+    _require_numba()
     opts = dict(options)
     _check_options(solver, opts)
     if solver.family == "implicit":
