@@ -120,10 +120,10 @@ def _versions() -> dict[str, str]:
 class TrajectoryWriter:
     """Observer that appends frames (positions, velocities, energies) to an H5MD file.
 
-    ``energy(y) -> (kinetic, potential)`` is evaluated on each recorded frame, and so is each
-    of ``observables`` (name -> a function of no arguments giving a number; ``collisions`` is
-    stored as int64, the rest as float64). With a ``dissipated_energy`` observable the writer
-    also tracks the energy balance, max |kinetic + potential + dissipated - E0|.
+    ``energy(y) -> (kinetic, potential)`` gives each recorded frame's energies, and each of
+    ``observables`` (name -> a function of no arguments giving a number; ``collisions`` is
+    stored as int64, the rest as float64) its value. The writer only writes: the run's energy
+    statistics are the energy observer's (:mod:`particlesim.energy`).
     """
 
     def __init__(
@@ -149,7 +149,6 @@ class TrajectoryWriter:
         self.energy = energy
         self.observables = dict(observables or {})
         self._buf_obs: dict[str, list[float]] = {name: [] for name in self.observables}
-        self.max_abs_balance_error = 0.0
         frame_bytes = max(1, 2 * n * d * 8)
         self.block = flush_frames or int(max(1, min(1024, _BUFFER_BYTES // frame_bytes)))
         self.flush_seconds = flush_seconds
@@ -164,11 +163,12 @@ class TrajectoryWriter:
         self._swmr = False
         self._writing = self.partial  # the file's name while it is being written
         self.frames = 0
-        self.energy_initial: float | None = None
-        self.max_abs_energy_error = 0.0
-        self.energy_magnitude = 0.0
-        self.last_energy: float | None = None
         self.author = author if author is not None else default_author()
+        self.failed = False  # a write failed (see flush / close)
+        self.committed_count = 0  # frames declared complete on disk
+        self._failure = OutputWriteError("")
+        self.reserve = self.path.with_name(self.path.name + ".reserve")
+        _make_reserve(self.reserve)
         self._open(masses, parameters, charges, connectivity or {})
 
     # -- file structure ---------------------------------------------------------------------
@@ -278,36 +278,11 @@ class TrajectoryWriter:
                 val = "null"
             self.params.attrs[key] = val
 
-    @property
-    def max_rel_energy_error(self) -> float:
-        """max |E - E0| / |E0| over the recorded frames.
-
-        When E0 is exactly 0 (a scene that starts at rest at the potentials' zero), the error is
-        taken relative to the largest |kinetic| + |potential| seen in the run instead.
-        """
-        e0 = self.energy_initial or 0.0
-        return float(relative_energy_error(self.max_abs_energy_error, e0, self.energy_magnitude))
-
-    @property
-    def max_rel_balance_error(self) -> float:
-        """max |E + dissipated - E0| / |E0| (same scale rule as :attr:`max_rel_energy_error`)."""
-        e0 = self.energy_initial or 0.0
-        return float(relative_energy_error(self.max_abs_balance_error, e0, self.energy_magnitude))
-
     # -- observer ---------------------------------------------------------------------------
     def record(self, step: int, t: float, y: FloatArray) -> None:
         ke, pe = self.energy(y)
-        e = ke + pe
-        if self.energy_initial is None:
-            self.energy_initial = e
-        self.max_abs_energy_error = max(self.max_abs_energy_error, abs(e - self.energy_initial))
-        self.energy_magnitude = max(self.energy_magnitude, abs(ke) + abs(pe))
-        self.last_energy = e
         for name, fn in self.observables.items():
             self._buf_obs[name].append(fn())
-        if "dissipated_energy" in self._buf_obs:
-            balance = e + self._buf_obs["dissipated_energy"][-1] - self.energy_initial
-            self.max_abs_balance_error = max(self.max_abs_balance_error, abs(balance))
         self._buf_y.append(y.copy())
         self._buf_step.append(step)
         self._buf_t.append(t)
@@ -319,7 +294,20 @@ class TrajectoryWriter:
             self.flush()
 
     def flush(self) -> None:
-        """Append buffered frames and flush the file to disk."""
+        """Append buffered frames and flush the file to disk.
+
+        A write that fails (the disk is full, an I/O error) raises :class:`OutputWriteError`
+        (one line) and marks the writer failed: :meth:`close` then saves what it can."""
+        if self.failed:
+            raise self._failure
+        try:
+            self._flush()
+        except (OSError, RuntimeError) as exc:  # h5py raises RuntimeError for some write errors
+            self.failed = True
+            self._failure = _write_failure(self._writing, exc)
+            raise self._failure from None
+
+    def _flush(self) -> None:
         k = len(self._buf_y)
         if k:
             start, stop = self.frames, self.frames + k
@@ -353,39 +341,150 @@ class TrajectoryWriter:
             if self.crash_safe:
                 self.file.flush()
             self.committed[()] = self.frames
+            self.committed_count = self.frames
         self.file.flush()
         self._last_flush = time.monotonic()
 
     def close(self, status: str, extra: dict[str, Any] | None = None) -> Path:
-        """Write what is buffered, set ``status``, close and rename to the final name."""
-        self.flush()
-        self.file.close()
+        """Write what is buffered, set ``status``, close and rename to the final name.
+
+        Never needs exclusive access: a reader holding the file in SWMR mode (as the README
+        suggests for watching a run) does not stop it (HDF5's lock is only taken where it is
+        free; the output folder's own lock already keeps to one writer). If writing failed
+        (:attr:`failed`: the disk is full), the reserve (see :meth:`_open`) is given back so
+        that HDF5 can close the file, the ``.partial`` is kept with status ``error`` and the
+        frames committed so far, and :class:`OutputWriteError` says so in one line."""
+        if not self.failed:
+            try:
+                self.flush()
+            except OutputWriteError:
+                pass
+        if self.failed:
+            self._release_reserve()
+            self._drop_buffers()
+            status = "error"
+            try:
+                self.file.flush()  # what HDF5 still holds, now that there is room
+            except Exception:
+                pass
+        try:
+            self.file.close()
+        except Exception as exc:
+            _UNCLOSED.add(str(self._writing))
+            raise _write_failure(self._writing, exc) from None
         self._swmr = False
         pending = {**self._pending, "frames": self.frames, "status": status, **(extra or {})}
+        if self.failed:
+            pending["message"] = str(self._failure)
         self._pending = {}
-        with h5py.File(self._writing, "r+") as f:
-            self.file = f
-            self.params = f["parameters/particlesim"]
-            self.set_parameters(pending)
+        try:
+            with _reopen(self._writing) as f:
+                self.file = f
+                self.params = f["parameters/particlesim"]
+                self.set_parameters(pending)
+        except (OSError, RuntimeError) as exc:
+            if not self.failed:
+                raise _write_failure(self._writing, exc) from None
+        if self.failed:
+            raise OutputWriteError(
+                f"{self._failure}; kept the {self.committed_count} complete frames in "
+                f"{self._writing} (status error)"
+            )
         os.replace(self._writing, self.path)
+        self._release_reserve()
         return self.path
+
+    def _drop_buffers(self) -> None:
+        for buf in (self._buf_y, self._buf_step, self._buf_t, self._buf_e):
+            buf.clear()
+        for vals in self._buf_obs.values():
+            vals.clear()
+
+    def _release_reserve(self) -> None:
+        try:
+            self.reserve.unlink(missing_ok=True)
+        except OSError:  # pragma: no cover - best effort
+            pass
 
     def abort(self) -> None:
         """Close without renaming (keeps the ``.partial`` file as it is)."""
+        self._release_reserve()
         try:
             self.file.close()
         except Exception:  # pragma: no cover - best effort
-            pass
+            _UNCLOSED.add(str(self._writing))
 
 
-def relative_energy_error(
-    abs_error: float | np.ndarray, e0: float, magnitude: float
-) -> float | np.ndarray:
-    """|E - E0| / |E0|, or / magnitude when E0 == 0 (0 when both are 0)."""
-    scale = abs(e0) if e0 != 0 else magnitude
-    if scale == 0:
-        return abs_error * 0.0
-    return abs_error / scale
+# Room kept free on the output disk while a run writes: when the disk fills up, this file is
+# deleted so that HDF5 can write its last metadata and close the file cleanly (a file HDF5
+# cannot close crashes the interpreter at exit).
+RESERVE_BYTES = 4 << 20
+_UNCLOSED: set[str] = set()  # files HDF5 could not close (see unclosed_files)
+
+
+def unclosed_files() -> list[str]:
+    """Trajectory files HDF5 failed to close in this process. HDF5 retries closing them when
+    the interpreter exits and can crash doing so; the CLI then leaves with os._exit."""
+    return sorted(_UNCLOSED)
+
+
+class OutputWriteError(OSError):
+    """Writing a trajectory failed (disk full, I/O error); its text is one line."""
+
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.message = message
+
+    def __str__(self) -> str:
+        return self.message
+
+
+def _write_failure(path: Path, exc: BaseException) -> OutputWriteError:
+    """One line for an HDF5 write error: ``writing X failed: No space left on device``."""
+    import re
+
+    text = " ".join(str(exc).split())
+    found = re.search(r"error message = '([^']*)'", text)
+    reason = found.group(1) if found else _h5_reason(exc)
+    if isinstance(exc, OSError) and exc.strerror and not found:
+        reason = exc.strerror
+    return OutputWriteError(f"writing {path} failed: {reason}")
+
+
+@contextmanager
+def _reopen(path: Path) -> Iterator[h5py.File]:
+    """``path`` opened for writing its final attributes; a reader holding it (SWMR) keeps
+    HDF5's lock, so without the lock when it is taken (this process is the only writer: the
+    output folder is locked, see particlesim.outdir)."""
+    try:
+        f = h5py.File(path, "r+")
+    except OSError as exc:
+        if "lock" not in str(exc):
+            raise
+        f = h5py.File(path, "r+", locking=False)
+    try:
+        yield f
+    finally:
+        f.close()
+
+
+def _make_reserve(path: Path) -> None:
+    """Set :data:`RESERVE_BYTES` of disk aside (best effort: skipped where it does not fit or
+    the file system cannot allocate)."""
+    try:
+        fd = os.open(path, os.O_CREAT | os.O_WRONLY | getattr(os, "O_CLOEXEC", 0), 0o644)
+    except OSError:
+        return
+    try:
+        if hasattr(os, "posix_fallocate"):
+            os.posix_fallocate(fd, 0, RESERVE_BYTES)
+        else:  # pragma: no cover - not POSIX
+            os.ftruncate(fd, RESERVE_BYTES)
+    except OSError:
+        os.close(fd)
+        path.unlink(missing_ok=True)
+        return
+    os.close(fd)
 
 
 class TrajectoryFileError(OSError):
