@@ -39,6 +39,9 @@ def test_unlisted_effects_are_never_constructed_or_called(monkeypatch, tmp_path)
     import particlesim.forces  # noqa: F401
 
     counts: dict[str, int] = {}
+    # the spies count the numpy methods: the numpy engine calls them (the compiled one runs
+    # the effects' laws, fused)
+    monkeypatch.setenv("PARTICLESIM_ENGINE", "numpy")
 
     def spy(cls, name):
         original = getattr(cls, name)
