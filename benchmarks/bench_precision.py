@@ -160,11 +160,15 @@ def scipy_run(
 # -- measuring ------------------------------------------------------------------------------
 
 
-def time_runs(runs: dict[str, Run], rounds: int) -> dict[str, float]:
-    """Median CPU time of each run over ``rounds`` rounds (interleaved, after one warm-up)."""
+def time_runs(runs: dict[str, Run], rounds: int, budget: float = 2.0) -> dict[str, float]:
+    """Median CPU time of each run over ``rounds`` rounds (interleaved, after the warm-up run
+    the caller made); a run longer than ``budget`` / rounds seconds gets fewer rounds (at
+    least one), so the slow peers (scipy's Radau at tight rtol) do not dominate the benchmark."""
     samples: dict[str, list[float]] = {k: [] for k in runs}
-    for _ in range(rounds):
+    for r in range(rounds):
         for k, fn in runs.items():
+            if r > 0 and sum(samples[k]) > budget:
+                continue
             samples[k].append(cpu_time(fn))
     return {k: statistics.median(s) for k, s in samples.items()}
 
