@@ -176,6 +176,31 @@ def test_advance_counts_accepted_steps_and_ends_on_t_end():
     assert setup.system.evaluations - evals0 >= s["accepted"] + 7 * s["iterations"]
 
 
+def test_the_declared_stability_limit_is_where_the_corrector_converges():
+    """Fixed steps on x'' = -x: at h omega = 1.5 the corrector converges every step; at 2.0 it
+    does not (the declared limit 1.6 lies between)."""
+    text = scene_text(
+        """
+        duration: 1.0
+        h: 0.1
+        solver: ias15
+        particles:
+          - {position: [1.0], velocity: [0.0], mass: 1.0}
+        forces:
+          - {type: anchor, point: [0.0], k: 1.0}
+        """
+    )
+    setup = load(text, text=True)
+    assert 1.5 < SOLVERS["ias15"].stability_limit_imag < 2.0
+    unconverged = {}
+    for hw in (1.5, 2.0):
+        st = gr.make(setup.system, setup.state.y, 0.0, 100 * hw, hw, epsilon=0.0)
+        st.advance(10**9)
+        unconverged[hw] = st.stats["unconverged"]
+        assert abs(0.5 * float(np.sum(st.y**2)) - 0.5) < 1e-5  # bounded either way
+    assert unconverged[1.5] == 0 and unconverged[2.0] > 0
+
+
 def test_max_step_and_fixed_steps():
     setup = load(KEPLER, text=True)
     st = gr.make(setup.system, setup.state.y, 0.0, 3.0, 0.1, epsilon=1e-9, max_step=0.01)
@@ -339,3 +364,24 @@ def test_the_chooser_runs_ias15_compiled_where_it_can():
     st, impl = make_stepper(info, drag.system, drag.state.y, 0.0, 1.0, 0.1, {}, engine="compiled")
     assert impl.engine.value == "numpy" and "drag" in (impl.note or "")
     assert type(st) is gr.GaussRadauStepper
+
+
+def test_compiled_energies_and_per_step_tracking_match_numpy():
+    """The compiled loop folds K + U of every accepted step into the statistics as the numpy
+    stepper does (Stepper.note_energy); both stay at round-off on the cluster (nbody + gravity)."""
+    fast_mod = pytest.importorskip("particlesim.fast.gauss_radau")
+    setup = cluster()
+    ref = gr.make(setup.system, setup.state.y, 0.0, 1.0, setup.h, epsilon=1e-9)
+    fast = fast_mod.compiled_gauss_radau(
+        setup.system, setup.state.y, 0.0, 1.0, setup.h, {"epsilon": 1e-9}
+    )
+    assert fast.tracks_every_step
+    assert fast.energies() == pytest.approx(ref.energies(), rel=1e-13)
+    for st in (ref, fast):
+        st.start_energy_tracking()
+        st.advance(10**6)
+    e0 = abs(ref.energy_e0)
+    assert fast.energy_e0 == pytest.approx(ref.energy_e0, rel=1e-13)
+    assert fast.energy_now == pytest.approx(ref.energy_now, rel=1e-12)
+    assert fast.energy_max_deviation / e0 < 1e-12 and ref.energy_max_deviation / e0 < 1e-12
+    assert fast.energy_max_deviation > 0 and fast.energy_max_scale >= abs(fast.energy_e0)

@@ -42,6 +42,8 @@ from particlesim.system import System
 T, T0, T_END, H_NEXT, DT_LAST, MIN_STEP, MAX_STEP, EPSILON, INC_TOL = range(9)
 # ist: integer state and statistics
 STEPS, ACCEPTED, REJECTED, ITERATIONS, UNCONVERGED, EVALS, A0_VALID, STATUS = range(8)
+# est: energy tracking (on when E_TRACK != 0): E0, max |E - E0|, max |K| + |U|, K and U now
+E_TRACK, E_0, E_DEV, E_SCALE, E_KE, E_PE = range(6)
 OK, FAIL_MIN_STEP, FAIL_NONFINITE_STEP, FAIL_NONFINITE_STATE = 0, 1, 2, 3
 
 
@@ -110,6 +112,31 @@ def _accelerations(x, gm, eps2, gvec, out):
                     dx = (x[k, j] - x[k, i]) * inv3
                     out[k, i] += gm[j] * dx
                     out[k, j] -= gm[i] * dx
+
+
+@njit(cache=True, error_model="numpy")
+def _energies(x, v, m, gm, eps2, gvec):
+    """(kinetic, potential) in J: 1/2 sum m v^2; -sum_pairs m_i G m_j / sqrt(r^2 + eps2) - sum m g.x."""
+    d, n = x.shape
+    ke = 0.0
+    pe = 0.0
+    for i in range(n):
+        v2 = 0.0
+        gx = 0.0
+        for k in range(d):
+            v2 += v[k, i] * v[k, i]
+            gx += gvec[k] * x[k, i]
+        ke += 0.5 * m[i] * v2
+        pe -= m[i] * gx
+    if gm.shape[0] > 0:
+        for i in range(n):
+            for j in range(i + 1, n):
+                r2 = eps2
+                for k in range(d):
+                    dx = x[k, j] - x[k, i]
+                    r2 += dx * dx
+                pe -= m[i] * gm[j] / math.sqrt(r2)
+    return ke, pe
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -351,6 +378,7 @@ def _finish(dt, y, y_new, comp, a0, b, xe, ve):
 def _advance(
     n_max, y, y_new, comp, comp_new, a0, at, xs, b, g, e, csb, b_last, e_last,
     ctl, ist, gm, eps2, gvec, hh, rr, cc, dd, shift, xe, ve, fixed, prs23, by_increment, bb, sx, sv,
+    est, m,
 ):  # fmt: skip
     """Up to n_max accepted steps; swaps y / y_new itself (the caller's y holds the result).
     Returns the number taken; ist[STATUS] says why it stopped early."""
@@ -405,6 +433,16 @@ def _advance(
         ist[A0_VALID] = 0
         ist[STEPS] += 1
         ist[ACCEPTED] += 1
+        if est[E_TRACK] != 0.0:  # the energy statistics of every step (Stepper.note_energy)
+            ke, pe = _energies(y[0], y[1], m, gm, eps2, gvec)
+            est[E_KE] = ke
+            est[E_PE] = pe
+            dev = abs(ke + pe - est[E_0])
+            if dev > est[E_DEV]:
+                est[E_DEV] = dev
+            scale = abs(ke) + abs(pe)
+            if scale > est[E_SCALE]:
+                est[E_SCALE] = scale
         taken += 1
         if last:
             ctl[T] = t_end
@@ -449,8 +487,6 @@ class CompiledGaussRadauStepper(GaussRadauStepper):
     """:class:`GaussRadauStepper` whose ``advance`` runs :func:`_advance` (see the module)."""
 
     compiled = True
-    # the loop keeps no per-step energies yet: the observer's statistics cover the frames
-    tracks_every_step = False
 
     def __init__(self, system: System, y0: FloatArray, t0: float, t_end: float, h: float,
                  epsilon: float = 1e-9, min_step: float | None = None,
@@ -477,6 +513,7 @@ class CompiledGaussRadauStepper(GaussRadauStepper):
         self.ist = np.zeros(8, dtype=np.int64)
         self.comp_new = np.zeros_like(self.comp)
         self.sx, self.sv = np.zeros(system.n), np.zeros(system.n)
+        self.est = np.zeros(6)
         self._tables = (H, RR, C, D, SHIFT, X_END, V_END)
         self._run(0)  # compile (or load the cache) now, not in the first timed advance
 
@@ -487,10 +524,25 @@ class CompiledGaussRadauStepper(GaussRadauStepper):
             n, self.y, self.y_new, self.comp, self.comp_new, self.a0, self.at, self.xs, self.b,
             self.g, self.e, self.csb, self.b_last, self.e_last, self.ctl, ist, self.gm, self.eps2,
             self.gvec, *self._tables, self.fixed, self.step_control == "prs23", self.by_increment,
-            self.b_before, self.sx, self.sv,
+            self.b_before, self.sx, self.sv, self.est, self.system.m,
         )  # fmt: skip
         self.system.evaluations += int(ist[EVALS]) - before
+        if self.est[E_TRACK] != 0.0:  # no dissipation here: the balance is the deviation
+            est = self.est
+            self.energy_now = (float(est[E_KE]), float(est[E_PE]))
+            self.energy_max_deviation = float(est[E_DEV])
+            self.energy_max_balance_deviation = float(est[E_DEV])
+            self.energy_max_scale = float(est[E_SCALE])
         return int(taken)
+
+    def energies(self) -> tuple[float, float]:
+        ke, pe = _energies(self.y[0], self.y[1], self.system.m, self.gm, self.eps2, self.gvec)
+        return float(ke), float(pe)
+
+    def start_energy_tracking(self) -> tuple[float, float]:
+        ke, pe = super().start_energy_tracking()
+        self.est[:] = (1.0, self.energy_e0, 0.0, self.energy_max_scale, ke, pe)
+        return ke, pe
 
     def invalidate(self) -> None:
         super().invalidate()

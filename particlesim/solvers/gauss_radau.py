@@ -521,7 +521,9 @@ INFO = SolverInfo(
     ),
     make=make,
     adaptive=True,
-    stability_limit_imag=None,
+    # fixed steps on x'' = -omega^2 x: the corrector converges (and the method is IAS15) up to
+    # h omega ~ 1.6; beyond, it stops at 12 iterations, still bounded up to ~4.7 (measured)
+    stability_limit_imag=1.6,
     method={"gauss_radau": {"H": H, "C": C, "D": D, "W": W}},
     params=GaussRadauOptions,
 )
