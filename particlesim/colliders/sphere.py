@@ -8,13 +8,14 @@ ends are outside. ``inside: true``: a container, particles stay inside.
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
 
 from particlesim.colliders.base import Collider, ColliderParams, rowdot
 from particlesim.colliders.law import specialize
+from particlesim.drawing import Ball, Drawable
 from particlesim.forces.base import BuildContext
 from particlesim.laws import PostLaw, pad3
 from particlesim.selection import select, vector
@@ -150,3 +151,19 @@ class SphereParams(ColliderParams):
             self.restitution,
             self.friction,
         )
+
+    # -- what this collider tells the README, `explain`, `animate` and the tests --------------
+    readme: ClassVar[dict[str, str]] = {
+        "keys": "`center`, `radius`, `inside` (default false)",
+        "surface": "`inside: false`: a solid obstacle; `inside: true`: a container",
+    }
+    example: ClassVar[dict[str, Any]] = {
+        "type": "sphere",
+        "center": [0.3, 0.3],
+        "radius": 5.0,
+        "inside": True,
+        "friction": 0.1,
+    }
+
+    def drawing(self, ctx: BuildContext) -> list[Drawable]:
+        return [Ball(tuple(self.center), self.radius, self.inside)]
