@@ -78,3 +78,8 @@ def prepare_numba_cache() -> None:
             config.CACHE_DIR = os.environ[NUMBA_ENV]  # type: ignore[attr-defined]
     except Exception:  # pragma: no cover - best effort
         pass
+
+
+# particlesim/fast/__init__.py imports this module first, so numba's cache folder is settled
+# before any module of fast/ imports numba
+prepare_numba_cache()

@@ -23,6 +23,7 @@ import numpy as np
 
 from particlesim.config.strict import StrictModel
 from particlesim.drawing import Drawable
+from particlesim.laws import Law
 from particlesim.selection import Selection
 from particlesim.state import FloatArray
 
@@ -123,6 +124,11 @@ class Force(ABC):
     def cost_class(self, n: int) -> str:
         """How the cost of one evaluation grows (for ``particlesim explain``)."""
         return "O(n)"
+
+    def law(self) -> Law | None:
+        """The compiled form of this force (:mod:`particlesim.laws`), or None when it has none
+        (the compiled engine then runs the scene on numpy and says why)."""
+        return None
 
     def definite_jvp(
         self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
