@@ -1,19 +1,39 @@
-"""Colliders: bounce heights, no tunnelling, resting contact, friction, counts and energy."""
+"""Colliders: bounce heights, no tunnelling, resting contact, friction, counts and energy.
+
+Every test runs on each engine in ENGINES: the numpy reference (``Collider.apply``) and the
+compiled one (the colliders' per-particle law fused into the generated step kernels); a
+compiled run that fell back to numpy fails the test rather than passing on the reference.
+"""
 
 import numpy as np
 import pytest
 
 import particlesim
+from particlesim.implementation import Engine
 from particlesim.output.h5md import read_trajectory
 from particlesim.runner import run
 from tests.conftest import scene_text
 
 G = 9.81
+ENGINES = ["numpy"]  # "compiled" joins when the compiled engine runs colliders on main
 
 
-def stepper_for(body: str):
+@pytest.fixture(params=ENGINES)
+def engine(request):
+    return request.param
+
+
+def load(body: str, engine: str):
     setup = particlesim.load(scene_text(body), text=True)
-    return setup, setup.make_stepper()
+    setup.engine = Engine(engine)
+    return setup
+
+
+def stepper_for(body: str, engine: str):
+    setup = load(body, engine)
+    st, impl = setup.choose_stepper()
+    assert impl.engine is Engine(engine), impl.note  # no silent fallback to the reference
+    return setup, st
 
 
 def drop(solver: str, h: float, e: float, duration: float = 4.0) -> str:
@@ -30,9 +50,9 @@ def drop(solver: str, h: float, e: float, duration: float = 4.0) -> str:
     """
 
 
-def apexes(solver: str, h: float, e: float) -> tuple[list[float], object, object]:
+def apexes(solver: str, h: float, e: float, engine: str) -> tuple[list[float], object, object]:
     """Height of the apex of each flight, from the state between bounces (y + vy^2 / 2g)."""
-    setup, st = stepper_for(drop(solver, h, e))
+    setup, st = stepper_for(drop(solver, h, e), engine)
     col = setup.system.post_step[0]
     out, seen = [], -1
     while not st.done:
@@ -44,12 +64,12 @@ def apexes(solver: str, h: float, e: float) -> tuple[list[float], object, object
 
 
 @pytest.mark.parametrize("solver", ["rk4", "verlet", "midpoint"])
-def test_bounce_height_is_restitution_squared(solver):
+def test_bounce_height_is_restitution_squared(solver, engine):
     # these solvers are exact on the parabola of uniform gravity (solver error 0), so the only
     # error left is the collider's: the hit time on the Hermite path and the impulse at it are
     # exact too. Reflecting the end state about the plane instead would be off by O(g h).
     e = 0.8
-    heights, setup, st = apexes(solver, 1e-3, e)
+    heights, setup, st = apexes(solver, 1e-3, e, engine)
     assert len(heights) >= 5
     ratios = np.array(heights[:5]) / np.r_[1.0, heights[:4]]
     np.testing.assert_allclose(ratios, e**2, rtol=1e-9)
@@ -59,7 +79,25 @@ def test_bounce_height_is_restitution_squared(solver):
     assert e_now + st.energy_dissipated == pytest.approx(G * 1.0 + 0.5 * 0.4**2, rel=1e-9)
 
 
-def test_fast_particle_does_not_pass_a_thin_plane():
+@pytest.mark.parametrize("solver", ["rk4", "{name: rk45, rtol: 1.0e-8, max_step: 0.5}"])
+def test_a_long_step_still_bounces(solver, engine):
+    # steps long against the fall (rk4 at h = 0.25 s; rk45 grows its step to max_step in free
+    # flight, where it is exact): the first arrival (4.4 m/s) is slower than 2 g h, but its
+    # rebound flies longer than the rest of the step, so it is a bounce, not a contact; the
+    # heights are still e^2 to round-off
+    setup, st = stepper_for(drop(solver, 0.25, 0.8), engine)
+    col = setup.system.post_step[0]
+    heights, seen = [], 0
+    while not st.done and len(heights) < 2:
+        st.advance(1)
+        if col.collisions != seen:
+            seen = col.collisions
+            heights.append(st.y[0, 1, 0] + st.y[1, 1, 0] ** 2 / (2 * G))
+    assert len(heights) == 2 and st.steps < 20  # two bounces in a few long steps
+    np.testing.assert_allclose(np.array(heights) / [1.0, heights[0]], 0.8**2, rtol=1e-9)
+
+
+def test_fast_particle_does_not_pass_a_thin_plane(engine):
     # 1e4 m/s, h = 0.01: 100 m per step, the plane 1 m away
     for two_sided, start, vel in ((False, 1.0, -1e4), (True, -1.0, 1e4), (True, 1.0, -1e4)):
         setup, st = stepper_for(
@@ -70,7 +108,8 @@ def test_fast_particle_does_not_pass_a_thin_plane():
             particles: [{{position: [0.0, {start}, 0.0], velocity: [0.0, {vel}, 0.0]}}]
             colliders:
               - {{type: plane, point: [0, 0, 0], normal: [0, 1, 0], two_sided: {str(two_sided).lower()}}}
-            """
+            """,
+            engine,
         )
         side = np.sign(start)
         st.advance(1)
@@ -82,7 +121,7 @@ def test_fast_particle_does_not_pass_a_thin_plane():
         assert setup.system.post_step[0].collisions == 1
 
 
-def test_fast_particle_does_not_pass_a_small_sphere():
+def test_fast_particle_does_not_pass_a_small_sphere(engine):
     # both ends of the step are outside the sphere: only the segment test sees the hit
     setup, st = stepper_for(
         """
@@ -92,7 +131,8 @@ def test_fast_particle_does_not_pass_a_small_sphere():
         particles: [{position: [-50.0, 0.0], velocity: [10000.0, 0.0]}]
         colliders:
           - {type: sphere, center: [0, 0], radius: 0.1}
-        """
+        """,
+        engine,
     )
     st.advance(1)
     # hits at x = -0.1 after 49.9 m, then 50.1 m back
@@ -101,7 +141,7 @@ def test_fast_particle_does_not_pass_a_small_sphere():
     assert setup.system.post_step[0].collisions == 1
 
 
-def test_particles_stay_inside_a_spherical_container():
+def test_particles_stay_inside_a_spherical_container(engine):
     setup, st = stepper_for(
         """
         duration: 3.0
@@ -117,7 +157,8 @@ def test_particles_stay_inside_a_spherical_container():
           - {type: gravity, g: [0, 0, -9.81]}
         colliders:
           - {type: sphere, center: [0, 0, 0], radius: 1.0, inside: true, restitution: 0.9}
-        """
+        """,
+        engine,
     )
     worst = 0.0
     while not st.done:
@@ -128,7 +169,7 @@ def test_particles_stay_inside_a_spherical_container():
 
 
 @pytest.mark.parametrize("solver", ["rk4", "verlet"])
-def test_resting_particle_stays_on_the_plane(solver):
+def test_resting_particle_stays_on_the_plane(solver, engine):
     setup, st = stepper_for(
         f"""
         duration: 10.0
@@ -139,7 +180,8 @@ def test_resting_particle_stays_on_the_plane(solver):
           - {{type: gravity, g: [0.0, -9.81]}}
         colliders:
           - {{type: plane, point: [0, 0], normal: [0, 1], restitution: 0.5}}
-        """
+        """,
+        engine,
     )
     assert st.n_steps == 10_000
     worst = 0.0
@@ -151,8 +193,8 @@ def test_resting_particle_stays_on_the_plane(solver):
     assert setup.system.post_step[0].collisions == 0  # resting is contact, not impacts
 
 
-def test_bouncing_ball_comes_to_rest_on_the_plane():
-    setup, st = stepper_for(drop("rk4", 1e-3, 0.5, duration=4.0))
+def test_bouncing_ball_comes_to_rest_on_the_plane(engine):
+    setup, st = stepper_for(drop("rk4", 1e-3, 0.5, duration=4.0), engine)
     st.advance(3000)
     heights = []
     while not st.done:
@@ -161,7 +203,7 @@ def test_bouncing_ball_comes_to_rest_on_the_plane():
     assert max(np.abs(heights)) <= 1e-9
 
 
-def test_friction_on_a_slope():
+def test_friction_on_a_slope(engine):
     # slope angle 30 degrees: static if mu > tan 30 = 0.577; frictionless slides at g sin 30
     n = [-0.5, float(np.sqrt(3) / 2)]
     for mu, accel in ((0.8, 0.0), (0.0, G * 0.5), (0.3, G * (0.5 - 0.3 * np.sqrt(3) / 2))):
@@ -175,7 +217,8 @@ def test_friction_on_a_slope():
               - {{type: gravity, g: [0.0, -{G}]}}
             colliders:
               - {{type: plane, point: [0, 0], normal: {n}, friction: {mu}}}
-            """
+            """,
+            engine,
         )
         st.advance(1000)
         x = st.y[0, :, 0]
@@ -184,7 +227,7 @@ def test_friction_on_a_slope():
         assert along == pytest.approx(0.5 * accel * 1.0**2, abs=2e-2 * G * 1e-3 + 1e-12)
 
 
-def test_verlet_drops_its_cached_acceleration_after_a_collision():
+def test_verlet_drops_its_cached_acceleration_after_a_collision(engine):
     # anchor spring pulls toward a wall at its centre: x(t) = |cos t| (elastic bounces)
     setup, st = stepper_for(
         """
@@ -196,7 +239,8 @@ def test_verlet_drops_its_cached_acceleration_after_a_collision():
           - {type: anchor, point: [0.0], k: 1.0}
         colliders:
           - {type: plane, point: [0.0], normal: [1.0]}
-        """
+        """,
+        engine,
     )
     changed = 0
     col = setup.system.post_step[0]
@@ -211,10 +255,9 @@ def test_verlet_drops_its_cached_acceleration_after_a_collision():
     assert worst < 1e-5  # second order: (h omega)^2 / 12 * amplitude, plus the bounce error
 
 
-def test_collisions_per_frame_are_recorded(tmp_path):
-    setup = particlesim.load(
-        scene_text(drop("rk4", 1e-3, 0.8, duration=2.0)) + "output: {every: 100}\n", text=True
-    )
+def test_collisions_per_frame_are_recorded(tmp_path, engine):
+    setup = load(drop("rk4", 1e-3, 0.8, duration=2.0) + "output: {every: 100}\n", engine)
+    assert setup.choose_stepper()[1].engine is Engine(engine)  # what run() will step it with
     summary = run(setup, tmp_path / "o", plots=False)
     data = read_trajectory(summary.output)
     counts = data["collisions"]

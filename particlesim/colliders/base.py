@@ -18,7 +18,11 @@ step's start state ``y_old`` (time t) and the solver's end state ``y_new`` (time
    height to round-off) and adds a local error O(|dv| (h - tau)^2 |da/dx| + |dv| (h - tau)
    |da/dv|) otherwise (drag, springs).
 4. **Resting contact.** An arrival slower than twice the normal speed that the pressing force
-   gives in one step (2 |a_n| h) is not a bounce but a contact (no impulse, no count). Whatever
+   gives in one step (2 |a_n| h) whose rebound would also land again within the same step
+   (its flight 2 e |v_n| / |a_n| no longer than the rest of the step, h - tau) is not a bounce
+   but a contact (no impulse, no count): the step cannot resolve it, and in a uniform field
+   that is where the bouncing ends. (The second condition keeps a step that is long against
+   the fall, an adaptive solver's in free flight, from taking a real bounce for a contact.) Whatever
    still ends behind the surface is put on it and loses its inward normal velocity, with
    Coulomb friction limited by that normal impulse. A particle resting on a plane therefore
    stays on it to round-off, with no jitter and no sinking; friction in contact acts as a
@@ -152,7 +156,10 @@ class Collider(ABC):
         vn = rowdot(n, vs)
         acc = (v1 - v0) / h  # the step's mean acceleration (d, K)
         a_n = rowdot(n, acc)
-        impact = (vn < 0) & (-vn > 2.0 * np.maximum(-a_n, 0.0) * h)
+        press = np.maximum(-a_n, 0.0)  # the normal acceleration into the surface
+        rest = h * (1.0 - th)
+        # a bounce unless slow (below 2 |a_n| h) AND its rebound would land within the step
+        impact = (vn < 0) & ((-vn > 2.0 * press * h) | (2.0 * self.e * (-vn) > press * rest))
         dv = np.zeros_like(vs)
         if impact.any():
             jn = -(1.0 + self.e) * vn * impact  # normal velocity change (>= 0)
@@ -160,7 +167,6 @@ class Collider(ABC):
             if self.mu:
                 vt = vs - n * vn
                 dv -= vt * _friction_factor(vt, self.mu * jn)
-        rest = h * (1.0 - th)
         nx1 = x1 + dv * rest
         nv1 = v1 + dv
         # contact: anything still behind goes onto the surface and loses its inward velocity

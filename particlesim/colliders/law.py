@@ -188,9 +188,10 @@ def respond_shape(
     vn = dot(n, vs)
     acc = ((v10 - v00) / h, (v11 - v01) / h, (v12 - v02) / h)  # the step's mean acceleration
     a_n = dot(n, acc)
-    # 3. an impact when arriving faster than the pressing force's speed over two steps
+    # 3. an impact unless slow (below 2 |a_n| h) and its rebound would land within the step
     press = 0.0 if -a_n <= 0.0 else -a_n  # max(-a_n, 0), nan kept as numpy's maximum
-    impact = vn < 0 and -vn > 2.0 * press * h
+    rest = h * (1.0 - th)
+    impact = vn < 0 and (-vn > 2.0 * press * h or 2.0 * e * (-vn) > press * rest)
     dv0 = 0.0
     dv1 = 0.0
     dv2 = 0.0
@@ -206,7 +207,6 @@ def respond_shape(
             dv1 -= vt[1] * f
             dv2 -= vt[2] * f
     # the impulse acts at the hit and carries through the rest of the step
-    rest = h * (1.0 - th)
     y0 = x10 + dv0 * rest
     y1 = x11 + dv1 * rest
     y2 = x12 + dv2 * rest
