@@ -5,14 +5,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import particlesim
 from particlesim.colliders import COLLIDER_PARAMS
 from particlesim.colliders.base import Collider
 from particlesim.colliders.plane import Plane
 from particlesim.colliders.sphere import Sphere
 from particlesim.laws import PostLaw
+from particlesim.registry import example_of, example_scene
 
 # -- random scenes ----------------------------------------------------------------------------
 
@@ -192,15 +195,56 @@ STRUCTURES = {
 }
 
 
-def test_every_registered_collider_has_a_law():
-    shapes = {Plane: "plane", Sphere: "sphere"}
-    assert set(shapes.values()) == set(COLLIDER_PARAMS)
-    rng = np.random.default_rng(0)
-    for cls, name in shapes.items():
-        col = make_collider(name, 2, 4, rng, np.ones(4), False, 1.0, 0.0)
-        assert isinstance(col, cls)
-        law = col.law()
-        assert isinstance(law, PostLaw) and law.particles is None
+def registered(name: str, n: int = 200) -> Collider:
+    """The collider ``name`` as its registry example builds it, in the registry's example scene
+    with n particles of random masses."""
+    block = {
+        "count": n,
+        "seed": 1,
+        "position": {"distribution": "uniform", "low": [-1.0, -1.0], "high": [1.0, 1.0]},
+        "mass": {"distribution": "uniform", "low": 0.5, "high": 2.0},
+    }
+    entry = example_of("colliders", name)["colliders"][0]
+    scene = example_scene(colliders=[entry], particles=[{"generate": block}])
+    setup = particlesim.load(yaml.safe_dump(scene), text=True)
+    (col,) = setup.system.post_step
+    assert isinstance(col, Collider)
+    return col
+
+
+def steps_near(col: Collider, rng: np.random.Generator, d: int, n: int, h: float):
+    """Steps (2, d, n) near any collider's surface, found through its public geometry only:
+    random points projected onto the surface along its normal, then moved off, into and along
+    it (see random_step)."""
+    x = rng.uniform(-8.0, 8.0, (d, n))
+    nrm = col.normal(x, slice(None))
+    on = x - nrm * col.distance(x, slice(None))
+    nrm = col.normal(on, slice(None))
+    start = on + nrm * rng.uniform(-0.02, 0.3, n)
+    v0 = rng.normal(size=(d, n)) * rng.uniform(0, 3, n)
+    acc = rng.normal(size=(d, n)) * 10.0 - nrm * rng.uniform(0, 20, n)
+    y0 = np.stack([start, v0])
+    y1 = np.stack([start + h * v0 + 0.5 * h * h * acc, v0 + h * acc])
+    return np.ascontiguousarray(y0), np.ascontiguousarray(y1)
+
+
+@pytest.mark.parametrize("name", sorted(COLLIDER_PARAMS))
+@settings(max_examples=20, deadline=None)
+@given(p=scenes)
+def test_every_registered_collider_law_equals_its_reference(name, p):
+    # walks the registry: a new collider is held to its numpy reference the moment it is
+    # registered (its law() returns a PostLaw whose Python form must reproduce apply())
+    col = registered(name)
+    law = col.law()
+    assert isinstance(law, PostLaw)
+    rng = np.random.default_rng(p["seed"])
+    n = len(col.m_all)
+    m = col.m_all
+    cols = [col]
+    y0, y1 = steps_near(col, rng, 2, n, p["h"])
+    ref = run_reference(cols, y0, y1, p["h"])
+    assert ref[1] and sum(ref[2]) > 0  # candidates and impacts among the random steps
+    assert_same(ref, run_python(cols, y0, y1, p["h"], m), y0, y1, m, p["h"])
 
 
 @pytest.mark.parametrize("structure", sorted(STRUCTURES))
@@ -210,6 +254,7 @@ def test_python_law_equals_the_numpy_reference(structure, p):
     d, shapes = STRUCTURES[structure]
     cols, m, y0, y1 = build(shapes, d, 40, p)
     ref = run_reference(cols, y0, y1, p["h"])
+    assert ref[1] and sum(ref[2]) > 0  # candidates and impacts among the random steps
     assert_same(ref, run_python(cols, y0, y1, p["h"], m), y0, y1, m, p["h"])
 
 
