@@ -13,10 +13,12 @@ import numpy as np
 
 from particlesim import drawing, jsonutil
 from particlesim.build import Setup
+from particlesim.energy import EnergyObserver
 from particlesim.engine import Outcome, integrate
 from particlesim.interrupt import StopRequest, stop_requests
 from particlesim.outdir import OutputExistsError, OutputFolder
-from particlesim.output.h5md import TrajectoryWriter
+from particlesim.output.h5md import OutputWriteError, TrajectoryWriter
+from particlesim.output.plot_worker import PlotWorker
 from particlesim.size_limits import DEFAULT_MAX_STEPS, check_size
 from particlesim.solvers.base import Failure, Stepper
 from particlesim.stability import StabilityReport, diagnose
@@ -60,6 +62,9 @@ class RunSummary:
     engine: str = "numpy"  # the implementation that stepped the run: "compiled" or "numpy"
     threads: int = 1  # threads its kernels used
     engine_note: str | None = None  # why numpy ran when the compiled engine was asked for
+    # what max_relative_energy_error covers: "every step", or "recorded frames" for a stepper
+    # that cannot track every step
+    energy_statistics: str = "every step"
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -147,6 +152,7 @@ def run(
     stability: StabilityReport | None = None,
     notify: Callable[[str], None] | None = None,
     author: str | None = None,
+    plot_worker: PlotWorker | None = None,
 ) -> RunSummary:
     """Integrate ``setup`` and write ``trajectory.h5`` (and plots) into ``out_dir``.
 
@@ -163,7 +169,9 @@ def run(
     such a run before calling this). ``notify(message)``: told before kernels are compiled for a
     scene whose combination is not cached yet (see :mod:`particlesim.implementation`).
     ``author``: the file's ``h5md/author@name`` (default
-    :func:`particlesim.output.h5md.default_author`).
+    :func:`particlesim.output.h5md.default_author`). ``plot_worker``: a helper process that
+    draws the plots (:mod:`particlesim.output.plot_worker`, started early by the CLI so that
+    matplotlib loads while the run runs); the same files either way.
     """
     if stability is None:
         stability = diagnose(setup.system, setup.solver, setup.h)
@@ -197,6 +205,7 @@ def run(
             warnings,
             notify,
             author,
+            plot_worker,
         )
 
 
@@ -213,12 +222,14 @@ def _run(
     warnings: list[str],
     notify: Callable[[str], None] | None,
     author: str | None = None,
+    plot_worker: PlotWorker | None = None,
 ) -> RunSummary:
     system = setup.system
     spec = setup.scene.output
     # making the stepper may compile or load compiled kernels: that is set-up, not integration
     made = time.perf_counter()
     stepper, implementation = setup.choose_stepper(notify)
+    energy = EnergyObserver(stepper)  # tracks K + U after every step from here on
     setup_time_s += time.perf_counter() - made
     observables: dict[str, Callable[[], float]] = {}
     tracks = bool(system.nonconservative) or bool(system.post_step)
@@ -238,7 +249,7 @@ def _run(
         n=setup.state.n,
         d=setup.state.d,
         masses=setup.state.m,
-        energy=lambda y: (system.kinetic_energy(y), system.potential_energy(y)),
+        energy=energy.energies,
         parameters={
             "name": setup.name,
             "scene_file": setup.source.file,
@@ -269,13 +280,15 @@ def _run(
         with np.errstate(over="ignore", invalid="ignore"):
             check = energy_growth_check(setup, max_energy_growth) if max_energy_growth else None
             outcome = integrate(
-                stepper, setup.every, [writer], progress, check, should_stop=should_stop
+                stepper, setup.every, [energy, writer], progress, check, should_stop=should_stop
             )
     except BaseException:
         # keep what was computed: close as "error" (renamed); if even that fails (the disk is
         # full, say), leave the .partial, whose committed frames stay readable
         try:
             writer.close("error")
+        except OutputWriteError as saved:  # the disk is full: one line saying what was kept
+            raise saved from None
         except Exception:
             writer.abort()
         raise
@@ -304,9 +317,14 @@ def _run(
         "stop_signal": stop_signal,
         "stats": outcome.stats,
         "warnings": warnings,
+        "energy_initial": energy.energy_initial,
+        "energy_final": energy.energy_final,
+        "max_relative_energy_error": energy.max_relative_energy_error,
+        "energy_statistics": "every step" if energy.every_step else "recorded frames",
     }
     if tracks:
         extra["energy_dissipated"] = stepper.energy_dissipated
+        extra["max_relative_energy_balance_error"] = energy.max_relative_energy_balance_error
     if collisions is not None:
         extra["collisions"] = collisions
     if profile is not None:
@@ -316,12 +334,16 @@ def _run(
     if plots and writer.frames > 0:
         from particlesim.output.plots import plot_run
 
-        plot_files = [str(p) for p in plot_run(path, out, setup.name)]
+        drawn = (
+            plot_worker.draw(path, out, setup.name)
+            if plot_worker is not None
+            else plot_run(path, out, setup.name)
+        )
+        plot_files = [str(p) for p in drawn]
     if animate and writer.frames > 0:
         from particlesim.output.animation import animate as animate_file
 
         plot_files.append(str(animate_file(path, out / "animation.gif").path))
-    assert writer.energy_initial is not None and writer.last_energy is not None
     return RunSummary(
         name=setup.name,
         status=outcome.status,
@@ -333,9 +355,9 @@ def _run(
         wall_time_s=outcome.wall_time_s,
         setup_time_s=setup_time_s,
         t_final=outcome.t_final,
-        energy_initial=writer.energy_initial,
-        energy_final=writer.last_energy,
-        max_relative_energy_error=writer.max_rel_energy_error,
+        energy_initial=energy.energy_initial,
+        energy_final=energy.energy_final,
+        max_relative_energy_error=energy.max_relative_energy_error,
         frames=writer.frames,
         output=str(path),
         plots=plot_files,
@@ -347,12 +369,15 @@ def _run(
         stability=stability.to_dict(),
         warnings=warnings,
         energy_dissipated=stepper.energy_dissipated,
-        max_relative_energy_balance_error=writer.max_rel_balance_error if tracks else None,
+        max_relative_energy_balance_error=(
+            energy.max_relative_energy_balance_error if tracks else None
+        ),
         collisions=collisions,
         profile=profile,
         engine=implementation.engine.value,
         threads=implementation.threads,
         engine_note=implementation.note,
+        energy_statistics="every step" if energy.every_step else "recorded frames",
     )
 
 

@@ -14,13 +14,16 @@ from particlesim.cli.common import (
     EXIT_TERMINATED,
     EXIT_USAGE,
     EngineOption,
+    SetAssignments,
     ThreadsOption,
     fail,
     implementation_choice,
     is_terminal,
     scene_errors,
+    scene_overrides,
 )
 from particlesim.implementation import Engine
+from particlesim.size_limits import DEFAULT_MAX_STEPS
 
 
 def _label(values: dict[str, Any]) -> str:
@@ -73,12 +76,26 @@ def sweep_command(
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the summary as one JSON object.")
     ] = False,
+    max_steps: Annotated[
+        int,
+        typer.Option("--max-steps", min=1, help="Refuse members of more steps than this (exit 3)."),
+    ] = DEFAULT_MAX_STEPS,
     resume: Annotated[
         bool, typer.Option("--resume", help="Reuse finished members; run only the others.")
     ] = False,
     force: Annotated[
         bool, typer.Option("--force", help="Remove an earlier sweep in the output folder.")
     ] = False,
+    set_: SetAssignments = None,
+    solver_option: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--solver-option",
+            "-O",
+            metavar="KEY=VALUE",
+            help="Set a solver option on every member's solver (repeatable), e.g. -O rtol=1e-9.",
+        ),
+    ] = None,
     engine: EngineOption = None,
     threads: ThreadsOption = None,
 ) -> None:
@@ -103,10 +120,19 @@ def sweep_command(
         raise fail("error: --resume and --force exclude each other", EXIT_USAGE)
     try:
         with scene_errors():
-            sweep = load_sweep(bundled.resolve(sweep_file))
+            sweep = load_sweep(
+                bundled.resolve(sweep_file),
+                scene_overrides(assignments=set_),
+                scene_overrides(solver_options=solver_option),
+                max_steps=max_steps,
+            )
     except KeyboardInterrupt:
         raise typer.Exit(EXIT_INTERRUPTED) from None
     out_dir = out if out is not None else default_out_dir(sweep)
+    from particlesim.sweep.driver import check_output_size
+
+    with scene_errors():  # the size guard, before any worker starts
+        check_output_size(sweep, out_dir, force=force)
     total = len(sweep.members)
     chosen_engine, chosen_threads = member_implementation(engine, threads, jobs)
 
