@@ -20,6 +20,7 @@ from pydantic import Field
 
 from particlesim.forces._pairwise import BLOCK_ELEMENTS, InverseSquarePairs
 from particlesim.forces.base import BuildContext, Force, ForceParams
+from particlesim.laws import PairLaw
 from particlesim.selection import Selection, select
 from particlesim.state import FloatArray
 
@@ -72,6 +73,9 @@ class NBodyGravity(Force):
 
     def potential(self, x: FloatArray) -> float:
         return self.kernel.potential(x)
+
+    def law(self) -> PairLaw:
+        return self.kernel.law()
 
     def cost_class(self, n: int) -> str:
         return self.kernel.cost_class()

@@ -521,7 +521,9 @@ INFO = SolverInfo(
     ),
     make=make,
     adaptive=True,
-    stability_limit_imag=None,
+    # fixed steps on x'' = -omega^2 x: the corrector converges (and the method is IAS15) up to
+    # h omega ~ 1.6; beyond, it stops at 12 iterations, still bounded up to ~4.7 (measured)
+    stability_limit_imag=1.6,
     method={"gauss_radau": {"H": H, "C": C, "D": D, "W": W}},
     params=GaussRadauOptions,
     # its row of the README's solvers table (generated: python -m particlesim.readme_tables)
@@ -530,6 +532,7 @@ INFO = SolverInfo(
         "IAS15's design (Rein & Spiegel 2015): Gauss–Radau predictor–corrector on x'' = a(x, v), "
         "step from the last series term (`epsilon`), compensated summation; for gravitational "
         "work at tight tolerances: round-off-level error on Kepler e = 0.5 at the default "
-        "`epsilon` 1e-9, in 0.4–0.7× REBOUND IAS15's time (benchmarks/bench_precision.py)"
+        "`epsilon` 1e-9; every error from 1e-7 to 1e-14 in 0.5–0.8× REBOUND IAS15's time on "
+        "Kepler e = 0.5 and a 7-body cluster (benchmarks/bench_precision.py)"
     ),
 )
