@@ -19,8 +19,18 @@ from particlesim.config.load import (
 )
 from particlesim.config.overrides import Override
 from particlesim.config.overrides import apply as _apply_overrides
-from particlesim.config.scene import GenerateBlock, GenerateSpec, ParticleSpec, Scene
+from particlesim.config.scene import (
+    GenerateBlock,
+    GenerateSpec,
+    LatticeBlock,
+    LatticeSpec,
+    ParticleSpec,
+    Scene,
+    entry_count,
+)
 from particlesim.forces import BuildContext
+from particlesim.lattice import Lattice, flat_index
+from particlesim.lattice import positions as lattice_positions
 from particlesim.profile import Profiler
 from particlesim.solvers import SOLVERS, SolverInfo, Stepper
 from particlesim.state import FloatArray, State
@@ -97,6 +107,8 @@ def _dimension(scene: Scene) -> int | None:
     for entry in scene.particles:
         if isinstance(entry, ParticleSpec):
             return len(entry.position)
+        if isinstance(entry, LatticeBlock):
+            return len(entry.lattice.origin)
         pos = entry.generate.position
         if isinstance(pos, list):
             return len(pos)
@@ -127,9 +139,19 @@ def build_particles(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
                 raise ParamError(
                     ("particles", i, "velocity"), f"expected {d} components, got {len(vel)}"
                 )
+            if entry.fixed and any(c != 0 for c in vel):
+                raise ParamError(
+                    ("particles", i, "velocity"),
+                    "a fixed particle never moves: its velocity must be zero (or left out)",
+                )
             xs.append(np.asarray([entry.position], float))
             vs.append(np.asarray([vel], float))
             ms.append(np.asarray([entry.mass], float))
+        elif isinstance(entry, LatticeBlock):
+            x, v, m = _lattice_particles(entry.lattice, d, ("particles", i, "lattice"))
+            xs.append(x)
+            vs.append(v)
+            ms.append(m)
         else:
             assert isinstance(entry, GenerateBlock)
             g: GenerateSpec = entry.generate
@@ -138,6 +160,11 @@ def build_particles(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
             xs.append(_draw(g.position, g.count, d, rng, base + ("position",)))
             if g.velocity is None:
                 vs.append(np.zeros((g.count, d)))
+            elif g.fixed:
+                raise ParamError(
+                    base + ("velocity",),
+                    "a fixed block never moves: its velocity must be left out",
+                )
             else:
                 vs.append(_draw(g.velocity, g.count, d, rng, base + ("velocity",)))
             if isinstance(g.mass, float):
@@ -149,16 +176,109 @@ def build_particles(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
     return np.concatenate(xs), np.concatenate(vs), np.concatenate(ms)
 
 
+def _lattice_particles(
+    spec: LatticeSpec, d: int, path: tuple
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Positions (count, d), velocities (count, d) and masses (count,) of a lattice entry;
+    its pinned sites start at rest."""
+    shape = tuple(spec.shape)
+    if len(spec.origin) != d:
+        raise ParamError(path + ("origin",), f"expected {d} coordinates, got {len(spec.origin)}")
+    if len(spec.span) != len(shape):
+        raise ParamError(
+            path + ("span",),
+            f"expected one vector per lattice axis ({len(shape)}), got {len(spec.span)}",
+        )
+    for k, vec in enumerate(spec.span):
+        if len(vec) != d:
+            raise ParamError(path + ("span", k), f"expected {d} components, got {len(vec)}")
+    if spec.mass is not None and spec.total_mass is not None:
+        raise ParamError(path + ("total_mass",), "give mass (per particle) or total_mass, not both")
+    count = spec.count
+    x = lattice_positions(shape, np.asarray(spec.origin, float), np.asarray(spec.span, float))
+    vel = spec.velocity if spec.velocity is not None else [0.0] * d
+    if len(vel) != d:
+        raise ParamError(path + ("velocity",), f"expected {d} components, got {len(vel)}")
+    v = np.tile(np.asarray(vel, float), (count, 1))
+    v[_lattice_fixed(spec, path)] = 0.0
+    mass = spec.total_mass / count if spec.total_mass is not None else (spec.mass or 1.0)
+    return x, v, np.full(count, float(mass))
+
+
+def _lattice_fixed(spec: LatticeSpec, path: tuple) -> np.ndarray:
+    """Offsets within the lattice of its ``fixed`` sites (int64)."""
+    out = []
+    for k, site in enumerate(spec.fixed):
+        try:
+            out.append(flat_index(tuple(spec.shape), tuple(site)))
+        except ValueError as exc:
+            raise ParamError(path + ("fixed", k), str(exc)) from None
+    return np.asarray(out, dtype=np.int64)
+
+
 def _entry_count(entry: Any) -> int:
-    return 1 if isinstance(entry, ParticleSpec) else int(entry.generate.count)
+    return entry_count(entry)
+
+
+def build_fixed(scene: Scene) -> np.ndarray:
+    """Which particles are pinned, (n,) bool: ``fixed: true`` entries and blocks, and the
+    ``fixed:`` sites of lattices."""
+    parts = []
+    for i, entry in enumerate(scene.particles):
+        count = _entry_count(entry)
+        if isinstance(entry, LatticeBlock):
+            mask = np.zeros(count, dtype=bool)
+            mask[_lattice_fixed(entry.lattice, ("particles", i, "lattice"))] = True
+            parts.append(mask)
+        else:
+            pinned = entry.fixed if isinstance(entry, ParticleSpec) else entry.generate.fixed
+            parts.append(np.full(count, bool(pinned)))
+    return np.concatenate(parts)
+
+
+def build_lattices(scene: Scene) -> dict[str, Lattice]:
+    """The scene's lattices by name, each with the particle index of every site."""
+    out: dict[str, Lattice] = {}
+    offset = 0
+    for i, entry in enumerate(scene.particles):
+        count = _entry_count(entry)
+        if isinstance(entry, LatticeBlock):
+            spec = entry.lattice
+            if spec.name in out:
+                raise ParamError(
+                    ("particles", i, "lattice", "name"),
+                    f"a lattice named {spec.name!r} is already defined",
+                )
+            idx = np.arange(offset, offset + count, dtype=np.int64).reshape(tuple(spec.shape))
+            out[spec.name] = Lattice(spec.name, idx)
+        offset += count
+    return out
+
+
+def _entry_charge(entry: Any) -> float:
+    if isinstance(entry, ParticleSpec):
+        return float(entry.charge)
+    if isinstance(entry, LatticeBlock):
+        return float(entry.lattice.charge)
+    return float(entry.generate.charge)
+
+
+def _entry_groups(entry: Any) -> list[str]:
+    """The groups a particle entry joins (a lattice also forms the group of its name)."""
+    if isinstance(entry, LatticeBlock):
+        names: Any = entry.lattice.group
+        own = [entry.lattice.name]
+    else:
+        names = entry.group if isinstance(entry, ParticleSpec) else entry.generate.group
+        own = []
+    return own + ([names] if isinstance(names, str) else list(names or []))
 
 
 def build_charges(scene: Scene) -> FloatArray | None:
     """Charges (n,) in coulombs from the entries' ``charge`` keys; None when all are neutral."""
     parts = []
     for entry in scene.particles:
-        q = entry.charge if isinstance(entry, ParticleSpec) else entry.generate.charge
-        parts.append(np.full(_entry_count(entry), float(q)))
+        parts.append(np.full(_entry_count(entry), _entry_charge(entry)))
     q_all = np.concatenate(parts)
     return q_all if np.any(q_all != 0) else None
 
@@ -184,8 +304,7 @@ def build_groups(scene: Scene, n: int) -> dict[str, np.ndarray]:
     offset = 0
     for entry in scene.particles:
         count = _entry_count(entry)
-        names = entry.group if isinstance(entry, ParticleSpec) else entry.generate.group
-        for name in [names] if isinstance(names, str) else names or []:
+        for name in _entry_groups(entry):
             members.setdefault(name, []).append(np.arange(offset, offset + count))
         offset += count
     return {name: np.unique(np.concatenate(parts)) for name, parts in members.items()}
@@ -264,6 +383,8 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
     state = State.from_arrays(x, v, m)
     try:
         groups = build_groups(scene, state.n)
+        lattices = build_lattices(scene)
+        fixed = build_fixed(scene)
     except ParamError as exc:
         raise SceneError(problems + [src.problem(exc.path, exc.message)]) from None
     ctx = BuildContext(
@@ -274,6 +395,7 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
         v0=state.y[1].copy(),
         q=build_charges(scene),
         groups=groups,
+        lattices=lattices,
     )
     forces = []
     for i, spec in enumerate(scene.forces):
@@ -291,7 +413,7 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
     if profiler is not None:
         forces = [profiler.force(f"forces[{i}]", f) for i, f in enumerate(forces)]
         colliders = [profiler.effect(f"colliders[{i}]", c) for i, c in enumerate(colliders)]
-    system = System(forces, state.m, state.d, post_step=colliders)
+    system = System(forces, state.m, state.d, post_step=colliders, fixed=fixed)
     if solver is not None and solver.requires_velocity_independent and system.velocity_dependent:
         culprits = ", ".join(
             f"forces[{i}] ({f.kind})" for i, f in enumerate(forces) if f.velocity_dependent

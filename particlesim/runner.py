@@ -56,6 +56,8 @@ class RunSummary:
     # kinetic + potential + dissipated bookkeeping (scenes with non-conservative effects)
     energy_dissipated: float = 0.0
     max_relative_energy_balance_error: float | None = None
+    # J removed by the method itself (backward Euler's numerical damping); None for the others
+    numerical_dissipation: float | None = None
     collisions: int | None = None  # impacts on colliders over the run (scenes with colliders)
     profile: dict[str, Any] | None = None  # per-effect cost (run --profile)
     signal: str | None = None  # "SIGINT" or "SIGTERM" when a signal stopped the run
@@ -206,6 +208,8 @@ def _run(
     tracks = bool(system.nonconservative) or bool(system.post_step)
     if tracks:
         observables["dissipated_energy"] = lambda: stepper.energy_dissipated
+    if stepper.damps_numerically:
+        observables["numerical_dissipation"] = lambda: stepper.numerical_dissipation
     if system.post_step:
         counted = [0]
 
@@ -283,6 +287,8 @@ def _run(
     }
     if tracks:
         extra["energy_dissipated"] = stepper.energy_dissipated
+    if stepper.damps_numerically:
+        extra["numerical_dissipation"] = stepper.numerical_dissipation
     if collisions is not None:
         extra["collisions"] = collisions
     if profile is not None:
@@ -324,6 +330,7 @@ def _run(
         warnings=warnings,
         energy_dissipated=stepper.energy_dissipated,
         max_relative_energy_balance_error=writer.max_rel_balance_error if tracks else None,
+        numerical_dissipation=stepper.numerical_dissipation if stepper.damps_numerically else None,
         collisions=collisions,
         profile=profile,
     )

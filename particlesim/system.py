@@ -46,13 +46,20 @@ class System:
         m: FloatArray,
         d: int,
         post_step: Sequence[PostStep] = (),
+        fixed: FloatArray | None = None,
     ):
         self.forces: tuple[Force, ...] = tuple(forces)
         # Effects applied to a finished step (e.g. colliders); empty unless the scene lists one.
         self.post_step: tuple[PostStep, ...] = tuple(post_step)
         self.m = np.ascontiguousarray(m, dtype=np.float64)
-        self.inv_m = 1.0 / self.m
         self.n = len(self.m)
+        # Pinned particles (scene ``fixed:``) have inverse mass 0: every solver then gives them
+        # zero acceleration, and with zero velocity x + h*0 keeps them exactly where they are.
+        # Their mass still counts (kinetic energy 0, gravitational potential, nbody source).
+        self.fixed = (
+            np.zeros(self.n, dtype=bool) if fixed is None else np.asarray(fixed, dtype=bool)
+        )
+        self.inv_m = np.where(self.fixed, 0.0, 1.0 / self.m)
         self.d = d
         self.evaluations = 0
         self.velocity_dependent = any(f.velocity_dependent for f in self.forces)

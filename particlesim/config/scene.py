@@ -37,6 +37,8 @@ class ParticleSpec(_Strict):
     mass: PositiveFloat = 1.0
     charge: float = 0.0
     group: GroupNames = None
+    # pinned: the particle never moves (inverse mass 0, velocity 0); its mass still attracts
+    fixed: bool = False
 
 
 class Uniform(_Strict):
@@ -97,10 +99,54 @@ class GenerateSpec(_Strict):
     ] = 1.0
     charge: float = 0.0
     group: GroupNames = None
+    fixed: bool = False  # every particle of the block pinned
 
 
 class GenerateBlock(_Strict):
     generate: GenerateSpec
+
+
+class LatticeSpec(_Strict):
+    """Particles on a regular grid (a chain or a cloth); see :mod:`particlesim.lattice`.
+
+    ``shape``: particles along each lattice axis ([n0] or [n0, n1]); ``origin``: the position of
+    lattice index [0, 0]; ``span``: one vector per axis, from the first to the last particle
+    along it. Lattice index [a, b] is particle ``first + a * n1 + b``. The lattice's particles
+    form a group named ``name``, which spring ``topology:`` refers to. ``mass`` is per particle,
+    ``total_mass`` the whole lattice's (split evenly); give at most one. ``fixed``: lattice indices
+    of pinned particles (negative ones count from the end: [0, -1] is the last of row 0).
+    """
+
+    name: str = Field(min_length=1)
+    shape: list[PositiveInt] = Field(min_length=1, max_length=2)
+    origin: Vector = Field(min_length=1, max_length=3)
+    span: list[Vector] = Field(min_length=1, max_length=2)
+    velocity: Vector | None = None
+    mass: PositiveFloat | None = None
+    total_mass: PositiveFloat | None = None
+    charge: float = 0.0
+    group: GroupNames = None
+    fixed: list[list[int]] = Field(default_factory=list)
+
+    @property
+    def count(self) -> int:
+        n = 1
+        for s in self.shape:
+            n *= s
+        return n
+
+
+class LatticeBlock(_Strict):
+    lattice: LatticeSpec
+
+
+def entry_count(entry: Any) -> int:
+    """Number of particles a ``particles:`` entry stands for."""
+    if isinstance(entry, GenerateBlock):
+        return int(entry.generate.count)
+    if isinstance(entry, LatticeBlock):
+        return entry.lattice.count
+    return 1
 
 
 class OutputSpec(_Strict):
@@ -153,11 +199,15 @@ def _force_union(registry: dict[str, Any] = FORCE_PARAMS) -> Any:
 def _particle_kind(value: Any) -> str:
     if isinstance(value, GenerateBlock) or (isinstance(value, dict) and "generate" in value):
         return "generate"
+    if isinstance(value, LatticeBlock) or (isinstance(value, dict) and "lattice" in value):
+        return "lattice"
     return "particle"
 
 
 ParticleEntry = Annotated[
-    Annotated[ParticleSpec, Tag("particle")] | Annotated[GenerateBlock, Tag("generate")],
+    Annotated[ParticleSpec, Tag("particle")]
+    | Annotated[GenerateBlock, Tag("generate")]
+    | Annotated[LatticeBlock, Tag("lattice")],
     Discriminator(_particle_kind),
 ]
 
@@ -197,4 +247,14 @@ class Scene(_Strict):
         return {} if isinstance(self.solver, str) else self.solver.options
 
 
-__all__ = ["GenerateBlock", "GenerateSpec", "OutputSpec", "ParticleSpec", "Scene", "SolverSpec"]
+__all__ = [
+    "GenerateBlock",
+    "GenerateSpec",
+    "LatticeBlock",
+    "LatticeSpec",
+    "OutputSpec",
+    "ParticleSpec",
+    "Scene",
+    "SolverSpec",
+    "entry_count",
+]

@@ -37,6 +37,7 @@ class BuildContext:
     v0: FloatArray  # (d, n) initial velocities
     q: FloatArray | None = None  # (n,) charges (C); None: every particle neutral
     groups: dict[str, np.ndarray] = field(default_factory=dict)  # name -> particle indices
+    lattices: dict[str, Any] = field(default_factory=dict)  # name -> particlesim.lattice.Lattice
 
     def charges(self) -> FloatArray:
         """Charges (n,) in coulombs (zeros when the scene gives none)."""

@@ -13,9 +13,10 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from particlesim.config.errors import ParamError
+from particlesim.config.strict import StrictModel
 from particlesim.forces._checks import per_item
 from particlesim.forces.base import BuildContext, Force, ForceParams, LinearizedForce
 from particlesim.state import FloatArray
@@ -135,6 +136,13 @@ class DampedSprings(LinearizedForce):
         return self._gershgorin(self.c, m) if self.velocity_dependent else 0.0
 
 
+class SpringTopology(StrictModel):
+    """``{lattice: cloth, links: [structural, shear, bending]}``: springs along a lattice."""
+
+    lattice: str
+    links: list[Literal["structural", "shear", "bending"]] = Field(min_length=1)
+
+
 class SpringParams(ForceParams):
     """``{type: spring, pairs: [[0, 1], ...], k: 100, damping: 0.5, rest_length: 1.0}``.
 
@@ -143,7 +151,9 @@ class SpringParams(ForceParams):
     """
 
     type: Literal["spring"]
-    pairs: list[tuple[int, int]] = Field(min_length=1)
+    pairs: list[tuple[int, int]] | None = Field(None, min_length=1)
+    # instead of pairs: the links of a lattice particle entry (see particlesim.lattice)
+    topology: SpringTopology | None = None
     k: float | list[float]
     damping: float | list[float] = 0.0
     rest_length: float | list[float] | None = None
@@ -156,9 +166,21 @@ class SpringParams(ForceParams):
             raise ValueError("must not be negative")
         return v
 
+    @model_validator(mode="after")
+    def _pairs_or_topology(self) -> SpringParams:
+        if (self.pairs is None) == (self.topology is None):
+            raise ValueError("give either pairs or topology (the links of a lattice), not both")
+        return self
+
+    def _pair_array(self, ctx: BuildContext) -> np.ndarray:
+        if self.topology is not None:
+            return _topology_pairs(self.topology, ctx)
+        assert self.pairs is not None
+        return np.asarray(self.pairs, dtype=np.int64).reshape(len(self.pairs), 2)
+
     def build(self, ctx: BuildContext) -> Force:
-        p = len(self.pairs)
-        ij = np.asarray(self.pairs, dtype=np.int64).reshape(p, 2)
+        ij = self._pair_array(ctx)
+        p = len(ij)
         for q, (a, b) in enumerate(ij):
             for s, idx in enumerate((a, b)):
                 if not 0 <= idx < ctx.n:
@@ -178,3 +200,25 @@ class SpringParams(ForceParams):
             r = np.sqrt(np.sum(d0 * d0, axis=0))
         assert k is not None and c is not None
         return DampedSprings(ij[:, 0].copy(), ij[:, 1].copy(), k, c, r)
+
+
+def _topology_pairs(topology: SpringTopology, ctx: BuildContext) -> np.ndarray:
+    """The (P, 2) particle pairs a spring ``topology:`` names (ParamError located under it)."""
+    lattice = ctx.lattices.get(topology.lattice)
+    if lattice is None:
+        known = ", ".join(sorted(ctx.lattices)) or "none in this scene"
+        raise ParamError(
+            ("topology", "lattice"), f"unknown lattice {topology.lattice!r} (lattices: {known})"
+        )
+    parts = []
+    for q, kind in enumerate(topology.links):
+        if kind in topology.links[:q]:
+            raise ParamError(("topology", "links", q), f"{kind!r} is listed twice")
+        try:
+            parts.append(lattice.links(kind))
+        except ValueError as exc:
+            raise ParamError(("topology", "links", q), str(exc)) from None
+    ij = np.concatenate(parts)
+    if not len(ij):
+        raise ParamError(("topology",), f"lattice {topology.lattice!r} has no such links")
+    return ij

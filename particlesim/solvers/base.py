@@ -67,6 +67,8 @@ def is_finite(y: FloatArray) -> bool:
 class Stepper(ABC):
     """Advances one run. ``y`` (2, d, n) is always the latest finite state, at time ``t``."""
 
+    damps_numerically: bool = False  # True: ``numerical_dissipation`` is tracked (J)
+
     def __init__(self, system: System, y0: FloatArray, t0: float, t_end: float):
         self.system = system
         self.y = np.array(y0, dtype=np.float64, order="C")
@@ -77,6 +79,9 @@ class Stepper(ABC):
         self.failure: Failure | None = None
         self.stats: dict[str, int] = {}
         self.dissipated = 0.0  # J: work the non-conservative forces took out, integrated per step
+        # J: energy the method itself removed (backward Euler's numerical damping), never counted
+        # as physical dissipation; only steppers with ``damps_numerically`` report it
+        self.numerical_dissipation = 0.0
 
     @property
     def energy_dissipated(self) -> float:

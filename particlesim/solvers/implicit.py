@@ -66,6 +66,15 @@ class ImplicitOptions(FixedStepOptions):
     cg_max_iter: int | None = Field(
         None, gt=0, description="CG iteration limit (default 2 d n + 20)"
     )
+    jacobian: Literal["auto", "exact", "definite"] = Field(
+        "auto",
+        description=(
+            "force Jacobian in the linear solves: exact, definite (transverse stiffness of "
+            "compressed springs clamped at 0, damping position derivative dropped: symmetric, "
+            "always solvable, Baraff-Witkin's choice for cloth), or auto (exact, definite "
+            "after CG meets negative curvature)"
+        ),
+    )
 
 
 class MidpointOptions(ImplicitOptions):
@@ -89,10 +98,16 @@ class ImplicitStepper(FixedStepper):
         compensated: bool = False,
         cg_tol: float = 1e-10,
         cg_max_iter: int | None = None,
+        jacobian: str = "auto",
     ):
         super().__init__(system, y0, t0, t_end, h, compensated)
+        self.jacobian = jacobian
         d, n = self.y.shape[1], self.y.shape[2]
         self.m = system.m[None, :]  # (1, n) broadcasts over coordinates
+        # Baraff–Witkin's filter: pinned particles' velocity changes are held at 0, so every
+        # CG vector is zero there (1 for free particles, 0 for pinned ones; (1, n))
+        self.free = (~system.fixed).astype(np.float64)[None, :]
+        self.pinned = bool(system.fixed.any())
         self.cg_tol = float(cg_tol)
         self.cg_max_iter = int(cg_max_iter) if cg_max_iter is not None else 2 * d * n + 20
         self.acc = np.empty((d, n))
@@ -114,20 +129,27 @@ class ImplicitStepper(FixedStepper):
     def apply_A(
         self, x: FloatArray, v: FloatArray, tau: float, p: FloatArray, definite: bool = False
     ) -> FloatArray:
-        """A(tau) p = M p - tau (K tau p + D p)."""
+        """A(tau) p = M p - tau (K tau p + D p), filtered (zero on pinned particles)."""
         out: FloatArray = self.m * p - tau * self.jvp(x, v, tau * p, p, definite)
+        if self.pinned:
+            out *= self.free
         return out
 
     def solve(self, x: FloatArray, v: FloatArray, tau: float, b: FloatArray) -> FloatArray:
         """Solve A(tau) z = b by CG preconditioned with M^-1; raise SolveError if it fails.
 
-        When CG meets negative curvature (A not positive definite: compressed springs at a large
-        h), the solve is repeated once with the forces' definite Jacobian approximation
-        (:meth:`Force.definite_jvp`); ``stats["definite_retries"]`` counts those.
+        ``jacobian`` "auto": when CG meets negative curvature (A not positive definite:
+        compressed springs at a large h), the solve is repeated once with the forces' definite
+        Jacobian approximation (:meth:`Force.definite_jvp`); ``stats["definite_retries"]``
+        counts those. "definite" uses that approximation from the start, "exact" never.
         """
+        if self.jacobian == "definite":
+            return self._cg(x, v, tau, b, definite=True)
         try:
             return self._cg(x, v, tau, b, definite=False)
         except IndefiniteError:
+            if self.jacobian == "exact":
+                raise
             self.stats["definite_retries"] = self.stats.get("definite_retries", 0) + 1
             return self._cg(x, v, tau, b, definite=True)
 
@@ -135,6 +157,8 @@ class ImplicitStepper(FixedStepper):
         self, x: FloatArray, v: FloatArray, tau: float, b: FloatArray, definite: bool
     ) -> FloatArray:
         z = np.zeros_like(b)
+        if self.pinned:  # the filtered system: no velocity change of a pinned particle
+            b = b * self.free
         b_norm = math.sqrt(float(np.vdot(b, b)))
         if b_norm == 0.0:
             return z
@@ -188,23 +212,55 @@ class ImplicitStepper(FixedStepper):
 
 
 class BackwardEulerStepper(ImplicitStepper):
-    """Linearized implicit Euler (Baraff & Witkin 1998); see the module docstring."""
+    """Linearized implicit Euler (Baraff & Witkin 1998); see the module docstring.
+
+    Energy bookkeeping with the method's own quadrature: the physical dissipation of a step is
+    -h P_nc(x1, v1), the non-conservative power at the *end* state; the numerical damping of the
+    step, 1/2 dv^T M dv + 1/2 h^2 v1^T (-K) v1 (K the conservative stiffness at x0), is
+    ``numerical_dissipation``. For linear forces K + U + dissipated + numerical_dissipation is
+    constant to round-off: with M dv = h F(x1, v1), the kinetic change is
+    h F(x1, v1).v1 - 1/2 dv^T M dv and the (quadratic) potential's is -h F_c(x1).v1
+    - 1/2 h^2 v1^T (-K) v1.
+    """
+
+    damps_numerically = True
 
     def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
         x0, v0 = y[0], y[1]
         self.system.accelerate(x0, v0, self.acc)
         f0 = self.m * self.acc
         zero = np.zeros_like(v0)
-        b = h * (f0 + self.jvp(x0, v0, h * v0, zero))
+        # the right-hand side with the Jacobian the solve starts with (definite or exact)
+        b = h * (f0 + self.jvp(x0, v0, h * v0, zero, self.jacobian == "definite"))
         dv = self.solve(x0, v0, h, b)
         self.stats["newton_iterations"] += 1
         v1 = v0 + dv
+        # numerical damping: the conservative stiffness alone (at v = 0 the dampers' position
+        # derivatives vanish and velocity terms get dv = 0)
+        kv = self.jvp(x0, zero, v1, zero)
+        lost = 0.5 * float(np.einsum("dn,dn->", self.m * dv, dv)) - 0.5 * h * h * float(
+            np.vdot(v1, kv)
+        )
+        if math.isfinite(lost):
+            self.numerical_dissipation += lost
         self.delta[0] = h * v1
         self._finish(y, out, h, v1)
 
+    def _dissipated_in_step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> float:
+        """-h P_nc at the end state (x1, v1): backward Euler's own quadrature (order 1)."""
+        return -h * self.system.nonconservative_power(out[0], out[1])
+
 
 class ImplicitMidpointStepper(ImplicitStepper):
-    """The implicit midpoint rule with Newton (or fixed-point) iteration; see the module docstring."""
+    """The implicit midpoint rule with Newton (or fixed-point) iteration; see the module docstring.
+
+    Energy bookkeeping with the method's own quadrature: the dissipation of a step is
+    -h P_nc(x_m, v_m), the non-conservative power at the midpoint state. Then
+    K1 - K0 = h F(x_m, v_m).v_m exactly, and for a quadratic potential U1 - U0 = -h F_c(x_m).v_m,
+    so K + U + dissipated closes to round-off for linear forces and to the method's own
+    conservative energy error otherwise (the trapezoid rule on the step's ends does not: at
+    h omega = 4 its error is of the order of the energy itself).
+    """
 
     def __init__(
         self,
@@ -216,11 +272,12 @@ class ImplicitMidpointStepper(ImplicitStepper):
         compensated: bool = False,
         cg_tol: float = 1e-10,
         cg_max_iter: int | None = None,
+        jacobian: str = "auto",
         tol: float = 1e-12,
         max_iter: int = 50,
         iteration: str = "newton",
     ):
-        super().__init__(system, y0, t0, t_end, h, compensated, cg_tol, cg_max_iter)
+        super().__init__(system, y0, t0, t_end, h, compensated, cg_tol, cg_max_iter, jacobian)
         self.tol, self.max_iter, self.iteration = float(tol), int(max_iter), iteration
 
     def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
@@ -255,6 +312,12 @@ class ImplicitMidpointStepper(ImplicitStepper):
                 else ""
             )
         )
+
+    def _dissipated_in_step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> float:
+        """-h P_nc at the midpoint state ((x0 + x1)/2, (v0 + v1)/2): the midpoint rule's own
+        quadrature (it makes the balance exact for linear forces)."""
+        mid = 0.5 * (y + out)
+        return -h * self.system.nonconservative_power(mid[0], mid[1])
 
 
 def _factory(cls: type[ImplicitStepper]) -> StepperFactory:

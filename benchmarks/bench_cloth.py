@@ -1,0 +1,185 @@
+"""Issue 13's targets: stiff cloth and chain steps with the implicit solvers.
+
+* a hanging N x N cloth (structural + shear damped springs, k = 2000 N/m, c = 0.5 N s/m, total
+  mass 1 kg, two top corners held by stiff anchors, gravity), ``backward_euler`` at h = 1/60 s,
+  per step, against a scipy.sparse reference step of the same linearized system written here:
+  assemble the 3x3 spring and anchor blocks (CSR), solve (M - h D - h^2 K) dv = h (f + h K v)
+  with Jacobi-preconditioned CG (scipy.sparse.linalg.cg, rtol 1e-8), x += h (v + dv). Targets:
+  32 x 32 at most 0.3x the reference step; 64 x 64 in real time (at most 16.7 ms per step);
+* the bundled ``configs/stiff_chain.yaml`` with ``implicit_midpoint``: at most 1 ms per step.
+
+Both sides step the same cloth from the same state, the reference advancing its own copy, for
+the same number of steps, in the same process, interleaved (CPU time, medians). particlesim runs
+with ``cg_tol = 1e-8`` like the reference. ``python -m benchmarks.bench_cloth [--smoke]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from benchmarks._common import have, interleaved, main, report
+from particlesim.build import Setup, load
+
+H = 1.0 / 60.0
+K_SPRING = 2000.0
+C_SPRING = 0.5
+K_ANCHOR = 1.0e4
+
+
+def cloth_scene(n: int, solver: str = "backward_euler", cg_tol: float = 1e-8) -> str:
+    """The benchmark cloth as scene text: n x n particles on a 1 m square in the vertical x-z
+    plane, top corners anchored (stiff anchors at their initial positions), gravity."""
+    return f"""
+name: cloth{n}
+duration: 100.0
+h: {H!r}
+solver: {{name: {solver}, cg_tol: {cg_tol!r}, jacobian: definite}}
+particles:
+  - lattice: {{name: cloth, shape: [{n}, {n}], origin: [-0.5, 0.0, 0.0],
+               span: [[1.0, 0.0, 0.0], [0.0, 0.3, -0.954]], total_mass: 1.0}}
+forces:
+  - {{type: gravity, g: [0.0, 0.0, -9.81]}}
+  - {{type: spring, topology: {{lattice: cloth, links: [structural, shear]}},
+     k: {K_SPRING}, damping: {C_SPRING}}}
+  - {{type: anchor, particles: [0], point: [-0.5, 0.0, 0.0], k: {K_ANCHOR}}}
+  - {{type: anchor, particles: [{(n - 1) * n}], point: [0.5, 0.0, 0.0], k: {K_ANCHOR}}}
+"""
+
+
+class ScipyReferenceStep:
+    """The reference backward Euler step with scipy.sparse (see the module docstring).
+
+    Reads the spring and anchor parameters of ``setup``'s forces; ``y`` (2, 3, n) is its own
+    state, advanced in place by :meth:`step`.
+    """
+
+    def __init__(self, setup: Setup, rtol: float = 1e-8):
+        import scipy.sparse as sp
+        from scipy.sparse.linalg import cg
+
+        self.sp, self.cg = sp, cg
+        forces = setup.system.forces
+        self.g = forces[0].mg  # (3, n) N
+        springs = forces[1]
+        self.i, self.j = springs.i, springs.j
+        self.k, self.c, self.r = springs.k, springs.c, springs.r
+        self.anchors = [(int(f.idx[0]), f.point[:, 0], f.k) for f in forces[2:]]
+        self.m = setup.system.m
+        self.n = len(self.m)
+        self.y = setup.state.y.copy()
+        self.rtol = rtol
+        self.iterations = 0
+        # CSR pattern of the 3x3 blocks: (a,a), (b,b), (a,b), (b,a) of every spring
+        p = np.arange(3)
+        rows_blk = np.concatenate([self.i, self.j, self.i, self.j])
+        cols_blk = np.concatenate([self.i, self.j, self.j, self.i])
+        self.rows = (3 * rows_blk[:, None, None] + p[None, :, None] + 0 * p[None, None, :]).ravel()
+        self.cols = (3 * cols_blk[:, None, None] + 0 * p[None, :, None] + p[None, None, :]).ravel()
+
+    def blocks(self, x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Spring forces on the first particles (P, 3) and the blocks K_p, D_p (P, 3, 3)."""
+        xs, vs = x.T, v.T  # (n, 3)
+        l = xs[self.i] - xs[self.j]
+        ld = vs[self.i] - vs[self.j]
+        dist = np.linalg.norm(l, axis=1)
+        u = l / dist[:, None]
+        uu = u[:, :, None] * u[:, None, :]
+        eye = np.eye(3)[None]
+        rate = np.einsum("pd,pd->p", ld, u)
+        f = -(self.k * (dist - self.r) + self.c * rate)[:, None] * u
+        # Baraff-Witkin's definite Jacobian: transverse stiffness 1 - r/|l| clamped at 0, the
+        # damping's position derivative dropped (particlesim's jacobian: definite)
+        t = np.maximum(1 - self.r / dist, 0.0)[:, None, None]
+        kel = -self.k[:, None, None] * (t * eye + (1 - t) * uu)
+        dmp = -self.c[:, None, None] * uu
+        return f, kel, dmp
+
+    def step(self) -> None:
+        sp, n, h = self.sp, self.n, H
+        x, v = self.y[0], self.y[1]
+        f_pair, kp, dp = self.blocks(x, v)
+        f = self.g.T.copy()  # (n, 3)
+        np.add.at(f, self.i, f_pair)
+        np.subtract.at(f, self.j, f_pair)
+        kblk = np.concatenate([kp, kp, -kp, -kp])
+        dblk = np.concatenate([dp, dp, -dp, -dp])
+        a_rows, a_cols, a_vals = [], [], []
+        for idx, point, k in self.anchors:
+            f[idx] -= k * (x[:, idx] - point)
+            for c in range(3):
+                a_rows.append(3 * idx + c)
+                a_cols.append(3 * idx + c)
+                a_vals.append(-k)
+        shape = (3 * n, 3 * n)
+        K = sp.coo_matrix(
+            (np.concatenate([kblk.ravel(), a_vals]), (np.concatenate([self.rows, a_rows]), np.concatenate([self.cols, a_cols]))),
+            shape=shape,
+        ).tocsr()
+        D = sp.coo_matrix((dblk.ravel(), (self.rows, self.cols)), shape=shape).tocsr()
+        mass = np.repeat(self.m, 3)
+        A = sp.diags(mass) - h * D - (h * h) * K
+        vf = v.T.reshape(-1)
+        b = h * (f.reshape(-1) + h * (K @ vf))
+        inv_diag = 1.0 / A.diagonal()
+        count = [0]
+
+        def counted(_: np.ndarray) -> None:
+            count[0] += 1
+
+        dv, info = self.cg(
+            A, b, rtol=self.rtol, atol=0.0, maxiter=10 * 3 * n,
+            M=sp.diags(inv_diag), callback=counted,
+        )
+        if info != 0:
+            raise RuntimeError(f"scipy cg did not converge (info {info})")
+        self.iterations += count[0]
+        v1 = vf + dv
+        self.y[1] = v1.reshape(n, 3).T
+        self.y[0] = x + h * self.y[1]
+
+
+def _cloth_rows(n: int, steps: int, rounds: int) -> list[list[object]]:
+    setup = load(cloth_scene(n), text=True)
+    stepper = setup.make_stepper()
+    stepper.advance(1)  # compile / load kernels outside the timing
+    rows: list[list[object]] = []
+    variants = {"particlesim": lambda: stepper.advance(steps)}
+    ref = None
+    if have("scipy"):
+        ref = ScipyReferenceStep(setup)
+        ref.step()
+        variants["scipy.sparse"] = lambda: [ref.step() for _ in range(steps)]
+    its0 = stepper.stats.get("cg_iterations", 0)
+    steps0 = stepper.steps
+    t = interleaved(variants, rounds)
+    done = stepper.steps - steps0
+    ms = 1e3 * t["particlesim"] / steps
+    its = (stepper.stats.get("cg_iterations", 0) - its0) / max(done, 1)
+    engine = "compiled" if getattr(stepper, "compiled", False) else "numpy"
+    springs = len(setup.system.forces[1].i)
+    ref_ms = 1e3 * t["scipy.sparse"] / steps if ref is not None else None
+    rows.append([f"{n}x{n} cloth ({n * n} particles, {springs} springs)", f"backward_euler ({engine})", ms, its,
+                 ref_ms if ref_ms is not None else "n/a",
+                 ref.iterations / max(ref_iters_steps(ref), 1) if ref is not None else "n/a",
+                 f"{ms / ref_ms:.3f}" if ref_ms else "n/a"])
+    return rows
+
+
+def ref_iters_steps(ref: ScipyReferenceStep) -> int:
+    return getattr(ref, "_steps", 0)
+
+
+def run(smoke: bool = False) -> str:
+    sizes = [(8, 3, 2)] if smoke else [(32, 20, 5), (64, 10, 5)]
+    rows: list[list[object]] = []
+    for n, steps, rounds in sizes:
+        rows += _cloth_rows(n, steps, rounds)
+    return report(
+        "Implicit cloth steps (h = 1/60 s; CPU ms per step, median)",
+        ["scene", "solver", "ms / step", "CG its / step", "scipy.sparse ms / step", "scipy CG its / step", "ratio"],
+        rows,
+    )
+
+
+if __name__ == "__main__":
+    main(run, __doc__)

@@ -1,0 +1,317 @@
+"""Compiled backward Euler and implicit midpoint: the numpy steppers' contract, each step one
+call into :mod:`particlesim.fast.implicit_kernels` (no Python in the step).
+
+The linear algebra was chosen by measurement (``benchmarks/bench_cloth.py``, README): the
+operator A = M - tau D - tau^2 K is *assembled* once per linearization into 3x3 blocks (one per
+particle, one per spring) and solved by conjugate gradients with a block-Jacobi (3x3)
+preconditioner. Against the matrix-free numpy solver (two scatter passes per product through
+the forces' jvp) a product costs one pass over the stored blocks, and the block preconditioner
+takes each particle's coupled directions into account, which cuts the CG iterations of a cloth
+several-fold against the M^-1 (or diagonal Jacobi) one.
+
+:func:`implicit_program` re-expresses a System as flat arrays by force kind (exact classes only:
+a force this module does not know makes the scene :class:`Unsupported`, and the numpy stepper
+runs). Nothing here imports numba until a stepper is made.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from particlesim.forces.anchor import Anchor
+from particlesim.forces.drag import LinearDrag
+from particlesim.forces.gravity import UniformGravity
+from particlesim.forces.quadratic_drag import QuadraticDrag
+from particlesim.forces.spring import DampedSprings
+from particlesim.forces.wind import Wind
+from particlesim.solvers.base import Failure, first_bad_particles
+from particlesim.solvers.implicit import BackwardEulerStepper, ImplicitMidpointStepper
+from particlesim.state import FloatArray
+from particlesim.system import System
+
+try:  # the shared "cannot run compiled" signal of the one-engine chooser
+    from particlesim.fast import Unsupported  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - before the chooser lands
+
+    class Unsupported(Exception):  # type: ignore[no-redef]
+        """The compiled implicit steppers cannot run this scene (the reason is the message)."""
+
+
+JACOBIAN_MODES = {"auto": 0, "exact": 1, "definite": 2}
+
+
+@dataclass
+class ImplicitProgram:
+    """A System's forces as the flat arrays the implicit kernels read (d coordinates, n
+    particles; E fluid terms, A anchor terms, P springs)."""
+
+    f_const: FloatArray  # (d, n) N: the forces that depend on nothing (gravity)
+    fl_on: np.ndarray  # (E, n) bool: who feels fluid term e (drag, quadratic drag, wind)
+    fl_k: FloatArray  # (E,) kg/s linear coefficient
+    fl_c: FloatArray  # (E,) kg/m quadratic coefficient
+    fl_w: FloatArray  # (E, d) m/s the fluid's velocity (0 for drags)
+    an_i: np.ndarray  # (A,) particle of each anchor term
+    an_p: FloatArray  # (d, A) anchor points
+    an_k: FloatArray  # (A,)
+    an_c: FloatArray  # (A,)
+    an_r: FloatArray  # (A,)
+    sp_i: np.ndarray  # (P,)
+    sp_j: np.ndarray  # (P,)
+    sp_k: FloatArray  # (P,)
+    sp_c: FloatArray  # (P,)
+    sp_r: FloatArray  # (P,)
+
+    def args(self) -> tuple[Any, ...]:
+        return (
+            self.f_const,
+            self.fl_on,
+            self.fl_k,
+            self.fl_c,
+            self.fl_w,
+            self.an_i,
+            self.an_p,
+            self.an_k,
+            self.an_c,
+            self.an_r,
+            self.sp_i,
+            self.sp_j,
+            self.sp_k,
+            self.sp_c,
+            self.sp_r,
+        )
+
+
+def _members(idx: np.ndarray | None, n: int) -> np.ndarray:
+    return np.arange(n, dtype=np.int64) if idx is None else np.asarray(idx, dtype=np.int64)
+
+
+def implicit_program(system: System) -> ImplicitProgram:
+    """The flat arrays of ``system``; :class:`Unsupported` for a force without a kernel here."""
+    d, n = system.d, system.n
+    f_const = np.zeros((d, n))
+    fluids: list[tuple[np.ndarray, float, float, FloatArray]] = []
+    anchors: list[tuple[np.ndarray, FloatArray, float, float, float]] = []
+    springs: list[DampedSprings] = []
+    for f in system.forces:
+        kind = type(f)
+        if kind is UniformGravity:
+            sel = _members(f.idx, n)
+            f_const[:, sel] += f.mg
+        elif kind is LinearDrag:
+            fluids.append((_members(f.idx, n), float(f.k), 0.0, np.zeros(d)))
+        elif kind is QuadraticDrag:
+            fluids.append((_members(f.idx, n), 0.0, float(f.c), np.zeros(d)))
+        elif kind is Wind:
+            fluids.append((_members(f.idx, n), float(f.k), float(f.c), f.w[:, 0].copy()))
+        elif kind is Anchor:
+            anchors.append((_members(f.idx, n), f.point[:, 0], float(f.k), float(f.c), float(f.r)))
+        elif kind is DampedSprings:
+            springs.append(f)
+        else:
+            raise Unsupported(f"force {getattr(f, 'kind', kind.__name__)!r} has no implicit kernel")
+    fl_on = np.zeros((len(fluids), n), dtype=np.bool_)
+    for e, (sel, *_) in enumerate(fluids):
+        fl_on[e, sel] = True
+    an_i = np.concatenate([a[0] for a in anchors]) if anchors else np.zeros(0, np.int64)
+    an_p = (
+        np.concatenate([np.repeat(a[1][:, None], len(a[0]), axis=1) for a in anchors], axis=1)
+        if anchors
+        else np.zeros((d, 0))
+    )
+
+    def per_anchor(j: int) -> FloatArray:
+        if not anchors:
+            return np.zeros(0)
+        return np.concatenate([np.full(len(a[0]), a[j]) for a in anchors])
+
+    def per_spring(attr: str, dtype: Any = np.float64) -> np.ndarray:
+        if not springs:
+            return np.zeros(0, dtype=dtype)
+        return np.ascontiguousarray(np.concatenate([getattr(s, attr) for s in springs]), dtype)
+
+    return ImplicitProgram(
+        f_const=f_const,
+        fl_on=fl_on,
+        fl_k=np.array([f[1] for f in fluids], dtype=np.float64),
+        fl_c=np.array([f[2] for f in fluids], dtype=np.float64),
+        fl_w=np.array([f[3] for f in fluids], dtype=np.float64).reshape(len(fluids), d),
+        an_i=an_i.astype(np.int64),
+        an_p=np.ascontiguousarray(an_p, dtype=np.float64),
+        an_k=per_anchor(2),
+        an_c=per_anchor(3),
+        an_r=per_anchor(4),
+        sp_i=per_spring("i", np.int64),
+        sp_j=per_spring("j", np.int64),
+        sp_k=per_spring("k"),
+        sp_c=per_spring("c"),
+        sp_r=per_spring("r"),
+    )
+
+
+_FAILURES = {
+    2: "conjugate gradients broke down (p.Ap <= 0): the linearized system is not positive "
+    "definite (a strongly compressed spring, or a non-symmetric force Jacobian)",
+    3: "conjugate gradients did not reach the relative residual {cg_tol:g} in {cg_max_iter} "
+    "iterations",
+    4: "newton iteration of the implicit midpoint rule did not converge to tol = {tol:g} in "
+    "{max_iter} iterations",
+}
+
+
+class _CompiledImplicit:
+    """Mixin: ``advance`` runs the compiled steps; everything else is the numpy stepper's."""
+
+    compiled = True
+    system: System
+    y: FloatArray
+    out: FloatArray
+
+    def _setup_compiled(self) -> None:
+        self.program = implicit_program(self.system)
+        self.prog = self.program.args()
+        self.c_m = np.ascontiguousarray(self.system.m)
+        self.c_inv_m = np.ascontiguousarray(self.system.inv_m)
+        self.c_free = np.ascontiguousarray((~self.system.fixed).astype(np.float64))
+        self.c_stats = np.zeros(4, dtype=np.int64)
+        self.c_energy = np.zeros(2)
+        self.c_mode = JACOBIAN_MODES[self.jacobian]  # type: ignore[attr-defined]
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) on a copy, so that cost is set-up time."""
+        y, out = self.y.copy(), self.out.copy()
+        stats, energy = self.c_stats.copy(), self.c_energy.copy()
+        self._kernel(y, out, 0, 1, stats, energy)
+
+    def _kernel(
+        self, y: FloatArray, out: FloatArray, k0: int, count: int, stats: Any, energy: Any
+    ) -> tuple[int, int]:
+        raise NotImplementedError
+
+    def advance(self, n: int) -> None:
+        st: Any = self
+        stop = min(st.n_steps, st.steps + n)
+        while st.steps < stop and st.failure is None:
+            k = st.steps
+            count = 1 if self.system.post_step else stop - k
+            stats = np.zeros(4, dtype=np.int64)
+            energy = np.zeros(2)
+            done, status = self._kernel(self.y, self.out, k, count, stats, energy)
+            if self.system.post_step and status == 0:
+                # the kernel left the step in ``out``: effects see (y_old, y_new), then swap
+                for effect in self.system.post_step:
+                    effect.apply(self.y, self.out, st.time_at(k), st.step_size(k))
+                if not np.isfinite(self.out).all():
+                    status = 1
+                else:
+                    self.y, self.out = self.out, self.y
+            self._account(stats, energy)
+            st.steps = k + done
+            st.t = st.time_at(st.steps)
+            if status:
+                self._fail(status)
+                return
+
+    def _account(self, stats: Any, energy: Any) -> None:
+        st: Any = self
+        self.system.evaluations += int(stats[3])  # one force evaluation per (Newton) iteration
+        st.stats["cg_iterations"] += int(stats[0])
+        st.stats["jacobian_products"] += int(stats[1])
+        st.stats["newton_iterations"] += int(stats[3])
+        if stats[2]:
+            st.stats["definite_retries"] = st.stats.get("definite_retries", 0) + int(stats[2])
+        st.dissipated += float(energy[0])
+        st.numerical_dissipation += float(energy[1])
+
+    def _fail(self, status: int) -> None:
+        st: Any = self
+        k = st.steps
+        if status == 1:
+            st.failure = Failure(k + 1, st.t, first_bad_particles(self.out))
+            return
+        reason = _FAILURES[status].format(
+            cg_tol=st.cg_tol,
+            cg_max_iter=st.cg_max_iter,
+            tol=getattr(st, "tol", 0.0),
+            max_iter=getattr(st, "max_iter", 0),
+        )
+        st.failure = Failure(k + 1, st.t, [], reason=f"{reason} at h = {st.step_size(k):g} s; try a smaller h")
+
+
+class CompiledBackwardEulerStepper(_CompiledImplicit, BackwardEulerStepper):
+    """Compiled linearized backward Euler (Baraff & Witkin 1998): one force evaluation, one
+    assembly and one block-Jacobi PCG solve per step."""
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        BackwardEulerStepper.__init__(self, *args, **kwargs)
+        self._setup_compiled()
+
+    def _kernel(
+        self, y: FloatArray, out: FloatArray, k0: int, count: int, stats: Any, energy: Any
+    ) -> tuple[int, int]:
+        from particlesim.fast.implicit_kernels import backward_euler_steps
+
+        copy_back = not self.system.post_step
+        work_y = y if copy_back else y.copy()
+        done, status = backward_euler_steps(
+            work_y, out, self.h, self.h_last, k0, self.n_steps, count, self.c_mode,
+            self.cg_tol, self.cg_max_iter, bool(self.system.nonconservative), self.c_m,
+            self.c_inv_m, self.c_free, *self.prog, stats, energy,
+        )  # fmt: skip
+        return int(done), int(status)
+
+
+class CompiledImplicitMidpointStepper(_CompiledImplicit, ImplicitMidpointStepper):
+    """Compiled implicit midpoint rule: Newton iterations, each one assembly and one
+    block-Jacobi PCG solve (or fixed-point iterations)."""
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        ImplicitMidpointStepper.__init__(self, *args, **kwargs)
+        self._setup_compiled()
+
+    def _kernel(
+        self, y: FloatArray, out: FloatArray, k0: int, count: int, stats: Any, energy: Any
+    ) -> tuple[int, int]:
+        from particlesim.fast.implicit_kernels import midpoint_steps
+
+        copy_back = not self.system.post_step
+        work_y = y if copy_back else y.copy()
+        done, status = midpoint_steps(
+            work_y, out, self.h, self.h_last, k0, self.n_steps, count, self.c_mode,
+            self.cg_tol, self.cg_max_iter, self.iteration == "newton", self.tol,
+            self.max_iter, bool(self.system.nonconservative), self.c_m, self.c_inv_m,
+            self.c_free, *self.prog, stats, energy,
+        )  # fmt: skip
+        return int(done), int(status)
+
+
+STEPPERS = {
+    "backward_euler": CompiledBackwardEulerStepper,
+    "implicit_midpoint": CompiledImplicitMidpointStepper,
+}
+
+
+def implicit_stepper(
+    solver: str,
+    system: System,
+    y0: FloatArray,
+    t0: float,
+    t_end: float,
+    h: float,
+    options: dict[str, Any],
+) -> BackwardEulerStepper | ImplicitMidpointStepper:
+    """The compiled stepper of implicit ``solver`` for ``system``; :class:`Unsupported` when
+    it cannot run the scene (a force without a kernel, compensated summation)."""
+    cls = STEPPERS.get(solver)
+    if cls is None:
+        raise Unsupported(f"{solver} is not an implicit solver with a compiled stepper")
+    if options.get("compensated"):
+        raise Unsupported("compensated summation runs on numpy")
+    implicit_program(system)  # refuse early, before numba is imported
+    stepper: BackwardEulerStepper | ImplicitMidpointStepper = cls(
+        system, y0, t0, t_end, h, **options
+    )
+    return stepper
