@@ -287,28 +287,26 @@ def assemble(x, v, tau, definite, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, 
 
 @numba.njit(**_JIT)
 def matvec(diag, offd, sp_i, sp_j, free, p, out):  # pragma: no cover - compiled
-    """out = A p (filtered: 0 on pinned particles)."""
-    d, n = p.shape
+    """out = A p for particle-major 3-vectors p, out (n, 3) (filtered: 0 on pinned ones)."""
+    n = p.shape[0]
     for i in range(n):
-        for r in range(d):
-            acc = 0.0
-            for s in range(d):
-                acc += diag[i, r, s] * p[s, i]
-            out[r, i] = acc
+        p0, p1, p2 = p[i, 0], p[i, 1], p[i, 2]
+        out[i, 0] = diag[i, 0, 0] * p0 + diag[i, 0, 1] * p1 + diag[i, 0, 2] * p2
+        out[i, 1] = diag[i, 1, 0] * p0 + diag[i, 1, 1] * p1 + diag[i, 1, 2] * p2
+        out[i, 2] = diag[i, 2, 0] * p0 + diag[i, 2, 1] * p1 + diag[i, 2, 2] * p2
     for q in range(sp_i.shape[0]):
         a, b = sp_i[q], sp_j[q]
-        for r in range(d):
-            ya = 0.0
-            yb = 0.0
-            for s in range(d):
-                ya += offd[q, r, s] * p[s, b]
-                yb += offd[q, r, s] * p[s, a]
-            out[r, a] -= ya
-            out[r, b] -= yb
+        pa0, pa1, pa2 = p[a, 0], p[a, 1], p[a, 2]
+        pb0, pb1, pb2 = p[b, 0], p[b, 1], p[b, 2]
+        for r in range(3):
+            o0, o1, o2 = offd[q, r, 0], offd[q, r, 1], offd[q, r, 2]
+            out[a, r] -= o0 * pb0 + o1 * pb1 + o2 * pb2
+            out[b, r] -= o0 * pa0 + o1 * pa1 + o2 * pa2
     for i in range(n):
         if free[i] == 0.0:
-            for r in range(d):
-                out[r, i] = 0.0
+            out[i, 0] = 0.0
+            out[i, 1] = 0.0
+            out[i, 2] = 0.0
 
 
 @numba.njit(**_JIT)
@@ -339,17 +337,6 @@ def invert_blocks(diag, free, inv):  # pragma: no cover - compiled
 
 
 @numba.njit(**_JIT)
-def _precondition(inv, r, s):  # pragma: no cover - compiled
-    d, n = r.shape
-    for i in range(n):
-        for a in range(d):
-            acc = 0.0
-            for b in range(d):
-                acc += inv[i, a, b] * r[b, i]
-            s[a, i] = acc
-
-
-@numba.njit(**_JIT)
 def _dot(a, b):  # pragma: no cover - compiled
     d, n = a.shape
     acc = 0.0
@@ -360,56 +347,223 @@ def _dot(a, b):  # pragma: no cover - compiled
 
 
 @numba.njit(**_JIT)
-def pcg(diag, offd, inv, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap):  # pragma: no cover
-    """Solve A z = b (b filtered in place) by block-Jacobi preconditioned CG from z = 0.
+def aggregate(n, sp_i, sp_j, free, size):  # pragma: no cover - compiled
+    """Group the free particles that springs join into connected aggregates of about ``size``
+    particles (breadth-first from the lowest unassigned index; remnants smaller than size/2
+    join a neighbouring aggregate). Returns agg (n,) int64: each particle's aggregate, -1 for
+    pinned particles and those without springs; and the number of aggregates."""
+    deg = np.zeros(n + 1, dtype=np.int64)
+    for q in range(sp_i.shape[0]):
+        deg[sp_i[q] + 1] += 1
+        deg[sp_j[q] + 1] += 1
+    for i in range(n):
+        deg[i + 1] += deg[i]
+    nbr = np.empty(deg[n], dtype=np.int64)
+    fill = deg[:n].copy()
+    for q in range(sp_i.shape[0]):
+        a, b = sp_i[q], sp_j[q]
+        nbr[fill[a]] = b
+        fill[a] += 1
+        nbr[fill[b]] = a
+        fill[b] += 1
+    agg = np.full(n, -1, dtype=np.int64)
+    members = np.zeros(n, dtype=np.int64)
+    queue = np.empty(n, dtype=np.int64)
+    count = 0
+    for root in range(n):
+        if agg[root] >= 0 or free[root] == 0.0 or deg[root + 1] == deg[root]:
+            continue
+        head, tail = 0, 1
+        queue[0] = root
+        agg[root] = count
+        got = 1
+        while head < tail and got < size:
+            i = queue[head]
+            head += 1
+            for e in range(deg[i], deg[i + 1]):
+                j = nbr[e]
+                if agg[j] < 0 and free[j] != 0.0 and got < size:
+                    agg[j] = count
+                    queue[tail] = j
+                    tail += 1
+                    got += 1
+        members[count] = got
+        count += 1
+    # merge small remnants into a neighbouring aggregate
+    target = np.arange(count)
+    for i in range(n):
+        g = agg[i]
+        if g >= 0 and 2 * members[g] < size and target[g] == g:
+            for e in range(deg[i], deg[i + 1]):
+                h = agg[nbr[e]]
+                if h >= 0 and h != g and 2 * members[h] >= size:
+                    target[g] = h
+                    break
+    renum = np.full(count, -1, dtype=np.int64)
+    kept = 0
+    for g in range(count):
+        if target[g] == g:
+            renum[g] = kept
+            kept += 1
+    for i in range(n):
+        if agg[i] >= 0:
+            agg[i] = renum[target[agg[i]]]
+    return agg, kept
+
+
+@numba.njit(**_JIT)
+def coarse_setup(diag, offd, sp_i, sp_j, free, agg, lc):  # pragma: no cover - compiled
+    """The Galerkin coarse operator P^T A P of piecewise-constant aggregates (3 translations
+    each) into ``lc`` (3G, 3G), then its Cholesky factor (lower) in place. False when the
+    coarse matrix is not positive definite (the coarse correction is then skipped)."""
+    m = lc.shape[0]
+    for a in range(m):
+        for b in range(m):
+            lc[a, b] = 0.0
+    for i in range(diag.shape[0]):
+        g = agg[i]
+        if g >= 0:
+            for r in range(3):
+                for c in range(3):
+                    lc[3 * g + r, 3 * g + c] += diag[i, r, c]
+    for q in range(sp_i.shape[0]):
+        ga, gb = agg[sp_i[q]], agg[sp_j[q]]
+        if ga >= 0 and gb >= 0:
+            for r in range(3):
+                for c in range(3):
+                    lc[3 * ga + r, 3 * gb + c] -= offd[q, r, c]
+                    lc[3 * gb + r, 3 * ga + c] -= offd[q, r, c]
+    # symmetrize (the exact damping Jacobian is not symmetric), then Cholesky
+    for a in range(m):
+        for b in range(a):
+            avg = 0.5 * (lc[a, b] + lc[b, a])
+            lc[a, b] = avg
+            lc[b, a] = avg
+    for j in range(m):
+        acc = lc[j, j]
+        for k in range(j):
+            acc -= lc[j, k] * lc[j, k]
+        if not (acc > 0.0):
+            return False
+        piv = math.sqrt(acc)
+        lc[j, j] = piv
+        for i in range(j + 1, m):
+            acc = lc[i, j]
+            for k in range(j):
+                acc -= lc[i, k] * lc[j, k]
+            lc[i, j] = acc / piv
+    return True
+
+
+@numba.njit(**_JIT)
+def _coarse_solve(lc, rc):  # pragma: no cover - compiled
+    """rc <- (L L^T)^-1 rc with the factor from :func:`coarse_setup`."""
+    m = lc.shape[0]
+    for i in range(m):
+        acc = rc[i]
+        for k in range(i):
+            acc -= lc[i, k] * rc[k]
+        rc[i] = acc / lc[i, i]
+    for i in range(m - 1, -1, -1):
+        acc = rc[i]
+        for k in range(i + 1, m):
+            acc -= lc[k, i] * rc[k]
+        rc[i] = acc / lc[i, i]
+
+
+@numba.njit(**_JIT)
+def _precondition(inv, agg, lc, coarse, r, s, rc):  # pragma: no cover - compiled
+    """s = B r for the two-level additive preconditioner B = blockdiag(A)^-1 + P A_c^-1 P^T
+    (just the block-Jacobi part when ``coarse`` is off); returns r . s."""
+    n = r.shape[0]
+    if coarse:
+        for k in range(rc.shape[0]):
+            rc[k] = 0.0
+        for i in range(n):
+            g = agg[i]
+            if g >= 0:
+                rc[3 * g] += r[i, 0]
+                rc[3 * g + 1] += r[i, 1]
+                rc[3 * g + 2] += r[i, 2]
+        _coarse_solve(lc, rc)
+    rs = 0.0
+    for i in range(n):
+        r0, r1, r2 = r[i, 0], r[i, 1], r[i, 2]
+        s0 = inv[i, 0, 0] * r0 + inv[i, 0, 1] * r1 + inv[i, 0, 2] * r2
+        s1 = inv[i, 1, 0] * r0 + inv[i, 1, 1] * r1 + inv[i, 1, 2] * r2
+        s2 = inv[i, 2, 0] * r0 + inv[i, 2, 1] * r1 + inv[i, 2, 2] * r2
+        g = agg[i]
+        if coarse and g >= 0:
+            s0 += rc[3 * g]
+            s1 += rc[3 * g + 1]
+            s2 += rc[3 * g + 2]
+        s[i, 0], s[i, 1], s[i, 2] = s0, s1, s2
+        rs += r0 * s0 + r1 * s1 + r2 * s2
+    return rs
+
+
+@numba.njit(**_JIT)
+def pcg(diag, offd, inv, agg, lc, coarse, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p,
+        ap):  # pragma: no cover - compiled
+    """Solve A z = b ((d, n) each; b filtered in place) by preconditioned CG from z = 0 (see
+    :func:`_precondition`). ``r``, ``s``, ``p``, ``ap`` are (n, 3) particle-major work vectors.
 
     Returns (status, iterations, products): status 0 converged (|r| <= tol |b|), 1 negative
     curvature (p.Ap <= 0: A not positive definite), 2 no convergence in ``max_iter``.
     """
     d, n = b.shape
-    for c in range(d):
-        for i in range(n):
+    rc = np.zeros(lc.shape[0])
+    bb = 0.0
+    for i in range(n):
+        for c in range(3):
+            r[i, c] = 0.0
+        for c in range(d):
             b[c, i] *= free[i]
             z[c, i] = 0.0
-            r[c, i] = b[c, i]
-    b_norm = math.sqrt(_dot(b, b))
+            r[i, c] = b[c, i]
+            bb += b[c, i] * b[c, i]
+    b_norm = math.sqrt(bb)
     if b_norm == 0.0:
         return 0, 0, 0
-    _precondition(inv, r, s)
-    for c in range(d):
-        for i in range(n):
-            p[c, i] = s[c, i]
-    rs = _dot(r, s)
+    rs = _precondition(inv, agg, lc, coarse, r, s, rc)
+    for i in range(n):
+        for c in range(3):
+            p[i, c] = s[i, c] * free[i]
+    zz = np.zeros((n, 3))
     its = 0
     for _ in range(max_iter):
         matvec(diag, offd, sp_i, sp_j, free, p, ap)
-        pap = _dot(p, ap)
+        pap = 0.0
+        for i in range(n):
+            pap += p[i, 0] * ap[i, 0] + p[i, 1] * ap[i, 1] + p[i, 2] * ap[i, 2]
         if not (pap > 0.0 and math.isfinite(pap)):
             return 1, its, its + 1
         alpha = rs / pap
         rr = 0.0
-        for c in range(d):
-            for i in range(n):
-                z[c, i] += alpha * p[c, i]
-                r[c, i] -= alpha * ap[c, i]
-                rr += r[c, i] * r[c, i]
+        for i in range(n):
+            for c in range(3):
+                zz[i, c] += alpha * p[i, c]
+                r[i, c] -= alpha * ap[i, c]
+            rr += r[i, 0] * r[i, 0] + r[i, 1] * r[i, 1] + r[i, 2] * r[i, 2]
         its += 1
         if math.sqrt(rr) <= tol * b_norm:
+            for c in range(d):
+                for i in range(n):
+                    z[c, i] = zz[i, c]
             return 0, its, its
-        _precondition(inv, r, s)
-        rs_new = _dot(r, s)
+        rs_new = _precondition(inv, agg, lc, coarse, r, s, rc)
         beta = rs_new / rs
-        for c in range(d):
-            for i in range(n):
-                p[c, i] = s[c, i] + beta * p[c, i]
+        for i in range(n):
+            for c in range(3):
+                p[i, c] = s[i, c] + beta * p[i, c]
         rs = rs_new
     return 2, its, its
 
 
 @numba.njit(**_JIT)
 def solve(x, v, tau, mode, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r,
-          sp_i, sp_j, sp_k, sp_c, sp_r, b, tol, max_iter, diag, offd, inv, z, r, s, p, ap,
-          stats):  # pragma: no cover - compiled
+          sp_i, sp_j, sp_k, sp_c, sp_r, b, tol, max_iter, diag, offd, inv, agg, lc, z, r, s,
+          p, ap, stats):  # pragma: no cover - compiled
     """Solve A(tau) z = b at (x, v), A already assembled in (diag, offd) with the Jacobian of
     ``mode`` (0 auto: exact, then definite after negative curvature; 1 exact; 2 definite).
 
@@ -417,8 +571,10 @@ def solve(x, v, tau, mode, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, a
     retries [2]. Returns the status of :func:`pcg`.
     """
     invert_blocks(diag, free, inv)
+    coarse = lc.shape[0] > 0 and coarse_setup(diag, offd, sp_i, sp_j, free, agg, lc)
     bb = b.copy()
-    status, its, prods = pcg(diag, offd, inv, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap)
+    status, its, prods = pcg(diag, offd, inv, agg, lc, coarse, sp_i, sp_j, free, b, tol,
+                             max_iter, z, r, s, p, ap)
     stats[0] += its
     stats[1] += prods
     if status == 1 and mode == 0:
@@ -426,9 +582,10 @@ def solve(x, v, tau, mode, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, a
         assemble(x, v, tau, True, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c,
                  an_r, sp_i, sp_j, sp_k, sp_c, sp_r, False, ap, ap, diag, offd)
         invert_blocks(diag, free, inv)
+        coarse = lc.shape[0] > 0 and coarse_setup(diag, offd, sp_i, sp_j, free, agg, lc)
         b[:, :] = bb
-        status, its, prods = pcg(diag, offd, inv, sp_i, sp_j, free, b, tol, max_iter, z, r, s,
-                                 p, ap)
+        status, its, prods = pcg(diag, offd, inv, agg, lc, coarse, sp_i, sp_j, free, b, tol,
+                                 max_iter, z, r, s, p, ap)
         stats[0] += its
         stats[1] += prods
     return status
@@ -456,7 +613,7 @@ def _copy_state(src, dst):  # pragma: no cover - compiled
 @numba.njit(**_JIT)
 def backward_euler_steps(y, out, h, h_last, k0, n_total, n_steps, mode, tol, max_iter,
                          track, m, inv_m, free, f_const, fl_on, fl_k, fl_c, fl_w, an_i, an_p,
-                         an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, stats,
+                         an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, agg, lc, stats,
                          energy):  # pragma: no cover - compiled
     """Up to ``n_steps`` linearized backward Euler steps from step index k0 (``n_total`` steps
     in the run, the last of length ``h_last``), each from ``y`` into ``out`` and copied back.
@@ -473,10 +630,10 @@ def backward_euler_steps(y, out, h, h_last, k0, n_total, n_steps, mode, tol, max
     kin = np.empty((d, n))
     kout = np.empty((d, n))
     z = np.empty((d, n))
-    r = np.empty((d, n))
-    s = np.empty((d, n))
-    p = np.empty((d, n))
-    ap = np.empty((d, n))
+    r = np.empty((n, 3))
+    s = np.empty((n, 3))
+    p = np.empty((n, 3))
+    ap = np.empty((n, 3))
     diag = np.empty((n, 3, 3))
     offd = np.empty((sp_i.shape[0], 3, 3))
     inv = np.empty((n, 3, 3))
@@ -500,7 +657,7 @@ def backward_euler_steps(y, out, h, h_last, k0, n_total, n_steps, mode, tol, max
                 b[c, i] = hk * (m[i] * (F[c, i] * inv_m[i]) + kout[c, i])
         status = solve(x0, v0, hk, mode, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k,
                        an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, b, tol, max_iter, diag, offd,
-                       inv, z, r, s, p, ap, stats)
+                       inv, agg, lc, z, r, s, p, ap, stats)
         stats[3] += 1
         if status != 0:
             return step, 1 + status
@@ -512,11 +669,10 @@ def backward_euler_steps(y, out, h, h_last, k0, n_total, n_steps, mode, tol, max
                 out[1, c, i] = v1
                 out[0, c, i] = x0[c, i] + hk * v1
                 kinetic += m[i] * z[c, i] * z[c, i]
-                s[c, i] = v1
         if not _finite(out):
             return step, 1
-        elastic_product(x0, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_r, s, ap)
-        lost = 0.5 * kinetic - 0.5 * hk * hk * _dot(s, ap)
+        elastic_product(x0, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_r, out[1], kin)
+        lost = 0.5 * kinetic - 0.5 * hk * hk * _dot(out[1], kin)
         if math.isfinite(lost):
             energy[1] += lost
         if track:
@@ -529,8 +685,8 @@ def backward_euler_steps(y, out, h, h_last, k0, n_total, n_steps, mode, tol, max
 @numba.njit(**_JIT)
 def midpoint_steps(y, out, h, h_last, k0, n_total, n_steps, mode, tol, max_iter, newton,
                    newton_tol, newton_max, track, m, inv_m, free, f_const, fl_on, fl_k, fl_c,
-                   fl_w, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, stats,
-                   energy):  # pragma: no cover - compiled
+                   fl_w, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, agg, lc,
+                   stats, energy):  # pragma: no cover - compiled
     """Up to ``n_steps`` implicit midpoint steps (Newton, or fixed-point when not ``newton``),
     like :func:`backward_euler_steps`. The midpoint velocity v_m solves
     M (v_m - v0) - h/2 F(x0 + h/2 v_m, v_m) = 0, iterated until max |delta v_m| <=
@@ -544,10 +700,10 @@ def midpoint_steps(y, out, h, h_last, k0, n_total, n_steps, mode, tol, max_iter,
     xm = np.empty((d, n))
     vm = np.empty((d, n))
     z = np.empty((d, n))
-    r = np.empty((d, n))
-    s = np.empty((d, n))
-    p = np.empty((d, n))
-    ap = np.empty((d, n))
+    r = np.empty((n, 3))
+    s = np.empty((n, 3))
+    p = np.empty((n, 3))
+    ap = np.empty((n, 3))
     diag = np.empty((n, 3, 3))
     offd = np.empty((sp_i.shape[0], 3, 3))
     inv = np.empty((n, 3, 3))
@@ -580,7 +736,7 @@ def midpoint_steps(y, out, h, h_last, k0, n_total, n_steps, mode, tol, max_iter,
                          offd)
                 status = solve(xm, vm, half, mode, m, free, fl_on, fl_k, fl_c, fl_w, an_i,
                                an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, b, tol,
-                               max_iter, diag, offd, inv, z, r, s, p, ap, stats)
+                               max_iter, diag, offd, inv, agg, lc, z, r, s, p, ap, stats)
                 if status != 0:
                     return step, 1 + status
             else:
