@@ -17,8 +17,8 @@ from pydantic import Field, field_validator, model_validator
 
 from particlesim.config.errors import ParamError
 from particlesim.config.strict import StrictModel
-from particlesim.forces._checks import per_item
 from particlesim.forces.base import BuildContext, Force, ForceParams, LinearizedForce
+from particlesim.selection import per_item
 from particlesim.state import FloatArray
 
 

@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-from particlesim.solvers.adaptive import (
-    DOP853,
-    DORMAND_PRINCE_54,
-    AdaptiveOptions,
-    adaptive_factory,
-)
+from particlesim.solvers import gauss_radau
+from particlesim.solvers.adaptive import AdaptiveOptions, adaptive_factory
 from particlesim.solvers.base import FixedStepper, SolverInfo, SolverOptions, Stepper, plan_steps
+from particlesim.solvers.coefficients import DOP853, DORMAND_PRINCE_54, EULER, MIDPOINT, RK3, RK4
 from particlesim.solvers.explicit_rk import rk_factory
 from particlesim.solvers.implicit import (
     ImplicitOptions,
@@ -25,7 +22,7 @@ from particlesim.solvers.symplectic import (
     splitting_factory,
     splitting_stability_limit,
 )
-from particlesim.solvers.tableau import EULER, MIDPOINT, RK3, RK4, ButcherTableau
+from particlesim.solvers.tableau import ButcherTableau
 
 SOLVERS: dict[str, SolverInfo] = {}
 
@@ -47,7 +44,7 @@ def _register_tableau(tab: ButcherTableau, description: str) -> None:
             description=description,
             make=rk_factory(tab),
             stability_limit_imag=tab.imaginary_stability_limit(),
-            options={"tableau": tab},
+            method={"tableau": tab},
         )
     )
 
@@ -70,7 +67,7 @@ def _register_splitting(name: str, order: int, ops: list[Op], description: str) 
             symplectic=True,
             requires_velocity_independent=True,
             stability_limit_imag=splitting_stability_limit(ops),
-            options={"ops": ops},
+            method={"ops": ops},
         )
     )
 
@@ -98,7 +95,7 @@ register(
         make=adaptive_factory(DORMAND_PRINCE_54),
         adaptive=True,
         stability_limit_imag=DORMAND_PRINCE_54.tableau.imaginary_stability_limit(),
-        options={"tableau": DORMAND_PRINCE_54.tableau, "pair": DORMAND_PRINCE_54},
+        method={"tableau": DORMAND_PRINCE_54.tableau, "pair": DORMAND_PRINCE_54},
         params=AdaptiveOptions,
     )
 )
@@ -115,7 +112,7 @@ register(
         make=adaptive_factory(DOP853),
         adaptive=True,
         stability_limit_imag=DOP853.tableau.imaginary_stability_limit(),
-        options={"tableau": DOP853.tableau, "pair": DOP853},
+        method={"tableau": DOP853.tableau, "pair": DOP853},
         params=AdaptiveOptions,
     )
 )
@@ -146,6 +143,7 @@ register(
         params=MidpointOptions,
     )
 )
+register(gauss_radau.INFO)
 
 
 def get_solver(name: str) -> SolverInfo:
