@@ -112,7 +112,10 @@ class ScipyReferenceStep:
                 a_vals.append(-k)
         shape = (3 * n, 3 * n)
         K = sp.coo_matrix(
-            (np.concatenate([kblk.ravel(), a_vals]), (np.concatenate([self.rows, a_rows]), np.concatenate([self.cols, a_cols]))),
+            (
+                np.concatenate([kblk.ravel(), a_vals]),
+                (np.concatenate([self.rows, a_rows]), np.concatenate([self.cols, a_cols])),
+            ),
             shape=shape,
         ).tocsr()
         D = sp.coo_matrix((dblk.ravel(), (self.rows, self.cols)), shape=shape).tocsr()
@@ -127,8 +130,13 @@ class ScipyReferenceStep:
             count[0] += 1
 
         dv, info = self.cg(
-            A, b, rtol=self.rtol, atol=0.0, maxiter=10 * 3 * n,
-            M=sp.diags(inv_diag), callback=counted,
+            A,
+            b,
+            rtol=self.rtol,
+            atol=0.0,
+            maxiter=10 * 3 * n,
+            M=sp.diags(inv_diag),
+            callback=counted,
         )
         if info != 0:
             raise RuntimeError(f"scipy cg did not converge (info {info})")
@@ -158,10 +166,17 @@ def _cloth_rows(n: int, steps: int, rounds: int) -> list[list[object]]:
     engine = "compiled" if getattr(stepper, "compiled", False) else "numpy"
     springs = len(setup.system.forces[1].i)
     ref_ms = 1e3 * t["scipy.sparse"] / steps if ref is not None else None
-    rows.append([f"{n}x{n} cloth ({n * n} particles, {springs} springs)", f"backward_euler ({engine})", ms, its,
-                 ref_ms if ref_ms is not None else "n/a",
-                 ref.iterations / max(ref_iters_steps(ref), 1) if ref is not None else "n/a",
-                 f"{ms / ref_ms:.3f}" if ref_ms else "n/a"])
+    rows.append(
+        [
+            f"{n}x{n} cloth ({n * n} particles, {springs} springs)",
+            f"backward_euler ({engine})",
+            ms,
+            its,
+            ref_ms if ref_ms is not None else "n/a",
+            ref.iterations / max(ref_iters_steps(ref), 1) if ref is not None else "n/a",
+            f"{ms / ref_ms:.3f}" if ref_ms else "n/a",
+        ]
+    )
     return rows
 
 
@@ -176,7 +191,15 @@ def run(smoke: bool = False) -> str:
         rows += _cloth_rows(n, steps, rounds)
     return report(
         "Implicit cloth steps (h = 1/60 s; CPU ms per step, median)",
-        ["scene", "solver", "ms / step", "CG its / step", "scipy.sparse ms / step", "scipy CG its / step", "ratio"],
+        [
+            "scene",
+            "solver",
+            "ms / step",
+            "CG its / step",
+            "scipy.sparse ms / step",
+            "scipy CG its / step",
+            "ratio",
+        ],
         rows,
     )
 

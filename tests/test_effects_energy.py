@@ -64,9 +64,8 @@ def balance_error(template: str, solver: str, h: float) -> tuple[float, float]:
         ("swirl", "symplectic_euler", 1),  # velocity-independent but non-conservative
         ("swirl", "verlet", 2),
         ("swirl", "rk4", 4),
-        ("damped_spring", "backward_euler", 1),  # implicit: trapezoidal quadrature of the power
-        ("damped_spring", "implicit_midpoint", 2),
-        ("drag_projectile", "implicit_midpoint", 2),
+        ("damped_spring", "backward_euler", 1),  # implicit: the power at the end state
+        ("damped_spring", "implicit_midpoint", 2),  # the power at the midpoint state
     ],
 )
 def test_energy_plus_dissipated_converges_at_the_solver_order(name, solver, order):
@@ -82,6 +81,14 @@ def test_energy_plus_dissipated_converges_at_the_solver_order(name, solver, orde
     assert 0.75 * 2**order <= e1 / e2 <= 3.0 * 2**order
     # and the error itself is the method's: (h omega)^p-sized, omega = 2 rad/s
     assert e2 <= 10 * (0.01 * 2.0) ** order
+
+
+def test_implicit_midpoint_balance_is_exact_with_linear_potentials():
+    """With the power taken at the midpoint state, K1 - K0 = h F(x_m, v_m).v_m exactly and a
+    linear potential changes by -h F_c.v_m: the balance closes to round-off for any drag."""
+    e1, d1 = balance_error(DRAG_PROJECTILE, "implicit_midpoint", 0.02)
+    assert abs(d1) > 0.3
+    assert e1 < 1e-13
 
 
 def test_conservative_scene_dissipates_nothing():

@@ -52,9 +52,7 @@ def test_accessors_take_batches_of_states(k, n, d, data):
 # Modules that still index the packed buffer themselves: the numerical internals (being
 # rewritten as compiled kernels in this round). Everything else goes through state.py.
 LAYOUT_INTERNALS = ("state.py", "system.py", "fast/", "solvers/", "forces/", "colliders/")
-_SLICING = re.compile(
-    r"\b(y|y0|ys|\w+\.y)\[(0|1)\]|\[\.\.\., ?[01], ?:, ?:\]|\[:, ?[01]\]\.T"
-)
+_SLICING = re.compile(r"\b(y|y0|ys|\w+\.y)\[(0|1)\]|\[\.\.\., ?[01], ?:, ?:\]|\[:, ?[01]\]\.T")
 
 
 def test_the_packed_layout_is_sliced_only_in_state_py():

@@ -95,8 +95,9 @@ def implicit_program(system: System) -> ImplicitProgram:
     fluids: list[tuple[np.ndarray, float, float, FloatArray]] = []
     anchors: list[tuple[np.ndarray, FloatArray, float, float, float]] = []
     springs: list[DampedSprings] = []
-    for f in system.forces:
-        kind = type(f)
+    for force in system.forces:
+        kind = type(force)
+        f: Any = force  # its parameter attributes, by exact class
         if kind is UniformGravity:
             sel = _members(f.idx, n)
             f_const[:, sel] += f.mg
@@ -155,7 +156,9 @@ COARSE_AGGREGATES = 48  # about this many aggregates in the coarse space of the 
 COARSE_MIN_PARTICLES = 64  # fewer particles joined by springs: block Jacobi alone
 
 
-def coarse_space(n: int, program: ImplicitProgram, free: FloatArray) -> tuple[np.ndarray, FloatArray]:
+def coarse_space(
+    n: int, program: ImplicitProgram, free: FloatArray
+) -> tuple[np.ndarray, FloatArray]:
     """The aggregates of the two-level preconditioner: agg (n,) and the coarse factor's
     storage (3G, 3G) (0 x 0: none). Built once per run from the spring graph."""
     from particlesim.fast.implicit_kernels import aggregate
@@ -259,7 +262,9 @@ class _CompiledImplicit:
             tol=getattr(st, "tol", 0.0),
             max_iter=getattr(st, "max_iter", 0),
         )
-        st.failure = Failure(k + 1, st.t, [], reason=f"{reason} at h = {st.step_size(k):g} s; try a smaller h")
+        st.failure = Failure(
+            k + 1, st.t, [], reason=f"{reason} at h = {st.step_size(k):g} s; try a smaller h"
+        )
 
 
 class CompiledBackwardEulerStepper(_CompiledImplicit, BackwardEulerStepper):
@@ -273,11 +278,13 @@ class CompiledBackwardEulerStepper(_CompiledImplicit, BackwardEulerStepper):
     def _kernel(
         self, y: FloatArray, out: FloatArray, k0: int, count: int, stats: Any, energy: Any
     ) -> tuple[int, int]:
-        from particlesim.fast.implicit_kernels import backward_euler_steps
+        from particlesim.fast import implicit_kernels
+
+        kernel: Any = implicit_kernels.backward_euler_steps
 
         copy_back = not self.system.post_step
         work_y = y if copy_back else y.copy()
-        done, status = backward_euler_steps(
+        done, status = kernel(
             work_y, out, self.h, self.h_last, k0, self.n_steps, count, self.c_mode,
             self.cg_tol, self.cg_max_iter, bool(self.system.nonconservative), self.c_m,
             self.c_inv_m, self.c_free, *self.prog, self.agg, self.lc, stats, energy,
@@ -296,11 +303,13 @@ class CompiledImplicitMidpointStepper(_CompiledImplicit, ImplicitMidpointStepper
     def _kernel(
         self, y: FloatArray, out: FloatArray, k0: int, count: int, stats: Any, energy: Any
     ) -> tuple[int, int]:
-        from particlesim.fast.implicit_kernels import midpoint_steps
+        from particlesim.fast import implicit_kernels
+
+        kernel: Any = implicit_kernels.midpoint_steps
 
         copy_back = not self.system.post_step
         work_y = y if copy_back else y.copy()
-        done, status = midpoint_steps(
+        done, status = kernel(
             work_y, out, self.h, self.h_last, k0, self.n_steps, count, self.c_mode,
             self.cg_tol, self.cg_max_iter, self.iteration == "newton", self.tol,
             self.max_iter, bool(self.system.nonconservative), self.c_m, self.c_inv_m,
@@ -334,5 +343,5 @@ def implicit_stepper(
     implicit_program(system)  # refuse early, before numba is imported
     stepper: BackwardEulerStepper | ImplicitMidpointStepper = cls(
         system, y0, t0, t_end, h, **options
-    )
+    )  # type: ignore[assignment]
     return stepper

@@ -28,13 +28,32 @@ import math
 import numba
 import numpy as np
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
+# every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
 
 
 # -- forces ------------------------------------------------------------------------------
-@numba.njit(**_JIT)
-def forces(x, v, f_const, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r,
-           sp_i, sp_j, sp_k, sp_c, sp_r, F):  # pragma: no cover - compiled
+@_jit
+def forces(
+    x,
+    v,
+    f_const,
+    fl_on,
+    fl_k,
+    fl_c,
+    fl_w,
+    an_i,
+    an_p,
+    an_k,
+    an_c,
+    an_r,
+    sp_i,
+    sp_j,
+    sp_k,
+    sp_c,
+    sp_r,
+    F,
+):  # pragma: no cover - compiled
     """F (d, n) = the total force at (x, v); returns the non-conservative power (W)."""
     d, n = x.shape
     power = 0.0
@@ -89,7 +108,7 @@ def forces(x, v, f_const, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r,
     return power
 
 
-@numba.njit(**_JIT)
+@_jit
 def nc_power(x, v, fl_on, fl_k, fl_c, fl_w, an_i, an_c, sp_i, sp_j, sp_c):  # pragma: no cover
     """Power (W) of the non-conservative forces alone at (x, v)."""
     d, n = x.shape
@@ -123,7 +142,7 @@ def nc_power(x, v, fl_on, fl_k, fl_c, fl_w, an_i, an_c, sp_i, sp_j, sp_c):  # pr
     return power
 
 
-@numba.njit(**_JIT)
+@_jit
 def elastic_product(x, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_r, dx, out):  # pragma: no cover
     """out (d, n) = K_el dx: the conservative stiffness alone (exact), for the numerical
     damping of backward Euler."""
@@ -169,9 +188,34 @@ def elastic_product(x, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_r, dx, out):
 
 
 # -- the operator ------------------------------------------------------------------------
-@numba.njit(**_JIT)
-def assemble(x, v, tau, definite, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c,
-             an_r, sp_i, sp_j, sp_k, sp_c, sp_r, want_k, kin, kout, diag, offd):  # pragma: no cover
+@_jit
+def assemble(
+    x,
+    v,
+    tau,
+    definite,
+    m,
+    free,
+    fl_on,
+    fl_k,
+    fl_c,
+    fl_w,
+    an_i,
+    an_p,
+    an_k,
+    an_c,
+    an_r,
+    sp_i,
+    sp_j,
+    sp_k,
+    sp_c,
+    sp_r,
+    want_k,
+    kin,
+    kout,
+    diag,
+    offd,
+):  # pragma: no cover
     """The blocks of A(tau) at (x, v) into ``diag`` (n, 3, 3) and ``offd`` (P, 3, 3), and with
     ``want_k`` kout (d, n) = K kin with the same K (the right-hand side of backward Euler)."""
     d, n = x.shape
@@ -285,7 +329,7 @@ def assemble(x, v, tau, definite, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, 
                     diag[i, r, s] = 1.0 if r == s else 0.0
 
 
-@numba.njit(**_JIT)
+@_jit
 def matvec(diag, offd, sp_i, sp_j, free, p, out):  # pragma: no cover - compiled
     """out = A p for particle-major 3-vectors p, out (n, 3) (filtered: 0 on pinned ones)."""
     n = p.shape[0]
@@ -309,7 +353,7 @@ def matvec(diag, offd, sp_i, sp_j, free, p, out):  # pragma: no cover - compiled
             out[i, 2] = 0.0
 
 
-@numba.njit(**_JIT)
+@_jit
 def invert_blocks(diag, free, inv):  # pragma: no cover - compiled
     """inv[i] = diag[i]^-1 (3x3 by cofactors), 0 for pinned particles (the filter)."""
     n = diag.shape[0]
@@ -336,7 +380,7 @@ def invert_blocks(diag, free, inv):  # pragma: no cover - compiled
         inv[i, 2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * g
 
 
-@numba.njit(**_JIT)
+@_jit
 def _dot(a, b):  # pragma: no cover - compiled
     d, n = a.shape
     acc = 0.0
@@ -346,7 +390,7 @@ def _dot(a, b):  # pragma: no cover - compiled
     return acc
 
 
-@numba.njit(**_JIT)
+@_jit
 def aggregate(n, sp_i, sp_j, free, size):  # pragma: no cover - compiled
     """Group the free particles that springs join into connected aggregates of about ``size``
     particles (breadth-first from the lowest unassigned index; remnants smaller than size/2
@@ -411,7 +455,7 @@ def aggregate(n, sp_i, sp_j, free, size):  # pragma: no cover - compiled
     return agg, kept
 
 
-@numba.njit(**_JIT)
+@_jit
 def coarse_setup(diag, offd, sp_i, sp_j, free, agg, lc):  # pragma: no cover - compiled
     """The Galerkin coarse operator P^T A P of piecewise-constant aggregates (3 translations
     each) into ``lc`` (3G, 3G), then its Cholesky factor (lower) in place. False when the
@@ -455,7 +499,7 @@ def coarse_setup(diag, offd, sp_i, sp_j, free, agg, lc):  # pragma: no cover - c
     return True
 
 
-@numba.njit(**_JIT)
+@_jit
 def _coarse_solve(lc, rc):  # pragma: no cover - compiled
     """rc <- (L L^T)^-1 rc with the factor from :func:`coarse_setup`."""
     m = lc.shape[0]
@@ -471,7 +515,7 @@ def _coarse_solve(lc, rc):  # pragma: no cover - compiled
         rc[i] = acc / lc[i, i]
 
 
-@numba.njit(**_JIT)
+@_jit
 def _precondition(inv, agg, lc, coarse, r, s, rc):  # pragma: no cover - compiled
     """s = B r for the two-level additive preconditioner B = blockdiag(A)^-1 + P A_c^-1 P^T
     (just the block-Jacobi part when ``coarse`` is off); returns r . s."""
@@ -502,9 +546,10 @@ def _precondition(inv, agg, lc, coarse, r, s, rc):  # pragma: no cover - compile
     return rs
 
 
-@numba.njit(**_JIT)
-def pcg(diag, offd, inv, agg, lc, coarse, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p,
-        ap):  # pragma: no cover - compiled
+@_jit
+def pcg(
+    diag, offd, inv, agg, lc, coarse, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap
+):  # pragma: no cover - compiled
     """Solve A z = b ((d, n) each; b filtered in place) by preconditioned CG from z = 0 (see
     :func:`_precondition`). ``r``, ``s``, ``p``, ``ap`` are (n, 3) particle-major work vectors.
 
@@ -560,10 +605,43 @@ def pcg(diag, offd, inv, agg, lc, coarse, sp_i, sp_j, free, b, tol, max_iter, z,
     return 2, its, its
 
 
-@numba.njit(**_JIT)
-def solve(x, v, tau, mode, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r,
-          sp_i, sp_j, sp_k, sp_c, sp_r, b, tol, max_iter, diag, offd, inv, agg, lc, z, r, s,
-          p, ap, stats):  # pragma: no cover - compiled
+@_jit
+def solve(
+    x,
+    v,
+    tau,
+    mode,
+    m,
+    free,
+    fl_on,
+    fl_k,
+    fl_c,
+    fl_w,
+    an_i,
+    an_p,
+    an_k,
+    an_c,
+    an_r,
+    sp_i,
+    sp_j,
+    sp_k,
+    sp_c,
+    sp_r,
+    b,
+    tol,
+    max_iter,
+    diag,
+    offd,
+    inv,
+    agg,
+    lc,
+    z,
+    r,
+    s,
+    p,
+    ap,
+    stats,
+):  # pragma: no cover - compiled
     """Solve A(tau) z = b at (x, v), A already assembled in (diag, offd) with the Jacobian of
     ``mode`` (0 auto: exact, then definite after negative curvature; 1 exact; 2 definite).
 
@@ -573,26 +651,53 @@ def solve(x, v, tau, mode, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, a
     invert_blocks(diag, free, inv)
     coarse = lc.shape[0] > 0 and coarse_setup(diag, offd, sp_i, sp_j, free, agg, lc)
     bb = b.copy()
-    status, its, prods = pcg(diag, offd, inv, agg, lc, coarse, sp_i, sp_j, free, b, tol,
-                             max_iter, z, r, s, p, ap)
+    status, its, prods = pcg(
+        diag, offd, inv, agg, lc, coarse, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap
+    )
     stats[0] += its
     stats[1] += prods
     if status == 1 and mode == 0:
         stats[2] += 1
-        assemble(x, v, tau, True, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c,
-                 an_r, sp_i, sp_j, sp_k, sp_c, sp_r, False, ap, ap, diag, offd)
+        assemble(
+            x,
+            v,
+            tau,
+            True,
+            m,
+            free,
+            fl_on,
+            fl_k,
+            fl_c,
+            fl_w,
+            an_i,
+            an_p,
+            an_k,
+            an_c,
+            an_r,
+            sp_i,
+            sp_j,
+            sp_k,
+            sp_c,
+            sp_r,
+            False,
+            ap,
+            ap,
+            diag,
+            offd,
+        )
         invert_blocks(diag, free, inv)
         coarse = lc.shape[0] > 0 and coarse_setup(diag, offd, sp_i, sp_j, free, agg, lc)
         b[:, :] = bb
-        status, its, prods = pcg(diag, offd, inv, agg, lc, coarse, sp_i, sp_j, free, b, tol,
-                                 max_iter, z, r, s, p, ap)
+        status, its, prods = pcg(
+            diag, offd, inv, agg, lc, coarse, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap
+        )
         stats[0] += its
         stats[1] += prods
     return status
 
 
 # -- whole steps -------------------------------------------------------------------------
-@numba.njit(**_JIT)
+@_jit
 def _finite(y):  # pragma: no cover - compiled
     acc = 0.0
     for a in range(y.shape[0]):
@@ -602,7 +707,7 @@ def _finite(y):  # pragma: no cover - compiled
     return math.isfinite(acc)
 
 
-@numba.njit(**_JIT)
+@_jit
 def _copy_state(src, dst):  # pragma: no cover - compiled
     for a in range(src.shape[0]):
         for c in range(src.shape[1]):
@@ -610,11 +715,42 @@ def _copy_state(src, dst):  # pragma: no cover - compiled
                 dst[a, c, i] = src[a, c, i]
 
 
-@numba.njit(**_JIT)
-def backward_euler_steps(y, out, h, h_last, k0, n_total, n_steps, mode, tol, max_iter,
-                         track, m, inv_m, free, f_const, fl_on, fl_k, fl_c, fl_w, an_i, an_p,
-                         an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, agg, lc, stats,
-                         energy):  # pragma: no cover - compiled
+@_jit
+def backward_euler_steps(
+    y,
+    out,
+    h,
+    h_last,
+    k0,
+    n_total,
+    n_steps,
+    mode,
+    tol,
+    max_iter,
+    track,
+    m,
+    inv_m,
+    free,
+    f_const,
+    fl_on,
+    fl_k,
+    fl_c,
+    fl_w,
+    an_i,
+    an_p,
+    an_k,
+    an_c,
+    an_r,
+    sp_i,
+    sp_j,
+    sp_k,
+    sp_c,
+    sp_r,
+    agg,
+    lc,
+    stats,
+    energy,
+):  # pragma: no cover - compiled
     """Up to ``n_steps`` linearized backward Euler steps from step index k0 (``n_total`` steps
     in the run, the last of length ``h_last``), each from ``y`` into ``out`` and copied back.
 
@@ -642,22 +778,98 @@ def backward_euler_steps(y, out, h, h_last, k0, n_total, n_steps, mode, tol, max
         hk = h_last if k == n_total - 1 else h
         x0 = y[0]
         v0 = y[1]
-        forces(x0, v0, f_const, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r,
-               sp_i, sp_j, sp_k, sp_c, sp_r, F)
+        forces(
+            x0,
+            v0,
+            f_const,
+            fl_on,
+            fl_k,
+            fl_c,
+            fl_w,
+            an_i,
+            an_p,
+            an_k,
+            an_c,
+            an_r,
+            sp_i,
+            sp_j,
+            sp_k,
+            sp_c,
+            sp_r,
+            F,
+        )
         for c in range(d):
             for i in range(n):
                 kin[c, i] = hk * v0[c, i]
         # A(h) and, in the same pass, K (h v0) with the same Jacobian
-        assemble(x0, v0, hk, mode == 2, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k,
-                 an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, True, kin, kout, diag, offd)
+        assemble(
+            x0,
+            v0,
+            hk,
+            mode == 2,
+            m,
+            free,
+            fl_on,
+            fl_k,
+            fl_c,
+            fl_w,
+            an_i,
+            an_p,
+            an_k,
+            an_c,
+            an_r,
+            sp_i,
+            sp_j,
+            sp_k,
+            sp_c,
+            sp_r,
+            True,
+            kin,
+            kout,
+            diag,
+            offd,
+        )
         stats[1] += 1
         for c in range(d):
             for i in range(n):
                 # m (F / m) with 1/m = 0 on pinned particles, like the numpy stepper
                 b[c, i] = hk * (m[i] * (F[c, i] * inv_m[i]) + kout[c, i])
-        status = solve(x0, v0, hk, mode, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k,
-                       an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, b, tol, max_iter, diag, offd,
-                       inv, agg, lc, z, r, s, p, ap, stats)
+        status = solve(
+            x0,
+            v0,
+            hk,
+            mode,
+            m,
+            free,
+            fl_on,
+            fl_k,
+            fl_c,
+            fl_w,
+            an_i,
+            an_p,
+            an_k,
+            an_c,
+            an_r,
+            sp_i,
+            sp_j,
+            sp_k,
+            sp_c,
+            sp_r,
+            b,
+            tol,
+            max_iter,
+            diag,
+            offd,
+            inv,
+            agg,
+            lc,
+            z,
+            r,
+            s,
+            p,
+            ap,
+            stats,
+        )
         stats[3] += 1
         if status != 0:
             return step, 1 + status
@@ -676,17 +888,52 @@ def backward_euler_steps(y, out, h, h_last, k0, n_total, n_steps, mode, tol, max
         if math.isfinite(lost):
             energy[1] += lost
         if track:
-            energy[0] -= hk * nc_power(out[0], out[1], fl_on, fl_k, fl_c, fl_w, an_i, an_c,
-                                       sp_i, sp_j, sp_c)
+            energy[0] -= hk * nc_power(
+                out[0], out[1], fl_on, fl_k, fl_c, fl_w, an_i, an_c, sp_i, sp_j, sp_c
+            )
         _copy_state(out, y)
     return n_steps, 0
 
 
-@numba.njit(**_JIT)
-def midpoint_steps(y, out, h, h_last, k0, n_total, n_steps, mode, tol, max_iter, newton,
-                   newton_tol, newton_max, track, m, inv_m, free, f_const, fl_on, fl_k, fl_c,
-                   fl_w, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, agg, lc,
-                   stats, energy):  # pragma: no cover - compiled
+@_jit
+def midpoint_steps(
+    y,
+    out,
+    h,
+    h_last,
+    k0,
+    n_total,
+    n_steps,
+    mode,
+    tol,
+    max_iter,
+    newton,
+    newton_tol,
+    newton_max,
+    track,
+    m,
+    inv_m,
+    free,
+    f_const,
+    fl_on,
+    fl_k,
+    fl_c,
+    fl_w,
+    an_i,
+    an_p,
+    an_k,
+    an_c,
+    an_r,
+    sp_i,
+    sp_j,
+    sp_k,
+    sp_c,
+    sp_r,
+    agg,
+    lc,
+    stats,
+    energy,
+):  # pragma: no cover - compiled
     """Up to ``n_steps`` implicit midpoint steps (Newton, or fixed-point when not ``newton``),
     like :func:`backward_euler_steps`. The midpoint velocity v_m solves
     M (v_m - v0) - h/2 F(x0 + h/2 v_m, v_m) = 0, iterated until max |delta v_m| <=
@@ -723,20 +970,95 @@ def midpoint_steps(y, out, h, h_last, k0, n_total, n_steps, mode, tol, max_iter,
             for c in range(d):
                 for i in range(n):
                     xm[c, i] = x0[c, i] + half * vm[c, i]
-            forces(xm, vm, f_const, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r,
-                   sp_i, sp_j, sp_k, sp_c, sp_r, F)
+            forces(
+                xm,
+                vm,
+                f_const,
+                fl_on,
+                fl_k,
+                fl_c,
+                fl_w,
+                an_i,
+                an_p,
+                an_k,
+                an_c,
+                an_r,
+                sp_i,
+                sp_j,
+                sp_k,
+                sp_c,
+                sp_r,
+                F,
+            )
             stats[3] += 1
             if newton:
                 for c in range(d):
                     for i in range(n):
                         acc = F[c, i] * inv_m[i]
                         b[c, i] = -(m[i] * (vm[c, i] - v0[c, i]) - half * (m[i] * acc))
-                assemble(xm, vm, half, mode == 2, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p,
-                         an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, False, b, b, diag,
-                         offd)
-                status = solve(xm, vm, half, mode, m, free, fl_on, fl_k, fl_c, fl_w, an_i,
-                               an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, b, tol,
-                               max_iter, diag, offd, inv, agg, lc, z, r, s, p, ap, stats)
+                assemble(
+                    xm,
+                    vm,
+                    half,
+                    mode == 2,
+                    m,
+                    free,
+                    fl_on,
+                    fl_k,
+                    fl_c,
+                    fl_w,
+                    an_i,
+                    an_p,
+                    an_k,
+                    an_c,
+                    an_r,
+                    sp_i,
+                    sp_j,
+                    sp_k,
+                    sp_c,
+                    sp_r,
+                    False,
+                    b,
+                    b,
+                    diag,
+                    offd,
+                )
+                status = solve(
+                    xm,
+                    vm,
+                    half,
+                    mode,
+                    m,
+                    free,
+                    fl_on,
+                    fl_k,
+                    fl_c,
+                    fl_w,
+                    an_i,
+                    an_p,
+                    an_k,
+                    an_c,
+                    an_r,
+                    sp_i,
+                    sp_j,
+                    sp_k,
+                    sp_c,
+                    sp_r,
+                    b,
+                    tol,
+                    max_iter,
+                    diag,
+                    offd,
+                    inv,
+                    agg,
+                    lc,
+                    z,
+                    r,
+                    s,
+                    p,
+                    ap,
+                    stats,
+                )
                 if status != 0:
                     return step, 1 + status
             else:
@@ -768,7 +1090,8 @@ def midpoint_steps(y, out, h, h_last, k0, n_total, n_steps, mode, tol, max_iter,
                 for i in range(n):
                     xm[c, i] = 0.5 * (x0[c, i] + out[0, c, i])
                     vm[c, i] = 0.5 * (v0[c, i] + out[1, c, i])
-            energy[0] -= hk * nc_power(xm, vm, fl_on, fl_k, fl_c, fl_w, an_i, an_c, sp_i, sp_j,
-                                       sp_c)
+            energy[0] -= hk * nc_power(
+                xm, vm, fl_on, fl_k, fl_c, fl_w, an_i, an_c, sp_i, sp_j, sp_c
+            )
         _copy_state(out, y)
     return n_steps, 0
