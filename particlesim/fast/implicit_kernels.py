@@ -275,6 +275,10 @@ def assemble(
                 kout[r, i] += kx
     for p in range(sp_i.shape[0]):
         a, b = sp_i[p], sp_j[p]
+        if d < 3:  # the unused rows and columns of a block stay 0
+            for r in range(3):
+                for c in range(3):
+                    offd[p, r, c] = 0.0
         s2 = 0.0
         for c in range(d):
             ub[c] = x[c, a] - x[c, b]
