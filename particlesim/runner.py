@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from particlesim import jsonutil
+from particlesim import drawing, jsonutil
 from particlesim.build import Setup
 from particlesim.engine import Outcome, integrate
 from particlesim.interrupt import StopRequest, stop_requests
@@ -59,6 +59,9 @@ class RunSummary:
     collisions: int | None = None  # impacts on colliders over the run (scenes with colliders)
     profile: dict[str, Any] | None = None  # per-effect cost (run --profile)
     signal: str | None = None  # "SIGINT" or "SIGTERM" when a signal stopped the run
+    engine: str = "numpy"  # the implementation that stepped the run: "compiled" or "numpy"
+    threads: int = 1  # threads its kernels used
+    engine_note: str | None = None  # why numpy ran when the compiled engine was asked for
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -144,6 +147,7 @@ def run(
     handle_signals: bool = True,
     max_energy_growth: float | None = None,
     stability: StabilityReport | None = None,
+    notify: Callable[[str], None] | None = None,
     author: str | None = None,
 ) -> RunSummary:
     """Integrate ``setup`` and write ``trajectory.h5`` (and plots) into ``out_dir``.
@@ -158,7 +162,9 @@ def run(
     ``max_energy_growth``: stop as "diverged" when |K| + |U| exceeds that factor of its initial
     value (see :func:`energy_growth_check`). ``stability``: the pre-run report (computed when None);
     an unstable verdict becomes a warning in the summary (``particlesim run --strict`` refuses
-    such a run before calling this). ``author``: the file's ``h5md/author@name`` (default
+    such a run before calling this). ``notify(message)``: told before kernels are compiled for a
+    scene whose combination is not cached yet (see :mod:`particlesim.implementation`).
+    ``author``: the file's ``h5md/author@name`` (default
     :func:`particlesim.output.h5md.default_author`).
     """
     if stability is None:
@@ -191,6 +197,7 @@ def run(
             max_energy_growth,
             stability,
             warnings,
+            notify,
             author,
         )
 
@@ -206,13 +213,14 @@ def _run(
     max_energy_growth: float | None,
     stability: StabilityReport,
     warnings: list[str],
+    notify: Callable[[str], None] | None,
     author: str | None = None,
 ) -> RunSummary:
     system = setup.system
     spec = setup.scene.output
     # making the stepper may compile or load compiled kernels: that is set-up, not integration
     made = time.perf_counter()
-    stepper = setup.make_stepper()
+    stepper, implementation = setup.choose_stepper(notify)
     setup_time_s += time.perf_counter() - made
     observables: dict[str, Callable[[], float]] = {}
     tracks = bool(system.nonconservative) or bool(system.post_step)
@@ -247,6 +255,10 @@ def _run(
             "every": setup.every,
             "solver_options": setup.solver_options,
             "stability": stability.to_dict(),
+            "drawables": drawing.to_json(setup.drawables()),  # what `animate` draws
+            "engine": implementation.engine.value,
+            "threads": implementation.threads,
+            "engine_note": implementation.note,
         },
         flush_frames=spec.flush_frames,
         flush_seconds=spec.flush_seconds,
@@ -345,15 +357,21 @@ def _run(
         numerical_dissipation=stepper.numerical_dissipation if stepper.damps_numerically else None,
         collisions=collisions,
         profile=profile,
+        engine=implementation.engine.value,
+        threads=implementation.threads,
+        engine_note=implementation.note,
     )
 
 
 def connectivity(setup: Setup) -> dict[str, np.ndarray]:
-    """The scene's bonds for ``/connectivity`` of the file: ``springs`` (P, 2), the particle
-    index pairs of every spring force in scene order (empty dict: no springs)."""
-    springs: list[Any] = [f for f in setup.system.forces if f.kind == "spring"]
-    pairs = [np.stack([np.asarray(f.i), np.asarray(f.j)], axis=1) for f in springs]
-    return {"springs": np.concatenate(pairs)} if pairs else {}
+    """The scene's bonds for ``/connectivity`` of the file: each name an effect declared in its
+    drawing (:class:`particlesim.drawing.Links` ``bonds``; springs: ``springs``) -> the particle
+    index pairs (P, 2), in scene order (empty dict: none)."""
+    bonds: dict[str, list[tuple[int, int]]] = {}
+    for item in setup.drawables():
+        if isinstance(item, drawing.Links) and item.bonds:
+            bonds.setdefault(item.bonds, []).extend(item.pairs)
+    return {name: np.asarray(pairs, dtype=np.int64).reshape(-1, 2) for name, pairs in bonds.items()}
 
 
 def _charges(setup: Setup) -> np.ndarray | None:

@@ -220,7 +220,9 @@ class _CompiledImplicit:
         stop = min(st.n_steps, st.steps + n)
         while st.steps < stop and st.failure is None:
             k = st.steps
-            count = 1 if self.system.post_step else stop - k
+            # one step per call when something must happen between steps (post-step effects,
+            # the per-step energy statistics, computed from the numpy energies)
+            count = 1 if self.system.post_step or st.track_energy else stop - k
             stats = np.zeros(4, dtype=np.int64)
             energy = np.zeros(2)
             done, status = self._kernel(self.y, self.out, k, count, stats, energy)
@@ -238,6 +240,8 @@ class _CompiledImplicit:
             if status:
                 self._fail(status)
                 return
+            if st.track_energy:
+                st._track_energy()
 
     def _account(self, stats: Any, energy: Any) -> None:
         st: Any = self
