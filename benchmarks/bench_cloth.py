@@ -15,10 +15,13 @@ with ``cg_tol = 1e-8`` like the reference. ``python -m benchmarks.bench_cloth [-
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from benchmarks._common import have, interleaved, main, report
 from particlesim.build import Setup, load
+from particlesim.implementation import Engine
 
 H = 1.0 / 60.0
 K_SPRING = 2000.0
@@ -146,60 +149,109 @@ class ScipyReferenceStep:
         self.y[0] = x + h * self.y[1]
 
 
-def _cloth_rows(n: int, steps: int, rounds: int) -> list[list[object]]:
-    setup = load(cloth_scene(n), text=True)
-    stepper = setup.make_stepper()
-    stepper.advance(1)  # compile / load kernels outside the timing
-    rows: list[list[object]] = []
+def _per_step(stepper, steps: int, rounds: int, extra: dict | None = None) -> dict[str, float]:
+    """Median CPU seconds per step of ``stepper`` (and of the ``extra`` variants, each taking
+    ``steps`` steps per round), interleaved."""
     variants = {"particlesim": lambda: stepper.advance(steps)}
+    variants.update(extra or {})
+    t = interleaved(variants, rounds)
+    return {k: v / steps for k, v in t.items()}
+
+
+def _engine(setup: Setup, engine: str):
+    setup.engine = Engine(engine)
+    stepper = setup.make_stepper()
+    stepper.advance(1)  # compile / load the kernels, first linearization, outside the timing
+    return stepper
+
+
+def _its(stepper, before: tuple[int, int]) -> float:
+    its, steps = before
+    return (stepper.stats.get("cg_iterations", 0) - its) / max(stepper.steps - steps, 1)
+
+
+def run(smoke: bool = False) -> str:
+    small, large = (6, 8) if smoke else (32, 64)
+    steps, rounds = (2, 1) if smoke else (10, 5)
+    rows: list[list[object]] = []
+    # target 1: small x small cloth against the scipy.sparse reference, and the numpy engine
+    setup = load(cloth_scene(small), text=True)
+    compiled = _engine(setup, "compiled")
+    extra = {}
     ref = None
     if have("scipy"):
         ref = ScipyReferenceStep(setup)
         ref.step()
-        variants["scipy.sparse"] = lambda: [ref.step() for _ in range(steps)]
-    its0 = stepper.stats.get("cg_iterations", 0)
-    steps0 = stepper.steps
-    t = interleaved(variants, rounds)
-    done = stepper.steps - steps0
-    ms = 1e3 * t["particlesim"] / steps
-    its = (stepper.stats.get("cg_iterations", 0) - its0) / max(done, 1)
-    engine = "compiled" if getattr(stepper, "compiled", False) else "numpy"
+        extra["scipy"] = lambda: [ref.step() for _ in range(steps)]
+    before = (compiled.stats["cg_iterations"], compiled.steps)
+    ref_its0 = ref.iterations if ref is not None else 0
+    t = _per_step(compiled, steps, rounds, extra)
     springs = len(setup.system.forces[1].i)
-    ref_ms = 1e3 * t["scipy.sparse"] / steps if ref is not None else None
+    label = f"{small}x{small} cloth ({small * small} particles, {springs} springs)"
+    ref_ms = 1e3 * t["scipy"] if ref is not None else None
+    ref_its = (ref.iterations - ref_its0) / (steps * (rounds + 1)) if ref is not None else None
     rows.append(
         [
-            f"{n}x{n} cloth ({n * n} particles, {springs} springs)",
-            f"backward_euler ({engine})",
-            ms,
-            its,
-            ref_ms if ref_ms is not None else "n/a",
-            ref.iterations / max(ref_iters_steps(ref), 1) if ref is not None else "n/a",
-            f"{ms / ref_ms:.3f}" if ref_ms else "n/a",
+            label,
+            "backward_euler, compiled",
+            1e3 * t["particlesim"],
+            _its(compiled, before),
+            f"{1e3 * t['particlesim'] / ref_ms:.3f}x scipy.sparse" if ref_ms else "n/a",
+            "<= 0.3x",
         ]
     )
-    return rows
-
-
-def ref_iters_steps(ref: ScipyReferenceStep) -> int:
-    return getattr(ref, "_steps", 0)
-
-
-def run(smoke: bool = False) -> str:
-    sizes = [(8, 3, 2)] if smoke else [(32, 20, 5), (64, 10, 5)]
-    rows: list[list[object]] = []
-    for n, steps, rounds in sizes:
-        rows += _cloth_rows(n, steps, rounds)
-    return report(
-        "Implicit cloth steps (h = 1/60 s; CPU ms per step, median)",
+    if ref is not None:
+        rows.append([label, "scipy.sparse reference (Jacobi PCG)", ref_ms, ref_its, "1", ""])
+    numpy_setup = load(cloth_scene(small), text=True)
+    numpy_stepper = _engine(numpy_setup, "numpy")
+    before = (numpy_stepper.stats["cg_iterations"], numpy_stepper.steps)
+    tn = _per_step(numpy_stepper, 1 if not smoke else 1, 1 if not smoke else 1)
+    rows.append(
         [
-            "scene",
-            "solver",
-            "ms / step",
-            "CG its / step",
-            "scipy.sparse ms / step",
-            "scipy CG its / step",
-            "ratio",
-        ],
+            label,
+            "backward_euler, numpy",
+            1e3 * tn["particlesim"],
+            _its(numpy_stepper, before),
+            f"{1e3 * tn['particlesim'] / ref_ms:.3f}x scipy.sparse" if ref_ms else "n/a",
+            "",
+        ]
+    )
+    # target 2: large x large cloth in real time (the reference's tolerance, and a game's)
+    for tol in (1e-8, 1e-3):
+        big = load(cloth_scene(large, cg_tol=tol), text=True)
+        st = _engine(big, "compiled")
+        before = (st.stats["cg_iterations"], st.steps)
+        tb = _per_step(st, steps, rounds)
+        springs = len(big.system.forces[1].i)
+        rows.append(
+            [
+                f"{large}x{large} cloth ({large * large} particles, {springs} springs)",
+                f"backward_euler, compiled, cg_tol {tol:g}",
+                1e3 * tb["particlesim"],
+                _its(st, before),
+                f"{1e3 * tb['particlesim'] / 16.7:.2f}x real time",
+                "<= 16.7 ms",
+            ]
+        )
+    # target 3: the bundled stiff chain with implicit_midpoint
+    chain = load(str(Path(__file__).resolve().parent.parent / "configs" / "stiff_chain.yaml"))
+    st = _engine(chain, "compiled")
+    before = (st.stats["cg_iterations"], st.steps)
+    n = 20 if smoke else 200
+    tc = _per_step(st, n, rounds)
+    rows.append(
+        [
+            "stiff_chain.yaml (8 beads)",
+            "implicit_midpoint, compiled",
+            1e3 * tc["particlesim"],
+            _its(st, before),
+            "",
+            "<= 1 ms",
+        ]
+    )
+    return report(
+        "Implicit steps (CPU ms per step, median; h = 1/60 s for the cloths, 0.02 s for the chain)",
+        ["scene", "solver", "ms / step", "CG its / step", "ratio", "target"],
         rows,
     )
 

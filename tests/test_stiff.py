@@ -13,9 +13,10 @@ from particlesim.forces.drag import LinearDrag
 from particlesim.forces.gravity import UniformGravity
 from particlesim.forces.spring import DampedSprings
 from particlesim.forces.wind import Wind
+from particlesim.implementation import Engine
 from particlesim.solvers import SOLVERS
 from particlesim.solvers.base import FixedStepper
-from particlesim.solvers.implicit import ImplicitMidpointStepper
+from particlesim.solvers.implicit import BackwardEulerStepper, ImplicitMidpointStepper
 from particlesim.state import pack
 from particlesim.system import System
 
@@ -160,30 +161,23 @@ forces:
 """
 
 
-def _stepper(setup, engine: str, monkeypatch):
-    monkeypatch.setenv("PARTICLESIM_ENGINE", engine)
-    monkeypatch.setenv("PARTICLESIM_FAST", "1" if engine == "compiled" else "0")
-    if engine == "compiled" and setup.solver.name in IMPLICIT:
-        return implicit_stepper(
-            setup.solver.name,
-            setup.system,
-            setup.state.y,
-            0.0,
-            setup.duration,
-            setup.h,
-            dict(setup.solver_options),
-        )
-    return setup.make_stepper()
+def make(setup, engine: str):
+    """The run's stepper on ``engine`` (the implicit solvers: compiled there, always)."""
+    setup.engine = Engine(engine)
+    st = setup.make_stepper()
+    if setup.solver.name in IMPLICIT:
+        assert getattr(st, "compiled", False) == (engine == "compiled")
+    return st
 
 
 @pytest.mark.parametrize("engine", ["numpy", "compiled"])
 @pytest.mark.parametrize("solver", list(SOLVERS))
-def test_pinned_particles_stay_put_to_the_bit(solver, engine, monkeypatch):
+def test_pinned_particles_stay_put_to_the_bit(solver, engine):
     setup = particlesim.load(SPRINGY.format(h=1e-3, solver=solver), text=True)
     fixed = setup.system.fixed
     assert fixed.tolist() == [True, False, False, True]
     y0 = setup.state.y.copy()
-    st = _stepper(setup, engine, monkeypatch)
+    st = make(setup, engine)
     st.advance(50)
     assert st.failure is None
     assert np.array_equal(st.y[:, :, fixed], y0[:, :, fixed])  # to the bit
@@ -352,18 +346,7 @@ def test_damped_chain_balance_at_h_omega_4_stays_within_the_conservative_error(e
     results = {}
     for c in (0.0, 1.0):
         setup = particlesim.load(CHAIN.format(solver="implicit_midpoint", c=c), text=True)
-        if engine == "compiled":
-            st = implicit_stepper(
-                "implicit_midpoint",
-                setup.system,
-                setup.state.y,
-                0.0,
-                2.0,
-                0.02,
-                dict(setup.solver_options),
-            )
-        else:
-            st = setup.make_stepper()
+        st = make(setup, engine)
         results[c] = _errors(st, setup.system)
     conservative = results[0.0][0]
     damped_balance = results[1.0][1]
@@ -382,18 +365,7 @@ def test_backward_euler_numerical_damping_is_reported_separately(engine):
     out = {}
     for c in (0.0, 1.0):
         setup = particlesim.load(CHAIN.format(solver="backward_euler", c=c), text=True)
-        if engine == "compiled":
-            st = implicit_stepper(
-                "backward_euler",
-                setup.system,
-                setup.state.y,
-                0.0,
-                2.0,
-                0.02,
-                dict(setup.solver_options),
-            )
-        else:
-            st = setup.make_stepper()
+        st = make(setup, engine)
         out[c] = (_errors(st, setup.system), st)
     (energy0, _, closing0), st0 = out[0.0]
     (_, balance1, closing1), st1 = out[1.0]
@@ -419,17 +391,14 @@ forces:
 @pytest.mark.parametrize("engine", ["numpy", "compiled"])
 def test_backward_euler_books_close_to_round_off_for_linear_forces(engine):
     setup = particlesim.load(LINEAR, text=True)
-    if engine == "compiled":
-        st = implicit_stepper("backward_euler", setup.system, setup.state.y, 0.0, 1.0, 0.05, {})
-    else:
-        st = setup.make_stepper()
+    st = make(setup, engine)
     _, balance, closing = _errors(st, setup.system)
     assert balance > 0.1  # h omega = 0.8 to 1.4: a large numerical loss
     assert closing < 1e-12
     # and a deliberately wrong quadrature (the trapezoid on the ends) does not close
     setup = particlesim.load(LINEAR, text=True)
 
-    class Wrong(type(setup.make_stepper())):  # type: ignore[misc]
+    class Wrong(BackwardEulerStepper):
         _dissipated_in_step = FixedStepper._dissipated_in_step
 
     w = Wrong(setup.system, setup.state.y, 0.0, 1.0, 0.05)

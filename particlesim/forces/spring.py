@@ -220,7 +220,9 @@ class SpringParams(ForceParams):
     def acts_on(self, who: Callable[[Selection], str], ctx: BuildContext) -> str:
         if self.topology is not None:
             links = "+".join(self.topology.links)
-            return f"{len(self._pair_array(ctx))} pairs ({links} of lattice {self.topology.lattice!r})"
+            return (
+                f"{len(self._pair_array(ctx))} pairs ({links} of lattice {self.topology.lattice!r})"
+            )
         return f"{len(self._pair_array(ctx))} pairs"
 
     def drawing(self, ctx: BuildContext) -> list[Drawable]:
