@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from particlesim.fast.program import Unsupported  # the chooser then runs the numpy stepper
 from particlesim.forces.anchor import Anchor
 from particlesim.forces.drag import LinearDrag
 from particlesim.forces.gravity import UniformGravity
@@ -31,14 +32,6 @@ from particlesim.solvers.base import Failure, first_bad_particles
 from particlesim.solvers.implicit import BackwardEulerStepper, ImplicitMidpointStepper
 from particlesim.state import FloatArray
 from particlesim.system import System
-
-try:  # the shared "cannot run compiled" signal of the one-engine chooser
-    from particlesim.fast import Unsupported  # type: ignore[attr-defined]
-except ImportError:  # pragma: no cover - before the chooser lands
-
-    class Unsupported(Exception):  # type: ignore[no-redef]
-        """The compiled implicit steppers cannot run this scene (the reason is the message)."""
-
 
 JACOBIAN_MODES = {"auto": 0, "exact": 1, "definite": 2}
 
