@@ -23,6 +23,6 @@ forces:
   - {type: spring, topology: {lattice: cloth, links: [bending]}, k: 4.0, damping: 0.01}
   - {type: wind, velocity: [0.0, 1.5, 0.0], k: 0.0004}
 colliders:
-  - {type: sphere, center: [0.15, 0.0, 0.05], radius: 0.3, friction: 0.4, restitution: 0.0}
+  - {type: sphere, center: [-0.2, 0.0, 0.0], radius: 0.3, friction: 0.4, restitution: 0.0}
 output:
   every: 3

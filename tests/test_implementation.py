@@ -87,8 +87,8 @@ def test_the_choice_depends_on_the_scene_not_the_run_length():
 @pytest.mark.parametrize(
     "overrides,reason",
     [
-        ({"solver": "backward_euler"}, "implicit"),
         ({"solver.compensated": True}, "compensated"),
+        ({"solver": "backward_euler", "solver.compensated": True}, "compensated"),
     ],
 )
 def test_numpy_runs_what_the_compiled_engine_cannot_and_says_why(overrides, reason):
