@@ -13,10 +13,11 @@ import numpy as np
 
 from particlesim import drawing, jsonutil
 from particlesim.build import Setup
+from particlesim.energy import EnergyObserver
 from particlesim.engine import Outcome, integrate
 from particlesim.interrupt import StopRequest, stop_requests
 from particlesim.outdir import OutputExistsError, OutputFolder
-from particlesim.output.h5md import TrajectoryWriter
+from particlesim.output.h5md import OutputWriteError, TrajectoryWriter
 from particlesim.size_limits import DEFAULT_MAX_STEPS, check_size
 from particlesim.solvers.base import Failure, Stepper
 from particlesim.stability import StabilityReport, diagnose
@@ -62,6 +63,9 @@ class RunSummary:
     engine: str = "numpy"  # the implementation that stepped the run: "compiled" or "numpy"
     threads: int = 1  # threads its kernels used
     engine_note: str | None = None  # why numpy ran when the compiled engine was asked for
+    # what max_relative_energy_error covers: "every step", or "recorded frames" for a stepper
+    # that cannot track every step
+    energy_statistics: str = "every step"
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -221,6 +225,7 @@ def _run(
     # making the stepper may compile or load compiled kernels: that is set-up, not integration
     made = time.perf_counter()
     stepper, implementation = setup.choose_stepper(notify)
+    energy = EnergyObserver(stepper)  # tracks K + U after every step from here on
     setup_time_s += time.perf_counter() - made
     observables: dict[str, Callable[[], float]] = {}
     tracks = bool(system.nonconservative) or bool(system.post_step)
@@ -242,7 +247,7 @@ def _run(
         n=setup.state.n,
         d=setup.state.d,
         masses=setup.state.m,
-        energy=lambda y: (system.kinetic_energy(y), system.potential_energy(y)),
+        energy=energy.energies,
         parameters={
             "name": setup.name,
             "scene_file": setup.source.file,
@@ -273,13 +278,15 @@ def _run(
         with np.errstate(over="ignore", invalid="ignore"):
             check = energy_growth_check(setup, max_energy_growth) if max_energy_growth else None
             outcome = integrate(
-                stepper, setup.every, [writer], progress, check, should_stop=should_stop
+                stepper, setup.every, [energy, writer], progress, check, should_stop=should_stop
             )
     except BaseException:
         # keep what was computed: close as "error" (renamed); if even that fails (the disk is
         # full, say), leave the .partial, whose committed frames stay readable
         try:
             writer.close("error")
+        except OutputWriteError as saved:  # the disk is full: one line saying what was kept
+            raise saved from None
         except Exception:
             writer.abort()
         raise
@@ -308,9 +315,14 @@ def _run(
         "stop_signal": stop_signal,
         "stats": outcome.stats,
         "warnings": warnings,
+        "energy_initial": energy.energy_initial,
+        "energy_final": energy.energy_final,
+        "max_relative_energy_error": energy.max_relative_energy_error,
+        "energy_statistics": "every step" if energy.every_step else "recorded frames",
     }
     if tracks:
         extra["energy_dissipated"] = stepper.energy_dissipated
+        extra["max_relative_energy_balance_error"] = energy.max_relative_energy_balance_error
     if stepper.damps_numerically:
         extra["numerical_dissipation"] = stepper.numerical_dissipation
     if collisions is not None:
@@ -327,7 +339,6 @@ def _run(
         from particlesim.output.animation import animate as animate_file
 
         plot_files.append(str(animate_file(path, out / "animation.gif").path))
-    assert writer.energy_initial is not None and writer.last_energy is not None
     return RunSummary(
         name=setup.name,
         status=outcome.status,
@@ -339,9 +350,9 @@ def _run(
         wall_time_s=outcome.wall_time_s,
         setup_time_s=setup_time_s,
         t_final=outcome.t_final,
-        energy_initial=writer.energy_initial,
-        energy_final=writer.last_energy,
-        max_relative_energy_error=writer.max_rel_energy_error,
+        energy_initial=energy.energy_initial,
+        energy_final=energy.energy_final,
+        max_relative_energy_error=energy.max_relative_energy_error,
         frames=writer.frames,
         output=str(path),
         plots=plot_files,
@@ -353,13 +364,16 @@ def _run(
         stability=stability.to_dict(),
         warnings=warnings,
         energy_dissipated=stepper.energy_dissipated,
-        max_relative_energy_balance_error=writer.max_rel_balance_error if tracks else None,
+        max_relative_energy_balance_error=(
+            energy.max_relative_energy_balance_error if tracks else None
+        ),
         numerical_dissipation=stepper.numerical_dissipation if stepper.damps_numerically else None,
         collisions=collisions,
         profile=profile,
         engine=implementation.engine.value,
         threads=implementation.threads,
         engine_note=implementation.note,
+        energy_statistics="every step" if energy.every_step else "recorded frames",
     )
 
 
