@@ -14,11 +14,13 @@ from particlesim.cli.common import (
     EXIT_TERMINATED,
     EXIT_USAGE,
     EngineOption,
+    SetAssignments,
     ThreadsOption,
     fail,
     implementation_choice,
     is_terminal,
     scene_errors,
+    scene_overrides,
 )
 from particlesim.implementation import Engine
 from particlesim.size_limits import DEFAULT_MAX_STEPS
@@ -84,6 +86,16 @@ def sweep_command(
     force: Annotated[
         bool, typer.Option("--force", help="Remove an earlier sweep in the output folder.")
     ] = False,
+    set_: SetAssignments = None,
+    solver_option: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--solver-option",
+            "-O",
+            metavar="KEY=VALUE",
+            help="Set a solver option on every member's solver (repeatable), e.g. -O rtol=1e-9.",
+        ),
+    ] = None,
     engine: EngineOption = None,
     threads: ThreadsOption = None,
 ) -> None:
@@ -108,7 +120,12 @@ def sweep_command(
         raise fail("error: --resume and --force exclude each other", EXIT_USAGE)
     try:
         with scene_errors():
-            sweep = load_sweep(bundled.resolve(sweep_file), max_steps=max_steps)
+            sweep = load_sweep(
+                bundled.resolve(sweep_file),
+                scene_overrides(assignments=set_),
+                scene_overrides(solver_options=solver_option),
+                max_steps=max_steps,
+            )
     except KeyboardInterrupt:
         raise typer.Exit(EXIT_INTERRUPTED) from None
     out_dir = out if out is not None else default_out_dir(sweep)

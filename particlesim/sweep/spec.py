@@ -15,6 +15,7 @@ import hashlib
 import itertools
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
@@ -281,8 +282,18 @@ def _reference_problems(setup: Any) -> list[Problem]:
     return [setup.source.problem(path, msg) for path, msg in mismatches]
 
 
-def load_sweep(path: str | Path, *, max_steps: float | None = DEFAULT_MAX_STEPS) -> Sweep:
+def load_sweep(
+    path: str | Path,
+    overrides: Sequence[Override] = (),
+    solver_options: Sequence[Override] = (),
+    *,
+    max_steps: float | None = DEFAULT_MAX_STEPS,
+) -> Sweep:
     """Read and validate a sweep file and every member scene; all problems at once.
+
+    ``overrides`` (``sweep --set``) apply to every member after the file's ``set:`` (a grid
+    key cannot be given there too); ``solver_options`` (``solver.KEY`` overrides, ``sweep -O``)
+    after the member's grid values, so that they reach whichever solver the member runs.
 
     The size guard of ``run`` applies up front: more than
     :data:`~particlesim.size_limits.DEFAULT_MAX_MEMBERS` members (counted before any is
@@ -307,6 +318,17 @@ def load_sweep(path: str | Path, *, max_steps: float | None = DEFAULT_MAX_STEPS)
         if key in grid_values(model):
             problems.append(
                 loc.problem(("set", key), f"{key!r} is also a grid key; give it in one place")
+            )
+    for ov in overrides:
+        if ov.key in grid_values(model):
+            problems.append(
+                Problem(
+                    ov.origin.file,
+                    None,
+                    None,
+                    (),
+                    f"{ov.key!r} is a grid key of {p}; it varies there",
+                )
             )
     for key, value in model.set.items():
         try:
@@ -355,9 +377,9 @@ def load_sweep(path: str | Path, *, max_steps: float | None = DEFAULT_MAX_STEPS)
     seen: dict[str, int] = {}
     combos = itertools.chain.from_iterable(itertools.product(*per) for per in block_overrides)
     for index, combo in enumerate(combos):
-        overrides = (*fixed, *combo)
+        applied = (*fixed, *overrides, *combo, *solver_options)
         try:
-            src = apply(base, overrides)
+            src = apply(base, applied)
             scene = validate_scene(src)
             setup = build(scene, src)
             problems += _reference_problems(setup)
@@ -384,7 +406,7 @@ def load_sweep(path: str | Path, *, max_steps: float | None = DEFAULT_MAX_STEPS)
             )
             continue
         seen[name] = len(members)
-        members.append(Member(name, index, chosen, overrides, resolved, steps, size))
+        members.append(Member(name, index, chosen, applied, resolved, steps, size))
     why = name_problem(p.stem) if model.name is None else None
     if why is not None:
         problems.append(
