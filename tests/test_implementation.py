@@ -87,7 +87,6 @@ def test_the_choice_depends_on_the_scene_not_the_run_length():
 @pytest.mark.parametrize(
     "overrides,reason",
     [
-        ({"solver.compensated": True}, "compensated"),
         ({"solver": "backward_euler", "solver.compensated": True}, "compensated"),
     ],
 )

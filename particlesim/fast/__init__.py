@@ -1,16 +1,19 @@
-"""The compiled engine: numba kernels and the steppers that run them.
+"""The compiled engine: kernels generated per combination of effects, and their steppers.
 
 The one entry point is :func:`compiled_stepper`, called by the implementation chooser
 (:mod:`particlesim.implementation`); it raises :class:`Unsupported` with a reason for a scene,
 solver or option the compiled engine cannot run, and the chooser then runs the numpy stepper.
 The decision depends on the scene, the solver and its options only, never on the run's length.
 
-* :mod:`particlesim.fast.program`: which systems the kernels support, as flat arrays (no numba);
-* :mod:`particlesim.fast.kernels`: the force kernels (gravity, drag, spring, anchor, nbody) on
-  the coordinate-major (d, n) layout, and the fused fixed-step loops (any explicit RK tableau;
-  splitting), all in one file so that numba's on-disk cache never mixes old and new code;
-* :mod:`particlesim.fast.fieldgen`: the register-fused field-force kernel, generated per tableau;
-* :mod:`particlesim.fast.steppers`: steppers with the numpy steppers' contract.
+* :mod:`particlesim.fast.generate`: the scene's laws (``Force.law()``, ``Collider.law()``, see
+  :mod:`particlesim.laws`) fused into ONE generated module per combination of effects, cached
+  under a hash of its text and of every source it is built from;
+* :mod:`particlesim.fast.loops`: the templates of the generic step loops (stage arrays,
+  splitting, the adaptive controller) that every generated module includes;
+* :mod:`particlesim.fast.compiled`: the steppers on those kernels (numpy steppers' contract);
+* :mod:`particlesim.fast.gauss_radau` (ias15): a whole-loop kernel of its own;
+* :mod:`particlesim.fast.colliders`: the colliders' post-step pass on its own (for steppers
+  that apply it after their own step).
 
 Importing this package does not import numba: that happens when a compiled stepper is made.
 """
@@ -21,38 +24,14 @@ from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
 
-from particlesim.fast.program import (
-    ForceProgram,
-    Unsupported,
-    force_program,
-    program_for,
-    supported,
-)
+from particlesim.fast.generate import Unsupported
 from particlesim.solvers.base import SolverInfo, Stepper
 from particlesim.state import FloatArray
 from particlesim.system import System
 
-__all__ = [
-    "COMPILING_MESSAGE",
-    "ForceProgram",
-    "Unsupported",
-    "compiled_stepper",
-    "force_program",
-    "program_for",
-    "supported",
-]
+__all__ = ["COMPILING_MESSAGE", "Unsupported", "compiled_stepper"]
 
 COMPILING_MESSAGE = "compiling kernels for this scene, once"
-
-
-def _check_options(solver: SolverInfo, options: Mapping[str, Any]) -> None:
-    """Refuse options the compiled loops do not implement (compensated summation)."""
-    if options.get("compensated"):
-        raise Unsupported("compensated summation has no compiled path yet")
-    if solver.family in ("explicit", "symplectic"):
-        extra = sorted(k for k in options if k != "compensated")
-        if extra:
-            raise Unsupported(f"solver options {', '.join(extra)} have no compiled path")
 
 
 def _set_threads(threads: int) -> int:
@@ -119,70 +98,24 @@ def compiled_stepper(
 
     Making it compiles (first time for this combination: ``notify`` is told first) or loads the
     cached kernels. ``threads``: numba's thread count for the parallel kernels (the stepper's
-    ``threads`` attribute says how many it uses).
+    ``threads`` attribute says how many it uses; results do not depend on it).
     """
     _require_numba()
     opts = dict(options)
-    _check_options(solver, opts)
     if solver.family == "implicit":  # their own steppers (colliders applied after each step)
         from particlesim.fast.implicit import implicit_stepper
 
         with _announce_compiles(notify):
             return implicit_stepper(solver.name, system, y0, t0, t_end, h, opts)
-    if system.post_step:
-        raise Unsupported("colliders have no compiled kernels yet")
-    if solver.family == "symplectic" and system.nonconservative:
-        raise Unsupported("the compiled splitting loop does not track dissipated energy yet")
-    program = program_for(system)
     used = _set_threads(threads)
     with _announce_compiles(notify):
-        stepper = _make(solver, system, program, y0, t0, t_end, h, opts)
+        if "gauss_radau" in solver.method:  # ias15: its own whole-loop kernel
+            from particlesim.fast.gauss_radau import compiled_gauss_radau
+
+            stepper: Stepper = compiled_gauss_radau(system, y0, t0, t_end, h, opts)
+        else:
+            from particlesim.fast.compiled import compiled_stepper as generated
+
+            stepper = generated(solver, system, y0, t0, t_end, h, opts, threads=used)
     stepper.threads = used if getattr(stepper, "parallel", False) else 1
     return stepper
-
-
-def _make(
-    solver: SolverInfo,
-    system: System,
-    program: ForceProgram,
-    y0: FloatArray,
-    t0: float,
-    t_end: float,
-    h: float,
-    options: dict[str, Any],
-) -> Stepper:
-    from particlesim.fast import steppers
-    from particlesim.solvers.adaptive import AdaptiveFactory
-    from particlesim.solvers.explicit_rk import RKFactory
-    from particlesim.solvers.symplectic import SplittingFactory
-
-    if "gauss_radau" in solver.method:  # ias15: its own whole-loop kernel (fast/gauss_radau.py)
-        from particlesim.fast.gauss_radau import compiled_gauss_radau
-
-        return compiled_gauss_radau(system, y0, t0, t_end, h, options)
-    # the method is read from the factory itself, so the compiled stepper runs exactly what
-    # the numpy one would (a registry entry whose ``make`` is replaced changes both)
-    make = solver.make
-    if isinstance(make, RKFactory):
-        return steppers.CompiledRKStepper(make.tableau, system, program, y0, t0, t_end, h)
-    if isinstance(make, SplittingFactory):
-        return steppers.CompiledSplittingStepper(make.ops, system, program, y0, t0, t_end, h)
-    if isinstance(make, AdaptiveFactory):
-        if not make.default_stepper:  # another error norm: no compiled twin
-            raise Unsupported(
-                f"{solver.name}: its stepper {make.stepper.__name__} has no compiled twin"
-            )
-        return steppers.CompiledAdaptiveStepper(
-            make.pair,
-            system,
-            program,
-            y0,
-            t0,
-            t_end,
-            h,
-            options.get("rtol", 1e-6),
-            options.get("atol", 1e-9),
-            options.get("min_step"),
-            options.get("max_step"),
-        )
-    raise Unsupported(f"{solver.name}: its factory has no compiled twin")

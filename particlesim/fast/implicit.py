@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from particlesim.fast.program import Unsupported  # the chooser then runs the numpy stepper
+from particlesim.fast import Unsupported  # the chooser then runs the numpy stepper
 from particlesim.forces.anchor import Anchor
 from particlesim.forces.drag import LinearDrag
 from particlesim.forces.gravity import UniformGravity
