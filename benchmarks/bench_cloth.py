@@ -234,7 +234,10 @@ def run(smoke: bool = False) -> str:
             ]
         )
     # target 3: the bundled stiff chain with implicit_midpoint
-    chain = load(str(Path(__file__).resolve().parent.parent / "configs" / "stiff_chain.yaml"))
+    chain = load(
+        str(Path(__file__).resolve().parent.parent / "configs" / "stiff_chain.yaml"),
+        overrides={"duration": 1000.0},  # enough steps for every round
+    )
     st = _engine(chain, "compiled")
     before = (st.stats["cg_iterations"], st.steps)
     n = 20 if smoke else 200
