@@ -38,6 +38,8 @@ class ParticleSpec(_Strict):
     mass: PositiveFloat = 1.0
     charge: float = 0.0
     group: GroupNames = None
+    # pinned: the particle never moves (inverse mass 0, velocity 0); its mass still attracts
+    fixed: bool = False
 
 
 class Uniform(_Strict):
@@ -98,10 +100,54 @@ class GenerateSpec(_Strict):
     ] = 1.0
     charge: float = 0.0
     group: GroupNames = None
+    fixed: bool = False  # every particle of the block pinned
 
 
 class GenerateBlock(_Strict):
     generate: GenerateSpec
+
+
+class LatticeSpec(_Strict):
+    """Particles on a regular grid (a chain or a cloth); see :mod:`particlesim.lattice`.
+
+    ``shape``: particles along each lattice axis ([n0] or [n0, n1]); ``origin``: the position of
+    lattice index [0, 0]; ``span``: one vector per axis, from the first to the last particle
+    along it. Lattice index [a, b] is particle ``first + a * n1 + b``. The lattice's particles
+    form a group named ``name``, which spring ``topology:`` refers to. ``mass`` is per particle,
+    ``total_mass`` the whole lattice's (split evenly); give at most one. ``fixed``: lattice indices
+    of pinned particles (negative ones count from the end: [0, -1] is the last of row 0).
+    """
+
+    name: str = Field(min_length=1)
+    shape: list[PositiveInt] = Field(min_length=1, max_length=2)
+    origin: Vector = Field(min_length=1, max_length=3)
+    span: list[Vector] = Field(min_length=1, max_length=2)
+    velocity: Vector | None = None
+    mass: PositiveFloat | None = None
+    total_mass: PositiveFloat | None = None
+    charge: float = 0.0
+    group: GroupNames = None
+    fixed: list[list[int]] = Field(default_factory=list)
+
+    @property
+    def count(self) -> int:
+        n = 1
+        for s in self.shape:
+            n *= s
+        return n
+
+
+class LatticeBlock(_Strict):
+    lattice: LatticeSpec
+
+
+def entry_count(entry: Any) -> int:
+    """Number of particles a ``particles:`` entry stands for."""
+    if isinstance(entry, GenerateBlock):
+        return int(entry.generate.count)
+    if isinstance(entry, LatticeBlock):
+        return entry.lattice.count
+    return 1
 
 
 class OutputSpec(_Strict):
@@ -156,11 +202,15 @@ def _tagged_union(registry: dict[str, Any]) -> Any:
 def _particle_kind(value: Any) -> str:
     if isinstance(value, GenerateBlock) or (isinstance(value, dict) and "generate" in value):
         return "generate"
+    if isinstance(value, LatticeBlock) or (isinstance(value, dict) and "lattice" in value):
+        return "lattice"
     return "particle"
 
 
 ParticleEntry = Annotated[
-    Annotated[ParticleSpec, Tag("particle")] | Annotated[GenerateBlock, Tag("generate")],
+    Annotated[ParticleSpec, Tag("particle")]
+    | Annotated[GenerateBlock, Tag("generate")]
+    | Annotated[LatticeBlock, Tag("lattice")],
     Discriminator(_particle_kind),
 ]
 
@@ -190,6 +240,8 @@ class Scene(_Strict):
         entry = self.particles[0]
         if isinstance(entry, ParticleSpec):
             return len(entry.position)
+        if isinstance(entry, LatticeBlock):
+            return len(entry.lattice.origin)
         pos = entry.generate.position
         if isinstance(pos, list):
             return len(pos)
@@ -203,7 +255,7 @@ class Scene(_Strict):
     def particle_count(self) -> int:
         """Particles the scene describes: single entries and generated blocks, before any is
         drawn."""
-        return sum(1 if isinstance(e, ParticleSpec) else e.generate.count for e in self.particles)
+        return sum(entry_count(e) for e in self.particles)
 
     @property
     def solver_name(self) -> str:
@@ -215,4 +267,14 @@ class Scene(_Strict):
         return {} if isinstance(self.solver, str) else self.solver.options
 
 
-__all__ = ["GenerateBlock", "GenerateSpec", "OutputSpec", "ParticleSpec", "Scene", "SolverSpec"]
+__all__ = [
+    "GenerateBlock",
+    "GenerateSpec",
+    "LatticeBlock",
+    "LatticeSpec",
+    "OutputSpec",
+    "ParticleSpec",
+    "Scene",
+    "SolverSpec",
+    "entry_count",
+]

@@ -105,8 +105,11 @@ def compiled_stepper(
     """
     _require_numba()
     opts = dict(options)
-    if solver.family == "implicit":
-        raise Unsupported(f"{solver.name}: the implicit solvers have no compiled path yet")
+    if solver.family == "implicit":  # their own steppers (colliders applied after each step)
+        from particlesim.fast.implicit import implicit_stepper
+
+        with _announce_compiles(notify):
+            return implicit_stepper(solver.name, system, y0, t0, t_end, h, opts)
     used = _set_threads(threads)
     with _announce_compiles(notify):
         if "gauss_radau" in solver.method:  # ias15: its own whole-loop kernel
