@@ -177,11 +177,19 @@ def test_signal_in_process_saves_and_exits(tmp_path, sig, code, monkeypatch):
 
 
 def test_stop_is_honoured_inside_a_long_recording_interval(tmp_path):
-    """With every = 10^6 the engine still stops within a small chunk of steps."""
+    """With every = 10^6 the engine still asks for a stop between small chunks of steps.
+
+    The stop request turns true at the engine's sixth question, whatever the engine's speed (a
+    time-based request let the compiled engine finish all 10^6 steps first)."""
     setup = load(str(_scene(tmp_path, every=10**6, duration=1000.0)))
     stepper = setup.make_stepper()
-    t0 = time.perf_counter()
-    outcome = integrate(stepper, setup.every, should_stop=lambda: time.perf_counter() - t0 > 0.05)
+    asked = {"n": 0}
+
+    def should_stop() -> bool:
+        asked["n"] += 1
+        return asked["n"] > 5
+
+    outcome = integrate(stepper, setup.every, should_stop=should_stop)
     assert outcome.status == "interrupted"
     assert 0 < outcome.steps < setup.every  # stopped long before the first recorded step
     assert outcome.frames == 2  # the first state and the state it stopped at
