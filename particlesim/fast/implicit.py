@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from particlesim.fast import Unsupported  # the chooser then runs the numpy stepper
+from particlesim.fast.generate import Unsupported  # the chooser then runs the numpy stepper
 from particlesim.forces.anchor import Anchor
 from particlesim.forces.drag import LinearDrag
 from particlesim.forces.gravity import UniformGravity
@@ -275,7 +275,7 @@ class CompiledBackwardEulerStepper(_CompiledImplicit, BackwardEulerStepper):
     def _kernel(
         self, y: FloatArray, out: FloatArray, k0: int, count: int, stats: Any, energy: Any
     ) -> tuple[int, int]:
-        from particlesim.fast import implicit_kernels
+        import particlesim.fast.implicit_kernels as implicit_kernels
 
         kernel: Any = implicit_kernels.backward_euler_steps
 
@@ -300,7 +300,7 @@ class CompiledImplicitMidpointStepper(_CompiledImplicit, ImplicitMidpointStepper
     def _kernel(
         self, y: FloatArray, out: FloatArray, k0: int, count: int, stats: Any, energy: Any
     ) -> tuple[int, int]:
-        from particlesim.fast import implicit_kernels
+        import particlesim.fast.implicit_kernels as implicit_kernels
 
         kernel: Any = implicit_kernels.midpoint_steps
 
