@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 from particlesim.build import load
 from particlesim.cli.app import app
 from particlesim.sanity import start_errors, start_warnings
+from tests.conftest import without_notices
 
 runner = CliRunner()
 
@@ -94,9 +95,10 @@ def test_an_overflow_is_a_divergence_with_no_warning_text(tmp_path):
              "--out", str(tmp_path / engine)],
             capture_output=True, text=True, timeout=300,
         )  # fmt: skip
+        err = without_notices(res.stderr)  # a first compile adds its one-time notice
         assert res.returncode == 4, res.stderr
-        assert res.stderr.count("\n") == 1 and "diverged at step" in res.stderr, res.stderr
-        assert "Warning" not in res.stderr and (tmp_path / engine / "trajectory.h5").is_file()
+        assert err.count("\n") == 1 and "diverged at step" in err, res.stderr
+        assert "Warning" not in err and (tmp_path / engine / "trajectory.h5").is_file()
 
 
 def test_control_characters_are_escaped_in_messages(tmp_path):
