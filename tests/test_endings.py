@@ -17,7 +17,7 @@ import pytest
 
 from particlesim.cli.app import app
 from particlesim.output.h5md import OutputWriteError, TrajectoryWriter, open_h5
-from tests.conftest import CONFIGS
+from tests.conftest import CONFIGS, without_notices
 
 
 def writer(path: Path, **kw) -> TrajectoryWriter:
@@ -130,7 +130,8 @@ main()
 """
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 1, res.stderr
-    assert res.stderr.count("\n") == 1 and "No space left on device" in res.stderr
+    err = without_notices(res.stderr)  # a first compile adds its one-time notice
+    assert err.count("\n") == 1 and "No space left on device" in err, res.stderr
 
 
 def _children(pid: int) -> list[int]:
