@@ -256,7 +256,7 @@ def test_scene_options_stay_and_are_reported():
 def test_rows_say_which_implementation_ran(monkeypatch, engine):
     """Wall times are only comparable on one implementation: every row of a study runs on the
     one asked for (never switched by the run's length) and records it; the compensated variant
-    has no compiled path, so it runs on numpy in every row, with the reason."""
+    runs compiled too (Kahan summation is part of the generated engine)."""
     from particlesim.analysis.convergence import measure
     from particlesim.build import load
     from tests.conftest import CONFIGS
@@ -267,6 +267,5 @@ def test_rows_say_which_implementation_ran(monkeypatch, engine):
     plain, compensated = result.solvers
     assert len(plain.rows) == 3 and {r.engine for r in plain.rows} == {engine}
     assert plain.engine == engine and plain.engine_note is None
-    assert {r.engine for r in compensated.rows} == {"numpy"} and compensated.engine == "numpy"
-    if engine == "compiled":
-        assert "compensated" in (compensated.engine_note or "")
+    assert {r.engine for r in compensated.rows} == {engine} and compensated.engine == engine
+    assert compensated.engine_note is None
