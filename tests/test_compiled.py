@@ -212,8 +212,10 @@ def test_compiled_force_is_minus_gradient_of_compiled_potential(d):
 
 
 # -- steppers --------------------------------------------------------------------------------
-COMPILED_SOLVERS = [
-    name for name, info in SOLVERS.items() if info.family in ("explicit", "symplectic", "adaptive")
+COMPILED_SOLVERS = [  # the methods given as data (ias15 has its own loop: tests/test_gauss_radau.py)
+    name
+    for name, info in SOLVERS.items()
+    if any(key in (info.method or {}) for key in ("tableau", "ops", "pair"))
 ]
 
 
@@ -271,21 +273,31 @@ def test_compiled_steppers_equal_numpy(name, local, seed, n):
     y0 = 0.3 * rng.normal(size=(2, d, n))
     y0[0] += 2.0 * np.arange(n)[None, :] / n  # keep pair distances away from zero
     c, r, s_c, s_r = stepper_pair(name, make, y0, 0.05, 0.004)
+    # An adaptive pair's error estimate is a difference of nearly equal stages, so the round-off
+    # of two summation orders in the forces (about 1e-16 of a stage) reaches the estimate, and so
+    # the next step size, at about 1e-16 * |k| / |err| (up to ~1e-8 here): the step sequences
+    # agree in count, and in t and state to 1e-6. A wrong coefficient or controller formula
+    # changes a step by O(h) = 4e-3 and the count of steps.
+    rel = 1e-6 if info.family == "adaptive" else 1e-11
     with np.errstate(all="ignore"):
         for chunk in (1, 3, 100):
             c.advance(chunk)
             r.advance(chunk)
-            assert (c.steps, c.t) == (r.steps, r.t)
+            assert c.steps == r.steps
+            if info.family == "adaptive":
+                assert c.t == pytest.approx(r.t, rel=rel, abs=1e-300)
+            else:
+                assert c.t == r.t
             assert (c.failure is None) == (r.failure is None)
             if r.failure is not None:
                 break
-            assert_state(c.y, r.y)
+            np.testing.assert_allclose(c.y, r.y, rtol=0, atol=rel * float(np.max(np.abs(r.y))))
             assert s_c.evaluations == s_r.evaluations
             scale = abs(r.dissipated) + float(np.sum(s_r.m * r.y[1] ** 2)) + 1e-300
-            assert abs(c.dissipated - r.dissipated) <= 1e-10 * scale
-    kin, pot = c.energies()
-    assert kin == pytest.approx(s_r.kinetic_energy(r.y), rel=1e-10, abs=1e-12)
-    assert pot == pytest.approx(s_r.potential_energy(r.y), rel=1e-9, abs=1e-9)
+            assert abs(c.dissipated - r.dissipated) <= max(1e-10, rel) * scale
+    kin, pot = c.energies()  # the compiled energies of the compiled state
+    assert kin == pytest.approx(s_r.kinetic_energy(c.y), rel=1e-10, abs=1e-12)
+    assert pot == pytest.approx(s_r.potential_energy(c.y), rel=1e-9, abs=1e-9)
 
 
 DIVERGING = """
