@@ -12,8 +12,8 @@ The decision depends on the scene, the solver and its options only, never on the
   splitting, the adaptive controller) that every generated module includes;
 * :mod:`particlesim.fast.compiled`: the steppers on those kernels (numpy steppers' contract);
 * :mod:`particlesim.fast.gauss_radau` (ias15): a whole-loop kernel of its own;
-* :mod:`particlesim.fast.colliders`: the colliders' post-step pass on its own (for steppers
-  that apply it after their own step).
+* :mod:`particlesim.fast.implicit` (backward_euler, implicit_midpoint): assembled spring blocks
+  and a preconditioned CG of their own.
 
 Importing this package does not import numba: that happens when a compiled stepper is made.
 """
