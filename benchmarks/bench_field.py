@@ -74,7 +74,7 @@ def run(smoke: bool = False) -> str:
     n = 10_000 if smoke else 1_000_000
     rounds = 3 if smoke else 9
     bw_rows, bandwidth, threads = streaming_bandwidth(smoke=smoke, rounds=rounds)
-    rows = [[name, f"{gbs:.2f} GB/s", "", ""] for name, gbs in bw_rows]
+    rows = [[name, f"{gbs / 1e9:.2f} GB/s", "", ""] for name, gbs in bw_rows]
     # field: gravity + linear drag, 3-D
     field = load(FIELD.format(n=n), text=True)
     fast_f, ref_f = make_stepper(field, compiled=True), make_stepper(field, compiled=False)
