@@ -4,8 +4,10 @@ From a :class:`~particlesim.system.System` this module builds a :class:`Plan`: t
 every force (``Force.law()``) and post-step effect (``Collider.law()``), and the flat parameter
 tuple ``prm`` the kernels read. From the plan it writes the Python source of one module:
 
-* each law function bound as a compiled twin (:func:`compiled_law`: ``numba.njit(inline=
-  "always")`` of the very function in the effect's file, its helpers compiled the same way);
+* each law function bound as a compiled twin (:func:`compiled_law`: ``numba.njit`` of the very
+  function in the effect's file, its helpers compiled the same way; LLVM inlines them into the
+  kernels that call them, so the step runs as fast as with numba's IR-level
+  ``inline="always"``, which multiplied the first compile of a scene by up to 6);
 * ``accel(x, v, m, inv_m, prm, out) -> power``: one evaluation of F/m into out (d, n): every
   point law fused into one pass over the particles (blocks of :data:`BLOCK`, split over threads),
   then the array laws, then the pair laws (receivers over threads, each receiver's sum a SIMD
@@ -61,7 +63,7 @@ _COMPILED: dict[tuple[str, str], Any] = {}
 
 
 def compiled_law(module: str, name: str) -> Any:
-    """``numba.njit(inline="always")`` of the plain function ``module.name``, whose globals
+    """``numba.njit`` of the plain function ``module.name``, whose globals
     are rebound so that every plain Python function it calls is compiled the same way."""
     key = (module, name)
     if key in _COMPILED:
@@ -85,7 +87,7 @@ def _jit(fn: types.FunctionType, seen: dict[int, Any]) -> Any:
     clone = types.FunctionType(fn.__code__, glb, fn.__name__, fn.__defaults__, fn.__closure__)
     clone.__qualname__ = fn.__qualname__
     clone.__module__ = fn.__module__
-    out = njit(inline="always", error_model="numpy")(clone)
+    out = njit(error_model="numpy")(clone)
     seen[id(fn)] = out
     return out
 
