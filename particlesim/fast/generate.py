@@ -495,7 +495,7 @@ class _Writer:
             self.rk_fused()
         o.append("")
         o.append(_template())
-        return "\n".join(o) + "\n"
+        return _serial_without_prange("\n".join(o) + "\n")
 
     def accel(self) -> None:
         plan = self.plan
@@ -902,6 +902,24 @@ class _Writer:
             "        done += 1",
             "    return done, False, work, changed",
         ]
+
+
+def _serial_without_prange(text: str) -> str:
+    """``@pkernel`` / ``@pkernel_fm`` become ``@kernel`` / ``@kernel_fm`` on the functions whose
+    body has no ``prange`` (for this combination of effects): numba's parallel pipeline only
+    costs compile time there and warns that it found nothing to run in parallel."""
+    lines = text.split("\n")
+    for i, line in enumerate(lines):
+        if line not in ("@pkernel", "@pkernel_fm"):
+            continue
+        j = i + 2  # past the def line: the body runs to the next unindented line
+        while j < len(lines) and (not lines[j] or lines[j][0] in " #)"):
+            if "prange(" in lines[j]:
+                break
+            j += 1
+        else:
+            lines[i] = "@" + line[2:]
+    return "\n".join(lines)
 
 
 def _template() -> str:
