@@ -156,16 +156,22 @@ def run_python(cols: list[Collider], y0: np.ndarray, y1: np.ndarray, h: float, m
 
 
 def run_compiled(cols: list[Collider], y0: np.ndarray, y1: np.ndarray, h: float, m: np.ndarray):
-    """The compiled pass (particlesim.fast.colliders), all colliders at once."""
-    from particlesim.fast.colliders import CompiledPostStep
+    """The compiled post-step pass of the generated kernels (what every compiled stepper runs
+    after a step), all colliders at once."""
+    from particlesim.fast.compiled import Kernels
+    from particlesim.system import System
 
-    post = CompiledPostStep(cols, m, y0.shape[1])
+    d = y0.shape[1]
+    kernels = Kernels(System([], m, d, post_step=cols), 1, None)
     out = y1.copy()
     before = [(c.collisions, c.dissipated) for c in cols]
-    changed = post.apply(y0, out, h)
+    changed = kernels.call(
+        "post_pass", y0, out, h, kernels.system.m, kernels.prm, np.zeros((2, d, 1))
+    )
+    kernels.collect()  # the pass's tallies, added to the colliders
     hits = [c.collisions - b[0] for c, b in zip(cols, before, strict=True)]
     diss = [c.dissipated - b[1] for c, b in zip(cols, before, strict=True)]
-    return out, changed, hits, diss
+    return out, bool(changed), hits, diss
 
 
 def energy_scale(y0: np.ndarray, y1: np.ndarray, out: np.ndarray, m: np.ndarray, h: float) -> float:
@@ -220,8 +226,12 @@ def steps_near(col: Collider, rng: np.random.Generator, d: int, n: int, h: float
     nrm = col.normal(x, slice(None))
     on = x - nrm * col.distance(x, slice(None))
     nrm = col.normal(on, slice(None))
-    start = on + nrm * rng.uniform(-0.02, 0.3, n)
+    gap = rng.uniform(-0.02, 0.3, n)
+    start = on + nrm * gap
     v0 = rng.normal(size=(d, n)) * rng.uniform(0, 3, n)
+    # a quarter head into the surface fast enough to reach it within the step (impacts at any h)
+    into = rng.random(n) < 0.25
+    v0 = np.where(into, v0 - nrm * (np.abs(gap) / h * rng.uniform(1.5, 3.0, n) + 0.1), v0)
     acc = rng.normal(size=(d, n)) * 10.0 - nrm * rng.uniform(0, 20, n)
     y0 = np.stack([start, v0])
     y1 = np.stack([start + h * v0 + 0.5 * h * h * acc, v0 + h * acc])
