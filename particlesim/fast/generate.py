@@ -54,6 +54,17 @@ BLOCK = 1024  # particles per block of the fused passes (and per unit of work fo
 VERSION = "1"
 
 
+# the adaptive loop's step-size controller (solvers/step_control.py), bound compiled in every module
+CONTROL = "particlesim.solvers.step_control"
+CONTROL_FUNCTIONS = (
+    "accepted_factor",
+    "lands_on_end",
+    "rejected_factor",
+    "remembered_error",
+    "step_floor",
+)
+
+
 class Unsupported(Exception):
     """The compiled engine cannot run this scene (the reason is the message)."""
 
@@ -485,6 +496,7 @@ class _Writer:
             "",
         ]
         o += plan.bindings
+        o += [f"{name} = _law({CONTROL!r}, {name!r})" for name in CONTROL_FUNCTIONS]
         o.append("")
         self.accel()
         self.nc_power()
@@ -966,12 +978,14 @@ def cache_dir() -> Path:
 
 
 def source_key(text: str, functions: list[Callable[..., Any]]) -> str:
-    """SHA-256 of the module text, this generator, the loop templates and every law source."""
+    """SHA-256 of the module text, this generator, the loop templates, the step-size
+    controller and every law source."""
     h = hashlib.sha256()
     h.update(VERSION.encode())
     h.update(text.encode())
     here = Path(__file__)
-    for path in [str(here), str(here.with_name("loops.py")), *law_sources(functions)]:
+    control = str(Path(importlib.import_module(CONTROL).__file__ or ""))
+    for path in [str(here), str(here.with_name("loops.py")), control, *law_sources(functions)]:
         h.update(path.encode())
         h.update(Path(path).read_bytes())
     return h.hexdigest()[:20]

@@ -25,6 +25,13 @@ from __future__ import annotations
 import numpy as np
 
 from particlesim.fast._lintstubs import kernel, kernel_fm  # noqa: F401 - not used at run time
+from particlesim.solvers.step_control import (  # noqa: F401 - bound compiled in the modules
+    accepted_factor,
+    lands_on_end,
+    rejected_factor,
+    remembered_error,
+    step_floor,
+)
 
 # TEMPLATE: everything below is copied into the generated modules.
 
@@ -222,7 +229,6 @@ def adaptive_steps(y, y_new, K, xs, err, a_idx, a_cf, a_cnt, c, b_idx, b_cf, b_c
     (0 ok, 1 below min_step), h at the failure, whether the failing trials were non-finite,
     changed).
     """
-    EPS = 2.220446049250313e-16
     s = a_cnt.shape[0]
     d = y.shape[1]
     n = y.shape[2]
@@ -244,8 +250,8 @@ def adaptive_steps(y, y_new, K, xs, err, a_idx, a_cf, a_cnt, c, b_idx, b_cf, b_c
     while taken < n_max and t < t_end:
         remaining = t_end - t
         h = min(h_next, max_step)
-        last = 1.01 * h >= remaining and remaining <= max_step
-        floor = max(min_step, 4 * EPS * max(abs(t), abs(t_end)))
+        last = lands_on_end(h, remaining, max_step)
+        floor = step_floor(min_step, t, t_end)
         if last:
             h = remaining
         elif h < floor:
@@ -341,23 +347,17 @@ def adaptive_steps(y, y_new, K, xs, err, a_idx, a_cf, a_cnt, c, b_idx, b_cf, b_c
             t = t_end if last else t + h
             taken += 1
             last_h = h
-            fac = safety * max(norm, 1e-10) ** (-alpha) * err_old**beta
-            fac = min(fac_max, max(fac_min, fac))
-            if rejected_last:
-                fac = min(fac, 1.0)
-            err_old = max(norm, 1e-4)
+            fac = accepted_factor(norm, err_old, rejected_last, safety, fac_min, fac_max, alpha,
+                                  beta)
+            err_old = remembered_error(norm)
             rejected_last = False
             if not last or h >= h_next:
                 h_next = h * fac
         else:
             rejected += 1
             rejected_last = True
-            if np.isinf(norm):
-                fac = fac_min
-            else:
-                fac = max(fac_min, safety * norm ** (-k_exp))
-            h_next = h * fac
-            if h_next < max(min_step, 4 * EPS * max(abs(t), abs(t_end))):
+            h_next = h * rejected_factor(norm, safety, fac_min, k_exp)
+            if h_next < step_floor(min_step, t, t_end):
                 return (taken, t, h_next, err_old, rejected_last, k1_valid, last_h, rejected,
                         evals, work, swaps, 1, h_next, bool(np.isinf(norm)), changed)
     return (taken, t, h_next, err_old, rejected_last, k1_valid, last_h, rejected, evals, work,

@@ -17,7 +17,8 @@ Gustafsson (ACM TOMS 17 (1991) 533; Hairer & Wanner, *Solving ODEs II*, IV.2, eq
 
 with k = min(p, q) + 1 (see :attr:`EmbeddedPair.estimate_order`), alpha = 0.7 / k, beta = 0.4 / k; after a rejection the step only shrinks,
 by safety * ||err||^(-1/k) (at least fac_min). A non-finite trial step counts as a rejection
-with the largest cut.
+with the largest cut. These formulae are written once, in :mod:`particlesim.solvers.step_control`,
+which the compiled engine's loop calls too.
 
 FSAL ("first same as last"): when the last row of ``a`` equals ``b`` (and c_s = 1) the last stage
 is f(t + h, y1), the first stage of the next step, so an accepted step costs s - 1 evaluations.
@@ -54,6 +55,7 @@ from typing import Any
 import numpy as np
 from pydantic import Field, field_validator
 
+from particlesim.solvers import step_control as control
 from particlesim.solvers.base import Failure, SolverOptions, Stepper
 from particlesim.solvers.tableau import EmbeddedPair
 from particlesim.state import FloatArray
@@ -185,7 +187,7 @@ class AdaptiveRKStepper(Stepper):
 
     def _h_floor(self) -> float:
         """The smallest step allowed at the current time."""
-        return max(self.min_step, 4 * EPS * max(abs(self.t), abs(self.t_end)))
+        return control.step_floor(self.min_step, self.t, self.t_end)
 
     def _fail(self, h: float, nonfinite: bool) -> None:
         ratio = np.abs(self.err).max(axis=(0, 1))  # per particle, (n,)
@@ -215,8 +217,7 @@ class AdaptiveRKStepper(Stepper):
         while taken < n and not self.done:
             remaining = self.t_end - self.t
             h = min(self.h, self.max_step)
-            # stretch the step by up to 1% rather than leave a sliver before t_end (as DOPRI5)
-            last = 1.01 * h >= remaining and remaining <= self.max_step
+            last = control.lands_on_end(h, remaining, self.max_step)
             if last:
                 h = remaining
             elif h < self._h_floor():
@@ -246,23 +247,24 @@ class AdaptiveRKStepper(Stepper):
                 self.last_h = h
                 if self.track_energy:
                     self._track_energy()
-                fac = self.safety * max(norm, 1e-10) ** (-self.alpha) * self.err_old**self.beta
-                fac = min(self.fac_max, max(self.fac_min, fac))
-                if self.rejected_last:
-                    fac = min(fac, 1.0)
-                self.err_old = max(norm, 1e-4)
+                fac = control.accepted_factor(
+                    norm,
+                    self.err_old,
+                    self.rejected_last,
+                    self.safety,
+                    self.fac_min,
+                    self.fac_max,
+                    self.alpha,
+                    self.beta,
+                )
+                self.err_old = control.remembered_error(norm)
                 self.rejected_last = False
                 if not last or h >= self.h:  # a step cut short to land on t_end sets no trend
                     self.h = h * fac
             else:
                 self.stats["rejected"] += 1
                 self.rejected_last = True
-                fac = (
-                    self.fac_min
-                    if math.isinf(norm)
-                    else max(self.fac_min, self.safety * norm ** (-self.k_exp))
-                )
-                self.h = h * fac
+                self.h = h * control.rejected_factor(norm, self.safety, self.fac_min, self.k_exp)
                 if self.h < self._h_floor():
                     self._fail(self.h, nonfinite=math.isinf(norm))
                     return
