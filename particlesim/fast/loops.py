@@ -65,6 +65,22 @@ def note_energy(et, ke, pe, dissipated):  # pragma: no cover - compiled
 
 
 @kernel
+def add_scaled(dst, src, c, carry, kahan):  # pragma: no cover - compiled
+    """dst += c * src over 1-D arrays; Kahan-compensated with the carry array when ``kahan``
+    (``carry`` holds minus the low parts lost so far; compiled without fastmath, which would
+    reassociate the compensation away)."""
+    if kahan:
+        for e in range(dst.shape[0]):
+            yk = c * src[e] + carry[e]
+            tt = dst[e] + yk
+            carry[e] = (dst[e] - tt) + yk
+            dst[e] = tt
+    else:
+        for e in range(dst.shape[0]):
+            dst[e] += c * src[e]
+
+
+@kernel
 def step_work(P, b_idx, b_cf, b_cnt, hk):  # pragma: no cover - compiled
     """-h sum_j b_j P_j: the method's quadrature of the stage powers P (energy removed, J)."""
     z = 0.0
@@ -170,30 +186,14 @@ def split_steps(y, out, acc, acc_valid, kinds, coefs, h, h_last, k0, k1, n_steps
         for o in range(kinds.shape[0]):
             ch = coefs[o] * hk
             if kinds[o] == 0:
-                if kahan:
-                    for e in range(L):
-                        yk = ch * vf[e] + cx[e]
-                        tt = xf[e] + yk
-                        cx[e] = (xf[e] - tt) + yk
-                        xf[e] = tt
-                else:
-                    for e in range(L):
-                        xf[e] += ch * vf[e]
+                add_scaled(xf, vf, ch, cx, kahan)
                 valid = False
             else:
                 if not valid:
                     accel(x, v, m, inv_m, prm, acc)
                     evals += 1
                     valid = True
-                if kahan:
-                    for e in range(L):
-                        yk = ch * af[e] + cv[e]
-                        tt = vf[e] + yk
-                        cv[e] = (vf[e] - tt) + yk
-                        vf[e] = tt
-                else:
-                    for e in range(L):
-                        vf[e] += ch * af[e]
+                add_scaled(vf, af, ch, cv, kahan)
         w = 0.0
         if track:
             w = -0.5 * hk * (nc_power(y[0], y[1], m, prm) + nc_power(out[0], out[1], m, prm))
