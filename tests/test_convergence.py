@@ -374,3 +374,28 @@ def test_median_time_repeats_short_runs_only():
     assert median_time(fake(0.2), min_total_s=0.5) == (0.2, 3)
     assert median_time(fake(2.0), first=1.0, min_total_s=0.5) == (1.0, 1)
     assert median_time(fake(2.0), first=1.0, repeats=3) == (2.0, 3)
+
+
+def test_work_precision_plots_wall_time_for_threaded_lines(tmp_path):
+    """CPU time sums over threads: a line that ran on several threads is plotted (like every
+    other line of the figure) against wall time, on one thread against CPU time."""
+    from particlesim.output.convergence_plots import plot_work_precision
+
+    def data(threads: int) -> dict:
+        rows = [
+            {"h": h, "steps": 10, "force_evaluations": 40, "wall_time_s": 2.0 * h,
+             "cpu_time_s": 3.0 * h, "error": h**4, "status": "completed", "role": "asymptotic"}
+            for h in (0.1, 0.05, 0.025)
+        ]  # fmt: skip
+        solver = {"solver": "rk4", "order": 4, "family": "explicit", "status": "measured",
+                  "engine": "compiled", "threads": threads, "rows": rows}  # fmt: skip
+        return {
+            "scene": "s",
+            "reference": {"type": "kepler", "analytic": True},
+            "solvers": [solver],
+        }
+
+    one = plot_work_precision(data(1), tmp_path / "one.png")
+    two = plot_work_precision(data(2), tmp_path / "two.png")
+    assert {d["axis"] for d in one} == {"cpu_time_s", "force_evaluations"}
+    assert {d["axis"] for d in two} == {"wall_time_s", "force_evaluations"}

@@ -7,8 +7,10 @@ from the engine.
 * ``work_precision.png``: error against the CPU time of the stepping and against derivative
   evaluations ("down and left is better"); CPU time, not wall time, because on a shared
   machine a run longer than a scheduler time slice also counts the time other processes held
-  the core (a wall-time cliff that has nothing to do with accuracy); the legend names the
-  engine and threads of each line (every row of a line ran on the same one);
+  the core (a wall-time cliff that has nothing to do with accuracy); wall time when a line ran
+  on several threads (CPU time adds up the threads' time, so it would overstate the cost of a
+  threaded run); the axis label says which; the legend names the engine and threads of each
+  line (every row of a line ran on the same one);
 * ``error_over_time.png``: error against simulated time at one step size per solver.
 
 Each solver variant (``rk4``, ``rk4:compensated=true``) is one line labelled by its ``solver``
@@ -154,10 +156,15 @@ def plot_work_precision(data: dict[str, Any], path: Path) -> list[Series]:
     drawn: list[Series] = []
     styles = _styles(data)
     measured = _measured(data)
-    # CPU time where every row has it (results written before it was recorded: wall time)
+    # CPU time where every row has it and ran on one thread (CPU time sums over threads, so on
+    # several it would overstate the cost; results written before it was recorded: wall time)
     time_key = (
         "cpu_time_s"
-        if all(r.get("cpu_time_s") is not None for s in measured for r in s["rows"])
+        if all(
+            r.get("cpu_time_s") is not None and int(s.get("threads") or 1) == 1
+            for s in measured
+            for r in s["rows"]
+        )
         else "wall_time_s"
     )
     for s in measured:
