@@ -25,6 +25,13 @@ from __future__ import annotations
 import numpy as np
 
 from particlesim.fast._lintstubs import kernel, kernel_fm  # noqa: F401 - not used at run time
+from particlesim.solvers.step_control import (  # noqa: F401 - bound compiled in the modules
+    accepted_factor,
+    lands_on_end,
+    rejected_factor,
+    remembered_error,
+    step_floor,
+)
 
 # TEMPLATE: everything below is copied into the generated modules.
 
@@ -55,6 +62,22 @@ def note_energy(et, ke, pe, dissipated):  # pragma: no cover - compiled
     sc = abs(ke) + abs(pe)
     if sc > et[4]:
         et[4] = sc
+
+
+@kernel
+def add_scaled(dst, src, c, carry, kahan):  # pragma: no cover - compiled
+    """dst += c * src over 1-D arrays; Kahan-compensated with the carry array when ``kahan``
+    (``carry`` holds minus the low parts lost so far; compiled without fastmath, which would
+    reassociate the compensation away)."""
+    if kahan:
+        for e in range(dst.shape[0]):
+            yk = c * src[e] + carry[e]
+            tt = dst[e] + yk
+            carry[e] = (dst[e] - tt) + yk
+            dst[e] = tt
+    else:
+        for e in range(dst.shape[0]):
+            dst[e] += c * src[e]
 
 
 @kernel
@@ -163,30 +186,14 @@ def split_steps(y, out, acc, acc_valid, kinds, coefs, h, h_last, k0, k1, n_steps
         for o in range(kinds.shape[0]):
             ch = coefs[o] * hk
             if kinds[o] == 0:
-                if kahan:
-                    for e in range(L):
-                        yk = ch * vf[e] + cx[e]
-                        tt = xf[e] + yk
-                        cx[e] = (xf[e] - tt) + yk
-                        xf[e] = tt
-                else:
-                    for e in range(L):
-                        xf[e] += ch * vf[e]
+                add_scaled(xf, vf, ch, cx, kahan)
                 valid = False
             else:
                 if not valid:
                     accel(x, v, m, inv_m, prm, acc)
                     evals += 1
                     valid = True
-                if kahan:
-                    for e in range(L):
-                        yk = ch * af[e] + cv[e]
-                        tt = vf[e] + yk
-                        cv[e] = (vf[e] - tt) + yk
-                        vf[e] = tt
-                else:
-                    for e in range(L):
-                        vf[e] += ch * af[e]
+                add_scaled(vf, af, ch, cv, kahan)
         w = 0.0
         if track:
             w = -0.5 * hk * (nc_power(y[0], y[1], m, prm) + nc_power(out[0], out[1], m, prm))
@@ -222,7 +229,6 @@ def adaptive_steps(y, y_new, K, xs, err, a_idx, a_cf, a_cnt, c, b_idx, b_cf, b_c
     (0 ok, 1 below min_step), h at the failure, whether the failing trials were non-finite,
     changed).
     """
-    EPS = 2.220446049250313e-16
     s = a_cnt.shape[0]
     d = y.shape[1]
     n = y.shape[2]
@@ -244,8 +250,8 @@ def adaptive_steps(y, y_new, K, xs, err, a_idx, a_cf, a_cnt, c, b_idx, b_cf, b_c
     while taken < n_max and t < t_end:
         remaining = t_end - t
         h = min(h_next, max_step)
-        last = 1.01 * h >= remaining and remaining <= max_step
-        floor = max(min_step, 4 * EPS * max(abs(t), abs(t_end)))
+        last = lands_on_end(h, remaining, max_step)
+        floor = step_floor(min_step, t, t_end)
         if last:
             h = remaining
         elif h < floor:
@@ -341,23 +347,17 @@ def adaptive_steps(y, y_new, K, xs, err, a_idx, a_cf, a_cnt, c, b_idx, b_cf, b_c
             t = t_end if last else t + h
             taken += 1
             last_h = h
-            fac = safety * max(norm, 1e-10) ** (-alpha) * err_old**beta
-            fac = min(fac_max, max(fac_min, fac))
-            if rejected_last:
-                fac = min(fac, 1.0)
-            err_old = max(norm, 1e-4)
+            fac = accepted_factor(norm, err_old, rejected_last, safety, fac_min, fac_max, alpha,
+                                  beta)
+            err_old = remembered_error(norm)
             rejected_last = False
             if not last or h >= h_next:
                 h_next = h * fac
         else:
             rejected += 1
             rejected_last = True
-            if np.isinf(norm):
-                fac = fac_min
-            else:
-                fac = max(fac_min, safety * norm ** (-k_exp))
-            h_next = h * fac
-            if h_next < max(min_step, 4 * EPS * max(abs(t), abs(t_end))):
+            h_next = h * rejected_factor(norm, safety, fac_min, k_exp)
+            if h_next < step_floor(min_step, t, t_end):
                 return (taken, t, h_next, err_old, rejected_last, k1_valid, last_h, rejected,
                         evals, work, swaps, 1, h_next, bool(np.isinf(norm)), changed)
     return (taken, t, h_next, err_old, rejected_last, k1_valid, last_h, rejected, evals, work,
