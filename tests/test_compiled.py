@@ -32,11 +32,11 @@ from particlesim.system import System
 RTOL = 1e-12  # relative to the largest entry: summation-order differences only
 
 
-def _selection(rng: np.random.Generator, n: int) -> list[int] | str | None:
-    pick = rng.integers(1, 3)
+def _selection(s: np.random.Generator, n: int) -> list[int] | str:
+    pick = s.integers(1, 3)
     if pick == 1:
-        size = int(rng.integers(1, n))  # never all of them (that is no selection)
-        return sorted(int(i) for i in rng.choice(n, size=size, replace=False))
+        size = int(s.integers(1, n))  # never all of them (that is no selection)
+        return sorted(int(i) for i in s.choice(n, size=size, replace=False))
     return "some"
 
 
@@ -44,48 +44,59 @@ def _vec(rng: np.random.Generator, d: int, scale: float = 1.0) -> list[float]:
     return [float(c) for c in rng.normal(scale=scale, size=d)]
 
 
-# One random scene entry per registered force kind (a new force must add its maker here).
+def _maybe(r: np.random.Generator, s: np.random.Generator, low: float, high: float) -> float:
+    """0 or a random value in [low, high): whether it is 0 is structure (s), the value is r's."""
+    return 0.0 if s.random() < 0.5 else float(r.uniform(low, high))
+
+
+# One random scene entry per registered force kind (a new force must add its maker here). ``r``
+# draws the values, ``s`` the structure: every discrete choice (selections, spring pairs, a
+# coefficient that is zero or not) decides which code the generated kernel holds, so a test
+# that fixes ``s`` and varies ``r`` compiles one kernel and checks it on many values.
 MAKERS = {
-    "gravity": lambda r, d, n: {"g": _vec(r, d, 5.0), "particles": _selection(r, n)},
-    "drag": lambda r, d, n: {"k": float(r.uniform(0, 1)), "particles": _selection(r, n)},
-    "quadratic_drag": lambda r, d, n: {"c": float(r.uniform(0, 1)), "particles": _selection(r, n)},
-    "wind": lambda r, d, n: {
+    "gravity": lambda r, s, d, n: {"g": _vec(r, d, 5.0), "particles": _selection(s, n)},
+    "drag": lambda r, s, d, n: {"k": float(r.uniform(0, 1)), "particles": _selection(s, n)},
+    "quadratic_drag": lambda r, s, d, n: {
+        "c": float(r.uniform(0, 1)),
+        "particles": _selection(s, n),
+    },
+    "wind": lambda r, s, d, n: {
         "velocity": _vec(r, d),
         "k": float(r.uniform(0, 1)),
-        "c": float(r.choice([0.0, r.uniform(0.1, 1)])),
-        "particles": _selection(r, n),
+        "c": _maybe(r, s, 0.1, 1),
+        "particles": _selection(s, n),
     },
-    "vortex": lambda r, d, n: {
+    "vortex": lambda r, s, d, n: {
         "center": _vec(r, d),
         "strength": float(r.normal()),
         "core": float(r.uniform(0.1, 1)),
-        "falloff": float(r.choice([0.0, 1.0, r.uniform(0, 3)])),
+        "falloff": float(s.choice([0.0, 1.0, 2.0])) + float(r.uniform(0, 1)) * s.integers(0, 2),
         **({"axis": _vec(r, 3)} if d == 3 else {}),
-        "particles": _selection(r, n),
+        "particles": _selection(s, n),
     },
-    "anchor": lambda r, d, n: {
+    "anchor": lambda r, s, d, n: {
         "point": _vec(r, d),
         "k": float(r.uniform(1, 10)),
-        "damping": float(r.choice([0.0, r.uniform(0, 1)])),
-        "rest_length": float(r.choice([0.0, r.uniform(0.1, 1)])),
-        "particles": _selection(r, n),
+        "damping": _maybe(r, s, 0, 1),
+        "rest_length": _maybe(r, s, 0.1, 1),
+        "particles": _selection(s, n),
     },
-    "spring": lambda r, d, n: {
-        "pairs": [[int(i), int((i + r.integers(1, n)) % n)] for i in r.integers(0, n, n)],
+    "spring": lambda r, s, d, n: {
+        "pairs": [[int(i), int((i + s.integers(1, n)) % n)] for i in s.integers(0, n, n)],
         "k": float(r.uniform(1, 50)),
-        "damping": float(r.choice([0.0, r.uniform(0, 1)])),
+        "damping": _maybe(r, s, 0, 1),
         "rest_length": float(r.uniform(0, 1)),
     },
-    "nbody": lambda r, d, n: {
+    "nbody": lambda r, s, d, n: {
         "G": float(r.uniform(0.5, 2)),
         "softening": float(r.uniform(0, 0.1)),
-        "particles": _selection(r, n),
-        "sources": _selection(r, n),
+        "particles": _selection(s, n),
+        "sources": _selection(s, n),
     },
-    "coulomb": lambda r, d, n: {
+    "coulomb": lambda r, s, d, n: {
         "k": float(r.uniform(0.5, 2)),
         "softening": float(r.uniform(0, 0.1)),
-        "particles": _selection(r, n),
+        "particles": _selection(s, n),
     },
 }
 
@@ -101,20 +112,23 @@ def build_system(
     kinds: list[str],
     everyone: bool = False,
     selected: bool = False,
+    structure: np.random.Generator | None = None,
 ) -> System:
     """A system of the given force kinds with random parameters (``everyone``: no
-    selections, every particle feels and exerts every force)."""
+    selections, every particle feels and exerts every force). ``structure`` draws the discrete
+    choices (default: ``rng`` draws everything)."""
+    s = rng if structure is None else structure
     m = rng.uniform(0.5, 2.0, n)
-    q = rng.choice([-1.0, 0.0, 1.0, 2.5], size=n)
+    q = s.choice([-1.0, 0.0, 1.0, 2.5], size=n) * rng.uniform(0.5, 1.5, n)
     q[0] = 0.0  # some particle neutral: coulomb always has a selection of receivers
     x0 = rng.normal(size=(d, n))
-    some = np.sort(rng.choice(n, size=max(1, n // 2), replace=False))
+    some = np.sort(s.choice(n, size=max(1, n // 2), replace=False))
     ctx = BuildContext(n=n, d=d, m=m, x0=x0, v0=x0 * 0, q=q, groups={"some": some})
     forces = []
     for kind in kinds:
         if kind == "vortex" and d == 1:
             continue
-        spec = {"type": kind, **MAKERS[kind](rng, d, n)}
+        spec = {"type": kind, **MAKERS[kind](rng, s, d, n)}
         if everyone or not selected:
             spec = {key: val for key, val in spec.items() if key not in ("particles", "sources")}
         forces.append(FORCE_PARAMS[kind].model_validate(spec).build(ctx))
@@ -156,16 +170,24 @@ ALL = sorted(FORCE_PARAMS)
 CONSERVATIVE = ["anchor", "coulomb", "gravity", "nbody", "spring"]  # forces with a potential
 
 
-@pytest.mark.parametrize(("d", "selected"), [(1, False), (3, True)])
+# (d, selections, structure seed, n): each one generated kernel, checked on many random values
+STRUCTURE_CASES = [(1, False, 0, 9), (2, True, 1, 17), (3, True, 2, 30)]
+
+
+@pytest.mark.parametrize(("d", "selected", "structure", "n"), STRUCTURE_CASES)
 @settings(max_examples=15, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 30))
-def test_every_force_compiled_equals_reference(d, selected, seed, n):
-    """Every registered force together in one scene (one generated kernel per dimension and
-    selection pattern; parameters, selections and states random); a wrong parameter of any
-    of them fails this comparison (test_a_wrong_parameter_fails_the_comparison)."""
+@given(seed=st.integers(0, 2**32 - 1))
+def test_every_force_compiled_equals_reference(d, selected, structure, n, seed):
+    """Every registered force together in one scene (parameters and states random, the
+    structure — selections, spring pairs, which coefficients are zero — fixed per case, so
+    that each case compiles one kernel); a wrong parameter of any of them fails this
+    comparison (test_a_wrong_parameter_fails_the_comparison)."""
     rng = np.random.default_rng(seed)
     y = rng.normal(size=(2, d, n))
-    system = build_system(rng, d, n, ALL, everyone=not selected, selected=selected)
+    system = build_system(
+        rng, d, n, ALL, everyone=not selected, selected=selected,
+        structure=np.random.default_rng(structure),
+    )  # fmt: skip
     check_system(system, y)
 
 
@@ -245,10 +267,12 @@ FAMILY_KINDS = {
     + [("rk4", True), ("midpoint", True), ("verlet", True)],  # the fused pass; a point scene
 )
 @settings(max_examples=3, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 12))
-def test_compiled_steppers_equal_numpy(name, local, seed, n):
-    """Coupled scenes (stage arrays) and point-law scenes (the fused pass for tableaux)."""
+@given(seed=st.integers(0, 2**32 - 1))
+def test_compiled_steppers_equal_numpy(name, local, seed):
+    """Coupled scenes (stage arrays) and point-law scenes (the fused pass for tableaux); the
+    structure (selections, pairs) fixed per family, the values random."""
     info = SOLVERS[name]
+    n = 9
     if local:
         kinds = ["gravity", "vortex", "anchor"]
         if not info.requires_velocity_independent:
@@ -262,7 +286,7 @@ def test_compiled_steppers_equal_numpy(name, local, seed, n):
     def make() -> System:
         r = np.random.default_rng()
         r.bit_generator.state = state
-        system = build_system(r, d, n, kinds, selected=True)
+        system = build_system(r, d, n, kinds, selected=True, structure=np.random.default_rng(5))
         if info.requires_velocity_independent:
             for f in system.forces:  # undamped, for the splitting methods
                 if f.kind in ("spring", "anchor"):

@@ -278,13 +278,14 @@ class _Writer:
             rows = np.arange(n) if recv is None else np.asarray(recv, np.int64)
             info["recv"] = None if recv is None else plan.slot(rows)
             info["col"] = plan.slot(np.ascontiguousarray(col[rows]))
-            info["nsrc"] = n_src
             if src is None:
                 info["src"] = None
                 info["ss"] = info["s"]
+                info["nsrc"] = "n"  # sizes are read from the arrays, never written into the text
             else:
                 info["src"] = plan.slot(np.asarray(src, np.int64))
                 info["ss"] = plan.slot(np.ascontiguousarray(s[np.asarray(src, np.int64)]))
+                info["nsrc"] = f"{info['src']}.shape[0]"
             info["sx"] = plan.slot(np.zeros((3, max(n_src, 1))))
             info["phi"] = plan.slot(np.zeros(n))
             in_src = np.zeros(n, dtype=bool)
