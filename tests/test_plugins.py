@@ -34,7 +34,7 @@ def _python(*args: str, cwd=ROOT) -> subprocess.CompletedProcess[str]:
 
 def test_registry_tests_run_on_registered_plugins():
     res = _python(
-        "-m", "pytest", "-rA", "-p", "no:cacheprovider", "-p", "tests.plugins.registration",
+        "-m", "pytest", "-rA", "-n", "0", "-p", "no:cacheprovider", "-p", "tests.plugins.registration",
         "tests/test_registry.py", "tests/test_fuzz_scenes.py",
         "-k", "push or ceiling or heun or all-all or fuzzed_keys",
     )  # fmt: skip
@@ -71,7 +71,7 @@ def test_readme_tables_gain_the_plugins_and_the_check_sees_a_stale_readme():
     assert "| `ceiling` | `y` (m) | a horizontal plane at height y" in text
     assert "| `heun` | 2 | 2 | explicit RK | explicit trapezoidal rule; two stages |" in text
     stale = _python(
-        "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "tests.plugins.registration",
+        "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", "-p", "tests.plugins.registration",
         "tests/test_registry.py::test_readme_tables_are_the_registries",
     )  # fmt: skip
     assert stale.returncode == 1 and "particlesim.readme_tables" in stale.stdout
