@@ -63,7 +63,7 @@ def random_step(
     col: Collider, rng: np.random.Generator, d: int, n: int, h: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Start and end states (2, d, n) of steps near the surface: approaching, leaving, resting,
-    fast enough to tunnel, sliding, or starting behind."""
+    fast enough to tunnel, sliding (nearly), or starting behind."""
     on = surface_point(col, rng, d, n)
     # the surface's normal (for a two-sided plane: its normal's side, whichever the particle's)
     nrm = np.broadcast_to(col.n, (d, n)) if isinstance(col, Plane) else col.normal(on, slice(None))
@@ -76,7 +76,12 @@ def random_step(
     y0[1] = np.where(kind == 2, 0.0, v0)
     # kind 2 rests: pressed onto the surface; kind 4: sliding along it
     acc = np.where(kind == 2, -nrm * rng.uniform(0, 20, n), acc)
-    y0[1] = np.where(kind == 4, v0 - nrm * np.einsum("dk,dk->k", nrm, v0), y0[1])
+    # kind 4 slides along it, with a small definite normal speed either way: an exactly
+    # tangential velocity has a normal component of +-1e-16 whose sign (which summation order
+    # decides, numpy's SIMD one depending on the arrays' alignment) picks impact or contact
+    slide = v0 - nrm * np.einsum("dk,dk->k", nrm, v0)
+    slide += nrm * np.where(rng.random(n) < 0.5, -1.0, 1.0) * rng.uniform(1e-3, 1e-2, n)
+    y0[1] = np.where(kind == 4, slide, y0[1])
     y1 = np.empty_like(y0)
     y1[1] = y0[1] + h * acc
     y1[0] = y0[0] + h * y0[1] + 0.5 * h * h * acc
@@ -185,8 +190,13 @@ def energy_scale(y0: np.ndarray, y1: np.ndarray, out: np.ndarray, m: np.ndarray,
 def assert_same(ref, got, y0, y1, m, h) -> None:
     out_r, changed_r, hits_r, diss_r = ref
     out_g, changed_g, hits_g, diss_g = got
+    # Both find the crossing on the step's path to the distance's round-off (|f| <= 8e-16 of
+    # the coordinates) by the same regula falsi, but from iterates that differ by round-off,
+    # so the hit time agrees to tol / |df/dtheta|: for a grazing approach that is far above one
+    # ulp, and a corrected state (fast particles, friction) agrees to ~1e-13 of the largest
+    # entry. 1e-12 of it is still a million times below what a wrong coefficient changes.
     scale = 1.0 + np.abs(y1).max()
-    np.testing.assert_allclose(out_g, out_r, rtol=0, atol=4e-15 * scale)
+    np.testing.assert_allclose(out_g, out_r, rtol=0, atol=1e-12 * scale)
     assert changed_g == changed_r
     assert hits_g == hits_r
     tol = 1e-14 * energy_scale(y0, y1, out_r, m, h) + 1e-300
