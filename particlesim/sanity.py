@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from particlesim.config.errors import Problem
-from particlesim.state import position_rows
+from particlesim.state import finite_particles, position_rows
 
 if TYPE_CHECKING:
     from particlesim.build import Setup
@@ -32,7 +32,7 @@ def _listed(indices: np.ndarray, limit: int = 8) -> str:
 def start_errors(setup: Setup) -> list[Problem]:
     """Problems that make the run impossible (exit 3): a non-finite start."""
     y = setup.state.y  # (2, d, n)
-    bad = np.nonzero(~(np.isfinite(y).all(axis=(0, 1)) & np.isfinite(setup.state.m)))[0]
+    bad = np.nonzero(~(finite_particles(y) & np.isfinite(setup.state.m)))[0]
     if not len(bad):
         return []
     return [

@@ -10,7 +10,10 @@ path, and what a compiled SIMD kernel wants). Users see the familiar ``(n, d)`` 
 This module is the only place that knows the packed layout: everything else converts between
 ``(x, v)`` and the buffer with :func:`pack` / :func:`pack_rows` and takes its parts with
 :func:`positions` / :func:`velocities` (``(n, d)``) or :func:`position_rows` /
-:func:`velocity_rows` (``(d, n)``); each accepts a leading batch axis (a series of states).
+:func:`velocity_rows` (``(d, n)``), or both at once with :func:`split_rows`; each accepts a
+leading batch axis (a series of states). Per-particle reductions over every component go through
+:func:`components` (``(2 d, n)``) and :func:`finite_particles`. A series of states is named
+``ys`` (``(k, 2, d, n)``); ``ys[0]`` is its first state, not its positions.
 """
 
 from __future__ import annotations
@@ -36,8 +39,12 @@ def pack(x: FloatArray, v: FloatArray) -> FloatArray:
 
 
 def pack_rows(x_rows: FloatArray, v_rows: FloatArray) -> FloatArray:
-    """Build the ``(2, d, n)`` buffer from coordinate-major rows ``(d, n)`` (a copy)."""
-    return np.stack([np.asarray(x_rows, np.float64), np.asarray(v_rows, np.float64)])
+    """Build the ``(..., 2, d, n)`` buffer(s) from coordinate-major rows ``(..., d, n)`` (a
+    copy; a leading batch axis stays in front)."""
+    x_rows, v_rows = np.broadcast_arrays(
+        np.asarray(x_rows, np.float64), np.asarray(v_rows, np.float64)
+    )
+    return np.stack([x_rows, v_rows], axis=-3)
 
 
 def position_rows(y: FloatArray) -> FloatArray:
@@ -49,6 +56,28 @@ def position_rows(y: FloatArray) -> FloatArray:
 def velocity_rows(y: FloatArray) -> FloatArray:
     """Velocities, coordinate-major ``(..., d, n)`` (a view) of ``(..., 2, d, n)`` buffers."""
     return y[..., 1, :, :]
+
+
+def split_rows(y: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``(position_rows(y), velocity_rows(y))``: both coordinate-major ``(..., d, n)`` views
+    (writing into them writes ``y``)."""
+    return y[..., 0, :, :], y[..., 1, :, :]
+
+
+def shape_of(y: FloatArray) -> tuple[int, int]:
+    """``(d, n)``: dimension and particle count of a ``(..., 2, d, n)`` buffer."""
+    return int(y.shape[-2]), int(y.shape[-1])
+
+
+def components(y: FloatArray) -> FloatArray:
+    """Every component of each particle as one column: ``(2 d, n)`` (a view of a contiguous
+    ``(2, d, n)`` buffer), so that ``reduce(axis=0)`` gives one value per particle."""
+    return y.reshape(-1, y.shape[-1])
+
+
+def finite_particles(y: FloatArray) -> NDArray[np.bool_]:
+    """``(n,)``: True where every position and velocity component of the particle is finite."""
+    return np.asarray(np.isfinite(components(y)).all(axis=0))
 
 
 def positions(y: FloatArray) -> FloatArray:

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from particlesim.forces.base import Force
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, position_rows, split_rows, velocity_rows
 
 if TYPE_CHECKING:
     from particlesim.profile import Profiler
@@ -136,8 +136,10 @@ class System:
 
     def derive(self, t: float, y: FloatArray, out: FloatArray) -> FloatArray:
         """s_dot for the packed state ``y`` (2, d, n), written into ``out`` (2, d, n)."""
-        out[0] = y[1]
-        self.accelerate(y[0], y[1], out[1])
+        x, v = split_rows(y)
+        x_dot, v_dot = split_rows(out)
+        x_dot[...] = v
+        self.accelerate(x, v, v_dot)
         return out
 
     def __call__(self, t: float, y: FloatArray) -> FloatArray:
@@ -146,11 +148,11 @@ class System:
 
     # -- energy -----------------------------------------------------------------------------
     def kinetic_energy(self, y: FloatArray) -> float:
-        v = y[1]
+        v = velocity_rows(y)
         return float(0.5 * np.einsum("n,dn,dn->", self.m, v, v))
 
     def potential_energy(self, y: FloatArray) -> float:
-        return float(sum(f.potential(y[0]) for f in self.forces if f.has_potential))
+        return float(sum(f.potential(position_rows(y)) for f in self.forces if f.has_potential))
 
     def max_frequency(self) -> float:
         """Stiffest natural angular frequency of the listed forces (rad/s), 0 if none."""

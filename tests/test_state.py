@@ -1,3 +1,4 @@
+import ast
 import re
 from pathlib import Path
 
@@ -49,10 +50,74 @@ def test_accessors_take_batches_of_states(k, n, d, data):
     np.testing.assert_array_equal(pack(positions(y), velocities(y)), y)
 
 
-# Modules that still index the packed buffer themselves: the numerical internals (being
-# rewritten as compiled kernels in this round). Everything else goes through state.py.
-LAYOUT_INTERNALS = ("state.py", "system.py", "fast/", "solvers/", "forces/", "colliders/")
-_SLICING = re.compile(r"\b(y|y0|ys|\w+\.y)\[(0|1)\]|\[\.\.\., ?[01], ?:, ?:\]|\[:, ?[01]\]\.T")
+# Python-level code that may still index the packed buffer itself. Compiled kernels (functions
+# decorated with a ``*jit*`` or ``*kernel*`` decorator) and generated-kernel text (strings) are
+# exempt wherever they are: index arithmetic is what compiled code does.
+LAYOUT_EXEMPT = {
+    "state.py": "the layout's own module",
+    # owned by the lead this round; its one use (``np.empty_like(self.y[1])``) should become
+    # ``velocity_rows(self.y)``
+    "fast/compiled.py": "pending",
+}
+# Names the code gives a packed state (2, d, n) or a buffer of its shape. A series of states is
+# ``ys`` (k, 2, d, n), whose ``ys[0]`` is a state and is not flagged.
+STATE_NAMES = re.compile(r"^(y|y\d|y_\w+|out|delta|comp|mid|err|state|states)$")
+
+
+def _is_compiled(node: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
+    def name(d: ast.expr) -> str:
+        d = d.func if isinstance(d, ast.Call) else d
+        return d.attr if isinstance(d, ast.Attribute) else getattr(d, "id", "")
+
+    return any("jit" in name(d) or "kernel" in name(d) for d in node.decorator_list)
+
+
+def _layout_index(index: ast.expr) -> bool:
+    """``[0]``, ``[1]``, ``[0, ...]``, ``[:, 1]``, ``[..., 0, :, :]``: the first index that is
+    not a full slice or ``...`` picks positions or velocities."""
+    parts = index.elts if isinstance(index, ast.Tuple) else [index]
+    for part in parts:
+        if isinstance(part, ast.Slice) and part.lower is part.upper is part.step is None:
+            continue
+        if isinstance(part, ast.Constant) and part.value is Ellipsis:
+            continue
+        return isinstance(part, ast.Constant) and part.value in (0, 1) and part.value is not False
+    return False
+
+
+def layout_slicing(source: str) -> list[tuple[int, str]]:
+    """``(line, text)`` of every subscript that picks positions or velocities out of a packed
+    state by hand, outside compiled kernels."""
+    found: list[tuple[int, str]] = []
+
+    class Visit(ast.NodeVisitor):
+        def visit_FunctionDef(self, node: ast.FunctionDef) -> None:
+            if not _is_compiled(node):
+                self.generic_visit(node)
+
+        visit_AsyncFunctionDef = visit_FunctionDef  # type: ignore[assignment]
+
+        def visit_Subscript(self, node: ast.Subscript) -> None:
+            target = node.value
+            name = target.attr if isinstance(target, ast.Attribute) else getattr(target, "id", "")
+            if STATE_NAMES.match(name) and _layout_index(node.slice):
+                found.append((node.lineno, ast.unparse(node)))
+            self.generic_visit(node)
+
+    Visit().visit(ast.parse(source))
+    return found
+
+
+def test_the_layout_check_sees_hand_slicing():
+    bad = (
+        "def f(y, out, self):\n"
+        "    a = y[0]\n    b = self.y[1]\n    out[:, 0] = 1\n    c = y_new[..., 1, :, :]\n"
+        "    d = y[0, 2, 3]\n"
+        "    ok = (ys[0], y[2], y[i], power[0], s.x[0], y[-1], {'k': 0}['k'])\n"
+        "    t = 'y[0] in generated text'\n"
+        "@njit(cache=True)\ndef kernel(y):\n    return y[0, 0, 0]\n"
+    )
+    assert [line for line, _ in layout_slicing(bad)] == [2, 3, 4, 5, 6]
 
 
 def test_the_packed_layout_is_sliced_only_in_state_py():
@@ -60,9 +125,10 @@ def test_the_packed_layout_is_sliced_only_in_state_py():
     found = []
     for path in sorted(root.rglob("*.py")):
         rel = path.relative_to(root).as_posix()
-        if rel.startswith(LAYOUT_INTERNALS):
+        if rel in LAYOUT_EXEMPT:
             continue
-        for lineno, line in enumerate(path.read_text().splitlines(), 1):
-            if _SLICING.search(line.split("#")[0]):
-                found.append(f"{rel}:{lineno}: {line.strip()}")
-    assert not found, "slice the state through particlesim.state:\n" + "\n".join(found)
+        found += [f"{rel}:{n}: {text}" for n, text in layout_slicing(path.read_text("utf-8"))]
+    assert not found, (
+        "take positions / velocities with particlesim.state's accessors (position_rows, "
+        "velocity_rows, split_rows, positions, velocities, pack, pack_rows):\n" + "\n".join(found)
+    )

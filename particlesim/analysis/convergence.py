@@ -334,8 +334,8 @@ def measure(
     wanted = [t_end] + ([t0 + h for h in hs] + plot_times if needs_fixed else [])
     say(f"reference: {ref.reference.type}")
     ref.prefetch(wanted)
-    y_ref_end, est_end = ref.get([t_end])
-    scale = solution_scale(np.stack([setup.state.y, y_ref_end[0]]))
+    ys_ref_end, est_end = ref.get([t_end])
+    scale = solution_scale(np.stack([setup.state.y, ys_ref_end[0]]))
     result = ConvergenceResult(
         scene=setup.name,
         scene_file=setup.source.file,
@@ -458,19 +458,19 @@ def _fixed(
 ) -> None:
     t0, duration = float(setup.state.t), float(setup.duration)
     t_end = t0 + duration
-    y_end, est_end = ref.get([t_end])
+    ys_end, est_end = ref.get([t_end])
     entry.expected_local_order = info.order + 1
     local_est: list[float | None] = []
     for h in hs:
         say(f"{entry.solver}: h = {h:.4g} s")
-        row = _measure(setup, info, h, {}, y_end[0], repeats)
+        row = _measure(setup, info, h, {}, ys_end[0], repeats)
         one = _make(setup, info, t0 + h, h)
         with np.errstate(over="ignore", invalid="ignore"):
             one.advance(1)
-        y_one, est_one = ref.get([t0 + h])
+        ys_one, est_one = ref.get([t0 + h])
         local_est.append(float(est_one[0]))
         if one.failure is None:
-            row.local_error, row.local_velocity_error = state_error(one.y, y_one[0])
+            row.local_error, row.local_velocity_error = state_error(one.y, ys_one[0])
         entry.rows.append(row)
     fit = fit_order(
         hs,
@@ -545,7 +545,7 @@ def _adaptive(
 ) -> None:
     t0, duration = float(setup.state.t), float(setup.duration)
     t_end = t0 + duration
-    y_end, est_end = ref.get([t_end])
+    ys_end, est_end = ref.get([t_end])
     info = variant.info
     rtols = _tolerances(variant, levels)
     key, abs_key = tolerance_keys(info)
@@ -559,7 +559,7 @@ def _adaptive(
     for rtol in rtols:
         say(f"{entry.solver}: {key} = {rtol:.0e}")
         opts = tolerances(rtol)
-        row = _measure(setup, info, setup.h, opts, y_end[0], repeats)
+        row = _measure(setup, info, setup.h, opts, ys_end[0], repeats)
         row.h = duration / max(1, row.steps)  # adaptive: the mean step
         row.rtol = rtol
         entry.rows.append(row)

@@ -54,7 +54,7 @@ from particlesim.config.strict import StrictModel
 from particlesim.drawing import Drawable
 from particlesim.laws import PostLaw
 from particlesim.selection import Selection
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, split_rows
 
 _ROOT_ITERATIONS = 60
 
@@ -135,10 +135,12 @@ class Collider(ABC):
     def apply(self, y_old: FloatArray, y_new: FloatArray, t: float, h: float) -> bool:
         """Correct the finished step in place; True when ``y_new`` was changed."""
         self.calls += 1
+        old_x, old_v = split_rows(y_old)
+        new_x, new_v = split_rows(y_new)
         if self.idx is None:
-            x0_all, x1_all = y_old[0], y_new[0]
+            x0_all, x1_all = old_x, new_x
         else:
-            x0_all, x1_all = y_old[0][:, self.idx], y_new[0][:, self.idx]
+            x0_all, x1_all = old_x[:, self.idx], new_x[:, self.idx]
         s1 = self.distance(x1_all, slice(None))
         behind = s1 < 0
         cand = behind.copy()
@@ -153,8 +155,8 @@ class Collider(ABC):
             return False
         k = np.flatnonzero(cand)  # positions in the collider's selection
         g = k if self.idx is None else self.idx[k]  # particle indices
-        x0, v0 = y_old[0][:, g], y_old[1][:, g]
-        x1, v1 = y_new[0][:, g], y_new[1][:, g]
+        x0, v0 = old_x[:, g], old_v[:, g]
+        x1, v1 = new_x[:, g], new_v[:, g]
         m = self.m[k]
         th = self._hit_fraction(x0, v0, x1, v1, h, hi[k], k)
         xs, vs = hermite(x0, v0, x1, v1, h, th)
@@ -195,8 +197,8 @@ class Collider(ABC):
         pe = -np.einsum("k,dk,dk->", m, acc, nx1 - x1)
         self.dissipated -= float(ke + pe)
         self.collisions += int(impact.sum())
-        y_new[0][:, g] = nx1
-        y_new[1][:, g] = nv1
+        new_x[:, g] = nx1
+        new_v[:, g] = nv1
         return True
 
     def _hit_fraction(

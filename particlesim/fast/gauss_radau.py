@@ -35,7 +35,7 @@ from particlesim.solvers.gauss_radau import (
     first_bad,
 )
 from particlesim.solvers.gauss_radau_coefficients import RR, SHIFT, V_END, X_END, C, D, H
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, split_rows
 from particlesim.system import System
 
 # ctl: float state of the loop
@@ -536,7 +536,7 @@ class CompiledGaussRadauStepper(GaussRadauStepper):
         return int(taken)
 
     def energies(self) -> tuple[float, float]:
-        ke, pe = _energies(self.y[0], self.y[1], self.system.m, self.gm, self.eps2, self.gvec)
+        ke, pe = _energies(*split_rows(self.y), self.system.m, self.gm, self.eps2, self.gvec)
         return float(ke), float(pe)
 
     def start_energy_tracking(self) -> tuple[float, float]:

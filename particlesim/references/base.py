@@ -5,8 +5,9 @@ A reference type has a pydantic ``Params`` model (its keys under the scene's ``r
 lists why the scene does not match the closed form (empty when it does); ``make_reference``
 turns those reasons into a :class:`~particlesim.config.errors.SceneError` located in the file.
 
-States are returned in the engine's layout: ``(times, 2, d, n)`` with ``[:, 0]`` positions (m)
-and ``[:, 1]`` velocities (m/s), coordinate-major like :mod:`particlesim.state`.
+States are returned in the engine's layout, a series ``(times, 2, d, n)`` of packed states
+(positions in m, velocities in m/s; build them with :func:`particlesim.state.pack_rows` and
+take them apart with its accessors).
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from particlesim.references.base import Mismatch, Reference, ReferenceParams, as_times
-from particlesim.state import FloatArray, position_rows, velocity_rows
+from particlesim.state import FloatArray, pack_rows, position_rows, velocity_rows
 
 if TYPE_CHECKING:
     from particlesim.build import Setup
@@ -135,12 +135,11 @@ class HarmonicReference(Reference):
         s = s[:, None, :]
         w = self.v0 + self.gamma * self.u0  # (d, n)
         u = decay * (self.u0[None] * c + w[None] * s)
-        out = np.empty((len(ts), 2) + self.u0.shape)
-        out[:, 0] = self.point[None] + u
-        out[:, 1] = -self.gamma[None, None, :] * u + decay * (
-            -self.Omega_sq[None, None, :] * self.u0[None] * s + w[None] * c
+        return pack_rows(
+            self.point[None] + u,
+            -self.gamma[None, None, :] * u
+            + decay * (-self.Omega_sq[None, None, :] * self.u0[None] * s + w[None] * c),
         )
-        return out
 
     def description(self) -> str:
         kinds = sorted(set(self.regimes()))

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from particlesim.references.base import Mismatch, Reference, ReferenceParams, as_times
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, pack_rows
 
 if TYPE_CHECKING:
     from particlesim.build import Setup
@@ -219,12 +219,9 @@ class KeplerReference(Reference):
         r, u = propagate(self.r0, self.v0, self.mu, ts)  # (k, d)
         M = self.m1 + self.m2
         cm = self.xcm[None, :] + ts[:, None] * self.vcm[None, :]
-        out = np.empty((len(ts), 2, self.setup.state.d, 2))
-        out[:, 0, :, 0] = cm - self.m2 / M * r
-        out[:, 0, :, 1] = cm + self.m1 / M * r
-        out[:, 1, :, 0] = self.vcm - self.m2 / M * u
-        out[:, 1, :, 1] = self.vcm + self.m1 / M * u
-        return out
+        x_rows = np.stack([cm - self.m2 / M * r, cm + self.m1 / M * r], axis=-1)  # (k, d, 2)
+        v_rows = np.stack([self.vcm - self.m2 / M * u, self.vcm + self.m1 / M * u], axis=-1)
+        return pack_rows(x_rows, v_rows)
 
     def description(self) -> str:
         period = 2 * math.pi * math.sqrt(self.a**3 / self.mu)

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from particlesim.references.base import Mismatch, Reference, ReferenceParams, as_times
-from particlesim.state import FloatArray, position_rows, velocity_rows
+from particlesim.state import FloatArray, pack_rows, position_rows, velocity_rows
 
 if TYPE_CHECKING:
     from particlesim.build import Setup
@@ -106,10 +106,9 @@ class ProjectileReference(Reference):
         phi2 = (p2 * t * t)[:, None, :]
         decay = np.exp(-z)[:, None, :]
         g = self.g[None]  # (1, d, n)
-        out = np.empty((len(ts), 2) + self.x0.shape)
-        out[:, 0] = self.x0[None] + self.v0[None] * phi1 + g * phi2
-        out[:, 1] = self.v0[None] * decay + g * phi1
-        return out
+        return pack_rows(
+            self.x0[None] + self.v0[None] * phi1 + g * phi2, self.v0[None] * decay + g * phi1
+        )
 
     def description(self) -> str:
         gs = {tuple(col) for col in self.g.T.tolist()}

@@ -56,7 +56,7 @@ from pydantic import Field, field_validator
 
 from particlesim.solvers.base import Failure, SolverOptions, Stepper
 from particlesim.solvers.tableau import EmbeddedPair
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, components, finite_particles
 from particlesim.system import System
 
 EPS = float(np.finfo(np.float64).eps)
@@ -188,9 +188,9 @@ class AdaptiveRKStepper(Stepper):
         return max(self.min_step, 4 * EPS * max(abs(self.t), abs(self.t_end)))
 
     def _fail(self, h: float, nonfinite: bool) -> None:
-        ratio = np.abs(self.err).max(axis=(0, 1))  # per particle, (n,)
+        ratio = np.abs(components(self.err)).max(axis=0)  # per particle, (n,)
         if nonfinite:
-            bad = ~np.isfinite(self.y_new).all(axis=(0, 1))
+            bad = ~finite_particles(self.y_new)
             worst = [int(i) for i in np.flatnonzero(bad)[:10]]
         else:
             worst = [int(i) for i in np.argsort(-np.nan_to_num(ratio, nan=np.inf))[:3]]

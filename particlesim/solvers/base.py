@@ -33,12 +33,18 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from particlesim.config.strict import StrictModel
-from particlesim.state import FloatArray
+from particlesim.state import (
+    FloatArray,
+    finite_particles,
+    position_rows,
+    split_rows,
+    velocity_rows,
+)
 from particlesim.system import System
 
 WHOLE_STEP_TOLERANCE = 1e-9
@@ -72,7 +78,7 @@ class Failure:
 
 def first_bad_particles(y: FloatArray, limit: int = 10) -> list[int]:
     """Indices of particles with any non-finite component in a (2, d, n) buffer."""
-    bad = ~np.isfinite(y).all(axis=(0, 1))
+    bad = ~finite_particles(y)
     return [int(i) for i in np.flatnonzero(bad)[:limit]]
 
 
@@ -213,10 +219,12 @@ class FixedStepper(Stepper):
         else:
             np.add(y, delta, out=out)
 
-    def _add(self, part: int, target: FloatArray, incr: FloatArray) -> None:
-        """target += incr for ``target`` = positions (part 0) or velocities (part 1), (d, n)."""
+    def _add(self, part: Literal["x", "v"], target: FloatArray, incr: FloatArray) -> None:
+        """target += incr for ``target`` = the position (part "x") or velocity (part "v") rows
+        (d, n) of the state."""
         if self.compensated:
-            kahan_add(target, incr, self.comp[part], self._kahan_tmp[part])
+            rows = position_rows if part == "x" else velocity_rows
+            kahan_add(target, incr, rows(self.comp), rows(self._kahan_tmp))
         else:
             target += incr
 
@@ -265,8 +273,8 @@ class FixedStepper(Stepper):
         non-conservative forces only). A stepper that sees its stages overrides this with its own
         quadrature of the same order as the method (see ExplicitRKStepper).
         """
-        p0 = self.system.nonconservative_power(y[0], y[1])
-        p1 = self.system.nonconservative_power(out[0], out[1])
+        p0 = self.system.nonconservative_power(*split_rows(y))
+        p1 = self.system.nonconservative_power(*split_rows(out))
         return -0.5 * h * (p0 + p1)
 
 

@@ -64,7 +64,7 @@ from pydantic import Field
 
 from particlesim.solvers.base import Failure, SolverInfo, SolverOptions, Stepper
 from particlesim.solvers.gauss_radau_coefficients import NODES, RR, SHIFT, V_END, X_END, C, D, H, W
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, shape_of, split_rows, velocity_rows
 from particlesim.system import System
 
 EPS = float(np.finfo(np.float64).eps)
@@ -197,9 +197,9 @@ class GaussRadauStepper(Stepper):
         )
         self.max_step = math.inf if max_step is None else float(max_step)
         self.h = min(float(h), self.max_step)  # the next trial step
-        shape = self.y.shape[1:]  # (d, n)
+        shape = shape_of(self.y)  # (d, n)
         z7 = (NODES - 1, *shape)
-        self.comp = np.zeros_like(self.y)  # compensation of x (0) and v (1)
+        self.comp = np.zeros_like(self.y)  # compensation of x and v (the state's layout)
         self.a0 = np.empty(shape)
         self.a0_valid = False
         self.power0 = 0.0
@@ -242,7 +242,7 @@ class GaussRadauStepper(Stepper):
     # -- one trial step ---------------------------------------------------------------------
     def _evaluate_start(self) -> None:
         if not self.a0_valid:
-            self.system.accelerate(self.y[0], self.y[1], self.a0)
+            self.system.accelerate(*split_rows(self.y), self.a0)
             self.power0 = self.system.power
             self.a0_valid = True
 
@@ -250,8 +250,8 @@ class GaussRadauStepper(Stepper):
         """Predicted x (and v) at sub-step n into xs, vs (Horner form of the series)."""
         hn = H[n]
         b = self.b
-        x0, v0 = self.y[0], self.y[1]
-        csx, csv = self.comp[0], self.comp[1]
+        x0, v0 = split_rows(self.y)
+        csx, csv = split_rows(self.comp)
         xs = self.xs
         np.multiply(b[6], 7.0 * hn / 9.0, out=xs)
         for k, f in ((5, 3.0 / 4.0), (4, 5.0 / 7.0), (3, 2.0 / 3.0), (2, 3.0 / 5.0), (1, 0.5)):
@@ -286,7 +286,8 @@ class GaussRadauStepper(Stepper):
     def _increment_scales(self, dt: float) -> tuple[FloatArray, FloatArray]:
         """Per particle (n,): the size of the step's increments, |v0| dt + |a0| dt^2 / 2 for x
         and |a0| dt for v (Euclidean norms over the d components)."""
-        v = np.sqrt(np.einsum("dn,dn->n", self.y[1], self.y[1]))
+        v0 = velocity_rows(self.y)
+        v = np.sqrt(np.einsum("dn,dn->n", v0, v0))
         a = np.sqrt(np.einsum("dn,dn->n", self.a0, self.a0))
         return v * dt + 0.5 * a * dt * dt, a * dt
 
@@ -373,7 +374,7 @@ class GaussRadauStepper(Stepper):
             if math.isfinite(tau2):
                 return math.sqrt(tau2) * dt * (self.epsilon * 5040.0) ** (1.0 / 7.0)
             return dt / SAFETY
-        error = error_global(self.xs, self.y[1], at, b[NODES - 2], dt)
+        error = error_global(self.xs, velocity_rows(self.y), at, b[NODES - 2], dt)
         if math.isfinite(error) and error > 0:
             return dt * (self.epsilon / error) ** (1.0 / 7.0)
         return dt / SAFETY
@@ -382,8 +383,8 @@ class GaussRadauStepper(Stepper):
         """y_new = the series at h = 1 (compensated, step 5); comp updated."""
         y_new = self.y_new
         np.copyto(y_new, self.y)
-        x, v = y_new[0], y_new[1]
-        csx, csv = self.comp[0], self.comp[1]
+        x, v = split_rows(y_new)
+        csx, csv = split_rows(self.comp)
         incr, tmp = self.tmp, self.tmp2
         b = self.b
         for k in range(NODES - 2, -1, -1):
@@ -391,7 +392,7 @@ class GaussRadauStepper(Stepper):
             compensated_add(x, csx, incr, tmp)
         np.multiply(self.a0, 0.5 * dt * dt, out=incr)
         compensated_add(x, csx, incr, tmp)
-        np.multiply(self.y[1], dt, out=incr)
+        np.multiply(velocity_rows(self.y), dt, out=incr)
         compensated_add(x, csx, incr, tmp)
         for k in range(NODES - 2, -1, -1):
             np.multiply(b[k], V_END[k] * dt, out=incr)

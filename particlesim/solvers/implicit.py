@@ -47,7 +47,7 @@ import numpy as np
 from pydantic import Field
 
 from particlesim.solvers.base import Failure, FixedStepOptions, FixedStepper, StepperFactory
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, position_rows, shape_of, split_rows, velocity_rows
 from particlesim.system import System
 
 
@@ -102,7 +102,7 @@ class ImplicitStepper(FixedStepper):
     ):
         super().__init__(system, y0, t0, t_end, h, compensated)
         self.jacobian = jacobian
-        d, n = self.y.shape[1], self.y.shape[2]
+        d, n = shape_of(self.y)
         self.m = system.m[None, :]  # (1, n) broadcasts over coordinates
         # Baraff–Witkin's filter: pinned particles' velocity changes are held at 0, so every
         # CG vector is zero there (1 for free particles, 0 for pinned ones; (1, n))
@@ -205,9 +205,10 @@ class ImplicitStepper(FixedStepper):
             )
 
     def _finish(self, y: FloatArray, out: FloatArray, h: float, v_new: FloatArray) -> None:
-        """out = y + (delta[0], v_new - v0): the caller has put the position increment in
-        delta[0]; one (optionally compensated) update writes the new state."""
-        self.delta[1] = v_new - y[1]
+        """out = y + (dx, v_new - v0): the caller has put the position increment dx in the
+        position rows of ``self.delta``; one (optionally compensated) update writes the new
+        state."""
+        velocity_rows(self.delta)[...] = v_new - velocity_rows(y)
         self._update(y, self.delta, out)
 
 
@@ -226,7 +227,7 @@ class BackwardEulerStepper(ImplicitStepper):
     damps_numerically = True
 
     def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
-        x0, v0 = y[0], y[1]
+        x0, v0 = split_rows(y)
         self.system.accelerate(x0, v0, self.acc)
         f0 = self.m * self.acc
         zero = np.zeros_like(v0)
@@ -243,12 +244,12 @@ class BackwardEulerStepper(ImplicitStepper):
         )
         if math.isfinite(lost):
             self.numerical_dissipation += lost
-        self.delta[0] = h * v1
+        position_rows(self.delta)[...] = h * v1
         self._finish(y, out, h, v1)
 
     def _dissipated_in_step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> float:
         """-h P_nc at the end state (x1, v1): backward Euler's own quadrature (order 1)."""
-        return -h * self.system.nonconservative_power(out[0], out[1])
+        return -h * self.system.nonconservative_power(*split_rows(out))
 
 
 class ImplicitMidpointStepper(ImplicitStepper):
@@ -281,7 +282,7 @@ class ImplicitMidpointStepper(ImplicitStepper):
         self.tol, self.max_iter, self.iteration = float(tol), int(max_iter), iteration
 
     def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
-        x0, v0 = y[0], y[1]
+        x0, v0 = split_rows(y)
         half = 0.5 * h
         vm = v0.copy()  # initial guess: the current velocity
         v_scale = float(np.max(np.abs(v0), initial=0.0))
@@ -300,7 +301,7 @@ class ImplicitMidpointStepper(ImplicitStepper):
             if not math.isfinite(size):
                 break
             if size <= self.tol * scale or size == 0.0:
-                self.delta[0] = h * vm
+                position_rows(self.delta)[...] = h * vm
                 self._finish(y, out, h, 2.0 * vm - v0)
                 return
         raise SolveError(
@@ -317,7 +318,7 @@ class ImplicitMidpointStepper(ImplicitStepper):
         """-h P_nc at the midpoint state ((x0 + x1)/2, (v0 + v1)/2): the midpoint rule's own
         quadrature (it makes the balance exact for linear forces)."""
         mid = 0.5 * (y + out)
-        return -h * self.system.nonconservative_power(mid[0], mid[1])
+        return -h * self.system.nonconservative_power(*split_rows(mid))
 
 
 def _factory(cls: type[ImplicitStepper]) -> StepperFactory:

@@ -27,7 +27,7 @@ from fractions import Fraction
 import numpy as np
 
 from particlesim.solvers.base import FixedStepper
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, split_rows, velocity_rows
 from particlesim.system import System
 
 Op = tuple[str, Fraction | float]
@@ -46,8 +46,8 @@ class SplittingStepper(FixedStepper):
     ):
         super().__init__(system, y0, t0, t_end, h, compensated)
         self.ops = [(kind, float(c)) for kind, c in ops]
-        self.acc = np.empty_like(self.y[1])
-        self.incr = np.empty_like(self.y[1])
+        self.acc = np.empty_like(velocity_rows(self.y))
+        self.incr = np.empty_like(velocity_rows(self.y))
         self.acc_valid = False  # acc holds a(x) for the positions of self.y
 
     def invalidate(self) -> None:
@@ -55,19 +55,19 @@ class SplittingStepper(FixedStepper):
 
     def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
         np.copyto(out, y)
-        x, v = out[0], out[1]
+        x, v = split_rows(out)
         valid = self.acc_valid
         for kind, c in self.ops:
             if kind == "drift":
                 np.multiply(v, c * h, out=self.incr)
-                self._add(0, x, self.incr)
+                self._add("x", x, self.incr)
                 valid = False
             else:
                 if not valid:
                     self.system.accelerate(x, v, self.acc)
                     valid = True
                 np.multiply(self.acc, c * h, out=self.incr)
-                self._add(1, v, self.incr)
+                self._add("v", v, self.incr)
         self.acc_valid = valid  # describes ``out``, which becomes self.y on success
 
 
