@@ -196,16 +196,17 @@ def test_each_force_jacobian_product_matches_its_force(name):
     np.testing.assert_allclose(got, fd, rtol=1e-5, atol=1e-6 * (1 + np.abs(fd).max()))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known bug, reported to the kernels helper: NBodyGravity.jvp sums over every pair, "
-    "ignoring particles:/sources: (the implicit solvers get a wrong Jacobian there), and with "
-    "a sources subset the force is not -grad of the potential it reports",
-)
-def test_nbody_with_a_sources_subset_keeps_its_jacobian_and_potential():
-    scene = example_scene(
-        forces=[{"type": "nbody", "G": 1.0, "softening": 0.01, "sources": [0, 1]}]
-    )
+@pytest.mark.parametrize(
+    "selection",
+    [{"sources": [0, 1]}, {"particles": [1, 2]}, {"particles": [0, 2], "sources": [1, 2]},
+     {"particles": "pair", "sources": [2]}],
+    ids=["sources", "particles", "both", "group-one-source"],
+)  # fmt: skip
+def test_nbody_jacobian_product_honours_particles_and_sources(selection):
+    """The implicit solvers' (dF/dx) dx of ``nbody`` sums the pairs the force sums: receivers
+    ``particles`` and attractors ``sources`` (it summed every pair before), against central
+    differences of the force."""
+    scene = example_scene(forces=[{"type": "nbody", "G": 1.0, "softening": 0.01, **selection}])
     setup = _load(scene)
     (force,) = setup.system.forces
     x, v = position_rows(setup.state.y).copy(), velocity_rows(setup.state.y).copy()
@@ -215,4 +216,5 @@ def test_nbody_with_a_sources_subset_keeps_its_jacobian_and_potential():
     force.jvp(x, v, dx, np.zeros_like(v), got)
     eps = 1e-6
     fd = (force.force(x + eps * dx, v) - force.force(x - eps * dx, v)) / (2 * eps)
-    np.testing.assert_allclose(got, fd, rtol=1e-5, atol=1e-6 * (1 + np.abs(fd).max()))
+    assert np.abs(fd).max() > 0.1  # the selection leaves something to compare
+    np.testing.assert_allclose(got, fd, rtol=1e-6, atol=1e-7 * (1 + np.abs(fd).max()))

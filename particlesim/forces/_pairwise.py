@@ -121,6 +121,32 @@ class InverseSquarePairs:
             inv3 *= self.s_src[None, :]
             F[:, rows] += (self.c * self.s[rows]) * np.einsum("dbs,bs->db", dx, inv3)
 
+    def jvp(self, x: FloatArray, dx: FloatArray, out: FloatArray) -> None:
+        """Add (dF/dx) dx (d, n) into ``out``: with r = x_j - x_i, q^2 = |r|^2 + eps^2 and
+        dr = dx_j - dx_i, for receivers i and sources j (the pairs :meth:`accumulate` sums),
+
+            dF_i = c s_i sum_{j in S, j != i} s_j [dr / q^3 - 3 r (r . dr) / q^5]
+
+        (a source that does not receive feels nothing, so its row stays 0)."""
+        if self.n_src == 0:
+            return
+        xs = x if self.sources is None else x[:, self.sources]  # (d, S)
+        dxs = dx if self.sources is None else dx[:, self.sources]
+        for start, stop, local, cols in self.blocks:
+            rows = self._rows(start, stop)
+            r = xs[:, None, :] - x[:, rows, None]  # (d, B, S): x_j - x_i
+            dr = dxs[:, None, :] - dx[:, rows, None]
+            r2 = np.einsum("dbs,dbs->bs", r, r) + self.eps2
+            r2[local, cols] = np.inf  # no self-term
+            inv3 = r2**-1.5
+            inv5 = 3.0 * inv3 / r2
+            inv5 *= np.einsum("dbs,dbs->bs", r, dr)
+            inv3 *= self.s_src[None, :]
+            inv5 *= self.s_src[None, :]
+            term = np.einsum("dbs,bs->db", dr, inv3)
+            term -= np.einsum("dbs,bs->db", r, inv5)
+            out[:, rows] += (self.c * self.s[rows]) * term
+
     def potential(self, x: FloatArray) -> float:
         if self.n_src == 0:
             return 0.0

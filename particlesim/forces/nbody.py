@@ -52,24 +52,11 @@ class NBodyGravity(Force):
     ) -> None:
         """Analytic (dF/dx) dx: with r_ij = x_j - x_i, s^2 = |r_ij|^2 + eps^2, dr = dx_j - dx_i,
 
-        dF_i = sum_j G m_i m_j [dr / s^3 - 3 r_ij (r_ij . dr) / s^5]   (no velocity dependence),
-        in the same bounded-memory row blocks as :meth:`accumulate`.
+        dF_i = sum_{j in S} G m_i m_j [dr / s^3 - 3 r_ij (r_ij . dr) / s^5]   for i in P
+        (no velocity dependence), over the receivers and sources of :meth:`accumulate`, in the
+        same bounded-memory row blocks (:meth:`InverseSquarePairs.jvp`).
         """
-        n = x.shape[1]
-        step = max(1, _BLOCK_ELEMENTS // max(n, 1))
-        Gm = self.G * self.m
-        for start in range(0, n, step):
-            stop = min(n, start + step)
-            r = x[:, None, :] - x[:, start:stop, None]  # (d, B, n)
-            dr = dx[:, None, :] - dx[:, start:stop, None]
-            r2 = np.einsum("dbn,dbn->bn", r, r) + self.eps2
-            r2[np.arange(stop - start), np.arange(start, stop)] = np.inf  # no self-term
-            inv3 = r2**-1.5
-            inv5 = 3.0 * inv3 / r2
-            inv5 *= np.einsum("dbn,dbn->bn", r, dr)
-            term = np.einsum("dbn,bn->db", dr, inv3 * Gm[None, :])
-            term -= np.einsum("dbn,bn->db", r, inv5 * Gm[None, :])
-            out[:, start:stop] += self.m[start:stop] * term
+        self.kernel.jvp(x, dx, out)
 
     def potential(self, x: FloatArray) -> float:
         return self.kernel.potential(x)
