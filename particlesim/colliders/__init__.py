@@ -1,17 +1,23 @@
 """Colliders: surfaces particles may not cross, applied after each step (post-step effects).
 
-:data:`COLLIDER_PARAMS` maps a scene ``type`` under ``colliders:`` to its parameter model.
+:data:`COLLIDER_PARAMS` maps a scene ``type`` under ``colliders:`` to its parameter model. Each
+collider is registered by one line below, naming its module (:mod:`particlesim.plugin`).
 """
 
 from __future__ import annotations
 
 from particlesim.colliders.base import Collider, ColliderParams
-from particlesim.colliders.plane import PlaneParams
-from particlesim.colliders.sphere import SphereParams
+from particlesim.plugin import register_model
 
-COLLIDER_PARAMS: dict[str, type[ColliderParams]] = {
-    "plane": PlaneParams,
-    "sphere": SphereParams,
-}
+COLLIDER_PARAMS: dict[str, type[ColliderParams]] = {}
 
-__all__ = ["COLLIDER_PARAMS", "Collider", "ColliderParams"]
+
+def register(module: str) -> type[ColliderParams]:
+    """Register the collider that ``module`` (a dotted module name) states; returns its model."""
+    return register_model(COLLIDER_PARAMS, ColliderParams, module)
+
+
+register("particlesim.colliders.plane")
+register("particlesim.colliders.sphere")
+
+__all__ = ["COLLIDER_PARAMS", "Collider", "ColliderParams", "register"]

@@ -1,29 +1,31 @@
-"""Force terms: one physical law per module, collected in :data:`FORCE_PARAMS`."""
+"""Force terms: one physical law per module, collected in :data:`FORCE_PARAMS`.
+
+Each force is registered by one line below, naming its module; the module's one
+:class:`ForceParams` subclass is entered under its scene ``type`` (:mod:`particlesim.plugin`).
+"""
 
 from __future__ import annotations
 
-from particlesim.forces.anchor import AnchorParams
 from particlesim.forces.base import BuildContext, Force, ForceParams
-from particlesim.forces.coulomb import CoulombParams
-from particlesim.forces.drag import DragParams
-from particlesim.forces.gravity import GravityParams
-from particlesim.forces.nbody import NBodyParams
-from particlesim.forces.quadratic_drag import QuadraticDragParams
-from particlesim.forces.spring import SpringParams
-from particlesim.forces.vortex import VortexParams
-from particlesim.forces.wind import WindParams
+from particlesim.plugin import register_model
 
 # Registry: scene ``type`` -> its parameter model (whose ``build`` makes the force).
-FORCE_PARAMS: dict[str, type[ForceParams]] = {
-    "gravity": GravityParams,
-    "drag": DragParams,
-    "spring": SpringParams,
-    "anchor": AnchorParams,
-    "nbody": NBodyParams,
-    "quadratic_drag": QuadraticDragParams,
-    "wind": WindParams,
-    "vortex": VortexParams,
-    "coulomb": CoulombParams,
-}
+FORCE_PARAMS: dict[str, type[ForceParams]] = {}
 
-__all__ = ["FORCE_PARAMS", "BuildContext", "Force", "ForceParams"]
+
+def register(module: str) -> type[ForceParams]:
+    """Register the force that ``module`` (a dotted module name) states; returns its model."""
+    return register_model(FORCE_PARAMS, ForceParams, module)
+
+
+register("particlesim.forces.gravity")
+register("particlesim.forces.drag")
+register("particlesim.forces.spring")
+register("particlesim.forces.anchor")
+register("particlesim.forces.nbody")
+register("particlesim.forces.quadratic_drag")
+register("particlesim.forces.wind")
+register("particlesim.forces.vortex")
+register("particlesim.forces.coulomb")
+
+__all__ = ["FORCE_PARAMS", "BuildContext", "Force", "ForceParams", "register"]

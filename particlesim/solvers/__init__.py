@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from particlesim.solvers import gauss_radau
+import importlib
+
 from particlesim.solvers.adaptive import AdaptiveOptions, adaptive_factory
 from particlesim.solvers.base import FixedStepper, SolverInfo, SolverOptions, Stepper, plan_steps
 from particlesim.solvers.coefficients import DOP853, DORMAND_PRINCE_54, EULER, MIDPOINT, RK3, RK4
-from particlesim.solvers.explicit_rk import rk_factory
+from particlesim.solvers.explicit_rk import tableau_solver
 from particlesim.solvers.implicit import (
     ImplicitOptions,
     MidpointOptions,
@@ -17,99 +18,67 @@ from particlesim.solvers.symplectic import (
     SYMPLECTIC_EULER,
     VELOCITY_VERLET,
     YOSHIDA4,
-    Op,
-    force_evaluations_per_step,
-    splitting_factory,
-    splitting_stability_limit,
+    splitting_solver,
 )
-from particlesim.solvers.tableau import ButcherTableau
 
 SOLVERS: dict[str, SolverInfo] = {}
 
 
-def register(info: SolverInfo) -> SolverInfo:
+def register(entry: SolverInfo | str) -> SolverInfo:
+    """Enter a solver: its :class:`SolverInfo`, or a dotted module name whose ``INFO`` it is
+    (``register("particlesim.solvers.gauss_radau")``: the one line a solver in its own file
+    needs)."""
+    info = entry if isinstance(entry, SolverInfo) else importlib.import_module(entry).INFO
+    if not isinstance(info, SolverInfo):
+        raise TypeError(f"{entry}.INFO must be a SolverInfo, not {type(info).__name__}")
     if info.name in SOLVERS:
         raise ValueError(f"solver {info.name!r} registered twice")
     SOLVERS[info.name] = info
     return info
 
 
-def _register_tableau(tab: ButcherTableau, description: str, notes: str) -> None:
-    register(
-        SolverInfo(
-            name=tab.name,
-            order=tab.order,
-            evals_per_step=tab.stages,
-            family="explicit",
-            description=description,
-            make=rk_factory(tab),
-            stability_limit_imag=tab.imaginary_stability_limit(),
-            method={"tableau": tab},
-            notes=notes,
-        )
+register(tableau_solver(EULER, "explicit Euler", "unstable on any undamped oscillator"))
+register(
+    tableau_solver(
+        MIDPOINT,
+        "explicit midpoint (RK2)",
+        "two Euler calls: half step, then a full step with the midpoint slope",
     )
-
-
-_register_tableau(
-    EULER,
-    "explicit Euler",
-    "unstable on any undamped oscillator",
 )
-_register_tableau(
-    MIDPOINT,
-    "explicit midpoint (RK2)",
-    "two Euler calls: half step, then a full step with the midpoint slope",
-)
-_register_tableau(
-    RK3,
-    "Kutta's third-order Runge-Kutta",
-    "Kutta's: k3 = f(s − h k1 + 2h k2); stable for h·ω ≤ √3 on the imaginary axis",
-)
-_register_tableau(
-    RK4,
-    "classic fourth-order Runge-Kutta",
-    "classic; stable for h·ω ≤ 2√2",
-)
-
-
-def _register_splitting(name: str, order: int, ops: list[Op], description: str, notes: str) -> None:
-    register(
-        SolverInfo(
-            name=name,
-            order=order,
-            evals_per_step=force_evaluations_per_step(ops),
-            family="symplectic",
-            description=description,
-            make=splitting_factory(ops),
-            symplectic=True,
-            requires_velocity_independent=True,
-            stability_limit_imag=splitting_stability_limit(ops),
-            method={"ops": ops},
-            notes=notes,
-        )
+register(
+    tableau_solver(
+        RK3,
+        "Kutta's third-order Runge-Kutta",
+        "Kutta's: k3 = f(s − h k1 + 2h k2); stable for h·ω ≤ √3 on the imaginary axis",
     )
-
-
-_register_splitting(
-    "symplectic_euler",
-    1,
-    SYMPLECTIC_EULER,
-    "symplectic Euler (kick, then drift)",
-    "kick then drift; needs velocity-independent forces",
 )
-_register_splitting(
-    "verlet",
-    2,
-    VELOCITY_VERLET,
-    "velocity Verlet (half kick, drift, half kick; one force evaluation per step)",
-    "velocity Verlet; one force evaluation per step after the first; needs velocity-independent forces",
+register(tableau_solver(RK4, "classic fourth-order Runge-Kutta", "classic; stable for h·ω ≤ 2√2"))
+register(
+    splitting_solver(
+        "symplectic_euler",
+        1,
+        SYMPLECTIC_EULER,
+        "symplectic Euler (kick, then drift)",
+        "kick then drift; needs velocity-independent forces",
+    )
 )
-_register_splitting(
-    "yoshida4",
-    4,
-    YOSHIDA4,
-    "Yoshida's 4th-order symplectic composition of three Verlet steps (w1, w0, w1)",
-    "Yoshida (1990) composition of three Verlet steps w1 h, w0 h, w1 h, w1 = 1/(2 − 2^{1/3}), w0 = −2^{1/3}/(2 − 2^{1/3}); stable for h·ω ≤ 1.573; needs velocity-independent forces",
+register(
+    splitting_solver(
+        "verlet",
+        2,
+        VELOCITY_VERLET,
+        "velocity Verlet (half kick, drift, half kick; one force evaluation per step)",
+        "velocity Verlet; one force evaluation per step after the first; needs velocity-independent forces",
+    )
+)
+register(
+    splitting_solver(
+        "yoshida4",
+        4,
+        YOSHIDA4,
+        "Yoshida's 4th-order symplectic composition of three Verlet steps (w1, w0, w1)",
+        "Yoshida (1990) composition of three Verlet steps w1 h, w0 h, w1 h, w1 = 1/(2 − 2^{1/3}), w0 = −2^{1/3}/(2 − 2^{1/3}); stable for h·ω ≤ 1.573; needs velocity-independent forces",
+    )
 )
 register(
     SolverInfo(
@@ -175,7 +144,7 @@ register(
         evals_label="~3 (+ CG)",
     )
 )
-register(gauss_radau.INFO)
+register("particlesim.solvers.gauss_radau")
 
 
 def get_solver(name: str) -> SolverInfo:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from particlesim.solvers.base import FixedStepper
+from particlesim.solvers.base import FixedStepper, SolverInfo
 from particlesim.solvers.tableau import ButcherTableau
 from particlesim.state import FloatArray
 from particlesim.system import System
@@ -103,3 +103,20 @@ class RKFactory:
 def rk_factory(tableau: ButcherTableau) -> RKFactory:
     """The registry's ``make`` for ``tableau`` (see :class:`RKFactory`)."""
     return RKFactory(tableau)
+
+
+def tableau_solver(tableau: ButcherTableau, description: str, notes: str) -> SolverInfo:
+    """The registry entry of an explicit Runge–Kutta method: everything but the words comes
+    from its tableau (name, order, stages, stability limit). ``notes`` is its README row's last
+    cell."""
+    return SolverInfo(
+        name=tableau.name,
+        order=tableau.order,
+        evals_per_step=tableau.stages,
+        family="explicit",
+        description=description,
+        make=rk_factory(tableau),
+        stability_limit_imag=tableau.imaginary_stability_limit(),
+        method={"tableau": tableau},
+        notes=notes,
+    )

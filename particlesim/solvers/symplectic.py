@@ -26,7 +26,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from particlesim.solvers.base import FixedStepper
+from particlesim.solvers.base import FixedStepper, SolverInfo
 from particlesim.state import FloatArray, split_rows, velocity_rows
 from particlesim.system import System
 
@@ -174,3 +174,23 @@ class SplittingFactory:
 def splitting_factory(ops: Sequence[Op]) -> SplittingFactory:
     """The registry's ``make`` for ``ops`` (see :class:`SplittingFactory`)."""
     return SplittingFactory(ops)
+
+
+def splitting_solver(
+    name: str, order: int, ops: Sequence[Op], description: str, notes: str
+) -> SolverInfo:
+    """The registry entry of a splitting method: force evaluations and the stability limit
+    come from its ops. It needs velocity-independent forces (a kick uses a(x) only)."""
+    return SolverInfo(
+        name=name,
+        order=order,
+        evals_per_step=force_evaluations_per_step(ops),
+        family="symplectic",
+        description=description,
+        make=splitting_factory(ops),
+        symplectic=True,
+        requires_velocity_independent=True,
+        stability_limit_imag=splitting_stability_limit(ops),
+        method={"ops": ops},
+        notes=notes,
+    )

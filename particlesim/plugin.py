@@ -1,0 +1,55 @@
+"""Registration by module: a force or collider is registered by naming the file that states it.
+
+``particlesim.forces.register("particlesim.forces.drag")`` imports that module, finds the one
+parameter model it defines (the :class:`~particlesim.forces.ForceParams` subclass whose
+``__module__`` is that module) and enters it under its scene ``type`` (the model's
+``type: Literal["NAME"]`` field). So a new effect needs its file and that one line, and the
+registry cannot disagree with the file about the effect's name.
+"""
+
+from __future__ import annotations
+
+import importlib
+import typing
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+
+def scene_type(model: type[Any]) -> str:
+    """The ``type`` a parameter model is listed under in a scene: its ``Literal`` value."""
+    field = getattr(model, "model_fields", {}).get("type")
+    args = typing.get_args(field.annotation) if field is not None else ()
+    if len(args) != 1 or not isinstance(args[0], str):
+        raise TypeError(f'{model.__qualname__} must declare `type: Literal["NAME"]`')
+    return args[0]
+
+
+def model_in(module: str, base: type[T]) -> type[T]:
+    """The one subclass of ``base`` that the module ``module`` (a dotted name) defines."""
+    mod = importlib.import_module(module)
+    found = [
+        obj
+        for obj in vars(mod).values()
+        if isinstance(obj, type)
+        and issubclass(obj, base)
+        and obj is not base
+        and obj.__module__ == mod.__name__
+    ]
+    if len(found) != 1:
+        names = ", ".join(sorted(c.__qualname__ for c in found)) or "none"
+        raise TypeError(
+            f"{module} must define exactly one {base.__qualname__} subclass (found {names})"
+        )
+    return found[0]
+
+
+def register_model(registry: dict[str, type[T]], base: type[T], module: str) -> type[T]:
+    """Enter the parameter model that ``module`` states into ``registry`` under its scene
+    type; a type registered twice is an error."""
+    model = model_in(module, base)
+    name = scene_type(model)
+    if name in registry and registry[name] is not model:
+        raise ValueError(f"{base.__qualname__} type {name!r} registered twice")
+    registry[name] = model
+    return model

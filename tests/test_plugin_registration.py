@@ -1,0 +1,78 @@
+"""Registration is one line naming the file: ``register("package.module")`` enters the module's
+one parameter model under its ``type`` literal, and refuses what is ambiguous."""
+
+from __future__ import annotations
+
+import re
+import textwrap
+
+import pytest
+
+from particlesim import colliders, forces, solvers
+from particlesim.forces import FORCE_PARAMS, ForceParams
+from particlesim.plugin import register_model, scene_type
+
+HEADER = """
+from typing import Literal
+from particlesim.forces import ForceParams
+from particlesim.forces.drag import DragParams  # imported, not defined here: not counted
+"""
+
+
+def _module(tmp_path, monkeypatch, name: str, body: str) -> str:
+    (tmp_path / f"{name}.py").write_text(HEADER + textwrap.dedent(body))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    return name
+
+
+def test_the_builtin_registries_are_keyed_by_each_models_type():
+    for registry in (FORCE_PARAMS, colliders.COLLIDER_PARAMS):
+        for name, model in registry.items():
+            assert scene_type(model) == name
+            assert model.__module__.rpartition(".")[2] == name  # one file per effect
+
+
+def test_one_line_registers_the_model_a_module_defines(tmp_path, monkeypatch):
+    name = _module(
+        tmp_path, monkeypatch, "plugin_ok", 'class P(ForceParams):\n    type: Literal["ok"]\n'
+    )
+    registry: dict[str, type[ForceParams]] = {}
+    model = register_model(registry, ForceParams, name)
+    assert registry == {"ok": model} and model.__name__ == "P"
+    assert register_model(registry, ForceParams, name) is model  # the same file again: no-op
+
+
+@pytest.mark.parametrize(
+    "body, message",
+    [
+        ("X = 1\n", "exactly one ForceParams subclass (found none)"),
+        (
+            'class A(ForceParams):\n    type: Literal["a"]\n'
+            'class B(ForceParams):\n    type: Literal["b"]\n',
+            "exactly one ForceParams subclass (found A, B)",
+        ),
+        ("class A(ForceParams):\n    type: str\n", 'must declare `type: Literal["NAME"]`'),
+    ],
+)
+def test_an_ambiguous_module_is_refused(tmp_path, monkeypatch, body, message):
+    name = _module(tmp_path, monkeypatch, f"plugin_bad{len(body)}", body)
+    with pytest.raises(TypeError, match=re.escape(message)):
+        register_model({}, ForceParams, name)
+
+
+def test_a_type_registered_twice_is_refused(tmp_path, monkeypatch):
+    name = _module(
+        tmp_path, monkeypatch, "plugin_dup", 'class G(ForceParams):\n    type: Literal["gravity"]\n'
+    )
+    with pytest.raises(ValueError, match="'gravity' registered twice"):
+        register_model(dict(FORCE_PARAMS), ForceParams, name)
+    with pytest.raises(ValueError, match="'rk4' registered twice"):
+        solvers.register(solvers.SOLVERS["rk4"])
+    assert forces.register("particlesim.forces.drag") is FORCE_PARAMS["drag"]
+
+
+def test_a_solver_module_is_registered_by_its_info(tmp_path, monkeypatch):
+    (tmp_path / "solver_noinfo.py").write_text("INFO = 3\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(TypeError, match="INFO must be a SolverInfo"):
+        solvers.register("solver_noinfo")
