@@ -326,3 +326,30 @@ def test_kepler_refuses_a_sources_selection_and_references_refuse_colliders():
     # the numerical reference runs the scene itself, colliders included
     setup, ref = ref_for(text + "reference: {type: numerical}\n")
     assert ref.type == "numerical"
+
+
+def test_a_reference_takes_the_problem_not_a_setup():
+    """A closed form is built from what it reads — the force entries, a System, a State, the
+    duration — with no scene file, Setup or build step; it matches the one make_reference
+    builds from the loaded scene."""
+    from particlesim.forces.base import BuildContext
+    from particlesim.forces.gravity import GravityParams
+    from particlesim.references import InitialValueProblem
+    from particlesim.references.projectile import ProjectileParams, ProjectileReference
+    from particlesim.state import State
+    from particlesim.system import System
+
+    setup, via_setup = ref_for(PROJECTILE + "reference: {type: projectile}\n")
+    state = State.from_arrays(setup.state.x.copy(), setup.state.v.copy(), setup.state.m.copy())
+    entry = GravityParams.model_validate({"type": "gravity", "g": [0.0, -9.81]})
+    ctx = BuildContext(state.n, state.d, state.m, state.y[0], state.y[1])
+    problem = InitialValueProblem([entry], System([entry.build(ctx)], state.m, state.d), state, 2.0)
+    params = ProjectileParams(type="projectile")
+    assert ProjectileReference.applicable(problem, params) == []
+    ref = ProjectileReference(problem, params)
+    t = np.array([0.0, 0.5, 1.5])
+    np.testing.assert_array_equal(ref.states(t), via_setup.states(t))
+    no_gravity = InitialValueProblem([], System([], state.m, state.d), state, 2.0)
+    assert ProjectileReference.applicable(no_gravity, params) == [
+        (("reference", "type"), "the projectile reference needs a gravity force")
+    ]

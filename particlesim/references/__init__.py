@@ -8,7 +8,12 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from particlesim.references.base import Mismatch, Reference, ReferenceParams
+from particlesim.references.base import (
+    InitialValueProblem,
+    Mismatch,
+    Reference,
+    ReferenceParams,
+)
 from particlesim.references.harmonic import HarmonicReference
 from particlesim.references.kepler import KeplerReference
 from particlesim.references.numerical import NumericalParams, NumericalReference
@@ -37,25 +42,35 @@ def make_reference(
 
     Raises :class:`~particlesim.config.errors.SceneError`, located in the scene file, when the
     reference does not fit the scene. ``finest_h`` is the smallest step that will be judged.
+    The reference itself gets only the scene's :class:`InitialValueProblem`.
     """
     from particlesim.config.errors import SceneError
 
-    if params is None:
-        params = setup.scene.reference or NumericalParams(type="numerical")
-    cls = REFERENCES[params.type]
-    if isinstance(params, NumericalParams) and setup.scene.reference is not params:
+    chosen: ReferenceParams = (
+        params if params is not None else setup.scene.reference or NumericalParams(type="numerical")
+    )
+    problem = InitialValueProblem.of(setup)
+    cls = REFERENCES[chosen.type]
+    if isinstance(chosen, NumericalParams) and setup.scene.reference is not chosen:
         # an override: check the solver it names, not the scene's
         from particlesim.references.numerical import reference_solver
 
-        found = reference_solver(setup, params.solver)
+        found = reference_solver(problem, chosen.solver)
         mismatches: list[Mismatch] = [] if not isinstance(found, str) else [(("reference",), found)]
     else:
-        mismatches = cls.applicable(setup)
+        mismatches = cls.applicable(problem, chosen)
     if mismatches:
         raise SceneError([setup.source.problem(path, msg) for path, msg in mismatches])
     if cls is NumericalReference:
-        return NumericalReference(setup, params, finest_h)
-    return cls(setup, params)
+        return NumericalReference(problem, chosen, finest_h)
+    return cls(problem, chosen)
 
 
-__all__ = ["REFERENCES", "REFERENCE_PARAMS", "Reference", "ReferenceParams", "make_reference"]
+__all__ = [
+    "REFERENCES",
+    "REFERENCE_PARAMS",
+    "InitialValueProblem",
+    "Reference",
+    "ReferenceParams",
+    "make_reference",
+]

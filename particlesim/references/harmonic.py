@@ -17,15 +17,18 @@ round-off (Landau & Lifshitz, *Mechanics*, 25). Particles under no anchor move f
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 
-from particlesim.references.base import Mismatch, Reference, ReferenceParams, as_times
+from particlesim.references.base import (
+    InitialValueProblem,
+    Mismatch,
+    Reference,
+    ReferenceParams,
+    as_times,
+)
 from particlesim.state import FloatArray, pack_rows, position_rows, velocity_rows
-
-if TYPE_CHECKING:
-    from particlesim.build import Setup
 
 _SERIES_BELOW = 0.25  # |q| below which the series is used
 _TERMS = 20
@@ -63,10 +66,10 @@ class HarmonicReference(Reference):
     params_model = HarmonicParams
 
     @classmethod
-    def applicable(cls, setup: Setup) -> list[Mismatch]:
-        problems = super().applicable(setup)
+    def applicable(cls, problem: InitialValueProblem, params: ReferenceParams) -> list[Mismatch]:
+        problems = super().applicable(problem, params)
         anchors = 0
-        for i, f in enumerate(setup.scene.forces):
+        for i, f in enumerate(problem.forces):
             if f.type != "anchor":
                 problems.append(
                     (
@@ -88,13 +91,13 @@ class HarmonicReference(Reference):
             problems.append((("reference", "type"), "the harmonic reference needs an anchor force"))
         return problems
 
-    def __init__(self, setup: Setup, params: ReferenceParams):
-        super().__init__(setup, params)
-        n, d = setup.state.n, setup.state.d
+    def __init__(self, problem: InitialValueProblem, params: ReferenceParams):
+        super().__init__(problem, params)
+        n, d = problem.state.n, problem.state.d
         K = np.zeros(n)
         Kp = np.zeros((d, n))
         C = np.zeros(n)
-        for force in setup.system.forces:  # anchors only (checked); idx resolves groups
+        for force in problem.system.forces:  # anchors only (checked); idx resolves groups
             idx = getattr(force, "idx", None)
             sel = slice(None) if idx is None else idx
             k, c = float(getattr(force, "k")), float(getattr(force, "c"))  # noqa: B009
@@ -102,13 +105,13 @@ class HarmonicReference(Reference):
             C[sel] += c
             point = np.asarray(getattr(force, "point"), dtype=np.float64)  # noqa: B009
             Kp[:, sel] += k * point.reshape(d, 1)
-        m = setup.state.m
+        m = problem.state.m
         self.point = np.where(K > 0, Kp / np.where(K > 0, K, 1.0), 0.0)  # (d, n)
         self.gamma = C / (2 * m)  # (n,) 1/s
         self.omega0_sq = K / m  # (n,) 1/s^2
         self.Omega_sq = self.omega0_sq - self.gamma**2
-        self.u0 = position_rows(setup.state.y) - self.point  # (d, n)
-        self.v0 = velocity_rows(setup.state.y).copy()
+        self.u0 = position_rows(problem.state.y) - self.point  # (d, n)
+        self.v0 = velocity_rows(problem.state.y).copy()
 
     def regimes(self) -> list[str]:
         """Per particle: under-damped, critically damped, over-damped or free."""

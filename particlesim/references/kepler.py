@@ -13,15 +13,18 @@ the initial one by the Lagrange f and g functions in the eccentric-anomaly diffe
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import numpy as np
 
-from particlesim.references.base import Mismatch, Reference, ReferenceParams, as_times
+from particlesim.references.base import (
+    InitialValueProblem,
+    Mismatch,
+    Reference,
+    ReferenceParams,
+    as_times,
+)
 from particlesim.state import FloatArray, pack_rows
-
-if TYPE_CHECKING:
-    from particlesim.build import Setup
 
 
 def solve_kepler(M: float, e: float, tol: float = 1e-15) -> float:
@@ -147,21 +150,21 @@ class KeplerReference(Reference):
     params_model = KeplerParams
 
     @classmethod
-    def applicable(cls, setup: Setup) -> list[Mismatch]:
-        problems = super().applicable(setup)
+    def applicable(cls, problem: InitialValueProblem, params: ReferenceParams) -> list[Mismatch]:
+        problems = super().applicable(problem, params)
         where = ("reference", "type")
-        if setup.state.n != 2:
+        if problem.state.n != 2:
             problems.append(
                 (
                     where,
-                    f"the kepler reference needs exactly 2 particles, the scene has {setup.state.n}",
+                    f"the kepler reference needs exactly 2 particles, the scene has {problem.state.n}",
                 )
             )
-        if setup.state.d < 2:
+        if problem.state.d < 2:
             problems.append(
                 (where, "the kepler reference needs a 2-D or 3-D scene (1-D is a radial fall)")
             )
-        forces = setup.scene.forces
+        forces = problem.forces
         if len(forces) != 1 or forces[0].type != "nbody":
             kinds = ", ".join(f.type for f in forces) or "none"
             problems.append(
@@ -189,7 +192,7 @@ class KeplerReference(Reference):
                         )
                     )
         if not problems:
-            r0, v0, mu = cls._relative(setup)
+            r0, v0, mu = cls._relative(problem)
             try:
                 elements(r0, v0, mu)
             except ValueError as exc:
@@ -197,20 +200,20 @@ class KeplerReference(Reference):
         return problems
 
     @staticmethod
-    def _relative(setup: Setup) -> tuple[FloatArray, FloatArray, float]:
-        x, v = setup.state.x, setup.state.v  # (n, d)
-        G = float(setup.scene.forces[0].G)
-        m = setup.state.m
+    def _relative(problem: InitialValueProblem) -> tuple[FloatArray, FloatArray, float]:
+        x, v = problem.state.x, problem.state.v  # (n, d)
+        G = float(problem.forces[0].G)
+        m = problem.state.m
         return x[1] - x[0], v[1] - v[0], G * float(m[0] + m[1])
 
-    def __init__(self, setup: Setup, params: ReferenceParams):
-        super().__init__(setup, params)
-        self.r0, self.v0, self.mu = self._relative(setup)
+    def __init__(self, problem: InitialValueProblem, params: ReferenceParams):
+        super().__init__(problem, params)
+        self.r0, self.v0, self.mu = self._relative(problem)
         self.a, self.e, _ = elements(self.r0, self.v0, self.mu)
-        m = setup.state.m
+        m = problem.state.m
         self.m1, self.m2 = float(m[0]), float(m[1])
         M = self.m1 + self.m2
-        x, v = setup.state.x, setup.state.v
+        x, v = problem.state.x, problem.state.v
         self.xcm = (self.m1 * x[0] + self.m2 * x[1]) / M
         self.vcm = (self.m1 * v[0] + self.m2 * v[1]) / M
 

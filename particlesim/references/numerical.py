@@ -16,11 +16,16 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from pydantic import PositiveInt, field_validator
 
-from particlesim.references.base import Mismatch, Reference, ReferenceParams, as_times
+from particlesim.references.base import (
+    InitialValueProblem,
+    Mismatch,
+    Reference,
+    ReferenceParams,
+    as_times,
+)
 from particlesim.state import FloatArray, position_rows, velocity_rows
 
 if TYPE_CHECKING:
-    from particlesim.build import Setup
     from particlesim.solvers import SolverInfo
 
 _ON_GRID = 1e-9  # relative tolerance for "this time is a reference step time"
@@ -41,13 +46,14 @@ class NumericalParams(ReferenceParams):
         return value
 
 
-def reference_solver(setup: Setup, name: str | None = None) -> SolverInfo | str:
-    """The reference solver for ``setup``, or why there is none (a message)."""
+def reference_solver(problem: InitialValueProblem, name: str | None = None) -> SolverInfo | str:
+    """The reference solver for ``problem`` (``name``, else the best fit), or why there is none
+    (a message)."""
     from particlesim.solvers import SOLVERS
 
     def fits(info: SolverInfo) -> bool:
         return not info.adaptive and not (
-            info.requires_velocity_independent and setup.system.velocity_dependent
+            info.requires_velocity_independent and problem.system.velocity_dependent
         )
 
     if name is not None:
@@ -73,31 +79,30 @@ class NumericalReference(Reference):
     params_model = NumericalParams
 
     @classmethod
-    def applicable(cls, setup: Setup) -> list[Mismatch]:
-        params = setup.scene.reference
-        name = getattr(params, "solver", None) if isinstance(params, NumericalParams) else None
-        found = reference_solver(setup, name)
+    def applicable(cls, problem: InitialValueProblem, params: ReferenceParams) -> list[Mismatch]:
+        name = params.solver if isinstance(params, NumericalParams) else None
+        found = reference_solver(problem, name)
         if isinstance(found, str):
             key = ("reference", "solver") if name is not None else ("reference",)
             return [(key, f"no numerical reference: {found}")]
         return []
 
-    def __init__(self, setup: Setup, params: ReferenceParams, finest_h: float):
-        super().__init__(setup, params)
+    def __init__(self, problem: InitialValueProblem, params: ReferenceParams, finest_h: float):
+        super().__init__(problem, params)
         assert isinstance(params, NumericalParams)
-        found = reference_solver(setup, params.solver)
+        found = reference_solver(problem, params.solver)
         assert not isinstance(found, str), found
         self.solver = found
         self.refine = params.refine
         self.h_ref = float(finest_h) / self.refine
-        self.t_end = self.t0 + setup.duration
+        self.t_end = self.t0 + problem.duration
         self.steps_taken = 0
         self.estimate_pos: float | None = None  # largest Richardson estimate seen (m)
         self.estimate_vel: float | None = None
         self._cache: dict[float, tuple[FloatArray, float, float]] = {}
 
     def _run(self, h: float, times: FloatArray) -> FloatArray:
-        st = self.solver.make(self.setup.system, self.setup.state.y, self.t0, self.t_end, h)
+        st = self.solver.make(self.problem.system, self.problem.state.y, self.t0, self.t_end, h)
         n_steps = int(getattr(st, "n_steps"))  # noqa: B009 - fixed-step steppers have it
         out = np.empty((len(times),) + st.y.shape)
         for i, t in enumerate(times):

@@ -14,15 +14,18 @@ evaluated by their Taylor series for small gamma t, so there is no cancellation
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 
-from particlesim.references.base import Mismatch, Reference, ReferenceParams, as_times
+from particlesim.references.base import (
+    InitialValueProblem,
+    Mismatch,
+    Reference,
+    ReferenceParams,
+    as_times,
+)
 from particlesim.state import FloatArray, pack_rows, position_rows, velocity_rows
-
-if TYPE_CHECKING:
-    from particlesim.build import Setup
 
 _SERIES_BELOW = 0.5  # |gamma t| below which the Taylor series is used
 _TERMS = 30
@@ -62,9 +65,9 @@ class ProjectileReference(Reference):
     params_model = ProjectileParams
 
     @classmethod
-    def applicable(cls, setup: Setup) -> list[Mismatch]:
-        problems = super().applicable(setup)
-        for i, f in enumerate(setup.scene.forces):
+    def applicable(cls, problem: InitialValueProblem, params: ReferenceParams) -> list[Mismatch]:
+        problems = super().applicable(problem, params)
+        for i, f in enumerate(problem.forces):
             if f.type not in ("gravity", "drag"):
                 problems.append(
                     (
@@ -72,18 +75,18 @@ class ProjectileReference(Reference):
                         f"the projectile reference allows only gravity and drag forces, not {f.type}",
                     )
                 )
-        if not any(f.type == "gravity" for f in setup.scene.forces):
+        if not any(f.type == "gravity" for f in problem.forces):
             problems.append(
                 (("reference", "type"), "the projectile reference needs a gravity force")
             )
         return problems
 
-    def __init__(self, setup: Setup, params: ReferenceParams):
-        super().__init__(setup, params)
-        n, d = setup.state.n, setup.state.d
+    def __init__(self, problem: InitialValueProblem, params: ReferenceParams):
+        super().__init__(problem, params)
+        n, d = problem.state.n, problem.state.d
         g = np.zeros((d, n))  # per particle: forces may act on a selection only
         k = np.zeros(n)
-        for force in setup.system.forces:
+        for force in problem.system.forces:
             idx = getattr(force, "idx", None)
             sel = slice(None) if idx is None else idx
             if force.kind == "gravity":
@@ -93,9 +96,9 @@ class ProjectileReference(Reference):
                 k[sel] += float(getattr(force, "k"))  # noqa: B009
         self.g = g  # (d, n) m/s^2
         self.k = k  # (n,) kg/s
-        self.gamma = k / setup.state.m  # (n,) 1/s
-        self.x0 = position_rows(setup.state.y).copy()  # (d, n)
-        self.v0 = velocity_rows(setup.state.y).copy()
+        self.gamma = k / problem.state.m  # (n,) 1/s
+        self.x0 = position_rows(problem.state.y).copy()  # (d, n)
+        self.v0 = velocity_rows(problem.state.y).copy()
 
     def states(self, times: FloatArray) -> FloatArray:
         ts = as_times(times) - self.t0  # (k,)

@@ -276,9 +276,9 @@ def _reference_problems(setup: Any) -> list[Problem]:
     params = getattr(setup.scene, "reference", None)
     if params is None or params.type == "numerical":
         return []
-    from particlesim.references import REFERENCES
+    from particlesim.references import REFERENCES, InitialValueProblem
 
-    mismatches = REFERENCES[params.type].applicable(setup)
+    mismatches = REFERENCES[params.type].applicable(InitialValueProblem.of(setup), params)
     return [setup.source.problem(path, msg) for path, msg in mismatches]
 
 
