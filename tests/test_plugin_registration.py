@@ -76,3 +76,32 @@ def test_a_solver_module_is_registered_by_its_info(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(tmp_path))
     with pytest.raises(TypeError, match="INFO must be a SolverInfo"):
         solvers.register("solver_noinfo")
+
+
+def test_every_effect_and_solver_file_in_the_package_is_registered():
+    """A file that states a force, collider or solver but was never registered is caught (its
+    registration line is the only other edit it needs)."""
+    import importlib
+    import pkgutil
+
+    from particlesim.colliders import COLLIDER_PARAMS, ColliderParams
+
+    registered = {m.__module__ for m in [*FORCE_PARAMS.values(), *COLLIDER_PARAMS.values()]}
+    missing = []
+    for package, base in ((forces, ForceParams), (colliders, ColliderParams)):
+        for info in pkgutil.iter_modules(package.__path__, package.__name__ + "."):
+            module = importlib.import_module(info.name)
+            defines = [
+                c
+                for c in vars(module).values()
+                if isinstance(c, type) and issubclass(c, base) and c is not base
+                and c.__module__ == info.name
+            ]  # fmt: skip
+            if defines and info.name not in registered:
+                missing.append(info.name)
+    for info in pkgutil.iter_modules(solvers.__path__, solvers.__name__ + "."):
+        module = importlib.import_module(info.name)
+        entry = getattr(module, "INFO", None)
+        if entry is not None and solvers.SOLVERS.get(entry.name) is not entry:
+            missing.append(info.name)
+    assert not missing, f"not registered: {missing}"
