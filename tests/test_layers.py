@@ -121,3 +121,18 @@ def test_importing_the_scene_model_loads_no_heavy_dependency():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_validating_a_scene_loads_no_reference_implementation():
+    """The scene model needs the references' keys (references/params.py), not their closed
+    forms or the numerical run: those load when a reference is made."""
+    code = (
+        "import sys, particlesim.config.scene\n"
+        "from particlesim.references import REFERENCES\n"
+        "before = sorted(m for m in sys.modules if m.startswith('particlesim.references.'))\n"
+        "REFERENCES['kepler']\n"
+        "print(before, 'particlesim.references.kepler' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    expected = "['particlesim.references.base', 'particlesim.references.params'] True"
+    assert out.stdout.strip() == expected, out.stdout

@@ -1,38 +1,50 @@
 """References against which runs are judged: closed forms and a numerical fallback.
 
-:data:`REFERENCES` maps a scene's ``reference: {type: ...}`` to its class; each class checks
+:data:`REFERENCE_PARAMS` maps a scene's ``reference: {type: ...}`` to its keys
+(:mod:`particlesim.references.params`, all that validating a scene loads); :data:`REFERENCES` to
+its class, imported from ``particlesim/references/<type>.py`` on first use. Each class checks
 that it fits the scene (:meth:`Reference.applicable`) before it is used.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping
 from typing import TYPE_CHECKING
 
+from particlesim.plugin import model_in
 from particlesim.references.base import (
     InitialValueProblem,
     Mismatch,
     Reference,
     ReferenceParams,
 )
-from particlesim.references.harmonic import HarmonicReference
-from particlesim.references.kepler import KeplerReference
-from particlesim.references.numerical import NumericalParams, NumericalReference
-from particlesim.references.projectile import ProjectileReference
+from particlesim.references.params import REFERENCE_PARAMS, NumericalParams
 
 if TYPE_CHECKING:
     from particlesim.build import Setup
 
-REFERENCES: dict[str, type[Reference]] = {
-    "kepler": KeplerReference,
-    "projectile": ProjectileReference,
-    "harmonic": HarmonicReference,
-    "numerical": NumericalReference,
-}
 
-# Scene keys of each reference type (the scene model's discriminated union).
-REFERENCE_PARAMS: dict[str, type[ReferenceParams]] = {
-    name: cls.params_model for name, cls in REFERENCES.items()
-}
+class _Implementations(Mapping[str, type[Reference]]):
+    """Scene ``type`` -> its :class:`Reference` class, the one defined in
+    ``particlesim/references/<type>.py``, imported on first use (validating a scene needs only
+    :data:`REFERENCE_PARAMS`)."""
+
+    def __getitem__(self, name: str) -> type[Reference]:
+        if name not in REFERENCE_PARAMS:
+            raise KeyError(name)
+        cls = model_in(f"{__name__}.{name}", Reference)  # type: ignore[type-abstract]
+        if cls.params_model is not REFERENCE_PARAMS[name]:
+            raise TypeError(f"{cls.__qualname__}.params_model is not {name}'s scene keys")
+        return cls
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(REFERENCE_PARAMS)
+
+    def __len__(self) -> int:
+        return len(REFERENCE_PARAMS)
+
+
+REFERENCES: Mapping[str, type[Reference]] = _Implementations()
 
 
 def make_reference(
@@ -61,7 +73,9 @@ def make_reference(
         mismatches = cls.applicable(problem, chosen)
     if mismatches:
         raise SceneError([setup.source.problem(path, msg) for path, msg in mismatches])
-    if cls is NumericalReference:
+    if isinstance(chosen, NumericalParams):
+        from particlesim.references.numerical import NumericalReference
+
         return NumericalReference(problem, chosen, finest_h)
     return cls(problem, chosen)
 

@@ -17,7 +17,6 @@ round-off (Landau & Lifshitz, *Mechanics*, 25). Particles under no anchor move f
 from __future__ import annotations
 
 import math
-from typing import Literal
 
 import numpy as np
 
@@ -28,6 +27,7 @@ from particlesim.references.base import (
     ReferenceParams,
     as_times,
 )
+from particlesim.references.params import HarmonicParams
 from particlesim.state import FloatArray, pack_rows, position_rows, velocity_rows
 
 _SERIES_BELOW = 0.25  # |q| below which the series is used
@@ -51,12 +51,6 @@ def cs(q: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
     c_big = np.where(under, np.cos(root), np.cosh(root))
     s_big = np.where(under, np.sin(root), np.sinh(root)) / root  # s / t
     return np.where(small, c_ser, c_big), t * np.where(small, s_ser, s_big)
-
-
-class HarmonicParams(ReferenceParams):
-    """``reference: {type: harmonic}``: anchors with rest length 0 (damped or not) only."""
-
-    type: Literal["harmonic"]
 
 
 class HarmonicReference(Reference):

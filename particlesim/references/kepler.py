@@ -13,7 +13,7 @@ the initial one by the Lagrange f and g functions in the eccentric-anomaly diffe
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
@@ -24,6 +24,7 @@ from particlesim.references.base import (
     ReferenceParams,
     as_times,
 )
+from particlesim.references.params import KeplerParams
 from particlesim.state import FloatArray, pack_rows
 
 
@@ -135,12 +136,6 @@ def propagate(
     r = f[:, None] * r0 + g[:, None] * v0
     v = fd[:, None] * r0 + gd[:, None] * v0
     return r, v
-
-
-class KeplerParams(ReferenceParams):
-    """``reference: {type: kepler}``: two bodies under their mutual, unsoftened gravity only."""
-
-    type: Literal["kepler"]
 
 
 class KeplerReference(Reference):

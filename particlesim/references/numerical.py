@@ -11,10 +11,9 @@ method of order p (Richardson 1911; Hairer, Norsett & Wanner, *Solving ODEs I*, 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from pydantic import PositiveInt, field_validator
 
 from particlesim.references.base import (
     InitialValueProblem,
@@ -23,27 +22,13 @@ from particlesim.references.base import (
     ReferenceParams,
     as_times,
 )
+from particlesim.references.params import NumericalParams
 from particlesim.state import FloatArray, position_rows, velocity_rows
 
 if TYPE_CHECKING:
     from particlesim.solvers import SolverInfo
 
 _ON_GRID = 1e-9  # relative tolerance for "this time is a reference step time"
-
-
-class NumericalParams(ReferenceParams):
-    """``reference: {type: numerical, solver: rk4, refine: 4}`` (both keys optional)."""
-
-    type: Literal["numerical"]
-    solver: str | None = None
-    refine: PositiveInt = 4
-
-    @field_validator("refine")
-    @classmethod
-    def _power_of_two(cls, value: int) -> int:
-        if value < 2 or value & (value - 1):
-            raise ValueError("refine must be a power of two >= 2 (2, 4, 8, ...)")
-        return value
 
 
 def reference_solver(problem: InitialValueProblem, name: str | None = None) -> SolverInfo | str:

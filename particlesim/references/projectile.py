@@ -14,7 +14,6 @@ evaluated by their Taylor series for small gamma t, so there is no cancellation
 from __future__ import annotations
 
 import math
-from typing import Literal
 
 import numpy as np
 
@@ -25,6 +24,7 @@ from particlesim.references.base import (
     ReferenceParams,
     as_times,
 )
+from particlesim.references.params import ProjectileParams
 from particlesim.state import FloatArray, pack_rows, position_rows, velocity_rows
 
 _SERIES_BELOW = 0.5  # |gamma t| below which the Taylor series is used
@@ -49,12 +49,6 @@ def phi(z: FloatArray) -> tuple[FloatArray, FloatArray]:
     b1 = -np.expm1(-zb) / zb
     b2 = (zb - 1 + em) / (zb * zb)
     return np.where(small, s1, b1), np.where(small, s2, b2)
-
-
-class ProjectileParams(ReferenceParams):
-    """``reference: {type: projectile}``: uniform gravity and (optionally) linear drag only."""
-
-    type: Literal["projectile"]
 
 
 class ProjectileReference(Reference):
