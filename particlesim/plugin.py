@@ -44,12 +44,31 @@ def model_in(module: str, base: type[T]) -> type[T]:
     return found[0]
 
 
+# Registries that a model has been built from (config/scene.py builds the scene's ``forces:`` /
+# ``colliders:`` entry types once, when it is imported), by id, with who read them: an effect
+# registered after that would be silently unknown to scene files, so it is refused.
+_FROZEN: dict[int, str] = {}
+
+
+def freeze(registry: dict[str, Any], reader: str) -> None:
+    """Mark ``registry`` as read by ``reader`` (a module name): later registrations fail."""
+    _FROZEN[id(registry)] = reader
+
+
 def register_model(registry: dict[str, type[T]], base: type[T], module: str) -> type[T]:
     """Enter the parameter model that ``module`` states into ``registry`` under its scene
-    type; a type registered twice is an error."""
+    type; a type registered twice is an error, and so is a new one after the registry was
+    read (:func:`freeze`)."""
     model = model_in(module, base)
     name = scene_type(model)
-    if name in registry and registry[name] is not model:
+    if registry.get(name) is model:
+        return model
+    if name in registry:
         raise ValueError(f"{base.__qualname__} type {name!r} registered twice")
+    if id(registry) in _FROZEN:
+        raise RuntimeError(
+            f"{module}: register {base.__qualname__} types before {_FROZEN[id(registry)]} is "
+            "imported (it builds the scene's entry types from the registry once)"
+        )
     registry[name] = model
     return model

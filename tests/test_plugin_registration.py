@@ -4,6 +4,8 @@ one parameter model under its ``type`` literal, and refuses what is ambiguous.""
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 import textwrap
 
 import pytest
@@ -11,6 +13,7 @@ import pytest
 from particlesim import colliders, forces, solvers
 from particlesim.forces import FORCE_PARAMS, ForceParams
 from particlesim.plugin import register_model, scene_type
+from tests.conftest import ROOT
 
 HEADER = """
 from typing import Literal
@@ -105,3 +108,20 @@ def test_every_effect_and_solver_file_in_the_package_is_registered():
         if entry is not None and solvers.SOLVERS.get(entry.name) is not entry:
             missing.append(info.name)
     assert not missing, f"not registered: {missing}"
+
+
+def test_registering_after_the_scene_model_is_built_is_an_error_not_a_silent_no_op():
+    """The scene model reads the registries once, when config.scene is imported: a force
+    registered later would validate nowhere, so register says so."""
+    code = (
+        "import particlesim.config.scene\n"
+        "from particlesim import forces\n"
+        "try:\n"
+        "    forces.register('tests.plugins.push')\n"
+        "except RuntimeError as exc:\n"
+        "    print('refused:', exc)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
+    )
+    assert out.stdout.startswith("refused: tests.plugins.push: register ForceParams types before")

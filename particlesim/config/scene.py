@@ -18,6 +18,7 @@ from particlesim.colliders import COLLIDER_PARAMS
 from particlesim.config.names import Name
 from particlesim.config.strict import StrictModel
 from particlesim.forces import FORCE_PARAMS
+from particlesim.plugin import freeze
 from particlesim.references import REFERENCE_PARAMS
 
 Vector = list[float]
@@ -266,6 +267,11 @@ class Scene(_Strict):
         """The options given in a ``solver:`` mapping (empty for a plain name)."""
         return {} if isinstance(self.solver, str) else self.solver.options
 
+
+# the entry types above are built: a force or collider registered from now on would be unknown
+# to scene files, so the registries refuse it (particlesim.plugin)
+freeze(FORCE_PARAMS, __name__)
+freeze(COLLIDER_PARAMS, __name__)
 
 __all__ = [
     "GenerateBlock",
