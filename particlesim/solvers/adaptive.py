@@ -55,7 +55,13 @@ from typing import Any
 import numpy as np
 from pydantic import Field, field_validator
 
-from particlesim.solvers import step_control as control
+from particlesim.solvers.step_control import (
+    accepted_factor,
+    lands_on_end,
+    rejected_factor,
+    remembered_error,
+    step_floor,
+)
 from particlesim.solvers.base import Failure, SolverOptions, Stepper
 from particlesim.solvers.tableau import EmbeddedPair
 from particlesim.state import FloatArray, components, finite_particles
@@ -187,7 +193,7 @@ class AdaptiveRKStepper(Stepper):
 
     def _h_floor(self) -> float:
         """The smallest step allowed at the current time."""
-        return control.step_floor(self.min_step, self.t, self.t_end)
+        return step_floor(self.min_step, self.t, self.t_end)
 
     def _fail(self, h: float, nonfinite: bool) -> None:
         ratio = np.abs(components(self.err)).max(axis=0)  # per particle, (n,)
@@ -217,7 +223,7 @@ class AdaptiveRKStepper(Stepper):
         while taken < n and not self.done:
             remaining = self.t_end - self.t
             h = min(self.h, self.max_step)
-            last = control.lands_on_end(h, remaining, self.max_step)
+            last = lands_on_end(h, remaining, self.max_step)
             if last:
                 h = remaining
             elif h < self._h_floor():
@@ -247,7 +253,7 @@ class AdaptiveRKStepper(Stepper):
                 self.last_h = h
                 if self.track_energy:
                     self._track_energy()
-                fac = control.accepted_factor(
+                fac = accepted_factor(
                     norm,
                     self.err_old,
                     self.rejected_last,
@@ -257,14 +263,14 @@ class AdaptiveRKStepper(Stepper):
                     self.alpha,
                     self.beta,
                 )
-                self.err_old = control.remembered_error(norm)
+                self.err_old = remembered_error(norm)
                 self.rejected_last = False
                 if not last or h >= self.h:  # a step cut short to land on t_end sets no trend
                     self.h = h * fac
             else:
                 self.stats["rejected"] += 1
                 self.rejected_last = True
-                self.h = h * control.rejected_factor(norm, self.safety, self.fac_min, self.k_exp)
+                self.h = h * rejected_factor(norm, self.safety, self.fac_min, self.k_exp)
                 if self.h < self._h_floor():
                     self._fail(self.h, nonfinite=math.isinf(norm))
                     return
