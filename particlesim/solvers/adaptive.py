@@ -55,6 +55,7 @@ from typing import Any
 import numpy as np
 from pydantic import Field, field_validator
 
+from particlesim.solvers.base import Failure, SolverOptions, Stepper
 from particlesim.solvers.step_control import (
     accepted_factor,
     lands_on_end,
@@ -62,7 +63,6 @@ from particlesim.solvers.step_control import (
     remembered_error,
     step_floor,
 )
-from particlesim.solvers.base import Failure, SolverOptions, Stepper
 from particlesim.solvers.tableau import EmbeddedPair
 from particlesim.state import FloatArray, components, finite_particles
 from particlesim.system import System
