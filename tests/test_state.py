@@ -55,9 +55,6 @@ def test_accessors_take_batches_of_states(k, n, d, data):
 # exempt wherever they are: index arithmetic is what compiled code does.
 LAYOUT_EXEMPT = {
     "state.py": "the layout's own module",
-    # owned by the lead this round; its one use (``np.empty_like(self.y[1])``) should become
-    # ``velocity_rows(self.y)``
-    "fast/compiled.py": "pending",
 }
 # Names the code gives a packed state (2, d, n) or a buffer of its shape. A series of states is
 # ``ys`` (k, 2, d, n), whose ``ys[0]`` is a state and is not flagged.

@@ -23,7 +23,7 @@ from particlesim.fast.generate import Unsupported
 from particlesim.solvers.adaptive import AdaptiveRKStepper
 from particlesim.solvers.base import Failure, FixedStepper, Stepper, first_bad_particles
 from particlesim.solvers.tableau import ButcherTableau, EmbeddedPair
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, velocity_rows
 from particlesim.system import System
 
 COMPILING = "compiling kernels for this scene, once"
@@ -328,7 +328,7 @@ class CompiledSplitting(_CompiledFixed):
         self.ops = [(kind, float(c)) for kind, c in ops]  # type: ignore[arg-type]
         self.kinds = np.array([0 if k == "drift" else 1 for k, _ in self.ops], dtype=np.int64)
         self.coefs = np.array([c for _, c in self.ops], dtype=np.float64)
-        self.acc = np.empty_like(self.y[1])
+        self.acc = np.empty_like(velocity_rows(self.y))
         self.track = bool(system.nonconservative)
         self.advance(0)
         kernels.warm(self.y)
