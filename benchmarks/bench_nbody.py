@@ -67,22 +67,35 @@ def rebound_sim(setup: Setup) -> Any:
     return sim
 
 
+STEPS_PER_CALL = 5  # consecutive steps per timed call, as a run takes them
+
+
 def one_evaluation(sizes: list[int], rounds: int) -> list[list[Any]]:
+    """One force evaluation = one Verlet / leapfrog step (its drift and kicks are O(n)), timed
+    as STEPS_PER_CALL consecutive steps per call and divided: a single step timed right after
+    another variant's would also count waking the compiled engine's idle threads, which a run
+    (steps back to back) never pays. REBOUND runs one thread (its pip build has no OpenMP); the
+    compiled engine is shown on every core (its default) and on one."""
     rows = []
+    k = STEPS_PER_CALL
     for n in sizes:
         setup = load(scene(n, 10**6), text=True)
         fast = make_stepper(setup, compiled=True)
+        all_threads = fast.threads
+        setup.threads = 1
+        single = make_stepper(setup, compiled=True)
         ref = make_stepper(setup, compiled=False)
         variants = {
-            f"particlesim verlet step (compiled, {fast.threads} threads)": lambda f=fast: f.advance(
-                1
+            f"particlesim verlet step (compiled, {all_threads} threads)": lambda f=fast: f.advance(
+                k
             ),
-            "particlesim verlet step (numpy)": lambda r=ref: r.advance(1),
+            "particlesim verlet step (compiled, 1 thread)": lambda f=single: f.advance(k),
+            "particlesim verlet step (numpy)": lambda r=ref: r.advance(k),
         }
         if have("rebound"):
             sim = rebound_sim(setup)
-            variants["REBOUND basic, leapfrog step"] = lambda s=sim: s.steps(1)
-        med = wall_interleaved(variants, rounds)
+            variants["REBOUND basic, leapfrog step"] = lambda s=sim: s.steps(k)
+        med = {name: t / k for name, t in wall_interleaved(variants, rounds).items()}
         peer = med.get("REBOUND basic, leapfrog step")
         for name, t in med.items():
             target = ""
