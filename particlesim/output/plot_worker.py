@@ -111,15 +111,34 @@ def start() -> PlotWorker | None:
     return PlotWorker(pid, job_w, res_r)
 
 
+def _warm_up() -> None:
+    """What the plots need before their data, done while the parent runs: matplotlib (the
+    slow import), the trajectory reader and the energy statistics (which import the solver
+    registry), and one throwaway figure (fonts, text layout, the PNG writer)."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import particlesim.energy  # noqa: F401
+    import particlesim.output.h5md  # noqa: F401
+
+    fig, ax = plt.subplots(figsize=(2.0, 1.5), dpi=50)
+    ax.plot([0.0, 1.0], [0.0, 1.0], label="x")
+    ax.set_xlabel("t [s]")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(io.BytesIO(), format="png")
+    plt.close(fig)
+
+
 def _serve(jobs: int, results: int) -> None:
     # Ctrl-C and SIGTERM are the parent's to handle: the helper just ends with its pipe
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot  # noqa: F401  (the slow import, done while the parent runs)
-
+    _warm_up()
     from particlesim.output.plots import plot_run
 
     try:

@@ -46,7 +46,9 @@ def plot_trajectory(data: dict[str, Any], path: Path, title: str) -> Path:
     proj = " — projected to x–y" if d == 3 else ""
     ax.set_title(f"{title}: trajectories{proj}{note}", fontsize=10)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
+    # fixed margins, not tight_layout: measuring every label's extent was most of the plot's
+    # time (0.17 s a figure), and a tiny run's end to end is mostly its plots
+    fig.subplots_adjust(left=0.13, right=0.97, bottom=0.1, top=0.93)
     fig.savefig(path)
     plt.close(fig)
     return path
@@ -91,7 +93,7 @@ def plot_energy(data: dict[str, Any], path: Path, title: str) -> Path:
     ax2.set_xlabel("time t [s]")
     ax2.set_ylabel("relative energy error")
     ax2.grid(alpha=0.3, which="both")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.13, right=0.97, bottom=0.08, top=0.95, hspace=0.08)
     fig.savefig(path)
     plt.close(fig)
     return path
