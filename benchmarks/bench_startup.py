@@ -1,7 +1,9 @@
 """Target 5: start-up. Wall time (and CPU time, robust on a shared machine) of fresh processes: ``particlesim --help`` (< 0.5 s) and
 ``particlesim run`` on the tiny bundled scene configs/projectile.yaml (≤ 1.5 s end to end once
 compiled code is cached), on the numpy engine and on the
-compiled engine (``PARTICLESIM_ENGINE=compiled``), with its ``--json`` setup_time_s (loading,
+compiled engine (``PARTICLESIM_ENGINE=compiled``), with Python's bytecode cache on (as a user
+runs: ``PYTHONDONTWRITEBYTECODE`` is removed from the children's environment), with its
+``--json`` setup_time_s (loading,
 building, loading or compiling kernels) and wall_time_s (integration). The first-run compile
 time is measured with an empty numba cache (``NUMBA_CACHE_DIR`` pointed at a new folder), so
 the real cache is left alone. ``python -m benchmarks.bench_startup [--smoke]``.
@@ -38,9 +40,13 @@ def wall(cmd: list[str], env: dict[str, str]) -> tuple[float, float, str]:
 def run(smoke: bool = False) -> str:
     rounds = 1 if smoke else 5
     rows = []
-    base_env = dict(os.environ)
+    # as a user's Python runs: with its bytecode cache (a sandbox may set
+    # PYTHONDONTWRITEBYTECODE, which makes every start compile every module it imports); one
+    # unmeasured start writes the cache
+    base_env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     with tempfile.TemporaryDirectory() as tmp:
         help_cmd = [sys.executable, "-m", "particlesim", "--help"]
+        wall(help_cmd, base_env)
         runs = [wall(help_cmd, base_env) for _ in range(rounds)]
         rows.append(
             [
