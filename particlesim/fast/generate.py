@@ -5,9 +5,8 @@ every force (``Force.law()``) and post-step effect (``Collider.law()``), and the
 tuple ``prm`` the kernels read. From the plan it writes the Python source of one module:
 
 * each law function bound as a compiled twin (:func:`compiled_law`: ``numba.njit`` of the very
-  function in the effect's file, its helpers compiled the same way; LLVM inlines them into the
-  kernels that call them, so the step runs as fast as with numba's IR-level
-  ``inline="always"``, which multiplied the first compile of a scene by up to 6);
+  function in the effect's file, its helpers compiled the same way; the pair laws' rows
+  inlined by numba, the others called);
 * ``accel(x, v, m, inv_m, prm, out) -> power``: one evaluation of F/m into out (d, n): every
   point law fused into one pass over the particles (blocks of :data:`BLOCK`, split over threads),
   then the array laws, then the pair laws (receivers over threads, each receiver's sum a SIMD
@@ -73,19 +72,24 @@ class Unsupported(Exception):
 _COMPILED: dict[tuple[str, str], Any] = {}
 
 
-def compiled_law(module: str, name: str) -> Any:
-    """``numba.njit`` of the plain function ``module.name``, whose globals
-    are rebound so that every plain Python function it calls is compiled the same way."""
-    key = (module, name)
+def compiled_law(module: str, name: str, inline: bool = False) -> Any:
+    """``numba.njit`` of the plain function ``module.name``, whose globals are rebound so that
+    every plain Python function it calls is compiled the same way. ``inline``: numba's
+    IR-level ``inline="always"``, for the pair laws' rows: LLVM does not inline a law across
+    numba's module boundary, and a call per receiver row doubles the cost of a small n-body
+    scene (3 bodies, rk4: 1.11 against 0.60 us a step); the other laws are called once per
+    particle and stage, where a call costs nothing measurable, and inlining them (the
+    colliders' responses at every site) multiplied a scene's first compile by up to 6."""
+    key = (module, name, inline)
     if key in _COMPILED:
         return _COMPILED[key]
     fn = getattr(importlib.import_module(module), name)
-    out = _jit(fn, {})
+    out = _jit(fn, {}, inline)
     _COMPILED[key] = out
     return out
 
 
-def _jit(fn: types.FunctionType, seen: dict[int, Any]) -> Any:
+def _jit(fn: types.FunctionType, seen: dict[int, Any], inline: bool) -> Any:
     from numba import njit
 
     if id(fn) in seen:
@@ -94,11 +98,12 @@ def _jit(fn: types.FunctionType, seen: dict[int, Any]) -> Any:
     for name in _referenced(fn):
         obj = glb.get(name)
         if isinstance(obj, types.FunctionType):
-            glb[name] = _jit(obj, seen)
+            glb[name] = _jit(obj, seen, inline)
     clone = types.FunctionType(fn.__code__, glb, fn.__name__, fn.__defaults__, fn.__closure__)
     clone.__qualname__ = fn.__qualname__
     clone.__module__ = fn.__module__
-    out = njit(error_model="numpy")(clone)
+    options: dict[str, Any] = {"inline": "always"} if inline else {}
+    out = njit(error_model="numpy", **options)(clone)
     seen[id(fn)] = out
     return out
 
@@ -164,11 +169,13 @@ class Plan:
         self.prm.append(value)
         return f"q{len(self.prm) - 1}"
 
-    def bind(self, fn: Callable[..., Any], label: str) -> str:
-        """Bind law function ``fn`` in the generated module; its name there."""
+    def bind(self, fn: Callable[..., Any], label: str, inline: bool = False) -> str:
+        """Bind law function ``fn`` in the generated module (``inline``: numba inlines it, see
+        :func:`compiled_law`); its name there."""
         name = f"{label}{len(self.bindings)}"
         self.functions.append(fn)
-        self.bindings.append(f"{name} = _law({fn.__module__!r}, {fn.__qualname__!r})")
+        flag = ", True" if inline else ""
+        self.bindings.append(f"{name} = _law({fn.__module__!r}, {fn.__qualname__!r}{flag})")
         return name
 
     def args(self) -> tuple[Any, ...]:
@@ -263,9 +270,9 @@ class _Writer:
         self._pair_calls: list[dict[str, Any]] = []
         for pair_law in plan.pair:
             law_p = pair_law
-            info: dict[str, Any] = {"row": plan.bind(law_p.row, "PR")}
+            info: dict[str, Any] = {"row": plan.bind(law_p.row, "PR", inline=True)}
             if law_p.potential_row is not None:
-                info["prow"] = plan.bind(law_p.potential_row, "PP")
+                info["prow"] = plan.bind(law_p.potential_row, "PP", inline=True)
             s = np.ascontiguousarray(law_p.s, np.float64)
             recv = law_p.receivers
             src = law_p.sources
@@ -494,6 +501,11 @@ class _Writer:
             'pkernel = njit(cache=True, error_model="numpy", parallel=PARALLEL)',
             'pkernel_fm = njit(cache=True, error_model="numpy", parallel=PARALLEL, '
             'fastmath={"reassoc", "contract"})',
+            "# accel, serial: inlined into the loop that calls it (a call would copy the parameter",
+            "# tuple per evaluation, most of a small scene's step); threaded: called (inlining",
+            "# would serialize its prange)",
+            'akernel_fm = njit(cache=True, error_model="numpy", parallel=PARALLEL, '
+            'fastmath={"reassoc", "contract"}, inline="never" if PARALLEL else "always")',
             "",
         ]
         o += plan.bindings
@@ -518,7 +530,7 @@ class _Writer:
         alone = plan.local
         o += [
             "",
-            "@pkernel_fm",
+            "@akernel_fm",
             "def accel(x, v, m, inv_m, prm, out):  # pragma: no cover - compiled",
             '    """F/m of every effect into out (d, n); returns the non-conservative power."""',
             "    n = x.shape[1]",
@@ -935,10 +947,25 @@ def _serial_without_prange(text: str) -> str:
     return "\n".join(lines)
 
 
+_FILES: dict[str, tuple[tuple[int, int], bytes]] = {}
+
+
+def _file_bytes(path: str) -> bytes:
+    """The bytes of a source file, read again only when its size or mtime changed (creating a
+    stepper hashes every source its kernels are built from)."""
+    st = os.stat(path)
+    stamp = (st.st_mtime_ns, st.st_size)
+    hit = _FILES.get(path)
+    if hit is None or hit[0] != stamp:
+        hit = (stamp, Path(path).read_bytes())
+        _FILES[path] = hit
+    return hit[1]
+
+
 def _template() -> str:
-    text = Path(__file__).with_name("loops.py").read_text()
+    text = _file_bytes(str(Path(__file__).with_name("loops.py"))).decode()
     marker = "# TEMPLATE: everything below is copied into the generated modules."
-    return text.split(marker, 1)[1].replace("@kernel_fm\n", "@kernel_fm\n")
+    return text.split(marker, 1)[1]
 
 
 def module_source(plan: Plan, parallel: bool, compensated: bool, tableau: Any) -> str:
@@ -988,7 +1015,7 @@ def source_key(text: str, functions: list[Callable[..., Any]]) -> str:
     control = str(Path(importlib.import_module(CONTROL).__file__ or ""))
     for path in [str(here), str(here.with_name("loops.py")), control, *law_sources(functions)]:
         h.update(path.encode())
-        h.update(Path(path).read_bytes())
+        h.update(_file_bytes(path))
     return h.hexdigest()[:20]
 
 
