@@ -69,7 +69,7 @@ class Unsupported(Exception):
 
 
 # -- compiling a law and its helpers ---------------------------------------------------------
-_COMPILED: dict[tuple[str, str], Any] = {}
+_COMPILED: dict[tuple[str, str, bool], Any] = {}
 
 
 def compiled_law(module: str, name: str, inline: bool = False) -> Any:
