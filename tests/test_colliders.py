@@ -15,7 +15,7 @@ from particlesim.runner import run
 from tests.conftest import scene_text
 
 G = 9.81
-ENGINES = ["numpy"]  # "compiled" joins when the compiled engine runs colliders on main
+ENGINES = ["numpy", "compiled"]
 
 
 @pytest.fixture(params=ENGINES)
