@@ -41,6 +41,12 @@ class Coulomb(Force):
     def accumulate(self, x: FloatArray, v: FloatArray, F: FloatArray) -> None:
         self.kernel.accumulate(x, F)
 
+    def jvp(
+        self, x: FloatArray, v: FloatArray, dx: FloatArray, dv: FloatArray, out: FloatArray
+    ) -> None:
+        """Analytic (dF/dx) dx of the shared pair kernel (as nbody's), no velocity dependence."""
+        self.kernel.jvp(x, dx, out)
+
     def potential(self, x: FloatArray) -> float:
         return self.kernel.potential(x)
 
