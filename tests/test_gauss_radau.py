@@ -385,3 +385,11 @@ def test_compiled_energies_and_per_step_tracking_match_numpy():
     assert fast.energy_now == pytest.approx(ref.energy_now, rel=1e-12)
     assert fast.energy_max_deviation / e0 < 1e-12 and ref.energy_max_deviation / e0 < 1e-12
     assert fast.energy_max_deviation > 0 and fast.energy_max_scale >= abs(fast.energy_e0)
+
+
+def test_convergence_table_names_the_swept_tolerance():
+    """The human table's first column is the option the sweep varies: epsilon for ias15."""
+    from particlesim.cli.convergence_cmd import _tolerance_name
+
+    assert _tolerance_name("ias15") == "epsilon"
+    assert _tolerance_name("rk45") == "rtol"

@@ -48,6 +48,13 @@ def bundled_scene(name: str = DEFAULT_SCENE) -> Path:
     return path
 
 
+def _tolerance_name(name: str) -> str:
+    from particlesim.analysis.convergence import tolerance_keys
+    from particlesim.solvers import SOLVERS
+
+    return tolerance_keys(SOLVERS[name])[0] if name in SOLVERS else "rtol"
+
+
 def _fmt(x: float | None, spec: str = ".3e") -> str:
     return "—" if x is None else format(x, spec)
 
@@ -77,8 +84,8 @@ def print_tables(result: ConvergenceResult) -> None:
             title=f"{s.solver} (declared order {s.order}, {', '.join(s.kinds)}; {engine})"
             + (f"\nnumpy engine: {s.engine_note}" if s.engine_note else "")
         )
-        if adaptive:
-            t.add_column("rtol", justify="right")
+        if adaptive:  # the swept option's own name (rtol; epsilon for ias15)
+            t.add_column(_tolerance_name(s.name), justify="right")
         t.add_column(escape("mean h [s]" if adaptive else "h [s]"), justify="right")
         for col in ("steps", "evals", "wall [s]", "cpu [s]", "error [m]", "error/s [m/s]"):
             t.add_column(escape(col), justify="right")
