@@ -448,8 +448,11 @@ def test_mp4_needs_ffmpeg_named_in_the_error(tmp_path, monkeypatch):
 
 
 def test_mp4_with_the_video_extra_and_no_system_ffmpeg(tmp_path, monkeypatch):
-    """`particlesim[video]` (imageio-ffmpeg) writes a real MP4 with no ffmpeg on PATH."""
-    import imageio_ffmpeg
+    """`particlesim[video]` (imageio-ffmpeg) writes a real MP4 with no ffmpeg on PATH. The
+    test extra installs it (so CI runs this); a checkout without the extra skips it."""
+    imageio_ffmpeg = pytest.importorskip(
+        "imageio_ffmpeg", reason="the video extra is not installed"
+    )
 
     monkeypatch.setenv("PATH", str(tmp_path / "nothing-here"))
     monkeypatch.delenv("IMAGEIO_FFMPEG_EXE", raising=False)
