@@ -89,6 +89,7 @@ def test_an_overflow_is_a_divergence_with_no_warning_text(tmp_path):
         "duration: 100\nh: 1\nparticles:\n  - {position: [1.0e300], velocity: [1.0e307]}\n"
         "forces:\n  - {type: gravity, g: [1.0e307]}\n"
     )
+    messages = {}
     for engine in ("numpy", "compiled"):
         res = subprocess.run(
             [sys.executable, "-m", "particlesim", "run", str(scene), "--engine", engine,
@@ -99,6 +100,11 @@ def test_an_overflow_is_a_divergence_with_no_warning_text(tmp_path):
         assert res.returncode == 4, res.stderr
         assert err.count("\n") == 1 and "diverged at step" in err, res.stderr
         assert "Warning" not in err and (tmp_path / engine / "trajectory.h5").is_file()
+        messages[engine] = err
+    # both name the particle and stop at the same step (the numpy check once summed the state,
+    # and huge finite entries overflowing the sum stopped it a step early, naming "?")
+    assert "particle(s) 0;" in messages["numpy"]
+    assert messages["numpy"] == messages["compiled"]
 
 
 def test_control_characters_are_escaped_in_messages(tmp_path):

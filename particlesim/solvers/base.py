@@ -83,8 +83,13 @@ def first_bad_particles(y: FloatArray, limit: int = 10) -> list[int]:
 
 
 def is_finite(y: FloatArray) -> bool:
-    """True when every entry is finite (one pass, no temporary array)."""
-    return math.isfinite(float(np.add.reduce(y, axis=None)))
+    """True when every entry is finite: one pass and no temporary array when the sum of the
+    entries is finite; when it is not, an exact check (huge finite entries can overflow the
+    sum: 1e308 + 1e308 is inf, and the state would be called non-finite a step early with no
+    particle to name)."""
+    if math.isfinite(float(np.add.reduce(y, axis=None))):
+        return True
+    return bool(np.isfinite(y).all())
 
 
 class Stepper(ABC):
