@@ -424,6 +424,7 @@ def build(scene: Scene, src: SceneSource, *, profile: bool = False) -> Setup:
         q=build_charges(scene),
         groups=groups,
         lattices=lattices,
+        fixed=fixed,
     )
     forces = []
     for i, spec in enumerate(scene.forces):

@@ -83,6 +83,21 @@ def select(
     return idx
 
 
+def select_movable(
+    spec: Sequence[int] | str | None, ctx: SceneGroups, key: str = "particles"
+) -> np.ndarray | None:
+    """:func:`select` without the pinned particles (``fixed: true``, the context's ``fixed``
+    mask): an effect that moves particles itself, as a collider does, must never move a
+    pinned one (the solvers hold them through their inverse mass 0, which a collider's
+    position correction does not see)."""
+    idx = select(spec, ctx, key)
+    fixed = getattr(ctx, "fixed", None)
+    if fixed is None or not np.any(fixed):
+        return idx
+    base = np.arange(ctx.n) if idx is None else idx
+    return base[~np.asarray(fixed, dtype=bool)[base]]
+
+
 def per_item(value: float | Sequence[float] | None, count: int, key: str) -> FloatArray | None:
     """A scalar broadcast to ``count`` items, or a list of exactly ``count`` values."""
     if value is None:

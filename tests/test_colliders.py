@@ -265,3 +265,29 @@ def test_collisions_per_frame_are_recorded(tmp_path, engine):
     # bounces at t_k = t0 (1 + 2 (e + ... + e^(k-1))), t0 = sqrt(2 / g): 0.45, 1.17, 1.75 s
     assert counts[0] == 0 and counts.sum() == summary.collisions == 3
     assert summary.max_relative_energy_balance_error < 1e-9
+
+
+def test_colliders_never_move_a_pinned_particle(engine):
+    """A pinned particle (``fixed: true``) behind a plane or inside a solid sphere stays where
+    it is, to the bit, while a free one beside it bounces (the colliders' position correction
+    would otherwise put it on the surface: the solvers hold pins through inverse mass 0 only)."""
+    body = """
+    duration: 1.0
+    h: 0.01
+    solver: rk4
+    particles:
+      - {position: [0.0, -0.1], fixed: true}
+      - {position: [3.0, 0.2], fixed: true}
+      - {position: [1.0, 0.5]}
+    forces:
+      - {type: gravity, g: [0.0, -9.81]}
+    colliders:
+      - {type: plane, point: [0, 0], normal: [0, 1], restitution: 0.5}
+      - {type: sphere, center: [3.0, 0.0], radius: 0.5}
+    """
+    setup, st = stepper_for(body, engine)
+    y0 = st.y.copy()
+    while not st.done:
+        st.advance(10)
+    assert np.array_equal(st.y[:, :, :2], y0[:, :, :2])
+    assert setup.system.post_step[0].collisions > 0  # the free particle did bounce

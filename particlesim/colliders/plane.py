@@ -17,7 +17,7 @@ from particlesim.config.errors import ParamError
 from particlesim.drawing import Drawable, Wall
 from particlesim.forces.base import BuildContext
 from particlesim.laws import PostLaw, pad3
-from particlesim.selection import select, vector
+from particlesim.selection import select_movable, vector
 from particlesim.state import FloatArray
 
 # -- the geometry in the per-particle form of particlesim.colliders.law --------------------------
@@ -109,7 +109,7 @@ class PlaneParams(ColliderParams):
         normal = vector(self.normal, ctx.d, "normal")
         if not np.linalg.norm(normal) > 0:
             raise ParamError(("normal",), "the normal must not be the zero vector")
-        idx = select(self.particles, ctx)
+        idx = select_movable(self.particles, ctx)
         m = ctx.m
         side = None
         if self.two_sided:

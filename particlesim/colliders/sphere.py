@@ -18,7 +18,7 @@ from particlesim.colliders.law import specialize
 from particlesim.drawing import Ball, Drawable
 from particlesim.forces.base import BuildContext
 from particlesim.laws import PostLaw, pad3
-from particlesim.selection import select, vector
+from particlesim.selection import select_movable, vector
 from particlesim.state import FloatArray
 
 # -- the geometry in the per-particle form of particlesim.colliders.law --------------------------
@@ -147,7 +147,7 @@ class SphereParams(ColliderParams):
             self.radius,
             self.inside,
             ctx.m,
-            select(self.particles, ctx),
+            select_movable(self.particles, ctx),
             self.restitution,
             self.friction,
         )

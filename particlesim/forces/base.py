@@ -42,6 +42,7 @@ class BuildContext:
     q: FloatArray | None = None  # (n,) charges (C); None: every particle neutral
     groups: dict[str, np.ndarray] = field(default_factory=dict)  # name -> particle indices
     lattices: dict[str, Any] = field(default_factory=dict)  # name -> particlesim.lattice.Lattice
+    fixed: np.ndarray | None = None  # (n,) bool: pinned particles; None: none pinned
 
     def charges(self) -> FloatArray:
         """Charges (n,) in coulombs (zeros when the scene gives none)."""

@@ -14,7 +14,7 @@ from particlesim.colliders.base import ColliderParams
 from particlesim.colliders.plane import Plane
 from particlesim.drawing import Drawable, Wall
 from particlesim.forces.base import BuildContext
-from particlesim.selection import select
+from particlesim.selection import select_movable
 
 
 class CeilingParams(ColliderParams):
@@ -30,7 +30,7 @@ class CeilingParams(ColliderParams):
 
     def build(self, ctx: BuildContext) -> Plane:
         point, normal = self._geometry(ctx.d)
-        idx = select(self.particles, ctx)
+        idx = select_movable(self.particles, ctx)
         return Plane(point, normal, ctx.m, idx, self.restitution, self.friction)
 
     readme: ClassVar[dict[str, str]] = {
