@@ -459,6 +459,43 @@ def test_editing_a_law_source_changes_the_kernel_key(tmp_path, monkeypatch):
     assert gen.source_key("text", [importlib.import_module("my_law_module").f]) == second
 
 
+def test_every_generator_file_is_in_the_kernel_key(monkeypatch):
+    """The generated text is written by several files of fast/: each one that
+    particlesim.fast.generate reaches by its imports (and the loop templates) is hashed into the
+    key, so editing any of them compiles afresh instead of loading a stale kernel."""
+    import ast
+    from pathlib import Path
+
+    from particlesim.fast import kernel_cache
+
+    folder = Path(kernel_cache.__file__).parent
+    reached: set[str] = set()
+    todo = ["generate.py"]
+    while todo:
+        name = todo.pop()
+        if name in reached:
+            continue
+        reached.add(name)
+        for node in ast.walk(ast.parse((folder / name).read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith(
+                "particlesim.fast."
+            ):
+                todo.append(node.module.rpartition(".")[2] + ".py")
+    reached.discard("cache.py")  # where the cache folder is, not what the kernels are
+    assert reached | {"loops.py"} <= set(kernel_cache.GENERATOR_FILES)
+
+    real = kernel_cache.file_bytes
+    base = kernel_cache.source_key("text", [])
+    for name in kernel_cache.GENERATOR_FILES:
+        edited = str(folder / name)
+        monkeypatch.setattr(
+            kernel_cache, "file_bytes", lambda p, e=edited: real(p) + (b"#" if p == e else b"")
+        )
+        assert kernel_cache.source_key("text", []) != base, name
+    monkeypatch.setattr(kernel_cache, "file_bytes", real)
+    assert kernel_cache.source_key("text", []) == base
+
+
 def test_unwritable_cache_falls_back_to_a_temporary_folder(tmp_path, monkeypatch):
     blocked = tmp_path / "file"
     blocked.write_text("")  # a file where the folder should be: cannot be created

@@ -25,7 +25,7 @@ from contextlib import contextmanager
 from typing import Any
 
 from particlesim.fast.cache import prepare_numba_cache
-from particlesim.fast.generate import Unsupported
+from particlesim.fast.plan import Unsupported
 from particlesim.solvers.base import SolverInfo, Stepper
 from particlesim.state import FloatArray
 from particlesim.system import System

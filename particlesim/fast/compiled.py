@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 import particlesim.fast.generate as gen
-from particlesim.fast.generate import Unsupported
+from particlesim.fast.plan import BLOCK, Plan, Unsupported
 from particlesim.solvers.adaptive import AdaptiveRKStepper
 from particlesim.solvers.base import Failure, FixedStepper, Stepper, first_bad_particles
 from particlesim.solvers.tableau import ButcherTableau, EmbeddedPair
@@ -27,13 +27,13 @@ from particlesim.state import FloatArray, velocity_rows
 from particlesim.system import System
 
 COMPILING = "compiling kernels for this scene, once"
-PARALLEL_POINTS = 8 * gen.BLOCK  # particles from which point-law passes run over threads
+PARALLEL_POINTS = 8 * BLOCK  # particles from which point-law passes run over threads
 PARALLEL_PAIRS = 1 << 15  # receiver-source pairs from which pair passes run over threads
 
 Notify = Callable[[str], None]
 
 
-def _parallel(plan: gen.Plan) -> bool:
+def _parallel(plan: Plan) -> bool:
     """Whether the scene is big enough for the threaded variant (decided by the scene only,
     so that the same compiled code runs whatever the thread count)."""
     pairs = sum(

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from particlesim.fast.generate import Unsupported
+from particlesim.fast.plan import Unsupported
 from particlesim.solvers.base import Failure
 from particlesim.solvers.gauss_radau import (
     DEFAULT_MIN_STEP_FRACTION,

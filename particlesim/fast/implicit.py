@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from particlesim.fast.generate import Unsupported  # the chooser then runs the numpy stepper
+from particlesim.fast.plan import Unsupported  # the chooser then runs the numpy stepper
 from particlesim.forces.anchor import Anchor
 from particlesim.forces.drag import LinearDrag
 from particlesim.forces.gravity import UniformGravity

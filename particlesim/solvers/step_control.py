@@ -2,7 +2,7 @@
 
 Plain scalar functions: :class:`particlesim.solvers.adaptive.AdaptiveRKStepper` calls them as
 they are, and every generated kernel module of the compiled engine binds their numba-compiled
-twins (:func:`particlesim.fast.generate.compiled_law`) for its ``adaptive_steps`` loop, so the
+twins (:func:`particlesim.fast.twins.compiled_law`) for its ``adaptive_steps`` loop, so the
 two engines take the same decisions by the same formulae. Editing this file invalidates the
 compiled kernels (their cache key hashes it).
 
