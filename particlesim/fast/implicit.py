@@ -1,5 +1,5 @@
 """Compiled backward Euler and implicit midpoint: the numpy steppers' contract, each step one
-call into :mod:`particlesim.fast.implicit_kernels` (no Python in the step).
+call into :mod:`particlesim.fast.implicit_steps` (no Python in the step).
 
 The linear algebra was chosen by measurement (``benchmarks/bench_cloth.py``, README): the
 operator A = M - tau D - tau^2 K is *assembled* once per linearization into 3x3 blocks (one per
@@ -154,7 +154,7 @@ def coarse_space(
 ) -> tuple[np.ndarray, FloatArray]:
     """The aggregates of the two-level preconditioner: agg (n,) and the coarse factor's
     storage (3G, 3G) (0 x 0: none). Built once per run from the spring graph."""
-    from particlesim.fast.implicit_kernels import aggregate
+    from particlesim.fast.implicit_precondition import aggregate
 
     springy = np.zeros(n, dtype=bool)
     springy[program.sp_i] = True
@@ -275,9 +275,9 @@ class CompiledBackwardEulerStepper(_CompiledImplicit, BackwardEulerStepper):
     def _kernel(
         self, y: FloatArray, out: FloatArray, k0: int, count: int, stats: Any, energy: Any
     ) -> tuple[int, int]:
-        import particlesim.fast.implicit_kernels as implicit_kernels
+        import particlesim.fast.implicit_steps as implicit_steps
 
-        kernel: Any = implicit_kernels.backward_euler_steps
+        kernel: Any = implicit_steps.backward_euler_steps
 
         copy_back = not self.system.post_step
         work_y = y if copy_back else y.copy()
@@ -300,9 +300,9 @@ class CompiledImplicitMidpointStepper(_CompiledImplicit, ImplicitMidpointStepper
     def _kernel(
         self, y: FloatArray, out: FloatArray, k0: int, count: int, stats: Any, energy: Any
     ) -> tuple[int, int]:
-        import particlesim.fast.implicit_kernels as implicit_kernels
+        import particlesim.fast.implicit_steps as implicit_steps
 
-        kernel: Any = implicit_kernels.midpoint_steps
+        kernel: Any = implicit_steps.midpoint_steps
 
         copy_back = not self.system.post_step
         work_y = y if copy_back else y.copy()

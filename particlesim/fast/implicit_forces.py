@@ -1,0 +1,171 @@
+"""Compiled (numba) forces of the implicit solvers' scenes (gravity and constant fields, drag,
+quadratic drag, wind, anchors, springs) on coordinate-major (d, n) arrays: the total force, the
+non-conservative power, and the conservative stiffness product K_el dx.
+
+The arrays are built from a System by :mod:`particlesim.fast.implicit`; the layout is described
+in :mod:`particlesim.fast.implicit_operator`. Everything is serial and in a fixed order, so
+results do not depend on the thread count.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+
+# every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+
+
+@_jit
+def forces(
+    x,
+    v,
+    f_const,
+    fl_on,
+    fl_k,
+    fl_c,
+    fl_w,
+    an_i,
+    an_p,
+    an_k,
+    an_c,
+    an_r,
+    sp_i,
+    sp_j,
+    sp_k,
+    sp_c,
+    sp_r,
+    F,
+):  # pragma: no cover - compiled
+    """F (d, n) = the total force at (x, v); returns the non-conservative power (W)."""
+    d, n = x.shape
+    power = 0.0
+    for c in range(d):
+        for i in range(n):
+            F[c, i] = f_const[c, i]
+    # fluids: drag, quadratic drag, wind: F = -(k + c |v - w|) (v - w)
+    for e in range(fl_on.shape[0]):
+        for i in range(n):
+            if fl_on[e, i]:
+                s2 = 0.0
+                for c in range(d):
+                    u = v[c, i] - fl_w[e, c]
+                    s2 += u * u
+                coef = fl_k[e] + fl_c[e] * math.sqrt(s2)
+                for c in range(d):
+                    f = -coef * (v[c, i] - fl_w[e, c])
+                    F[c, i] += f
+                    power += f * v[c, i]
+    # anchors: -k (|l| - r) l/|l| - c v
+    for a in range(an_i.shape[0]):
+        i = an_i[a]
+        s2 = 0.0
+        for c in range(d):
+            l = x[c, i] - an_p[c, a]
+            s2 += l * l
+        dist = math.sqrt(s2)
+        scale = 1.0
+        if an_r[a] != 0.0:
+            scale = (dist - an_r[a]) / dist if dist > 0 else 0.0
+        for c in range(d):
+            F[c, i] -= an_k[a] * scale * (x[c, i] - an_p[c, a]) + an_c[a] * v[c, i]
+            power -= an_c[a] * v[c, i] * v[c, i]
+    # springs
+    for p in range(sp_i.shape[0]):
+        a, b = sp_i[p], sp_j[p]
+        s2 = 0.0
+        rate = 0.0
+        for c in range(d):
+            l = x[c, a] - x[c, b]
+            s2 += l * l
+            rate += (v[c, a] - v[c, b]) * l
+        dist = math.sqrt(s2)
+        safe = dist if dist > 0 else 1.0
+        rate /= safe
+        mag = (sp_k[p] * (dist - sp_r[p]) + sp_c[p] * rate) / safe
+        for c in range(d):
+            f = -mag * (x[c, a] - x[c, b])
+            F[c, a] += f
+            F[c, b] -= f
+        power -= sp_c[p] * rate * rate
+    return power
+
+
+@_jit
+def nc_power(x, v, fl_on, fl_k, fl_c, fl_w, an_i, an_c, sp_i, sp_j, sp_c):  # pragma: no cover
+    """Power (W) of the non-conservative forces alone at (x, v)."""
+    d, n = x.shape
+    power = 0.0
+    for e in range(fl_on.shape[0]):
+        for i in range(n):
+            if fl_on[e, i]:
+                s2 = 0.0
+                uv = 0.0
+                for c in range(d):
+                    u = v[c, i] - fl_w[e, c]
+                    s2 += u * u
+                    uv += u * v[c, i]
+                power -= (fl_k[e] + fl_c[e] * math.sqrt(s2)) * uv
+    for a in range(an_i.shape[0]):
+        i = an_i[a]
+        for c in range(d):
+            power -= an_c[a] * v[c, i] * v[c, i]
+    for p in range(sp_i.shape[0]):
+        if sp_c[p] != 0.0:
+            a, b = sp_i[p], sp_j[p]
+            s2 = 0.0
+            rate = 0.0
+            for c in range(d):
+                l = x[c, a] - x[c, b]
+                s2 += l * l
+                rate += (v[c, a] - v[c, b]) * l
+            dist = math.sqrt(s2)
+            rate /= dist if dist > 0 else 1.0
+            power -= sp_c[p] * rate * rate
+    return power
+
+
+@_jit
+def elastic_product(x, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_r, dx, out):  # pragma: no cover
+    """out (d, n) = K_el dx: the conservative stiffness alone (exact), for the numerical
+    damping of backward Euler."""
+    d, n = x.shape
+    for c in range(d):
+        for i in range(n):
+            out[c, i] = 0.0
+    for a in range(an_i.shape[0]):
+        i = an_i[a]
+        s2 = 0.0
+        ud = 0.0
+        for c in range(d):
+            l = x[c, i] - an_p[c, a]
+            s2 += l * l
+            ud += l * dx[c, i]
+        dist = math.sqrt(s2)
+        if an_r[a] == 0.0 or dist == 0.0:
+            for c in range(d):
+                out[c, i] -= an_k[a] * dx[c, i]
+        else:
+            t = 1.0 - an_r[a] / dist
+            ud /= dist
+            for c in range(d):
+                u = (x[c, i] - an_p[c, a]) / dist
+                out[c, i] -= an_k[a] * (t * dx[c, i] + (1.0 - t) * u * ud)
+    for p in range(sp_i.shape[0]):
+        a, b = sp_i[p], sp_j[p]
+        s2 = 0.0
+        for c in range(d):
+            l = x[c, a] - x[c, b]
+            s2 += l * l
+        dist = math.sqrt(s2)
+        safe = dist if dist > 0 else 1.0
+        t = 1.0 - sp_r[p] / safe
+        ud = 0.0
+        for c in range(d):
+            ud += (x[c, a] - x[c, b]) / safe * (dx[c, a] - dx[c, b])
+        for c in range(d):
+            u = (x[c, a] - x[c, b]) / safe
+            f = -sp_k[p] * (t * (dx[c, a] - dx[c, b]) + (1.0 - t) * u * ud)
+            out[c, a] += f
+            out[c, b] -= f

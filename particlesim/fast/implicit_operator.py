@@ -1,0 +1,206 @@
+"""The assembled block-sparse operator of the implicit solvers, A(tau) = M - tau D - tau^2 K
+(compiled, numba), and its product with a vector.
+
+The compiled implicit solvers are written in five files: the forces
+(:mod:`particlesim.fast.implicit_forces`), this operator, its preconditioner
+(:mod:`particlesim.fast.implicit_precondition`), the conjugate-gradient solve
+(:mod:`particlesim.fast.implicit_cg`) and whole backward Euler / implicit midpoint steps
+(:mod:`particlesim.fast.implicit_steps`).
+
+Layout (see :mod:`particlesim.fast.implicit` for how the arrays are built from a System):
+
+* states ``x``, ``v`` and every CG vector are coordinate-major (d, n), like the state buffer;
+* A is stored as one 3x3 block per particle (``diag`` (n, 3, 3): the mass, the per-particle
+  Jacobians of anchors and fluids, and the two diagonal contributions of every spring) and one
+  3x3 block per spring (``offd`` (P, 3, 3)): S_p = -(tau D_p + tau^2 K_p), with A_aa += S_p,
+  A_bb += S_p, A_ab = A_ba = -S_p. In fewer than 3 dimensions the unused rows of a diagonal
+  block are the identity, so every block inverts as a 3x3;
+* pinned particles (``free`` = 0) are filtered out (Baraff & Witkin 1998, sec. 5.3): their rows
+  of A are never used, their preconditioner block is 0, so every CG vector is 0 there.
+
+Spring Jacobian (u = l/|l|, l = x_a - x_b, r the rest length; Baraff & Witkin 1998, sec. 5):
+K_p = -k [(1 - r/|l|) I + (r/|l|) u u^T] - c/|l| [(u . l_dot)(I - u u^T) + u l_dot^T (I - u u^T)],
+D_p = -c u u^T. ``definite``: 1 - r/|l| clamped at 0 and the damping's position derivative (the
+second bracket) dropped, which makes every block symmetric negative semi-definite.
+
+Everything is serial and in a fixed order, so results do not depend on the thread count.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+# every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+
+
+@_jit
+def assemble(
+    x,
+    v,
+    tau,
+    definite,
+    m,
+    free,
+    fl_on,
+    fl_k,
+    fl_c,
+    fl_w,
+    an_i,
+    an_p,
+    an_k,
+    an_c,
+    an_r,
+    sp_i,
+    sp_j,
+    sp_k,
+    sp_c,
+    sp_r,
+    want_k,
+    kin,
+    kout,
+    diag,
+    offd,
+):  # pragma: no cover
+    """The blocks of A(tau) at (x, v) into ``diag`` (n, 3, 3) and ``offd`` (P, 3, 3), and with
+    ``want_k`` kout (d, n) = K kin with the same K (the right-hand side of backward Euler)."""
+    d, n = x.shape
+    t2 = tau * tau
+    for i in range(n):
+        for r in range(3):
+            for s in range(3):
+                diag[i, r, s] = 0.0
+            diag[i, r, r] = m[i] if r < d else 1.0
+        if want_k:
+            for c in range(d):
+                kout[c, i] = 0.0
+    ub = np.zeros(3)
+    ldot = np.zeros(3)
+    kb = np.zeros((3, 3))
+    db = np.zeros((3, 3))
+    lp = np.zeros(3)
+    for e in range(fl_on.shape[0]):
+        for i in range(n):
+            if fl_on[e, i]:
+                s2 = 0.0
+                for c in range(d):
+                    ub[c] = v[c, i] - fl_w[e, c]
+                    s2 += ub[c] * ub[c]
+                speed = math.sqrt(s2)
+                lin = fl_k[e] + fl_c[e] * speed
+                for r in range(d):
+                    diag[i, r, r] += tau * lin
+                    if speed > 0:
+                        for s in range(d):
+                            diag[i, r, s] += tau * fl_c[e] * ub[r] * ub[s] / speed
+    for a in range(an_i.shape[0]):
+        i = an_i[a]
+        s2 = 0.0
+        for c in range(d):
+            ub[c] = x[c, i] - an_p[c, a]
+            s2 += ub[c] * ub[c]
+        dist = math.sqrt(s2)
+        t = 1.0
+        if an_r[a] != 0.0 and dist > 0:
+            t = 1.0 - an_r[a] / dist
+            for c in range(d):
+                ub[c] /= dist
+        if definite and t < 0.0:
+            t = 0.0
+        for r in range(d):
+            kx = 0.0
+            for s in range(d):
+                kd = -an_k[a] * ((1.0 - t) * ub[r] * ub[s] if an_r[a] != 0.0 else 0.0)
+                if r == s:
+                    kd -= an_k[a] * t
+                if want_k:
+                    kx += kd * kin[s, i]
+                diag[i, r, s] -= t2 * kd
+            diag[i, r, r] += tau * an_c[a]
+            if want_k:
+                kout[r, i] += kx
+    for p in range(sp_i.shape[0]):
+        a, b = sp_i[p], sp_j[p]
+        if d < 3:  # the unused rows and columns of a block stay 0
+            for r in range(3):
+                for c in range(3):
+                    offd[p, r, c] = 0.0
+        s2 = 0.0
+        for c in range(d):
+            ub[c] = x[c, a] - x[c, b]
+            ldot[c] = v[c, a] - v[c, b]
+            s2 += ub[c] * ub[c]
+        dist = math.sqrt(s2)
+        safe = dist if dist > 0 else 1.0
+        rate = 0.0
+        for c in range(d):
+            ub[c] /= safe
+            rate += ub[c] * ldot[c]
+        texact = 1.0 - sp_r[p] / safe
+        t = texact
+        if definite and t < 0.0:
+            t = 0.0
+        k, cc = sp_k[p], sp_c[p]
+        # the exact K_p (for kout) and the operator's K_p (definite or exact);
+        # lp = l_dot^T (I - u u^T) / |l|
+        for s in range(d):
+            acc = ldot[s]
+            for c in range(d):
+                acc -= ldot[c] * ub[c] * ub[s]
+            lp[s] = acc / safe
+        for r in range(d):
+            for s in range(d):
+                uu = ub[r] * ub[s]
+                eye = 1.0 if r == s else 0.0
+                ke = -k * (texact * eye + (1.0 - texact) * uu)
+                kdamp = 0.0
+                if cc != 0.0:
+                    kdamp = -cc * (rate * (eye - uu) / safe + ub[r] * lp[s])
+                ke += kdamp
+                kop = ke if not definite else -k * (t * eye + (1.0 - t) * uu)
+                kb[r, s] = kop
+                db[r, s] = -cc * uu
+                blk = -(tau * db[r, s] + t2 * kop)
+                offd[p, r, s] = blk
+                diag[a, r, s] += blk
+                diag[b, r, s] += blk
+        if want_k:
+            for r in range(d):
+                acc = 0.0
+                for s in range(d):
+                    acc += kb[r, s] * (kin[s, a] - kin[s, b])
+                kout[r, a] += acc
+                kout[r, b] -= acc
+    # pinned particles: identity rows (never used: the vectors are filtered)
+    for i in range(n):
+        if free[i] == 0.0:
+            for r in range(3):
+                for s in range(3):
+                    diag[i, r, s] = 1.0 if r == s else 0.0
+
+
+@_jit
+def matvec(diag, offd, sp_i, sp_j, free, p, out):  # pragma: no cover - compiled
+    """out = A p for particle-major 3-vectors p, out (n, 3) (filtered: 0 on pinned ones)."""
+    n = p.shape[0]
+    for i in range(n):
+        p0, p1, p2 = p[i, 0], p[i, 1], p[i, 2]
+        out[i, 0] = diag[i, 0, 0] * p0 + diag[i, 0, 1] * p1 + diag[i, 0, 2] * p2
+        out[i, 1] = diag[i, 1, 0] * p0 + diag[i, 1, 1] * p1 + diag[i, 1, 2] * p2
+        out[i, 2] = diag[i, 2, 0] * p0 + diag[i, 2, 1] * p1 + diag[i, 2, 2] * p2
+    for q in range(sp_i.shape[0]):
+        a, b = sp_i[q], sp_j[q]
+        pa0, pa1, pa2 = p[a, 0], p[a, 1], p[a, 2]
+        pb0, pb1, pb2 = p[b, 0], p[b, 1], p[b, 2]
+        for r in range(3):
+            o0, o1, o2 = offd[q, r, 0], offd[q, r, 1], offd[q, r, 2]
+            out[a, r] -= o0 * pb0 + o1 * pb1 + o2 * pb2
+            out[b, r] -= o0 * pa0 + o1 * pa1 + o2 * pa2
+    for i in range(n):
+        if free[i] == 0.0:
+            out[i, 0] = 0.0
+            out[i, 1] = 0.0
+            out[i, 2] = 0.0

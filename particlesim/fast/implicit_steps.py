@@ -1,0 +1,431 @@
+"""Whole steps of the implicit solvers (compiled, numba): linearized backward Euler and implicit
+midpoint (Newton or fixed point), each a loop of steps with no Python in it, on the forces of
+:mod:`particlesim.fast.implicit_forces`, the operator of :mod:`particlesim.fast.implicit_operator`
+and the solve of :mod:`particlesim.fast.implicit_cg`. States are (2, d, n) like the state
+buffer. Everything is serial and in a fixed order, so results do not depend on the thread count.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from particlesim.fast.implicit_cg import solve
+from particlesim.fast.implicit_forces import elastic_product, forces, nc_power
+from particlesim.fast.implicit_operator import assemble
+
+# every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+
+
+# -- whole steps -------------------------------------------------------------------------
+@_jit
+def _dot(a, b):  # pragma: no cover - compiled
+    d, n = a.shape
+    acc = 0.0
+    for c in range(d):
+        for i in range(n):
+            acc += a[c, i] * b[c, i]
+    return acc
+
+
+@_jit
+def _finite(y):  # pragma: no cover - compiled
+    acc = 0.0
+    for a in range(y.shape[0]):
+        for c in range(y.shape[1]):
+            for i in range(y.shape[2]):
+                acc += y[a, c, i]
+    return math.isfinite(acc)
+
+
+@_jit
+def _copy_state(src, dst):  # pragma: no cover - compiled
+    for a in range(src.shape[0]):
+        for c in range(src.shape[1]):
+            for i in range(src.shape[2]):
+                dst[a, c, i] = src[a, c, i]
+
+
+@_jit
+def backward_euler_steps(
+    y,
+    out,
+    h,
+    h_last,
+    k0,
+    n_total,
+    n_steps,
+    mode,
+    tol,
+    max_iter,
+    track,
+    m,
+    inv_m,
+    free,
+    f_const,
+    fl_on,
+    fl_k,
+    fl_c,
+    fl_w,
+    an_i,
+    an_p,
+    an_k,
+    an_c,
+    an_r,
+    sp_i,
+    sp_j,
+    sp_k,
+    sp_c,
+    sp_r,
+    agg,
+    lc,
+    stats,
+    energy,
+):  # pragma: no cover - compiled
+    """Up to ``n_steps`` linearized backward Euler steps from step index k0 (``n_total`` steps
+    in the run, the last of length ``h_last``), each from ``y`` into ``out`` and copied back.
+
+    Returns (steps done, status): 0 fine, 1 a non-finite state (in ``out``), 2 negative
+    curvature in the linear solve, 3 CG did not converge in ``max_iter``. ``energy`` (2,)
+    accumulates the dissipated energy [0] (-h P_nc at the end state, when ``track``) and the
+    numerical damping [1], 1/2 dv^T M dv - 1/2 h^2 v1^T K_el v1. ``stats`` (4,): CG iterations,
+    Jacobian products, definite retries, Newton iterations (one per step).
+    """
+    _, d, n = y.shape
+    F = np.empty((d, n))
+    b = np.empty((d, n))
+    kin = np.empty((d, n))
+    kout = np.empty((d, n))
+    z = np.empty((d, n))
+    r = np.empty((n, 3))
+    s = np.empty((n, 3))
+    p = np.empty((n, 3))
+    ap = np.empty((n, 3))
+    diag = np.empty((n, 3, 3))
+    offd = np.empty((sp_i.shape[0], 3, 3))
+    inv = np.empty((n, 3, 3))
+    for step in range(n_steps):
+        k = k0 + step
+        hk = h_last if k == n_total - 1 else h
+        x0 = y[0]
+        v0 = y[1]
+        forces(
+            x0,
+            v0,
+            f_const,
+            fl_on,
+            fl_k,
+            fl_c,
+            fl_w,
+            an_i,
+            an_p,
+            an_k,
+            an_c,
+            an_r,
+            sp_i,
+            sp_j,
+            sp_k,
+            sp_c,
+            sp_r,
+            F,
+        )
+        for c in range(d):
+            for i in range(n):
+                kin[c, i] = hk * v0[c, i]
+        # A(h) and, in the same pass, K (h v0) with the same Jacobian
+        assemble(
+            x0,
+            v0,
+            hk,
+            mode == 2,
+            m,
+            free,
+            fl_on,
+            fl_k,
+            fl_c,
+            fl_w,
+            an_i,
+            an_p,
+            an_k,
+            an_c,
+            an_r,
+            sp_i,
+            sp_j,
+            sp_k,
+            sp_c,
+            sp_r,
+            True,
+            kin,
+            kout,
+            diag,
+            offd,
+        )
+        stats[1] += 1
+        for c in range(d):
+            for i in range(n):
+                # m (F / m) with 1/m = 0 on pinned particles, like the numpy stepper
+                b[c, i] = hk * (m[i] * (F[c, i] * inv_m[i]) + kout[c, i])
+        status = solve(
+            x0,
+            v0,
+            hk,
+            mode,
+            m,
+            free,
+            fl_on,
+            fl_k,
+            fl_c,
+            fl_w,
+            an_i,
+            an_p,
+            an_k,
+            an_c,
+            an_r,
+            sp_i,
+            sp_j,
+            sp_k,
+            sp_c,
+            sp_r,
+            b,
+            tol,
+            max_iter,
+            diag,
+            offd,
+            inv,
+            agg,
+            lc,
+            z,
+            r,
+            s,
+            p,
+            ap,
+            stats,
+        )
+        stats[3] += 1
+        if status != 0:
+            return step, 1 + status
+        # v1 = v0 + dv, x1 = x0 + h v1
+        kinetic = 0.0
+        for c in range(d):
+            for i in range(n):
+                v1 = v0[c, i] + z[c, i]
+                out[1, c, i] = v1
+                out[0, c, i] = x0[c, i] + hk * v1
+                kinetic += m[i] * z[c, i] * z[c, i]
+        if not _finite(out):
+            return step, 1
+        elastic_product(x0, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_r, out[1], kin)
+        lost = 0.5 * kinetic - 0.5 * hk * hk * _dot(out[1], kin)
+        if math.isfinite(lost):
+            energy[1] += lost
+        if track:
+            energy[0] -= hk * nc_power(
+                out[0], out[1], fl_on, fl_k, fl_c, fl_w, an_i, an_c, sp_i, sp_j, sp_c
+            )
+        _copy_state(out, y)
+    return n_steps, 0
+
+
+@_jit
+def midpoint_steps(
+    y,
+    out,
+    h,
+    h_last,
+    k0,
+    n_total,
+    n_steps,
+    mode,
+    tol,
+    max_iter,
+    newton,
+    newton_tol,
+    newton_max,
+    track,
+    m,
+    inv_m,
+    free,
+    f_const,
+    fl_on,
+    fl_k,
+    fl_c,
+    fl_w,
+    an_i,
+    an_p,
+    an_k,
+    an_c,
+    an_r,
+    sp_i,
+    sp_j,
+    sp_k,
+    sp_c,
+    sp_r,
+    agg,
+    lc,
+    stats,
+    energy,
+):  # pragma: no cover - compiled
+    """Up to ``n_steps`` implicit midpoint steps (Newton, or fixed-point when not ``newton``),
+    like :func:`backward_euler_steps`. The midpoint velocity v_m solves
+    M (v_m - v0) - h/2 F(x0 + h/2 v_m, v_m) = 0, iterated until max |delta v_m| <=
+    newton_tol * max(|v_m|, |v0|); then x1 = x0 + h v_m, v1 = 2 v_m - v0. Status 4: the
+    iteration did not converge in ``newton_max``. ``energy[0]`` accumulates -h P_nc at the
+    midpoint state ((y + out)/2) when ``track``; ``stats[3]`` counts Newton iterations.
+    """
+    _, d, n = y.shape
+    F = np.empty((d, n))
+    b = np.empty((d, n))
+    xm = np.empty((d, n))
+    vm = np.empty((d, n))
+    z = np.empty((d, n))
+    r = np.empty((n, 3))
+    s = np.empty((n, 3))
+    p = np.empty((n, 3))
+    ap = np.empty((n, 3))
+    diag = np.empty((n, 3, 3))
+    offd = np.empty((sp_i.shape[0], 3, 3))
+    inv = np.empty((n, 3, 3))
+    for step in range(n_steps):
+        k = k0 + step
+        hk = h_last if k == n_total - 1 else h
+        half = 0.5 * hk
+        x0 = y[0]
+        v0 = y[1]
+        v_scale = 0.0
+        for c in range(d):
+            for i in range(n):
+                vm[c, i] = v0[c, i]
+                v_scale = max(v_scale, abs(v0[c, i]))
+        converged = False
+        for _ in range(newton_max):
+            for c in range(d):
+                for i in range(n):
+                    xm[c, i] = x0[c, i] + half * vm[c, i]
+            forces(
+                xm,
+                vm,
+                f_const,
+                fl_on,
+                fl_k,
+                fl_c,
+                fl_w,
+                an_i,
+                an_p,
+                an_k,
+                an_c,
+                an_r,
+                sp_i,
+                sp_j,
+                sp_k,
+                sp_c,
+                sp_r,
+                F,
+            )
+            stats[3] += 1
+            if newton:
+                for c in range(d):
+                    for i in range(n):
+                        acc = F[c, i] * inv_m[i]
+                        b[c, i] = -(m[i] * (vm[c, i] - v0[c, i]) - half * (m[i] * acc))
+                assemble(
+                    xm,
+                    vm,
+                    half,
+                    mode == 2,
+                    m,
+                    free,
+                    fl_on,
+                    fl_k,
+                    fl_c,
+                    fl_w,
+                    an_i,
+                    an_p,
+                    an_k,
+                    an_c,
+                    an_r,
+                    sp_i,
+                    sp_j,
+                    sp_k,
+                    sp_c,
+                    sp_r,
+                    False,
+                    b,
+                    b,
+                    diag,
+                    offd,
+                )
+                status = solve(
+                    xm,
+                    vm,
+                    half,
+                    mode,
+                    m,
+                    free,
+                    fl_on,
+                    fl_k,
+                    fl_c,
+                    fl_w,
+                    an_i,
+                    an_p,
+                    an_k,
+                    an_c,
+                    an_r,
+                    sp_i,
+                    sp_j,
+                    sp_k,
+                    sp_c,
+                    sp_r,
+                    b,
+                    tol,
+                    max_iter,
+                    diag,
+                    offd,
+                    inv,
+                    agg,
+                    lc,
+                    z,
+                    r,
+                    s,
+                    p,
+                    ap,
+                    stats,
+                )
+                if status != 0:
+                    return step, 1 + status
+            else:
+                for c in range(d):
+                    for i in range(n):
+                        z[c, i] = v0[c, i] + half * (F[c, i] * inv_m[i]) - vm[c, i]
+            size = 0.0
+            scale = v_scale
+            for c in range(d):
+                for i in range(n):
+                    vm[c, i] += z[c, i]
+                    size = max(size, abs(z[c, i]))
+                    scale = max(scale, abs(vm[c, i]))
+            if not math.isfinite(size):
+                break
+            if size <= newton_tol * scale or size == 0.0:
+                converged = True
+                break
+        if not converged:
+            return step, 4
+        for c in range(d):
+            for i in range(n):
+                out[0, c, i] = x0[c, i] + hk * vm[c, i]
+                out[1, c, i] = 2.0 * vm[c, i] - v0[c, i]
+        if not _finite(out):
+            return step, 1
+        if track:
+            for c in range(d):
+                for i in range(n):
+                    xm[c, i] = 0.5 * (x0[c, i] + out[0, c, i])
+                    vm[c, i] = 0.5 * (v0[c, i] + out[1, c, i])
+            energy[0] -= hk * nc_power(
+                xm, vm, fl_on, fl_k, fl_c, fl_w, an_i, an_c, sp_i, sp_j, sp_c
+            )
+        _copy_state(out, y)
+    return n_steps, 0
