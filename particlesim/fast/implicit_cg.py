@@ -159,7 +159,9 @@ def solve(
         )
         invert_blocks(diag, free, inv)
         coarse = lc.shape[0] > 0 and coarse_setup(diag, offd, sp_i, sp_j, free, agg, lc)
-        b[:, :] = bb
+        for c in range(b.shape[0]):  # a loop: an array assignment compiles numba's shape-error
+            for i in range(b.shape[1]):  # message formatting (about 7 s of a first compile)
+                b[c, i] = bb[c, i]
         status, its, prods = pcg(
             diag, offd, inv, agg, lc, coarse, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap
         )
