@@ -108,17 +108,20 @@ def one_evaluation(sizes: list[int], rounds: int) -> list[list[Any]]:
 def whole_run(n: int, steps: int, rounds: int) -> list[list[Any]]:
     setup = load(scene(n, steps), text=True)
 
-    def particlesim(compiled: bool) -> Any:
+    def particlesim(compiled: bool, every: int = 5, energy: bool = True) -> Any:
         def go() -> None:
             st = make_stepper(setup, compiled=compiled)
-            energy = EnergyObserver(st)
-            integrate(st, 5, [energy])
+            integrate(st, every, [EnergyObserver(st)] if energy else [])
             assert st.steps == steps
 
         return go
 
+    # what recording the energy at every frame costs (issue: at most 10 % of the steps between
+    # frames): the same run with the observer every 5 steps, every step, and without it
     variants = {
         "particlesim verlet, energy every 5 steps (compiled)": particlesim(True),
+        "particlesim verlet, energy every step (compiled)": particlesim(True, every=1),
+        "particlesim verlet, no energy observer (compiled)": particlesim(True, energy=False),
     }
     if have("rebound"):
 
@@ -155,7 +158,7 @@ def whole_run(n: int, steps: int, rounds: int) -> list[list[Any]]:
     rows = []
     for name, t in med.items():
         target = ""
-        if "compiled" in name and peer:
+        if "energy every 5 steps (compiled)" in name and peer:
             target = "≤ 0.5x: " + ("met" if t <= 0.5 * peer else "NOT met")
         rows.append([f"whole run, n = {n}, {steps} steps", name, t * 1e3, ratio(t, peer), target])
     return rows
