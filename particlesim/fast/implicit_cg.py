@@ -130,11 +130,12 @@ def solve(
     stats[1] += prods
     if status == 1 and mode == 0:
         stats[2] += 1
+        yes = b.shape[0] > 0  # run-time bools (see implicit_operator.assemble)
         assemble(
             x,
             v,
             tau,
-            True,
+            yes,
             m,
             free,
             fl_on,
@@ -151,7 +152,7 @@ def solve(
             sp_k,
             sp_c,
             sp_r,
-            False,
+            not yes,
             ap,
             ap,
             diag,

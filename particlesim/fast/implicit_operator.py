@@ -66,7 +66,11 @@ def assemble(
     offd,
 ):  # pragma: no cover
     """The blocks of A(tau) at (x, v) into ``diag`` (n, 3, 3) and ``offd`` (P, 3, 3), and with
-    ``want_k`` kout (d, n) = K kin with the same K (the right-hand side of backward Euler)."""
+    ``want_k`` kout (d, n) = K kin with the same K (the right-hand side of backward Euler).
+
+    Callers pass ``definite`` and ``want_k`` as run-time bools, never as the literals True or
+    False: numba compiles a separate copy of this function for each literal pattern (three
+    copies, seconds of a first compile each)."""
     d, n = x.shape
     t2 = tau * tau
     for i in range(n):

@@ -157,7 +157,7 @@ def backward_euler_steps(
             sp_k,
             sp_c,
             sp_r,
-            True,
+            d > 0,  # True, as a run-time bool (see implicit_operator.assemble)
             kin,
             kout,
             diag,
@@ -351,7 +351,7 @@ def midpoint_steps(
                     sp_k,
                     sp_c,
                     sp_r,
-                    False,
+                    d < 0,  # False, as a run-time bool (see implicit_operator.assemble)
                     b,
                     b,
                     diag,
