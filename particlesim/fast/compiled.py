@@ -145,11 +145,20 @@ def _padded_terms(terms: Sequence[tuple[int, float]]) -> tuple[np.ndarray, np.nd
     )
 
 
-class _EnergyTracking:
-    """The per-step energy statistics (PLAN.md I2) packed for the compiled loops: et (8,) =
-    [track, E0, max |E - E0|, max |E + D - E0|, max |K| + |U|, K, U, D at the call's start]."""
+class _KernelStepper:
+    """What every stepper on a generated kernel module (``self.kernels``) shares: it is
+    compiled, threaded when its kernels are, and hands the loops its per-step energy statistics
+    (PLAN.md I2) packed as et (8,) = [track, E0, max |E - E0|, max |E + D - E0|,
+    max |K| + |U|, K, U, D at the call's start]."""
 
+    compiled = True
     tracks_every_step = True
+    kernels: Kernels
+
+    @property
+    def parallel(self) -> bool:
+        """Whether the kernels run over threads (the scene is big enough)."""
+        return self.kernels.parallel
 
     def _energy_in(self) -> np.ndarray:
         st: Any = self
@@ -175,15 +184,8 @@ class _EnergyTracking:
             st.energy_now = (float(et[5]), float(et[6]))
 
 
-class _CompiledFixed(_EnergyTracking, FixedStepper):
+class _CompiledFixed(_KernelStepper, FixedStepper):
     """Shared bookkeeping of the fixed-step compiled steppers."""
-
-    compiled = True
-
-    @property
-    def parallel(self) -> bool:
-        """Whether the kernels run over threads (the scene is big enough)."""
-        return self.kernels.parallel
 
     def __init__(
         self,
@@ -349,16 +351,10 @@ class CompiledSplitting(_CompiledFixed):
         return done, bool(failed), evals, work, changed
 
 
-class CompiledAdaptive(_EnergyTracking, AdaptiveRKStepper):
+class CompiledAdaptive(_KernelStepper, AdaptiveRKStepper):
     """An embedded pair with the step controller compiled
     (:func:`particlesim.fast.loops.adaptive_steps`); state, stats and failure messages are the
     numpy stepper's. A pair with ``b_low`` (DOP853) runs the combined estimator."""
-
-    compiled = True
-
-    @property
-    def parallel(self) -> bool:
-        return self.kernels.parallel
 
     def __init__(
         self,
