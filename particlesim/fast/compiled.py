@@ -264,12 +264,8 @@ class CompiledRK(_CompiledFixed):
         self.tableau = tableau
         s = tableau.stages
         self.fused = kernels.plan.local
-        a_terms = [
-            [(j, float(a)) for j, a in enumerate(row[:i]) if a != 0]
-            for i, row in enumerate(tableau.a)
-        ]
+        _, a_terms, b_terms = tableau.float_terms
         self.a_idx, self.a_cf, self.a_cnt = _stage_tables(a_terms, s)
-        b_terms = [(j, float(bj)) for j, bj in enumerate(tableau.b) if bj != 0]
         self.b_cnt = len(b_terms)
         self.b_idx, self.b_cf = _padded_terms(b_terms)
         if not self.fused:

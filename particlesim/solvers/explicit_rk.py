@@ -35,12 +35,7 @@ class ExplicitRKStepper(FixedStepper):
         self.k = [np.empty_like(self.y) for _ in range(s)]
         self.tmp = np.empty_like(self.y)
         self.scratch = np.empty_like(self.y)
-        self.c = [float(ci) for ci in tableau.c]
-        self.a = [
-            [(j, float(aij)) for j, aij in enumerate(row[:i]) if aij != 0]
-            for i, row in enumerate(tableau.a)
-        ]
-        self.b = [(j, float(bj)) for j, bj in enumerate(tableau.b) if bj != 0]
+        self.c, self.a, self.b = tableau.float_terms
         self.stage_power = [0.0] * s  # non-conservative power at each stage (W)
 
     def _combine(

@@ -131,6 +131,22 @@ class ButcherTableau:
                     f"{self.name}: order condition {cond} = {value}, needs {required} for order {self.order}"
                 )
 
+    @cached_property
+    def float_terms(
+        self,
+    ) -> tuple[list[float], list[list[tuple[int, float]]], list[tuple[int, float]]]:
+        """The nonzero coefficients as floats, in the order the steppers add them: (c, a rows
+        as [(j, a_ij)], b as [(j, b_j)]). Cached: every stepper of this tableau, numpy or
+        compiled, takes them from here."""
+        return (
+            [float(ci) for ci in self.c],
+            [
+                [(j, float(aij)) for j, aij in enumerate(row[:i]) if aij != 0]
+                for i, row in enumerate(self.a)
+            ],
+            [(j, float(bj)) for j, bj in enumerate(self.b) if bj != 0],
+        )
+
     @property
     def stages(self) -> int:
         return len(self.b)
@@ -368,16 +384,8 @@ class EmbeddedPair:
                 if bj != wj
             ]
 
-        return (
-            [float(ci) for ci in tab.c],
-            [
-                [(j, float(aij)) for j, aij in enumerate(row[:i]) if aij != 0]
-                for i, row in enumerate(tab.a)
-            ],
-            [(j, float(bj)) for j, bj in enumerate(tab.b) if bj != 0],
-            diff(self.b_hat),
-            diff(self.b_low) if self.b_low else [],
-        )
+        c, a, b = tab.float_terms
+        return c, a, b, diff(self.b_hat), diff(self.b_low) if self.b_low else []
 
     @property
     def estimate_order(self) -> int:
