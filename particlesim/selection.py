@@ -19,13 +19,17 @@ from particlesim.state import FloatArray
 
 
 class SceneGroups(Protocol):
-    """What :func:`select` needs of a build context: the particle count and the named groups."""
+    """What :func:`select` needs of a build context: the particle count, the named groups and
+    which particles are pinned (``None``: none)."""
 
     @property
     def n(self) -> int: ...
 
     @property
     def groups(self) -> Mapping[str, np.ndarray]: ...
+
+    @property
+    def fixed(self) -> np.ndarray | None: ...
 
 
 # Scene type of a ``particles:`` key: an index list, or the name of a group under ``groups:``.
@@ -91,11 +95,10 @@ def select_movable(
     pinned one (the solvers hold them through their inverse mass 0, which a collider's
     position correction does not see)."""
     idx = select(spec, ctx, key)
-    fixed = getattr(ctx, "fixed", None)
-    if fixed is None or not np.any(fixed):
+    if ctx.fixed is None or not np.any(ctx.fixed):
         return idx
     base = np.arange(ctx.n) if idx is None else idx
-    return base[~np.asarray(fixed, dtype=bool)[base]]
+    return base[~ctx.fixed[base]]
 
 
 def per_item(value: float | Sequence[float] | None, count: int, key: str) -> FloatArray | None:
