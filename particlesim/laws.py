@@ -69,6 +69,10 @@ class PairLaw:
     receivers: IntArray | None = None
     sources: IntArray | None = None
     potential_row: Callable[..., float] | None = None  # row with per-source weights (energy)
+    # ``sym_row(xi0, xi1, xi2, si, sx0, sx1, sx2, ss, acc0, acc1, acc2, accp, lo, hi, eps2)``:
+    # ``row`` plus each pair's reaction on its source (Newton's third law) added into the
+    # source's sums acc*[j]; lets all-pairs scenes visit each unordered pair once
+    sym_row: Callable[..., tuple[float, float, float, float]] | None = None
 
 
 @dataclass(frozen=True)

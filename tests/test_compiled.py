@@ -23,6 +23,7 @@ from hypothesis import strategies as st
 
 from particlesim.build import load
 from particlesim.fast import generate as gen
+from particlesim.fast import lines as gen_lines
 from particlesim.fast.compiled import Kernels, compiled_stepper
 from particlesim.forces import FORCE_PARAMS, BuildContext
 from particlesim.laws import PostLaw
@@ -189,6 +190,59 @@ def test_every_force_compiled_equals_reference(d, selected, structure, n, seed):
         structure=np.random.default_rng(structure),
     )  # fmt: skip
     check_system(system, y)
+
+
+def all_pairs_system(kind: str, d: int, n: int, seed: int) -> System:
+    """One all-pairs law (nbody, or coulomb with every particle charged) among n particles:
+    from SYMMETRIC_MIN_N particles the kernel visits each unordered pair once."""
+    rng = np.random.default_rng(seed)
+    m = rng.uniform(0.5, 2.0, n)
+    q = rng.choice([-1.0, 1.0], size=n) * rng.uniform(0.5, 1.5, n)
+    x0 = rng.normal(size=(d, n))
+    ctx = BuildContext(n=n, d=d, m=m, x0=x0, v0=x0 * 0, q=q, groups={})
+    spec = {"type": kind, "softening": float(rng.uniform(0.01, 0.1))}
+    return System([FORCE_PARAMS[kind].model_validate(spec).build(ctx)], m, d)
+
+
+@pytest.mark.parametrize("n", [gen_lines.SYMMETRIC_MIN_N, 300])
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("kind", ["nbody", "coulomb"])
+def test_symmetric_pair_pass_equals_reference(kind, d, n):
+    """Each pair visited once, its reaction added to the source (Newton's third law), in
+    blocks of rows (several at n = 300) summed in block order: forces, potential energy."""
+    system = all_pairs_system(kind, d, n, seed=n + d)
+    k = Kernels(system, 1, None)
+    assert any("pair_sym_row" in b for b in k.plan.bindings), "all pairs: the symmetric pass"
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        check_system(system, rng.normal(size=(2, d, n)))
+
+
+def test_symmetric_pair_pass_is_bit_identical_for_any_thread_count():
+    """Several row blocks (fixed by n, not by the thread count), the threaded variant."""
+    import particlesim.fast.compiled as compiled
+
+    n = 300
+    assert len(gen_lines.symmetric_bounds(n)) - 1 > 2
+    assert n * n >= compiled.PARALLEL_PAIRS
+    system = all_pairs_system("nbody", 3, n, seed=1)
+    y0 = np.random.default_rng(3).normal(size=(2, 3, n))
+    runs = []
+    for threads in (1, 2):
+        st_ = compiled_stepper(SOLVERS["rk4"], system, y0, 0.0, 0.1, 0.01, {}, threads=threads)
+        st_.advance(10)
+        runs.append(st_.y.copy())
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+@pytest.mark.parametrize("n", [5, 40, 301])
+def test_symmetric_bounds_share_the_pairs_evenly(n):
+    b = gen_lines.symmetric_bounds(n)
+    assert b[0] == 0 and b[-1] == n and np.all(np.diff(b) > 0)
+    rows = n - 1 - np.arange(n)  # pairs (i, j > i) of row i
+    pairs = np.array([rows[lo:hi].sum() for lo, hi in zip(b[:-1], b[1:], strict=True)])
+    assert pairs.sum() == n * (n - 1) // 2
+    assert pairs.max() - pairs.min() <= 2 * n  # each cut within one row of an equal share
 
 
 @pytest.mark.parametrize("kind", ["gravity", "quadratic_drag", "vortex", "anchor", "nbody", "wind"])

@@ -24,6 +24,33 @@ def _mask(n: int, idx: np.ndarray | None) -> np.ndarray | None:
     return mk
 
 
+SYMMETRIC_MIN_N = 16  # all-pairs laws from this many particles visit each pair once
+SYMMETRIC_BLOCKS = (
+    1,
+    2,
+    4,
+    6,
+    12,
+    24,
+)  # row blocks of a symmetric pass (divide evenly among threads)
+SYMMETRIC_MEMORY = 1 << 26  # bytes at most for the blocks' accumulators (4 sums per particle)
+
+
+def symmetric_bounds(n: int) -> np.ndarray:
+    """Row bounds of the blocks of a symmetric all-pairs pass over n particles: row i visits
+    the pairs (i, j > i), and each block gets an equal share of the n (n - 1) / 2 pairs. The
+    number of blocks depends on n alone, never on the thread count, so the sums' order, and
+    the results' bits, are the same on any number of threads."""
+    pairs = n * (n - 1) // 2
+    cap = max(1, SYMMETRIC_MEMORY // (32 * max(n, 1)))
+    want = min(pairs // 4096, cap)
+    nb = max([b for b in SYMMETRIC_BLOCKS if b <= max(want, 1)])
+    i = np.arange(n + 1, dtype=np.int64)
+    before = i * (n - 1) - i * (i - 1) // 2  # pairs of rows 0 .. i-1
+    cuts = np.searchsorted(before, [k * pairs / nb for k in range(1, nb)])
+    return np.unique(np.concatenate(([0], cuts, [n]))).astype(np.int64)
+
+
 _ROW = re.compile(r"\b([A-Za-z_]\w*)\[((?:\d+, )*)p\]")
 
 
@@ -110,6 +137,12 @@ class LineWriter:
             info["wsrc"] = plan.slot(np.where(in_recv[src_idx], 0.5, 1.0))
             info["insrc"] = plan.slot(in_src[rows].astype(np.uint8))
             info["ones"] = plan.slot(np.ones(max(n_src, 1)))
+            info["sym"] = None
+            if src is None and recv is None and law_p.sym_row is not None and n >= SYMMETRIC_MIN_N:
+                bounds = symmetric_bounds(n)
+                info["sym"] = plan.bind(law_p.sym_row, "PS", inline=True)
+                info["bounds"] = plan.slot(bounds)
+                info["acc"] = plan.slot(np.zeros((len(bounds) - 1, 4, n)))
             self._pair_calls.append(info)
         for post_law in plan.post:
             c = plan.bind(post_law.candidate, "C")

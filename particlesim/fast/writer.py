@@ -128,6 +128,9 @@ class ModuleWriter(LineWriter):
 
     def pair_pass(self, info: dict[str, Any], indent: int, force: bool) -> None:
         """Lines of one pair law: gather the sources, then each receiver's row (prange)."""
+        if info["sym"] is not None:
+            self.symmetric_pair_pass(info, indent, force)
+            return
         d = self.plan.d
         L = self.plan.lines
         pad = " " * indent
@@ -171,6 +174,59 @@ class ModuleWriter(LineWriter):
             o.append(f"{p2}cs = {info['c']} * {info['s']}[i]")
             for c in range(d):
                 o.append(f"{p2}out[{c}, i] += cs * a{c}")
+
+    def symmetric_pair_pass(self, info: dict[str, Any], indent: int, force: bool) -> None:
+        """Lines of an all-pairs law visiting each unordered pair once: blocks of rows (fixed
+        by n, equal pair counts) over threads, each adding the reactions into its own
+        accumulators; then each particle's sum over the blocks, in block order."""
+        d = self.plan.d
+        L = self.plan.lines
+        pad = " " * indent
+        p2 = pad + "    "
+        p3 = p2 + "    "
+        o = self.out
+        acc, bnd, s = info["acc"], info["bounds"], info["s"]
+        rows = [f"x[{c}]" if c < d else L["zrow"] for c in range(3)]
+        xi = [f"x[{c}, i]" if c < d else "0.0" for c in range(3)]
+        args = f"{', '.join(xi)}, {s}[i], {', '.join(rows)}, {s}, A0, A1, A2, AP"
+        o += [
+            f"{pad}nsb = {bnd}.shape[0] - 1",
+            f"{pad}for b in prange(nsb):",
+            f"{p2}lo = {bnd}[b]",
+            f"{p2}hi = {bnd}[b + 1]",
+            f"{p2}A0 = {acc}[b, 0]",
+            f"{p2}A1 = {acc}[b, 1]",
+            f"{p2}A2 = {acc}[b, 2]",
+            f"{p2}AP = {acc}[b, 3]",
+            f"{p2}for p in range(lo, n):",
+            f"{p3}A0[p] = 0.0",
+            f"{p3}A1[p] = 0.0",
+            f"{p3}A2[p] = 0.0",
+            f"{p3}AP[p] = 0.0",
+            f"{p2}for i in range(lo, hi):",
+            f"{p3}a0, a1, a2, ph = {info['sym']}({args}, i + 1, n, {info['eps2']})",
+            f"{p3}A0[i] += a0",
+            f"{p3}A1[i] += a1",
+            f"{p3}A2[i] += a2",
+            f"{p3}AP[i] += ph",
+            f"{pad}for p in prange(n):",
+            f"{p2}g0 = 0.0",
+            f"{p2}g1 = 0.0",
+            f"{p2}g2 = 0.0",
+            f"{p2}gp = 0.0",
+            f"{p2}for b in range(nsb):",
+            f"{p3}if {bnd}[b] > p:",
+            f"{p3}    break",
+            f"{p3}g0 += {acc}[b, 0, p]",
+            f"{p3}g1 += {acc}[b, 1, p]",
+            f"{p3}g2 += {acc}[b, 2, p]",
+            f"{p3}gp += {acc}[b, 3, p]",
+            f"{p2}{info['phi']}[p] = gp",
+        ]
+        if force:
+            o.append(f"{p2}cs = {info['c']} * {s}[p]")
+            for c in range(d):
+                o.append(f"{p2}out[{c}, p] += cs * g{c}")
 
     def nc_power(self) -> None:
         """nc_power(x, v, m, prm): power of the dissipative laws alone (W)."""

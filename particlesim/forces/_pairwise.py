@@ -50,6 +50,46 @@ def pair_row(xi0, xi1, xi2, sx0, sx1, sx2, ss, lo, hi, eps2):
     return a0, a1, a2, phi
 
 
+def pair_sym_row(xi0, xi1, xi2, si, sx0, sx1, sx2, ss, acc0, acc1, acc2, accp, lo, hi, eps2):
+    """:func:`pair_row` for receiver i (strength si) over the sources lo .. hi-1, and Newton's
+    third law for each pair: the reaction on source j is subtracted from acc0..2[j] (its
+    acceleration sum), and si / r_ij added to accp[j] (its potential sum). Each unordered pair
+    is visited once, half the work of two rows. Returns receiver i's (a0, a1, a2, phi).
+
+    The loop runs over views that start at lo: indices from 0 are known not to be negative,
+    so the compiler drops the negative-index wraparound and vectorizes the stores.
+    """
+    t0 = sx0[lo:hi]
+    t1 = sx1[lo:hi]
+    t2 = sx2[lo:hi]
+    ts = ss[lo:hi]
+    b0 = acc0[lo:hi]
+    b1 = acc1[lo:hi]
+    b2 = acc2[lo:hi]
+    bp = accp[lo:hi]
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    phi = 0.0
+    for j in range(t0.shape[0]):
+        dx = t0[j] - xi0
+        dy = t1[j] - xi1
+        dz = t2[j] - xi2
+        r2 = dx * dx + dy * dy + dz * dz + eps2
+        q = 1.0 / (r2 * math.sqrt(r2))
+        w = ts[j] * q
+        a0 += w * dx
+        a1 += w * dy
+        a2 += w * dz
+        phi += w * r2
+        wi = si * q
+        b0[j] -= wi * dx
+        b1[j] -= wi * dy
+        b2[j] -= wi * dz
+        bp[j] += wi * r2
+    return a0, a1, a2, phi
+
+
 def pair_potential_row(xi0, xi1, xi2, sx0, sx1, sx2, ss, ws, lo, hi, eps2):
     """sum_j ws_j ss_j / (|x_j - x_i|^2 + eps2)^(1/2) over the sources lo .. hi-1 (per-source
     weights ws: 1/2 for a pair counted from both ends)."""
@@ -103,6 +143,7 @@ class InverseSquarePairs:
             self.receivers,
             self.sources,
             pair_potential_row,
+            pair_sym_row,
         )
 
     def _rows(self, start: int, stop: int) -> slice | np.ndarray:
