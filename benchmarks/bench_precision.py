@@ -387,7 +387,7 @@ def run(smoke: bool = False) -> str:
         return x, v, ms
 
     p_jup = 2 * math.pi * 5.2**1.5
-    out += brouwer("Sun-Jupiter-Saturn", planets, p_jup, 1e2 if smoke else 1e5, 2 if smoke else 4)
+    out += brouwer("Sun-Jupiter-Saturn", planets, p_jup, 1e2 if smoke else 1e5, 2 if smoke else 8)
     return out
 
 

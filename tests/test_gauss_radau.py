@@ -100,7 +100,7 @@ def test_observed_local_order():
     assert (errs > 1e-14).sum() >= 4  # the fit has at least four points above round-off
 
 
-@pytest.mark.parametrize("table,index", [("C", (1, 4)), ("C", (0, 6)), ("H", 3), ("X_END", 3)])
+@pytest.mark.parametrize("table,index", [("C", (1, 4)), ("C", (0, 6)), ("H", 3), ("X_DIV", 3)])
 def test_a_broken_coefficient_fails_the_order_test(monkeypatch, table, index):
     setup = load(kepler_setup_text(e=0.5, orbits=1.0, solver="ias15"), text=True)
     arr = getattr(gr, table).copy()

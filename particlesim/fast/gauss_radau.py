@@ -34,7 +34,17 @@ from particlesim.solvers.gauss_radau import (
     StepControl,
     first_bad,
 )
-from particlesim.solvers.gauss_radau_coefficients import RR, SHIFT, V_END, X_END, C, D, H
+from particlesim.solvers.gauss_radau_coefficients import (
+    RR,
+    SHIFT,
+    V_DIV,
+    V_END,
+    X_DIV,
+    X_END,
+    C,
+    D,
+    H,
+)
 from particlesim.state import FloatArray, split_rows
 from particlesim.system import System
 
@@ -352,21 +362,22 @@ def _trial(
 
 
 @njit(cache=True, error_model="numpy")
-def _finish(dt, y, y_new, comp, a0, b, xe, ve):
-    """y_new = the series at h = 1, added term by term with compensation (as the numpy one)."""
+def _finish(dt, y, y_new, comp, a0, b, xd, vd):
+    """y_new = the series at h = 1, added term by term with compensation (as the numpy one;
+    quotients by the divisors xd, vd, see X_DIV)."""
     nb, d, n = b.shape
     for c in range(d):
         for i in range(n):
             x = y[0, c, i]
             cx = comp[0, c, i]
             for k in range(nb - 1, -1, -1):
-                x, cx = _cs_add(x, cx, b[k, c, i] * (xe[k] * dt * dt))
-            x, cx = _cs_add(x, cx, a0[c, i] * (0.5 * dt * dt))
+                x, cx = _cs_add(x, cx, b[k, c, i] / xd[k] * dt * dt)
+            x, cx = _cs_add(x, cx, a0[c, i] * 0.5 * dt * dt)
             x, cx = _cs_add(x, cx, y[1, c, i] * dt)
             v = y[1, c, i]
             cv = comp[1, c, i]
             for k in range(nb - 1, -1, -1):
-                v, cv = _cs_add(v, cv, b[k, c, i] * (ve[k] * dt))
+                v, cv = _cs_add(v, cv, b[k, c, i] / vd[k] * dt)
             v, cv = _cs_add(v, cv, a0[c, i] * dt)
             y_new[0, c, i] = x
             y_new[1, c, i] = v
@@ -377,7 +388,8 @@ def _finish(dt, y, y_new, comp, a0, b, xe, ve):
 @njit(cache=True, error_model="numpy")
 def _advance(
     n_max, y, y_new, comp, comp_new, a0, at, xs, b, g, e, csb, b_last, e_last,
-    ctl, ist, gm, eps2, gvec, hh, rr, cc, dd, shift, xe, ve, fixed, prs23, by_increment, bb, sx, sv,
+    ctl, ist, gm, eps2, gvec, hh, rr, cc, dd, shift, xe, ve, xd, vd, fixed, prs23, by_increment,
+    bb, sx, sv,
     est, m,
 ):  # fmt: skip
     """Up to n_max accepted steps; swaps y / y_new itself (the caller's y holds the result).
@@ -416,7 +428,7 @@ def _advance(
             ctl[H_NEXT] = dt_new
             continue
         comp_new[:] = comp
-        _finish(dt, y, y_new, comp_new, a0, b, xe, ve)
+        _finish(dt, y, y_new, comp_new, a0, b, xd, vd)
         finite = True
         for v in y_new.ravel():
             if not math.isfinite(v):
@@ -514,7 +526,7 @@ class CompiledGaussRadauStepper(GaussRadauStepper):
         self.comp_new = np.zeros_like(self.comp)
         self.sx, self.sv = np.zeros(system.n), np.zeros(system.n)
         self.est = np.zeros(6)
-        self._tables = (H, RR, C, D, SHIFT, X_END, V_END)
+        self._tables = (H, RR, C, D, SHIFT, X_END, V_END, X_DIV, V_DIV)
         self._run(0)  # compile (or load the cache) now, not in the first timed advance
 
     def _run(self, n: int) -> int:

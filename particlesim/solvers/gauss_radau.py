@@ -63,7 +63,19 @@ import numpy as np
 from pydantic import Field
 
 from particlesim.solvers.base import Failure, SolverInfo, SolverOptions, Stepper
-from particlesim.solvers.gauss_radau_coefficients import NODES, RR, SHIFT, V_END, X_END, C, D, H, W
+from particlesim.solvers.gauss_radau_coefficients import (
+    NODES,
+    RR,
+    SHIFT,
+    V_DIV,
+    V_END,
+    X_DIV,
+    X_END,
+    C,
+    D,
+    H,
+    W,
+)
 from particlesim.state import FloatArray, shape_of, split_rows, velocity_rows
 from particlesim.system import System
 
@@ -387,15 +399,20 @@ class GaussRadauStepper(Stepper):
         csx, csv = split_rows(self.comp)
         incr, tmp = self.tmp, self.tmp2
         b = self.b
-        for k in range(NODES - 2, -1, -1):
-            np.multiply(b[k], X_END[k] * dt * dt, out=incr)
+        for k in range(NODES - 2, -1, -1):  # ((b_k / X_DIV_k) dt) dt: see X_DIV
+            np.divide(b[k], X_DIV[k], out=incr)
+            incr *= dt
+            incr *= dt
             compensated_add(x, csx, incr, tmp)
-        np.multiply(self.a0, 0.5 * dt * dt, out=incr)
+        np.multiply(self.a0, 0.5, out=incr)
+        incr *= dt
+        incr *= dt
         compensated_add(x, csx, incr, tmp)
         np.multiply(velocity_rows(self.y), dt, out=incr)
         compensated_add(x, csx, incr, tmp)
         for k in range(NODES - 2, -1, -1):
-            np.multiply(b[k], V_END[k] * dt, out=incr)
+            np.divide(b[k], V_DIV[k], out=incr)
+            incr *= dt
             compensated_add(v, csv, incr, tmp)
         np.multiply(self.a0, dt, out=incr)
         compensated_add(v, csv, incr, tmp)

@@ -126,7 +126,11 @@ H = np.array([float(x) for x in _H])  # (8,)
 C = _upper(_C)  # (7, 7)
 D = _upper(_D)  # (7, 7)
 W = np.array([0.5 * float(x) for x in _W2])  # (8,), sum 1
-RR = H[:, None] - H[None, :]  # (8, 8): RR[n, j] = h_n - h_j
+# (8, 8): RR[n, j] = h_n - h_j, each difference of the published decimals rounded once (as
+# REBOUND's rr[]). The float difference H[n] - H[j] is off by up to 3 units in the last place,
+# the same way in every step: the divided differences, and through them b, then carry a
+# systematic error that shows as a drift of the energy over 10^5 orbits.
+RR = np.array([[float(Fraction(a) - Fraction(b)) for b in _H] for a in _H])
 
 # Taylor shift of the acceleration polynomial to the next step (Everhart's predictor): with
 # q = dt_new / dt_old, e_k = q^(k+1) sum_{j >= k} binom(j + 1, k + 1) b_j
@@ -137,6 +141,12 @@ SHIFT = np.array([[comb(j + 1, k + 1) for j in range(NODES - 1)] for k in range(
 #   v1 = v0 + dt (a0 + sum_k b_k / (k + 2))
 X_END = np.array([1.0 / ((k + 2) * (k + 3)) for k in range(NODES - 1)])
 V_END = np.array([1.0 / (k + 2) for k in range(NODES - 1)])
+# the same as divisors: a step's end adds ((b_k / X_DIV[k]) dt) dt and (b_k / V_DIV[k]) dt, each
+# quotient rounded once (as REBOUND). Multiplying by the rounded reciprocal 1/72 is off by the
+# same relative amount in every step, a bias that grows the energy error like t, not t^(1/2)
+# (Sun-Jupiter-Saturn over 10^5 orbits: 4.9e-14 with reciprocals, 7.6e-15 with quotients).
+X_DIV = np.array([float((k + 2) * (k + 3)) for k in range(NODES - 1)])
+V_DIV = np.array([float(k + 2) for k in range(NODES - 1)])
 
 
 def _legendre(n: int) -> list[Fraction]:
