@@ -143,8 +143,9 @@ X_END = np.array([1.0 / ((k + 2) * (k + 3)) for k in range(NODES - 1)])
 V_END = np.array([1.0 / (k + 2) for k in range(NODES - 1)])
 # the same as divisors: a step's end adds ((b_k / X_DIV[k]) dt) dt and (b_k / V_DIV[k]) dt, each
 # quotient rounded once (as REBOUND). Multiplying by the rounded reciprocal 1/72 is off by the
-# same relative amount in every step, a bias that grows the energy error like t, not t^(1/2)
-# (Sun-Jupiter-Saturn over 10^5 orbits: 4.9e-14 with reciprocals, 7.6e-15 with quotients).
+# same relative amount in every step, a bias like RR's that grows the energy error like t, not
+# t^(1/2). With both fixed, Sun-Jupiter-Saturn over 10^5 orbits (8 starts, RMS): 1.0e-13 ->
+# 4.2e-14, growth exponent 0.58 -> 0.52; REBOUND's IAS15 3.3e-14 (benchmarks/bench_precision).
 X_DIV = np.array([float((k + 2) * (k + 3)) for k in range(NODES - 1)])
 V_DIV = np.array([float(k + 2) for k in range(NODES - 1)])
 
