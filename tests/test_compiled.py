@@ -209,7 +209,7 @@ def all_pairs_system(kind: str, d: int, n: int, seed: int) -> System:
 @pytest.mark.parametrize("kind", ["nbody", "coulomb"])
 def test_symmetric_pair_pass_equals_reference(kind, d, n):
     """Each pair visited once, its reaction added to the source (Newton's third law), in
-    blocks of rows (several at n = 300) summed in block order: forces, potential energy."""
+    blocks of rows (two at n = 300) summed in block order: forces, potential energy."""
     system = all_pairs_system(kind, d, n, seed=n + d)
     k = Kernels(system, 1, None)
     assert any("pair_sym_row" in b for b in k.plan.bindings), "all pairs: the symmetric pass"
@@ -222,7 +222,7 @@ def test_symmetric_pair_pass_is_bit_identical_for_any_thread_count():
     """Several row blocks (fixed by n, not by the thread count), the threaded variant."""
     import particlesim.fast.compiled as compiled
 
-    n = 300
+    n = 600
     assert len(gen_lines.symmetric_bounds(n)) - 1 > 2
     assert n * n >= compiled.PARALLEL_PAIRS
     system = all_pairs_system("nbody", 3, n, seed=1)

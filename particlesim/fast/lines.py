@@ -25,14 +25,8 @@ def _mask(n: int, idx: np.ndarray | None) -> np.ndarray | None:
 
 
 SYMMETRIC_MIN_N = 16  # all-pairs laws from this many particles visit each pair once
-SYMMETRIC_BLOCKS = (
-    1,
-    2,
-    4,
-    6,
-    12,
-    24,
-)  # row blocks of a symmetric pass (divide evenly among threads)
+# the row blocks a symmetric pass may have (numbers that divide evenly among 1, 2, 3, 4, 6 threads)
+SYMMETRIC_BLOCKS = (1, 2, 4, 6, 12, 24)
 SYMMETRIC_MEMORY = 1 << 26  # bytes at most for the blocks' accumulators (4 sums per particle)
 
 
@@ -43,7 +37,8 @@ def symmetric_bounds(n: int) -> np.ndarray:
     the results' bits, are the same on any number of threads."""
     pairs = n * (n - 1) // 2
     cap = max(1, SYMMETRIC_MEMORY // (32 * max(n, 1)))
-    want = min(pairs // 4096, cap)
+    want = min(pairs // 16384, cap)  # blocks of 16k pairs or more: zeroing and summing the
+    # accumulators (4 n per block) stays a few per cent of the pairs
     nb = max([b for b in SYMMETRIC_BLOCKS if b <= max(want, 1)])
     i = np.arange(n + 1, dtype=np.int64)
     before = i * (n - 1) - i * (i - 1) // 2  # pairs of rows 0 .. i-1
