@@ -71,7 +71,9 @@ class Setup:
             self.state.n,
             self.state.d,
             recorded_observables(
-                dissipative=bool(self.system.nonconservative), collides=bool(self.system.post_step)
+                dissipative=bool(self.system.nonconservative),
+                collides=bool(self.system.post_step),
+                numerical=self.solver.damps_numerically,
             ),
         )
 

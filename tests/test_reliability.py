@@ -222,6 +222,23 @@ def test_output_estimate_is_close_to_the_real_size(tmp_path):
         assert 0.9 * real <= est <= 1.1 * real, (h, est, real)
 
 
+@pytest.mark.parametrize(
+    "scene,solver",
+    [("stiff_chain.yaml", "backward_euler"), ("stiff_chain.yaml", "implicit_midpoint"),
+     ("harmonic_floor.yaml", "rk4")],
+)  # fmt: skip
+def test_the_layout_lists_what_the_file_records(tmp_path, scene, solver):
+    """The size estimate's per-frame observables are the ones the run writes (backward Euler
+    also records numerical_dissipation; a collider, collisions)."""
+    s = run_json(CONFIGS / scene, "--solver", solver, "--duration", "0.05", "--out", tmp_path)
+    setup = load(str(CONFIGS / scene), overrides={"solver": solver})
+    with h5py.File(s["output"], "r") as f:
+        written = sorted(set(f["observables"]) - {"kinetic_energy", "potential_energy",
+                                                   "total_energy"})  # fmt: skip
+    assert written == sorted(setup.trajectory_layout.observables)
+    assert ("numerical_dissipation" in written) == (solver == "backward_euler")
+
+
 # -- top-level error handler ------------------------------------------------------------------------
 def _failing_app(exc: BaseException) -> typer.Typer:
     a = typer.Typer()

@@ -14,6 +14,7 @@ from typing import Any
 ENERGY_NAMES = ("kinetic_energy", "potential_energy", "total_energy")
 SCALAR_CHUNK = 1024  # frames per chunk of the per-frame scalar datasets (step, time, energies)
 DISSIPATED = "dissipated_energy"
+NUMERICAL = "numerical_dissipation"
 COLLISIONS = "collisions"
 _HDF5_OVERHEAD_BYTES = 32 << 10  # groups, attributes (scene text, versions), chunk indices
 
@@ -23,12 +24,17 @@ def frames_per_chunk(n: int, d: int) -> int:
     return int(max(1, min(256, (1 << 20) // max(1, n * d * 8))))
 
 
-def recorded_observables(*, dissipative: bool, collides: bool) -> tuple[str, ...]:
+def recorded_observables(
+    *, dissipative: bool, collides: bool, numerical: bool = False
+) -> tuple[str, ...]:
     """The per-frame observables a run records besides the energies: ``dissipated_energy``
-    when some effect is non-conservative or a collider acts, ``collisions`` when one acts."""
+    when some effect is non-conservative or a collider acts, ``numerical_dissipation`` when
+    the solver damps numerically (backward Euler), ``collisions`` when a collider acts."""
     names: list[str] = []
     if dissipative or collides:
         names.append(DISSIPATED)
+    if numerical:
+        names.append(NUMERICAL)
     if collides:
         names.append(COLLISIONS)
     return tuple(names)

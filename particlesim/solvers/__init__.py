@@ -122,6 +122,7 @@ register(
         description="linearized implicit Euler (Baraff-Witkin), matrix-free CG; damps numerically",
         make=backward_euler_factory(),
         implicit=True,
+        damps_numerically=True,
         stability_limit_imag=None,
         params=ImplicitOptions,
         notes="Baraff–Witkin linearized implicit Euler, matrix-free conjugate gradients on M − hD − h²K; A- and L-stable; damps numerically (see Stability)",

@@ -311,6 +311,7 @@ class SolverInfo:
     adaptive: bool = False
     implicit: bool = False
     requires_velocity_independent: bool = False
+    damps_numerically: bool = False  # its steppers report numerical_dissipation (per frame too)
     stability_limit_imag: float | None = None  # largest h*omega on the imaginary axis, if bounded
     # the method as data (tableau, splitting ops, embedded pair), for stability analysis and
     # compiled steppers; not the user's options (those are ``params``, given as ``solver_options``)
