@@ -126,11 +126,12 @@ H = np.array([float(x) for x in _H])  # (8,)
 C = _upper(_C)  # (7, 7)
 D = _upper(_D)  # (7, 7)
 W = np.array([0.5 * float(x) for x in _W2])  # (8,), sum 1
-# (8, 8): RR[n, j] = h_n - h_j, each difference of the published decimals rounded once (as
-# REBOUND's rr[]). The float difference H[n] - H[j] is off by up to 3 units in the last place,
-# the same way in every step: the divided differences, and through them b, then carry a
-# systematic error that shows as a drift of the energy over 10^5 orbits.
-RR = np.array([[float(Fraction(a) - Fraction(b)) for b in _H] for a in _H])
+# (8, 8): RR[n, j] = h_n - h_j, the float difference of the rounded spacings (off from the
+# correctly rounded difference, REBOUND's rr[], by up to 3 units in the last place). Measured with
+# the correctly rounded values instead (8 starts, epsilon 1e-9): Kepler e = 0.5 over 10^4 orbits
+# 3.4e-14, energy growth exponent 0.66, against 2.4e-14 and 0.49 with these; Sun-Jupiter-Saturn
+# over 10^5 orbits 4.2e-14 against 3.7e-14. So the float differences stay.
+RR = H[:, None] - H[None, :]
 
 # Taylor shift of the acceleration polynomial to the next step (Everhart's predictor): with
 # q = dt_new / dt_old, e_k = q^(k+1) sum_{j >= k} binom(j + 1, k + 1) b_j
@@ -143,9 +144,9 @@ X_END = np.array([1.0 / ((k + 2) * (k + 3)) for k in range(NODES - 1)])
 V_END = np.array([1.0 / (k + 2) for k in range(NODES - 1)])
 # the same as divisors: a step's end adds ((b_k / X_DIV[k]) dt) dt and (b_k / V_DIV[k]) dt, each
 # quotient rounded once (as REBOUND). Multiplying by the rounded reciprocal 1/72 is off by the
-# same relative amount in every step, a bias like RR's that grows the energy error like t, not
-# t^(1/2). With both fixed, Sun-Jupiter-Saturn over 10^5 orbits (8 starts, RMS): 1.0e-13 ->
-# 4.2e-14, growth exponent 0.58 -> 0.52; REBOUND's IAS15 3.3e-14 (benchmarks/bench_precision).
+# same relative amount in every step, a bias that grows the energy error faster than t^(1/2):
+# Sun-Jupiter-Saturn over 10^5 orbits (8 starts, RMS, epsilon 1e-9) 1.0e-13 -> 3.7e-14, growth
+# exponent 0.58 -> 0.55; REBOUND's IAS15 3.3e-14, 0.49 (benchmarks/bench_precision).
 X_DIV = np.array([float((k + 2) * (k + 3)) for k in range(NODES - 1)])
 V_DIV = np.array([float(k + 2) for k in range(NODES - 1)])
 
