@@ -78,6 +78,13 @@ class ModuleWriter(LineWriter):
             "    nblk = (n + BLOCK - 1) // BLOCK",
         ]
         self.unpack(4)
+        pairs = self._pair_calls
+        if not self._point_calls and not self._array_calls and len(pairs) == 1 and pairs[0]["sym"]:
+            # one all-pairs law alone (mutual gravity): its sums are the whole F/m, written by
+            # the pass's last loop, with no zeroing or scaling passes (each a thread fork/join)
+            self.symmetric_pair_pass(pairs[0], 4, force=True, only=True)
+            o.append("    return 0.0")
+            return
         power = any(diss for _, _, _, diss, _, _ in self._point_calls)
         mark = len(o)
         o += [
@@ -175,10 +182,13 @@ class ModuleWriter(LineWriter):
             for c in range(d):
                 o.append(f"{p2}out[{c}, i] += cs * a{c}")
 
-    def symmetric_pair_pass(self, info: dict[str, Any], indent: int, force: bool) -> None:
+    def symmetric_pair_pass(
+        self, info: dict[str, Any], indent: int, force: bool, only: bool = False
+    ) -> None:
         """Lines of an all-pairs law visiting each unordered pair once: blocks of rows (fixed
         by n, equal pair counts) over threads, each adding the reactions into its own
-        accumulators; then each particle's sum over the blocks, in block order."""
+        accumulators; then each particle's sum over the blocks, in block order (``only``: the
+        scene's one force, written into out as F/m rather than added)."""
         d = self.plan.d
         L = self.plan.lines
         pad = " " * indent
@@ -223,7 +233,11 @@ class ModuleWriter(LineWriter):
             f"{p3}gp += {acc}[b, 3, p]",
             f"{p2}{info['phi']}[p] = gp",
         ]
-        if force:
+        if force and only:
+            o.append(f"{p2}cs = {info['c']} * {s}[p] * inv_m[p]")
+            for c in range(d):
+                o.append(f"{p2}out[{c}, p] = cs * g{c}")
+        elif force:
             o.append(f"{p2}cs = {info['c']} * {s}[p]")
             for c in range(d):
                 o.append(f"{p2}out[{c}, p] += cs * g{c}")
