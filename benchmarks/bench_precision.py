@@ -2,7 +2,8 @@
 and Radau (and particlesim's dop853), all in the same run.
 
 1. Work-precision (final position error against CPU time) on Kepler e = 0.5 over 10 orbits
-   (closed-form reference) and on a 7-body cluster with close encounters (reference: REBOUND's
+   (closed-form reference; the error is the RMS over 4 starts, the orbit turned about z, since
+   near round-off one run's error is a draw: 5e-15 in one setting, 5e-14 in the next) and on a 7-body cluster with close encounters (reference: REBOUND's
    IAS15 and particlesim's ias15 at epsilon 1e-12, whose disagreement is reported as the floor
    below which errors are not resolved). Each method sweeps its tolerance (epsilon / rtol);
    each setting is timed (median CPU time over interleaved rounds, compilation excluded).
@@ -32,6 +33,7 @@ from particlesim.references.kepler import two_body
 Run = Callable[[], np.ndarray]  # one run to the end: final positions (n, d)
 TARGETS = [1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12, 1e-13, 1e-14]
 IAS15 = "REBOUND IAS15"
+KEPLER_STARTS = 4  # Kepler's error: RMS over the orbit turned 0, 1, 2, 3 sevenths of a turn
 
 
 # -- the problems ---------------------------------------------------------------------------
@@ -173,18 +175,26 @@ def time_runs(runs: dict[str, Run], rounds: int, budget: float = 2.0) -> dict[st
     return {k: statistics.median(s) for k, s in samples.items()}
 
 
+Methods = dict[str, list[tuple[float, Run]]]
+Error = Callable[[np.ndarray], float]
+
+
 def work_precision(
-    methods: dict[str, list[tuple[float, Run]]],
-    error: Callable[[np.ndarray], float],
+    methods: Methods,
+    error: Error,
     rounds: int,
+    more: list[tuple[Methods, Error]] = (),  # type: ignore[assignment]
 ) -> dict[str, list[tuple[float, float, float]]]:
     """{method: [(setting, error, seconds)]}: every setting run once for its error (and to warm
-    up), then all settings of all methods timed together, interleaved."""
+    up), then all settings of all methods timed together, interleaved. ``more``: the same
+    methods from other starts with their own references; the error is then the RMS over all
+    starts (near round-off a single run's error is a draw), the time the first start's."""
     errs: dict[tuple[str, float], float] = {}
     runs: dict[str, Run] = {}
     for name, settings in methods.items():
-        for s, fn in settings:
-            errs[(name, s)] = error(fn())
+        for i, (s, fn) in enumerate(settings):
+            e = [error(fn())] + [err_k(meth_k[name][i][1]()) for meth_k, err_k in more]
+            errs[(name, s)] = float(np.sqrt(np.mean(np.square(e))))
             runs[f"{name}|{s!r}"] = fn
     times = time_runs(runs, rounds)
     out: dict[str, list[tuple[float, float, float]]] = {}
@@ -219,6 +229,12 @@ def wp_tables(title: str, res: dict[str, list[tuple[float, float, float]]], floo
         ratio_rows.append(cells)
     out += report(f"{title}: time to reach the error, x {IAS15}'s", headers, ratio_rows)
     return out
+
+
+def note(text: str) -> str:
+    """A line of prose between the tables: printed, and returned for ``run``'s text."""
+    print(text + "\n")
+    return f"\n{text}\n\n"
 
 
 # -- Brouwer's law --------------------------------------------------------------------------
@@ -322,17 +338,35 @@ def run(smoke: bool = False) -> str:
 
     eps_list = [1e-3, 1e-6, 1e-9] if smoke else [10.0**-k for k in range(2, 13)]
     rtol_list = [1e-6, 1e-9] if smoke else [10.0**-k for k in range(6, 14)]
-    methods: dict[str, list[tuple[float, Run]]] = {
-        "particlesim ias15": [(e, ours(setup, e)) for e in eps_list],
-        "particlesim dop853": [(r, ours_dop853(setup, r)) for r in rtol_list],
-    }
-    if have("rebound"):
-        methods[IAS15] = [(e, reb(x0, v0, m, T, e)) for e in eps_list]
-    if have("scipy"):
-        methods["scipy DOP853"] = [(r, scipy_run(x0, v0, m, T, "DOP853", r)) for r in rtol_list]
-        radau = [1e-6] if smoke else [1e-6, 1e-8, 1e-10, 1e-12]
-        methods["scipy Radau"] = [(r, scipy_run(x0, v0, m, T, "Radau", r)) for r in radau]
-    res = work_precision(methods, kepler_error, rounds)
+
+    def kepler_methods(xs: np.ndarray, vs: np.ndarray) -> Methods:
+        st = load(scene_from(xs, vs, m, T), text=True)
+        meth: Methods = {
+            "particlesim ias15": [(e, ours(st, e)) for e in eps_list],
+            "particlesim dop853": [(r, ours_dop853(st, r)) for r in rtol_list],
+        }
+        if have("rebound"):
+            meth[IAS15] = [(e, reb(xs, vs, m, T, e)) for e in eps_list]
+        if have("scipy"):
+            meth["scipy DOP853"] = [(r, scipy_run(xs, vs, m, T, "DOP853", r)) for r in rtol_list]
+            radau = [1e-6] if smoke else [1e-6, 1e-8, 1e-10, 1e-12]
+            meth["scipy Radau"] = [(r, scipy_run(xs, vs, m, T, "Radau", r)) for r in radau]
+        return meth
+
+    def rotated(k: int) -> tuple[Methods, Error]:
+        """The same orbit turned by 2 pi k / 7 about z: another round-off sequence."""
+        c, s_ = math.cos(2 * math.pi * k / 7), math.sin(2 * math.pi * k / 7)
+        rot = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+        exact_k = x_exact @ rot.T
+        return kepler_methods(x0 @ rot.T, v0 @ rot.T), lambda x: float(
+            np.max(np.linalg.norm(x - exact_k, axis=1))
+        )
+
+    starts = 1 if smoke else KEPLER_STARTS
+    res = work_precision(
+        kepler_methods(x0, v0), kepler_error, rounds, [rotated(k) for k in range(1, starts)]
+    )
+    out += note(f"Kepler: each error is the RMS over {starts} starts (the orbit turned about z)")
     out += wp_tables(f"Kepler e = 0.5, {orbits:g} orbits", res, 0.0)
 
     # 2. the 7-body cluster
@@ -355,10 +389,10 @@ def run(smoke: bool = False) -> str:
     if have("scipy"):
         cmethods["scipy DOP853"] = [(r, scipy_run(xc, vc, mc, Tc, "DOP853", r)) for r in rtol_list]
     cres = work_precision(cmethods, cluster_error, rounds)
-    out += (
-        f"\n7-body cluster, {Tc:g} time units; reference: REBOUND IAS15 at epsilon 1e-12; "
+    out += note(
+        f"7-body cluster, {Tc:g} time units; reference: REBOUND IAS15 at epsilon 1e-12; "
         f"particlesim ias15 at 1e-12 differs from it by {floor:.1e} (errors below that are not "
-        "resolved)\n\n"
+        "resolved)"
     )
     out += wp_tables("7-body cluster with close encounters", cres, floor)
 
