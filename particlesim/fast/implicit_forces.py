@@ -1,6 +1,6 @@
 """Compiled (numba) forces of the implicit solvers' scenes (gravity and constant fields, drag,
-quadratic drag, wind, anchors, springs) on coordinate-major (d, n) arrays: the total force, the
-non-conservative power, and the conservative stiffness product K_el dx.
+quadratic drag, wind, anchors, springs) on coordinate-major (d, n) arrays: the total force with
+the non-conservative power, and the conservative stiffness product K_el dx.
 
 The arrays are built from a System by :mod:`particlesim.fast.implicit`; the layout is described
 in :mod:`particlesim.fast.implicit_operator`. Everything is serial and in a fixed order, so
@@ -89,40 +89,6 @@ def forces(
             F[c, a] += f
             F[c, b] -= f
         power -= sp_c[p] * rate * rate
-    return power
-
-
-@_jit
-def nc_power(x, v, fl_on, fl_k, fl_c, fl_w, an_i, an_c, sp_i, sp_j, sp_c):  # pragma: no cover
-    """Power (W) of the non-conservative forces alone at (x, v)."""
-    d, n = x.shape
-    power = 0.0
-    for e in range(fl_on.shape[0]):
-        for i in range(n):
-            if fl_on[e, i]:
-                s2 = 0.0
-                uv = 0.0
-                for c in range(d):
-                    u = v[c, i] - fl_w[e, c]
-                    s2 += u * u
-                    uv += u * v[c, i]
-                power -= (fl_k[e] + fl_c[e] * math.sqrt(s2)) * uv
-    for a in range(an_i.shape[0]):
-        i = an_i[a]
-        for c in range(d):
-            power -= an_c[a] * v[c, i] * v[c, i]
-    for p in range(sp_i.shape[0]):
-        if sp_c[p] != 0.0:
-            a, b = sp_i[p], sp_j[p]
-            s2 = 0.0
-            rate = 0.0
-            for c in range(d):
-                l = x[c, a] - x[c, b]
-                s2 += l * l
-                rate += (v[c, a] - v[c, b]) * l
-            dist = math.sqrt(s2)
-            rate /= dist if dist > 0 else 1.0
-            power -= sp_c[p] * rate * rate
     return power
 
 

@@ -12,43 +12,15 @@ import math
 import numba
 import numpy as np
 
-from particlesim.fast.implicit_cg import solve
-from particlesim.fast.implicit_forces import elastic_product, forces, nc_power
+from particlesim.fast.implicit_cg import pcg
+from particlesim.fast.implicit_forces import elastic_product, forces
 from particlesim.fast.implicit_operator import assemble
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
 
 
-# -- whole steps -------------------------------------------------------------------------
-@_jit
-def _dot(a, b):  # pragma: no cover - compiled
-    d, n = a.shape
-    acc = 0.0
-    for c in range(d):
-        for i in range(n):
-            acc += a[c, i] * b[c, i]
-    return acc
-
-
-@_jit
-def _finite(y):  # pragma: no cover - compiled
-    acc = 0.0
-    for a in range(y.shape[0]):
-        for c in range(y.shape[1]):
-            for i in range(y.shape[2]):
-                acc += y[a, c, i]
-    return math.isfinite(acc)
-
-
-@_jit
-def _copy_state(src, dst):  # pragma: no cover - compiled
-    for a in range(src.shape[0]):
-        for c in range(src.shape[1]):
-            for i in range(src.shape[2]):
-                dst[a, c, i] = src[a, c, i]
-
-
+# -- whole steps ---------------------------------------------------------------------
 @_jit
 def backward_euler_steps(
     y,
@@ -135,97 +107,61 @@ def backward_euler_steps(
         for c in range(d):
             for i in range(n):
                 kin[c, i] = hk * v0[c, i]
-        # A(h) and, in the same pass, K (h v0) with the same Jacobian
-        assemble(
-            x0,
-            v0,
-            hk,
-            mode == 2,
-            m,
-            free,
-            fl_on,
-            fl_k,
-            fl_c,
-            fl_w,
-            an_i,
-            an_p,
-            an_k,
-            an_c,
-            an_r,
-            sp_i,
-            sp_j,
-            sp_k,
-            sp_c,
-            sp_r,
-            d > 0,  # True, as a run-time bool (see implicit_operator.assemble)
-            kin,
-            kout,
-            diag,
-            offd,
-        )
-        stats[1] += 1
-        for c in range(d):
-            for i in range(n):
-                # m (F / m) with 1/m = 0 on pinned particles, like the numpy stepper
-                b[c, i] = hk * (m[i] * (F[c, i] * inv_m[i]) + kout[c, i])
-        status = solve(
-            x0,
-            v0,
-            hk,
-            mode,
-            m,
-            free,
-            fl_on,
-            fl_k,
-            fl_c,
-            fl_w,
-            an_i,
-            an_p,
-            an_k,
-            an_c,
-            an_r,
-            sp_i,
-            sp_j,
-            sp_k,
-            sp_c,
-            sp_r,
-            b,
-            tol,
-            max_iter,
-            diag,
-            offd,
-            inv,
-            agg,
-            lc,
-            z,
-            r,
-            s,
-            p,
-            ap,
-            stats,
-        )
+        # A(h) and, in the same pass, K (h v0) with the same Jacobian; after negative
+        # curvature (jacobian auto) once more with the definite Jacobian, the same b
+        for attempt in range(2):
+            first = attempt == 0  # run-time bools (see implicit_operator.assemble)
+            assemble(
+                x0, v0, hk, mode == 2 or not first, m, free, fl_on, fl_k, fl_c, fl_w, an_i,
+                an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, first, kin, kout, diag,
+                offd,
+            )  # fmt: skip
+            if first:
+                stats[1] += 1
+                for c in range(d):
+                    for i in range(n):
+                        # m (F / m) with 1/m = 0 on pinned particles, like the numpy stepper
+                        b[c, i] = hk * (m[i] * (F[c, i] * inv_m[i]) + kout[c, i])
+            status = pcg(
+                diag, offd, inv, agg, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap,
+                stats,
+            )  # fmt: skip
+            if status != 1 or mode != 0 or not first:
+                break
+            stats[2] += 1
         stats[3] += 1
         if status != 0:
             return step, 1 + status
         # v1 = v0 + dv, x1 = x0 + h v1
         kinetic = 0.0
+        total = 0.0  # the finite-state check
         for c in range(d):
             for i in range(n):
                 v1 = v0[c, i] + z[c, i]
+                x1 = x0[c, i] + hk * v1
                 out[1, c, i] = v1
-                out[0, c, i] = x0[c, i] + hk * v1
+                out[0, c, i] = x1
                 kinetic += m[i] * z[c, i] * z[c, i]
-        if not _finite(out):
+                total += x1 + v1
+        if not math.isfinite(total):
             return step, 1
         elastic_product(x0, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_r, out[1], kin)
-        lost = 0.5 * kinetic - 0.5 * hk * hk * _dot(out[1], kin)
+        v1k = 0.0
+        for c in range(d):
+            for i in range(n):
+                v1k += out[1, c, i] * kin[c, i]
+        lost = 0.5 * kinetic - 0.5 * hk * hk * v1k
         if math.isfinite(lost):
             energy[1] += lost
-        if track:
-            energy[0] -= hk * nc_power(
-                out[0], out[1], fl_on, fl_k, fl_c, fl_w, an_i, an_c, sp_i, sp_j, sp_c
-            )
-        _copy_state(out, y)
+        if track:  # the dissipative power at the end state (F is scratch here)
+            energy[0] -= hk * forces(
+                out[0], out[1], f_const, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r,
+                sp_i, sp_j, sp_k, sp_c, sp_r, F,
+            )  # fmt: skip
+        for a in range(2):
+            for c in range(d):
+                for i in range(n):
+                    y[a, c, i] = out[a, c, i]
     return n_steps, 0
 
 
@@ -330,69 +266,21 @@ def midpoint_steps(
                     for i in range(n):
                         acc = F[c, i] * inv_m[i]
                         b[c, i] = -(m[i] * (vm[c, i] - v0[c, i]) - half * (m[i] * acc))
-                assemble(
-                    xm,
-                    vm,
-                    half,
-                    mode == 2,
-                    m,
-                    free,
-                    fl_on,
-                    fl_k,
-                    fl_c,
-                    fl_w,
-                    an_i,
-                    an_p,
-                    an_k,
-                    an_c,
-                    an_r,
-                    sp_i,
-                    sp_j,
-                    sp_k,
-                    sp_c,
-                    sp_r,
-                    d < 0,  # False, as a run-time bool (see implicit_operator.assemble)
-                    b,
-                    b,
-                    diag,
-                    offd,
-                )
-                status = solve(
-                    xm,
-                    vm,
-                    half,
-                    mode,
-                    m,
-                    free,
-                    fl_on,
-                    fl_k,
-                    fl_c,
-                    fl_w,
-                    an_i,
-                    an_p,
-                    an_k,
-                    an_c,
-                    an_r,
-                    sp_i,
-                    sp_j,
-                    sp_k,
-                    sp_c,
-                    sp_r,
-                    b,
-                    tol,
-                    max_iter,
-                    diag,
-                    offd,
-                    inv,
-                    agg,
-                    lc,
-                    z,
-                    r,
-                    s,
-                    p,
-                    ap,
-                    stats,
-                )
+                # after negative curvature (jacobian auto) once more, definite, the same b
+                for attempt in range(2):
+                    first = attempt == 0  # run-time bools (see implicit_operator.assemble)
+                    assemble(
+                        xm, vm, half, mode == 2 or not first, m, free, fl_on, fl_k, fl_c,
+                        fl_w, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r,
+                        d < 0, b, b, diag, offd,
+                    )  # fmt: skip
+                    status = pcg(
+                        diag, offd, inv, agg, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s,
+                        p, ap, stats,
+                    )  # fmt: skip
+                    if status != 1 or mode != 0 or not first:
+                        break
+                    stats[2] += 1
                 if status != 0:
                     return step, 1 + status
             else:
@@ -413,19 +301,27 @@ def midpoint_steps(
                 break
         if not converged:
             return step, 4
+        total = 0.0  # the finite-state check
         for c in range(d):
             for i in range(n):
-                out[0, c, i] = x0[c, i] + hk * vm[c, i]
-                out[1, c, i] = 2.0 * vm[c, i] - v0[c, i]
-        if not _finite(out):
+                x1 = x0[c, i] + hk * vm[c, i]
+                v1 = 2.0 * vm[c, i] - v0[c, i]
+                out[0, c, i] = x1
+                out[1, c, i] = v1
+                total += x1 + v1
+        if not math.isfinite(total):
             return step, 1
-        if track:
+        if track:  # the dissipative power at the midpoint state (F is scratch here)
             for c in range(d):
                 for i in range(n):
                     xm[c, i] = 0.5 * (x0[c, i] + out[0, c, i])
                     vm[c, i] = 0.5 * (v0[c, i] + out[1, c, i])
-            energy[0] -= hk * nc_power(
-                xm, vm, fl_on, fl_k, fl_c, fl_w, an_i, an_c, sp_i, sp_j, sp_c
-            )
-        _copy_state(out, y)
+            energy[0] -= hk * forces(
+                xm, vm, f_const, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r, sp_i,
+                sp_j, sp_k, sp_c, sp_r, F,
+            )  # fmt: skip
+        for a in range(2):
+            for c in range(d):
+                for i in range(n):
+                    y[a, c, i] = out[a, c, i]
     return n_steps, 0
