@@ -17,7 +17,7 @@ those loops: its effects then show no calls, and the report says that the breakd
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from particlesim.state import FloatArray
@@ -86,13 +86,15 @@ class Profiler:
         y_new: FloatArray,
         t: float,
         h: float,
+        one: Callable[[PostStep, FloatArray, FloatArray, float, float], bool],
     ) -> bool:
-        """Each post-step effect on the finished step, in order, timed; True if one moved it."""
+        """Each post-step effect on the finished step, in order, applied by ``one`` (the
+        System's, with its energy books), timed; True if one moved it."""
         clock = time.perf_counter
         moved = False
         for e, timer in zip(effects, self.effect_timers, strict=True):
             t0 = clock()
-            moved = bool(e.apply(y_old, y_new, t, h)) or moved
+            moved = one(e, y_old, y_new, t, h) or moved
             timer.seconds += clock() - t0
             timer.calls += 1
         return moved

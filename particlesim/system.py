@@ -44,6 +44,10 @@ class PostStep(Protocol):
         ...
 
 
+def _apply(effect: PostStep, y_old: FloatArray, y_new: FloatArray, t: float, h: float) -> bool:
+    return bool(effect.apply(y_old, y_new, t, h))
+
+
 class System:
     """Forces acting on n particles of masses ``m`` (n,), in d dimensions."""
 
@@ -78,6 +82,15 @@ class System:
         self.power = 0.0
         self._scratch: FloatArray | None = None
         self.profiler: Profiler | None = None  # see profile(); None: nothing is timed
+        # A collider books the mechanical energy its correction removes: the kinetic change
+        # plus a first-order estimate of the potential one, exact for uniform fields only.
+        # With other potentials (springs, anchors, nbody, coulomb) the System books instead
+        # the exact change of K + U across each effect that moved something: against stiff
+        # springs the estimate missed most of what a correction did (cloth on a sphere:
+        # 80 J put in by the corrections, 1.5 J booked).
+        self.exact_post_books = bool(self.post_step) and any(
+            f.has_potential and not f.linear_potential for f in self.forces
+        )
 
     def profile(self, profiler: Profiler | None) -> None:
         """Time each force evaluation and post-step effect into ``profiler`` (None: stop).
@@ -111,12 +124,26 @@ class System:
         """Apply every post-step effect, in order, to the accepted step ``y_old`` (t) ->
         ``y_new`` (t + h), both (2, d, n) (the :class:`PostStep` contract); True when one of
         them changed ``y_new``, so the stepper drops what it cached about it."""
+        one = self._apply_booked if self.exact_post_books else _apply
         if self.profiler is not None:
-            return self.profiler.apply(self.post_step, y_old, y_new, t, h)
+            return self.profiler.apply(self.post_step, y_old, y_new, t, h, one)
         moved = False
         for effect in self.post_step:
-            moved = bool(effect.apply(y_old, y_new, t, h)) or moved
+            moved = one(effect, y_old, y_new, t, h) or moved
         return moved
+
+    def _apply_booked(
+        self, effect: PostStep, y_old: FloatArray, y_new: FloatArray, t: float, h: float
+    ) -> bool:
+        """``effect.apply``, its ``dissipated`` then raised by exactly the K + U it removed."""
+        before = y_new.copy()
+        booked = effect.dissipated
+        if not effect.apply(y_old, y_new, t, h):
+            return False
+        e0 = self.kinetic_energy(before) + self.potential_energy(before)
+        e1 = self.kinetic_energy(y_new) + self.potential_energy(y_new)
+        effect.dissipated = booked + (e0 - e1)
+        return True
 
     def nonconservative_power(self, x: FloatArray, v: FloatArray) -> float:
         """Power (W) of the non-conservative forces alone at (x, v), each (d, n)."""

@@ -291,3 +291,42 @@ def test_colliders_never_move_a_pinned_particle(engine):
         st.advance(10)
     assert np.array_equal(st.y[:, :, :2], y0[:, :, :2])
     assert setup.system.post_step[0].collisions > 0  # the free particle did bounce
+
+
+LINEAR_CHAIN_ON_A_FLOOR = """
+duration: 1.5
+h: 0.01
+solver: {name: backward_euler, cg_tol: 1.0e-12}
+particles:
+  - {position: [0.0, 0.0, 0.5]}
+  - {position: [0.1, 0.0, 0.55]}
+  - {position: [0.2, 0.0, 0.5]}
+forces:
+  - {type: gravity, g: [0.0, 0.0, -9.81]}
+  - {type: spring, pairs: [[0, 1], [1, 2]], k: 1000.0, rest_length: 0.0}
+colliders:
+  - {type: plane, point: [0.0, 0.0, 0.0], normal: [0.0, 0.0, 1.0], restitution: 0.3, friction: 0.2}
+"""
+
+
+def test_collider_books_close_the_balance_against_springs(engine):
+    """Linear forces (gravity, zero-rest-length springs): backward Euler's K + U + dissipated +
+    numerical_dissipation is constant to round-off (tests/test_stiff.py), so the balance
+    closes only if each collider correction is booked exactly. The first-order estimate the
+    collider makes itself (-m a . dx) misses the springs' part: the test fails with it."""
+    setup, st = stepper_for(LINEAR_CHAIN_ON_A_FLOOR, engine)
+    system = setup.system
+    assert system.exact_post_books
+
+    def energy(y):  # type: ignore[no-untyped-def]
+        return system.kinetic_energy(y) + system.potential_energy(y)
+
+    e0 = energy(st.y)
+    worst = 0.0
+    while not st.done:
+        st.advance(1)
+        closing = energy(st.y) + st.energy_dissipated + st.numerical_dissipation - e0
+        worst = max(worst, abs(closing))
+    col = system.post_step[0]
+    assert col.collisions > 0 and col.dissipated > 0.1  # the bounces took real energy
+    assert worst < 1e-9 * abs(e0)

@@ -221,8 +221,8 @@ class _CompiledImplicit:
             done, status = self._kernel(self.y, self.out, k, count, stats, energy)
             if self.system.post_step and status == 0:
                 # the kernel left the step in ``out``: effects see (y_old, y_new), then swap
-                for effect in self.system.post_step:
-                    effect.apply(self.y, self.out, st.time_at(k), st.step_size(k))
+                # (through the System: its energy books, profiling)
+                self.system.after_step(self.y, self.out, st.time_at(k), st.step_size(k))
                 if not np.isfinite(self.out).all():
                     status = 1
                 else:

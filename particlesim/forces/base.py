@@ -55,6 +55,9 @@ class Force(ABC):
     kind: ClassVar[str]
     velocity_dependent: ClassVar[bool] = False
     has_potential: ClassVar[bool] = False
+    # U linear in x (a uniform field): a collider's first-order estimate of the potential
+    # energy its correction changes is then exact (see System.after_step)
+    linear_potential: ClassVar[bool] = False
 
     @abstractmethod
     def accumulate(self, x: FloatArray, v: FloatArray, F: FloatArray) -> None:

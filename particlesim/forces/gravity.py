@@ -25,6 +25,7 @@ def gravity_potential(x0, x1, x2, m, g0, g1, g2):
 class UniformGravity(Force):
     kind = "gravity"
     has_potential = True
+    linear_potential = True
 
     def __init__(self, g: FloatArray, m: FloatArray, idx: np.ndarray | None = None):
         self.g = g  # (d,) m/s^2
