@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from particlesim.fast.implicit_hierarchy import build_hierarchy
 from particlesim.fast.plan import Unsupported  # the chooser then runs the numpy stepper
 from particlesim.forces.anchor import Anchor
 from particlesim.forces.drag import LinearDrag
@@ -145,28 +146,6 @@ def implicit_program(system: System) -> ImplicitProgram:
     )
 
 
-COARSE_AGGREGATES = 48  # about this many aggregates in the coarse space of the preconditioner
-COARSE_MIN_PARTICLES = 64  # fewer particles joined by springs: block Jacobi alone
-
-
-def coarse_space(
-    n: int, program: ImplicitProgram, free: FloatArray
-) -> tuple[np.ndarray, FloatArray]:
-    """The aggregates of the two-level preconditioner: agg (n,) and the coarse factor's
-    storage (3G, 3G) (0 x 0: none). Built once per run from the spring graph."""
-    from particlesim.fast.implicit_precondition import aggregate
-
-    springy = np.zeros(n, dtype=bool)
-    springy[program.sp_i] = True
-    springy[program.sp_j] = True
-    count = int(np.count_nonzero(springy & (free != 0)))
-    if count < COARSE_MIN_PARTICLES:
-        return np.full(n, -1, dtype=np.int64), np.zeros((0, 0))
-    size = max(8, -(-count // COARSE_AGGREGATES))
-    agg, groups = aggregate(n, program.sp_i, program.sp_j, free, size)
-    return agg, np.zeros((3 * int(groups), 3 * int(groups)))
-
-
 _FAILURES = {
     2: "conjugate gradients broke down (p.Ap <= 0): the linearized system is not positive "
     "definite (a strongly compressed spring, or a non-symmetric force Jacobian)",
@@ -194,7 +173,11 @@ class _CompiledImplicit:
         self.c_stats = np.zeros(4, dtype=np.int64)
         self.c_energy = np.zeros(2)
         self.c_mode = JACOBIAN_MODES[self.jacobian]  # type: ignore[attr-defined]
-        self.agg, self.lc = coarse_space(self.system.n, self.program, self.c_free)
+        hierarchy = build_hierarchy(
+            self.system.n, self.program.sp_i, self.program.sp_j, self.c_free
+        )
+        self.hi = hierarchy.hi
+        self.hb, self.hv, self.lc = hierarchy.work()
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -284,7 +267,8 @@ class CompiledBackwardEulerStepper(_CompiledImplicit, BackwardEulerStepper):
         done, status = kernel(
             work_y, out, self.h, self.h_last, k0, self.n_steps, count, self.c_mode,
             self.cg_tol, self.cg_max_iter, bool(self.system.nonconservative), self.c_m,
-            self.c_inv_m, self.c_free, *self.prog, self.agg, self.lc, stats, energy,
+            self.c_inv_m, self.c_free, *self.prog, self.hi, self.hb, self.hv, self.lc, stats,
+            energy,
         )  # fmt: skip
         return int(done), int(status)
 
@@ -310,7 +294,8 @@ class CompiledImplicitMidpointStepper(_CompiledImplicit, ImplicitMidpointStepper
             work_y, out, self.h, self.h_last, k0, self.n_steps, count, self.c_mode,
             self.cg_tol, self.cg_max_iter, self.iteration == "newton", self.tol,
             self.max_iter, bool(self.system.nonconservative), self.c_m, self.c_inv_m,
-            self.c_free, *self.prog, self.agg, self.lc, stats, energy,
+            self.c_free, *self.prog, self.hi, self.hb, self.hv, self.lc, stats,
+            energy,
         )  # fmt: skip
         return int(done), int(status)
 

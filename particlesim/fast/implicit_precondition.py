@@ -12,8 +12,12 @@ import math
 import numba
 import numpy as np
 
+POWER_ITERATIONS = 2  # per linearization, from the last one's vector
+
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
-_jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+_jit = numba.njit(
+    cache=True, nogil=True, error_model="numpy", boundscheck=False, fastmath={"reassoc", "contract"}
+)
 
 
 @_jit
@@ -44,98 +48,193 @@ def invert_blocks(diag, free, inv):  # pragma: no cover - compiled
 
 
 @_jit
-def aggregate(n, sp_i, sp_j, free, size):  # pragma: no cover - compiled
-    """Group the free particles that springs join into connected aggregates of about ``size``
-    particles (breadth-first from the lowest unassigned index; remnants smaller than size/2
-    join a neighbouring aggregate). Returns agg (n,) int64: each particle's aggregate, -1 for
-    pinned particles and those without springs; and the number of aggregates."""
-    deg = np.zeros(n + 1, dtype=np.int64)
-    for q in range(sp_i.shape[0]):
-        deg[sp_i[q] + 1] += 1
-        deg[sp_j[q] + 1] += 1
-    for i in range(n):
-        deg[i + 1] += deg[i]
-    nbr = np.empty(deg[n], dtype=np.int64)
-    fill = deg[:n].copy()
-    for q in range(sp_i.shape[0]):
-        a, b = sp_i[q], sp_j[q]
-        nbr[fill[a]] = b
-        fill[a] += 1
-        nbr[fill[b]] = a
-        fill[b] += 1
+def aggregate_kernel(ptr, nbr, active):  # pragma: no cover - compiled
+    """The aggregates of :func:`particlesim.fast.implicit_hierarchy.aggregate` for the graph
+    in CSR (ptr (n + 1,), nbr): (agg (n,), count)."""
+    n = active.shape[0]
     agg = np.full(n, -1, dtype=np.int64)
-    members = np.zeros(n, dtype=np.int64)
-    queue = np.empty(n, dtype=np.int64)
     count = 0
-    for root in range(n):
-        if agg[root] >= 0 or free[root] == 0.0 or deg[root + 1] == deg[root]:
-            continue
-        head, tail = 0, 1
-        queue[0] = root
-        agg[root] = count
-        got = 1
-        while head < tail and got < size:
-            i = queue[head]
-            head += 1
-            for e in range(deg[i], deg[i + 1]):
-                j = nbr[e]
-                if agg[j] < 0 and free[j] != 0.0 and got < size:
-                    agg[j] = count
-                    queue[tail] = j
-                    tail += 1
-                    got += 1
-        members[count] = got
-        count += 1
-    # merge small remnants into a neighbouring aggregate
-    target = np.arange(count)
     for i in range(n):
-        g = agg[i]
-        if g >= 0 and 2 * members[g] < size and target[g] == g:
-            for e in range(deg[i], deg[i + 1]):
-                h = agg[nbr[e]]
-                if h >= 0 and h != g and 2 * members[h] >= size:
-                    target[g] = h
-                    break
-    renum = np.full(count, -1, dtype=np.int64)
-    kept = 0
-    for g in range(count):
-        if target[g] == g:
-            renum[g] = kept
-            kept += 1
+        if active[i] and agg[i] < 0:
+            free = True
+            for e in range(ptr[i], ptr[i + 1]):
+                free = free and agg[nbr[e]] < 0
+            if free:
+                agg[i] = count
+                for e in range(ptr[i], ptr[i + 1]):
+                    agg[nbr[e]] = count
+                count += 1
     for i in range(n):
-        if agg[i] >= 0:
-            agg[i] = renum[target[agg[i]]]
-    return agg, kept
+        if active[i] and agg[i] < 0:
+            for e in range(ptr[i], ptr[i + 1]):
+                if agg[nbr[e]] >= 0 and agg[i] < 0:
+                    agg[i] = agg[nbr[e]]
+            if agg[i] < 0:
+                agg[i] = count
+                count += 1
+    return agg, count
 
 
 @_jit
-def coarse_setup(diag, offd, sp_i, sp_j, free, agg, lc):  # pragma: no cover - compiled
-    """The Galerkin coarse operator P^T A P of piecewise-constant aggregates (3 translations
-    each) into ``lc`` (3G, 3G), then its Cholesky factor (lower) in place. False when the
-    coarse matrix is not positive definite (the coarse correction is then skipped)."""
+def _slot(hi, k):  # pragma: no cover - compiled
+    return hi[hi[2 * k] : hi[2 * k + 1]]
+
+
+@_jit
+def _invert3(a, out):  # pragma: no cover - compiled
+    """out = a^-1 (3x3, by cofactors)."""
+    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    g = 1.0 / (a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02)
+    out[0, 0] = c00 * g
+    out[1, 0] = c01 * g
+    out[2, 0] = c02 * g
+    out[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * g
+    out[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * g
+    out[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * g
+    out[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * g
+    out[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * g
+    out[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * g
+
+
+@_jit
+def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
+    """The numbers of every level for the operator in (diag, offd) (see
+    :mod:`particlesim.fast.implicit_hierarchy`): the fine operator's symmetric part in CSR
+    blocks, then per level D^-1, w = 4 / (3 rho(D^-1 A)) (a few power iterations, started
+    from the last linearization's vector), P = (I - w D^-1 A) T, W = A P, A_{l+1} = P^T W;
+    the coarsest level's dense Cholesky factor into ``lc``. Returns False when that level is
+    not positive definite (the V-cycle then smooths it with block Jacobi instead)."""
+    meta = _slot(hi, 0)
+    levels, rows, entries, np_ = meta[0], meta[1], meta[2], meta[3]
+    row_off = _slot(hi, 1)
+    a_ptr = _slot(hi, 2)
+    a_col = _slot(hi, 3)
+    e_diag = _slot(hi, 4)
+    e_ab = _slot(hi, 5)
+    e_ba = _slot(hi, 6)
+    p_ptr = _slot(hi, 7)
+    pa = _slot(hi, 9)
+    pdiag = _slot(hi, 10)
+    w_off = _slot(hi, 11)
+    w_tri = _slot(hi, 12)
+    c_off = _slot(hi, 13)
+    c_tri = _slot(hi, 14)
+    blk = hb[:entries]
+    dinv = hb[entries : entries + rows]
+    pb = hb[entries + rows : entries + rows + np_]
+    wb = hb[entries + rows + np_ :]
+    eig = hv[3 * rows :]
+    tmp = hv[2 * rows : 3 * rows]
+    # the fine level: the diagonal blocks and the symmetric part of each spring's coupling
+    for e in range(a_ptr[row_off[1]]):
+        for r in range(3):
+            for c in range(3):
+                blk[e, r, c] = 0.0
+    n = diag.shape[0]
+    for i in range(n):
+        for r in range(3):
+            for c in range(3):
+                blk[e_diag[i], r, c] = 0.5 * (diag[i, r, c] + diag[i, c, r])
+    for q in range(e_ab.shape[0]):
+        ea, eb = e_ab[q], e_ba[q]
+        if ea >= 0:
+            for r in range(3):
+                for c in range(3):
+                    sym = 0.5 * (offd[q, r, c] + offd[q, c, r])
+                    blk[ea, r, c] -= sym
+                    blk[eb, r, c] -= sym
+    for lev in range(levels):
+        r0, r1 = row_off[lev], row_off[lev + 1]
+        for i in range(r0, r1):
+            _invert3(blk[e_diag[i]], dinv[i])
+        if lev == levels - 1:
+            break
+        # rho(D^-1 A) by power iteration (|y| / |x| of the last of a few)
+        rho = 1.0
+        for _ in range(POWER_ITERATIONS):
+            xx = 0.0
+            for i in range(r0, r1):
+                for c in range(3):
+                    xx += eig[i, c] * eig[i, c]
+            scale = 1.0 / math.sqrt(xx) if xx > 0.0 else 1.0
+            yy = 0.0
+            for i in range(r0, r1):
+                a0 = a1 = a2 = 0.0
+                for e in range(a_ptr[i], a_ptr[i + 1]):
+                    j = r0 + a_col[e]
+                    x0, x1, x2 = eig[j, 0], eig[j, 1], eig[j, 2]
+                    a0 += blk[e, 0, 0] * x0 + blk[e, 0, 1] * x1 + blk[e, 0, 2] * x2
+                    a1 += blk[e, 1, 0] * x0 + blk[e, 1, 1] * x1 + blk[e, 1, 2] * x2
+                    a2 += blk[e, 2, 0] * x0 + blk[e, 2, 1] * x1 + blk[e, 2, 2] * x2
+                d = dinv[i]
+                for c in range(3):
+                    y = (d[c, 0] * a0 + d[c, 1] * a1 + d[c, 2] * a2) * scale
+                    tmp[i, c] = y
+                    yy += y * y
+            rho = math.sqrt(yy)
+            for i in range(r0, r1):
+                for c in range(3):
+                    eig[i, c] = tmp[i, c]
+        if not (rho > 0.0 and math.isfinite(rho)):
+            rho = 2.0
+            for i in range(r0, r1):
+                for c in range(3):
+                    eig[i, c] = 1.0
+        omega = 4.0 / (3.0 * rho)
+        # P = T - w D^-1 A T
+        for f in range(p_ptr[r0], p_ptr[r1]):
+            for r in range(3):
+                for c in range(3):
+                    pb[f, r, c] = 0.0
+        for i in range(r0, r1):
+            fd = pdiag[i]
+            if fd >= 0:
+                for r in range(3):
+                    pb[fd, r, r] += 1.0
+            d = dinv[i]
+            for e in range(a_ptr[i], a_ptr[i + 1]):
+                f = pa[e]
+                if f >= 0:
+                    for r in range(3):
+                        for c in range(3):
+                            acc = d[r, 0] * blk[e, 0, c] + d[r, 1] * blk[e, 1, c]
+                            pb[f, r, c] -= omega * (acc + d[r, 2] * blk[e, 2, c])
+        # W = A P, then A_{l+1} = P^T W
+        t0, t1 = w_off[lev], w_off[lev + 1]
+        for t in range(t0, t1):
+            wb[w_tri[3 * t + 2]] = 0.0
+        for t in range(t0, t1):
+            ae, pe, we = w_tri[3 * t], w_tri[3 * t + 1], w_tri[3 * t + 2]
+            for r in range(3):
+                for c in range(3):
+                    acc = blk[ae, r, 0] * pb[pe, 0, c] + blk[ae, r, 1] * pb[pe, 1, c]
+                    wb[we, r, c] += acc + blk[ae, r, 2] * pb[pe, 2, c]
+        e0, e1 = a_ptr[r1], a_ptr[row_off[lev + 2]]
+        for e in range(e0, e1):
+            for r in range(3):
+                for c in range(3):
+                    blk[e, r, c] = 0.0
+        for t in range(c_off[lev], c_off[lev + 1]):
+            pe, we, ce = c_tri[3 * t], c_tri[3 * t + 1], c_tri[3 * t + 2]
+            for r in range(3):
+                for c in range(3):
+                    acc = pb[pe, 0, r] * wb[we, 0, c] + pb[pe, 1, r] * wb[we, 1, c]
+                    blk[ce, r, c] += acc + pb[pe, 2, r] * wb[we, 2, c]
+    # the coarsest level: dense, symmetrized, Cholesky (lower) in place
+    r0, r1 = row_off[levels - 1], row_off[levels]
     m = lc.shape[0]
     for a in range(m):
         for b in range(m):
             lc[a, b] = 0.0
-    for i in range(diag.shape[0]):
-        g = agg[i]
-        if g >= 0:
+    for i in range(r0, r1):
+        for e in range(a_ptr[i], a_ptr[i + 1]):
+            j = a_col[e]
             for r in range(3):
                 for c in range(3):
-                    lc[3 * g + r, 3 * g + c] += diag[i, r, c]
-    for q in range(sp_i.shape[0]):
-        ga, gb = agg[sp_i[q]], agg[sp_j[q]]
-        if ga >= 0 and gb >= 0:
-            for r in range(3):
-                for c in range(3):
-                    lc[3 * ga + r, 3 * gb + c] -= offd[q, r, c]
-                    lc[3 * gb + r, 3 * ga + c] -= offd[q, r, c]
-    # symmetrize (the exact damping Jacobian is not symmetric), then Cholesky
-    for a in range(m):
-        for b in range(a):
-            avg = 0.5 * (lc[a, b] + lc[b, a])
-            lc[a, b] = avg
-            lc[b, a] = avg
+                    lc[3 * (i - r0) + r, 3 * j + c] += 0.5 * blk[e, r, c]
+                    lc[3 * j + c, 3 * (i - r0) + r] += 0.5 * blk[e, r, c]
     for j in range(m):
         acc = lc[j, j]
         for k in range(j):
@@ -153,47 +252,120 @@ def coarse_setup(diag, offd, sp_i, sp_j, free, agg, lc):  # pragma: no cover - c
 
 
 @_jit
-def _coarse_solve(lc, rc):  # pragma: no cover - compiled
-    """rc <- (L L^T)^-1 rc with the factor from :func:`coarse_setup`."""
-    m = lc.shape[0]
-    for i in range(m):
-        acc = rc[i]
-        for k in range(i):
-            acc -= lc[i, k] * rc[k]
-        rc[i] = acc / lc[i, i]
-    for i in range(m - 1, -1, -1):
-        acc = rc[i]
-        for k in range(i + 1, m):
-            acc -= lc[k, i] * rc[k]
-        rc[i] = acc / lc[i, i]
+def _sweep(a_ptr, a_col, e_diag, blk, dinv, r0, r1, x, b, forward):  # pragma: no cover
+    """One block Gauss-Seidel sweep over rows r0..r1-1 (forward or backward) of x for b."""
+    for t in range(r1 - r0):
+        i = r0 + t if forward else r1 - 1 - t
+        ed = e_diag[i]
+        a0, a1, a2 = b[i, 0], b[i, 1], b[i, 2]
+        for e in range(a_ptr[i], a_ptr[i + 1]):
+            if e != ed:
+                j = r0 + a_col[e]
+                x0, x1, x2 = x[j, 0], x[j, 1], x[j, 2]
+                a0 -= blk[e, 0, 0] * x0 + blk[e, 0, 1] * x1 + blk[e, 0, 2] * x2
+                a1 -= blk[e, 1, 0] * x0 + blk[e, 1, 1] * x1 + blk[e, 1, 2] * x2
+                a2 -= blk[e, 2, 0] * x0 + blk[e, 2, 1] * x1 + blk[e, 2, 2] * x2
+        d = dinv[i]
+        for c in range(3):
+            x[i, c] = d[c, 0] * a0 + d[c, 1] * a1 + d[c, 2] * a2
 
 
 @_jit
-def precondition(inv, agg, lc, coarse, r, s, rc):  # pragma: no cover - compiled
-    """s = B r for the two-level additive preconditioner B = blockdiag(A)^-1 + P A_c^-1 P^T
-    (just the block-Jacobi part when ``coarse`` is off); returns r . s."""
+def precondition(inv, hi, hb, hv, lc, mg, direct, r, s):  # pragma: no cover - compiled
+    """s = B r, returns r . s: block Jacobi (blockdiag(A)^-1, ``inv``) without multigrid,
+    else one V-cycle of the hierarchy (block Gauss-Seidel forward before and backward after
+    each coarse correction, the coarsest level solved by its Cholesky factor when ``direct``,
+    else smoothed like the others): symmetric and positive definite for CG."""
     n = r.shape[0]
-    if coarse:
-        for k in range(rc.shape[0]):
-            rc[k] = 0.0
+    if not mg:
+        rs = 0.0
         for i in range(n):
-            g = agg[i]
-            if g >= 0:
-                rc[3 * g] += r[i, 0]
-                rc[3 * g + 1] += r[i, 1]
-                rc[3 * g + 2] += r[i, 2]
-        _coarse_solve(lc, rc)
+            r0, r1, r2 = r[i, 0], r[i, 1], r[i, 2]
+            s0 = inv[i, 0, 0] * r0 + inv[i, 0, 1] * r1 + inv[i, 0, 2] * r2
+            s1 = inv[i, 1, 0] * r0 + inv[i, 1, 1] * r1 + inv[i, 1, 2] * r2
+            s2 = inv[i, 2, 0] * r0 + inv[i, 2, 1] * r1 + inv[i, 2, 2] * r2
+            s[i, 0], s[i, 1], s[i, 2] = s0, s1, s2
+            rs += r0 * s0 + r1 * s1 + r2 * s2
+        return rs
+    meta = _slot(hi, 0)
+    levels, rows, entries, np_ = meta[0], meta[1], meta[2], meta[3]
+    row_off = _slot(hi, 1)
+    a_ptr = _slot(hi, 2)
+    a_col = _slot(hi, 3)
+    e_diag = _slot(hi, 4)
+    p_ptr = _slot(hi, 7)
+    p_col = _slot(hi, 8)
+    blk = hb[:entries]
+    dinv = hb[entries : entries + rows]
+    pb = hb[entries + rows : entries + rows + np_]
+    x = hv[:rows]
+    b = hv[rows : 2 * rows]
+    res = hv[2 * rows : 3 * rows]
+    for i in range(n):
+        for c in range(3):
+            b[i, c] = r[i, c]
+    # down: smooth, restrict the residual
+    for lev in range(levels - 1):
+        r0, r1 = row_off[lev], row_off[lev + 1]
+        n1 = row_off[lev + 1]
+        for i in range(r0, r1):
+            for c in range(3):
+                x[i, c] = 0.0
+        _sweep(a_ptr, a_col, e_diag, blk, dinv, r0, r1, x, b, True)
+        for i in range(row_off[lev + 1], row_off[lev + 2]):
+            for c in range(3):
+                b[i, c] = 0.0
+        for i in range(r0, r1):
+            # the residual after a forward sweep from 0: each row was solved with the rows
+            # after it still 0, so only those rows' couplings remain: r_i = -sum_{j>i} A_ij x_j
+            a0 = a1 = a2 = 0.0
+            for e in range(e_diag[i] + 1, a_ptr[i + 1]):
+                j = r0 + a_col[e]
+                x0, x1, x2 = x[j, 0], x[j, 1], x[j, 2]
+                a0 -= blk[e, 0, 0] * x0 + blk[e, 0, 1] * x1 + blk[e, 0, 2] * x2
+                a1 -= blk[e, 1, 0] * x0 + blk[e, 1, 1] * x1 + blk[e, 1, 2] * x2
+                a2 -= blk[e, 2, 0] * x0 + blk[e, 2, 1] * x1 + blk[e, 2, 2] * x2
+            for f in range(p_ptr[i], p_ptr[i + 1]):
+                k = n1 + p_col[f]
+                for c in range(3):
+                    b[k, c] += pb[f, 0, c] * a0 + pb[f, 1, c] * a1 + pb[f, 2, c] * a2
+    # the coarsest level
+    r0, r1 = row_off[levels - 1], row_off[levels]
+    if direct:
+        m = lc.shape[0]
+        for i in range(m):
+            acc = b[r0 + i // 3, i % 3]
+            for k in range(i):
+                acc -= lc[i, k] * res[r0 + k // 3, k % 3]
+            res[r0 + i // 3, i % 3] = acc / lc[i, i]
+        for i in range(m - 1, -1, -1):
+            acc = res[r0 + i // 3, i % 3]
+            for k in range(i + 1, m):
+                acc -= lc[k, i] * x[r0 + k // 3, k % 3]
+            x[r0 + i // 3, i % 3] = acc / lc[i, i]
+    else:
+        for i in range(r0, r1):
+            for c in range(3):
+                x[i, c] = (
+                    dinv[i, c, 0] * b[i, 0] + dinv[i, c, 1] * b[i, 1] + dinv[i, c, 2] * b[i, 2]
+                )
+    # up: prolong the correction, smooth backward
+    for lev in range(levels - 2, -1, -1):
+        r0, r1 = row_off[lev], row_off[lev + 1]
+        n1 = row_off[lev + 1]
+        for i in range(r0, r1):
+            a0, a1, a2 = x[i, 0], x[i, 1], x[i, 2]
+            for f in range(p_ptr[i], p_ptr[i + 1]):
+                k = n1 + p_col[f]
+                y0, y1, y2 = x[k, 0], x[k, 1], x[k, 2]
+                a0 += pb[f, 0, 0] * y0 + pb[f, 0, 1] * y1 + pb[f, 0, 2] * y2
+                a1 += pb[f, 1, 0] * y0 + pb[f, 1, 1] * y1 + pb[f, 1, 2] * y2
+                a2 += pb[f, 2, 0] * y0 + pb[f, 2, 1] * y1 + pb[f, 2, 2] * y2
+            x[i, 0], x[i, 1], x[i, 2] = a0, a1, a2
+        _sweep(a_ptr, a_col, e_diag, blk, dinv, r0, r1, x, b, False)
     rs = 0.0
     for i in range(n):
-        r0, r1, r2 = r[i, 0], r[i, 1], r[i, 2]
-        s0 = inv[i, 0, 0] * r0 + inv[i, 0, 1] * r1 + inv[i, 0, 2] * r2
-        s1 = inv[i, 1, 0] * r0 + inv[i, 1, 1] * r1 + inv[i, 1, 2] * r2
-        s2 = inv[i, 2, 0] * r0 + inv[i, 2, 1] * r1 + inv[i, 2, 2] * r2
-        g = agg[i]
-        if coarse and g >= 0:
-            s0 += rc[3 * g]
-            s1 += rc[3 * g + 1]
-            s2 += rc[3 * g + 2]
-        s[i, 0], s[i, 1], s[i, 2] = s0, s1, s2
-        rs += r0 * s0 + r1 * s1 + r2 * s2
+        for c in range(3):
+            s[i, c] = x[i, c]
+            rs += r[i, c] * x[i, c]
     return rs

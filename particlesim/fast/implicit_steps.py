@@ -52,7 +52,9 @@ def backward_euler_steps(
     sp_k,
     sp_c,
     sp_r,
-    agg,
+    hi,
+    hb,
+    hv,
     lc,
     stats,
     energy,
@@ -123,7 +125,7 @@ def backward_euler_steps(
                         # m (F / m) with 1/m = 0 on pinned particles, like the numpy stepper
                         b[c, i] = hk * (m[i] * (F[c, i] * inv_m[i]) + kout[c, i])
             status = pcg(
-                diag, offd, inv, agg, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap,
+                diag, offd, inv, hi, hb, hv, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap,
                 stats,
             )  # fmt: skip
             if status != 1 or mode != 0 or not first:
@@ -199,7 +201,9 @@ def midpoint_steps(
     sp_k,
     sp_c,
     sp_r,
-    agg,
+    hi,
+    hb,
+    hv,
     lc,
     stats,
     energy,
@@ -275,7 +279,7 @@ def midpoint_steps(
                         d < 0, b, b, diag, offd,
                     )  # fmt: skip
                     status = pcg(
-                        diag, offd, inv, agg, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s,
+                        diag, offd, inv, hi, hb, hv, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s,
                         p, ap, stats,
                     )  # fmt: skip
                     if status != 1 or mode != 0 or not first:

@@ -1,0 +1,230 @@
+"""The structure of the implicit solvers' multigrid preconditioner (numpy, once per run): the
+aggregates of every level, the sparsity patterns of the operators A_l, the prolongators P_l and
+the products A_l P_l, and the index lists that let the compiled kernels of
+:mod:`particlesim.fast.implicit_precondition` recompute every level's numbers for each new
+linearization with straight loops (no searching, no allocation).
+
+Smoothed aggregation (Vanek, Mandel & Brezina 1996): the free particles that springs join are
+grouped into aggregates (:func:`aggregate`); the tentative prolongator T maps an aggregate's three translations (the rigid
+translations, the near-null space of a spring network) onto its members; P = (I - w D^-1 A) T
+with D the 3x3 block diagonal, and A_{l+1} = P^T A_l P (Galerkin). Levels are built until
+about :data:`COARSEST` aggregates remain, whose operator is factored densely.
+
+Everything is packed into one int64 array (:class:`Hierarchy`): a header of (start, stop)
+slots, then the arrays; the float work arrays are sized from it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+COARSEST = 40  # at most this many aggregates on the coarsest (densely factored) level
+MAX_LEVELS = 8
+MIN_PARTICLES = 64  # fewer free particles joined by springs: block Jacobi alone
+
+# the int slots (each an int64 array in the packed ``hi``; see the kernels for their use)
+(
+    META,  # [levels, rows, entries, p entries, w entries]
+    ROW_OFF,  # (L + 1,) first block row of each level in the concatenated levels
+    A_PTR,  # (rows + 1,) CSR pointers of every level's operator (global entry indices)
+    A_COL,  # (entries,) column inside its level
+    E_DIAG,  # (rows,) the diagonal entry of each row
+    E_AB,  # (P,) the fine entry (a, b) of spring p (-1: a pinned end)
+    E_BA,  # (P,) the fine entry (b, a)
+    P_PTR,  # (rows + 1,) CSR pointers of the prolongators (the coarsest level's rows empty)
+    P_COL,  # (p entries,) column: the aggregate in the next level
+    PA,  # (entries,) the P entry (i, agg(j)) that operator entry (i, j) smooths into, or -1
+    PDIAG,  # (rows,) the P entry (i, agg(i)), or -1
+    W_OFF,  # (L,) first triple of each level's product W = A P
+    W_TRI,  # (3 T,) triples (operator entry, P entry, W entry): W[w] += A[a] P[p]
+    C_OFF,  # (L,) first triple of each level's coarse product A_{l+1} = P^T W
+    C_TRI,  # (3 T,) triples (P entry, W entry, coarse entry): A[c] += P[p]^T W[w]
+) = range(15)
+SLOTS = 15
+
+
+@dataclass
+class Hierarchy:
+    """The packed structure: ``hi`` int64 (header of SLOTS (start, stop) pairs, then the
+    arrays); ``levels`` (0: no multigrid, block Jacobi alone), ``rows`` (block rows of all
+    levels), ``entries``, ``p_entries``, ``w_entries`` (3x3 blocks of A, P and W), ``coarse``
+    (block rows of the coarsest level)."""
+
+    hi: np.ndarray
+    levels: int
+    rows: int
+    entries: int
+    p_entries: int
+    w_entries: int
+    coarse: int
+
+    def work(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Float work arrays: blocks hb (entries + rows + p + w, 3, 3) (A, D^-1, P, W),
+        vectors hv (4 rows, 3) (x, b, residual, power-iteration vector), and the coarsest
+        level's dense factor (3 coarse, 3 coarse)."""
+        nb = self.entries + self.rows + self.p_entries + self.w_entries
+        hv = np.zeros((4 * self.rows, 3))
+        hv[3 * self.rows :] = 1.0  # the power iteration's start
+        m = 3 * self.coarse
+        return np.zeros((nb, 3, 3)), hv, np.zeros((m, m))
+
+
+NONE = Hierarchy(np.zeros(2 * SLOTS + 5, dtype=np.int64), 0, 0, 0, 0, 0, 0)
+
+
+def _pack(arrays: list[np.ndarray]) -> np.ndarray:
+    head = np.zeros(2 * SLOTS, dtype=np.int64)
+    pos = 2 * SLOTS
+    for k, a in enumerate(arrays):
+        head[2 * k], head[2 * k + 1] = pos, pos + len(a)
+        pos += len(a)
+    return np.concatenate([head, *[np.asarray(a, dtype=np.int64) for a in arrays]])
+
+
+def aggregate(n: int, u: np.ndarray, v: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, int]:
+    """Aggregates of the ``active`` nodes of the graph with directed edges (u, v) (both ways
+    listed), the standard way of smoothed aggregation (Vanek, Mandel & Brezina 1996, sec. 4):
+    in index order, a node whose neighbours are all unaggregated becomes a root with them; a
+    node left over joins the aggregate of its first aggregated neighbour (or is its own).
+    On a lattice the aggregates are 3 x 3 patches. Returns agg (n,) (-1 for inactive nodes)
+    and the number of aggregates (compiled: :func:`~particlesim.fast.implicit_precondition.
+    aggregate_kernel`)."""
+    from particlesim.fast.implicit_precondition import aggregate_kernel
+
+    keep = active[u] & active[v]
+    u, v = u[keep], v[keep]
+    order = np.argsort(u * n + v, kind="stable")
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(ptr, u + 1, 1)
+    agg, count = aggregate_kernel(np.cumsum(ptr), np.ascontiguousarray(v[order]), active)
+    return agg, int(count)
+
+
+def _csr(rows: np.ndarray, cols: np.ndarray, n_rows: int, n_cols: int):
+    """Unique (row, col) pairs sorted row-major: (ptr, col, inverse index of every input
+    pair)."""
+    key = rows * n_cols + cols
+    uniq, inv = np.unique(key, return_inverse=True)
+    r, c = uniq // n_cols, uniq % n_cols
+    ptr = np.zeros(n_rows + 1, dtype=np.int64)
+    np.add.at(ptr, r + 1, 1)
+    return np.cumsum(ptr), c, inv.reshape(-1), r
+
+
+def _expand(counts: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For every item k, the indices starts[k] .. starts[k] + counts[k] - 1: (item, index)."""
+    item = np.repeat(np.arange(len(counts)), counts)
+    first = np.cumsum(counts) - counts
+    return item, starts[item] + np.arange(len(item)) - first[item]
+
+
+def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray) -> Hierarchy:
+    """The multigrid structure for n particles joined by springs (sp_i, sp_j), ``free`` (n,)
+    1.0 / 0.0 (pinned); :data:`NONE` when there are fewer than :data:`MIN_PARTICLES` free
+    particles with springs or the first aggregation does not coarsen."""
+    freeb = free != 0
+    ok = freeb[sp_i] & freeb[sp_j] & (sp_i != sp_j)
+    active = np.zeros(n, dtype=bool)
+    active[sp_i[ok]] = True
+    active[sp_j[ok]] = True
+    if int(active.sum()) < MIN_PARTICLES:
+        return NONE
+    # the fine operator's pattern: the diagonal and both couplings of every free spring
+    idx = np.arange(n, dtype=np.int64)
+    a_i, b_i = sp_i[ok].astype(np.int64), sp_j[ok].astype(np.int64)
+    rows = np.concatenate([idx, a_i, b_i])
+    cols = np.concatenate([idx, b_i, a_i])
+    ptr, col, inv, _ = _csr(rows, cols, n, n)
+    e_diag = inv[:n]
+    e_ab = np.full(len(sp_i), -1, dtype=np.int64)
+    e_ba = np.full(len(sp_i), -1, dtype=np.int64)
+    e_ab[ok] = inv[n : n + len(a_i)]
+    e_ba[ok] = inv[n + len(a_i) :]
+    graph_u, graph_v = np.concatenate([a_i, b_i]), np.concatenate([b_i, a_i])
+
+    level_rows = [n]
+    a_ptrs, a_cols, e_diags = [ptr], [col], [e_diag]
+    p_ptrs, p_cols, pas, pdiags = [], [], [], []
+    w_tris, c_tris = [], []
+    n_l, entry0, p0, w0 = n, 0, 0, 0
+    for _ in range(MAX_LEVELS - 1):
+        if n_l <= COARSEST:
+            break
+        agg, count = aggregate(n_l, graph_u, graph_v, active)
+        if count == 0 or count > 0.8 * n_l:
+            break
+        # P's pattern: (i, agg(j)) for every operator entry (i, j) with j aggregated
+        ptr, col = a_ptrs[-1], a_cols[-1]
+        a_row = np.repeat(np.arange(n_l), np.diff(ptr))
+        has = agg[col] >= 0
+        p_ptr, p_col, p_inv, p_row = _csr(a_row[has], agg[col[has]], n_l, count)
+        pa = np.full(len(col), -1, dtype=np.int64)
+        pa[has] = p_inv + p0
+        pdiag = np.where(agg >= 0, pa[e_diags[-1]], -1)
+        # W = A P: operator entry e = (i, j) times every P entry of row j
+        p_count = np.diff(p_ptr)
+        e, f = _expand(p_count[col], p_ptr[col])
+        w_ptr, w_col, w_inv, w_row = _csr(a_row[e], p_col[f], n_l, count)
+        w_tris.append(np.stack([e + entry0, f + p0, w_inv + w0], axis=1).ravel())
+        # A_c = P^T W: P entry f = (i, I) with every W entry g = (i, J) of row i
+        w_count = np.diff(w_ptr)
+        f2, g = _expand(w_count[p_row], w_ptr[p_row])
+        c_ptr, c_col, c_inv, c_row = _csr(p_col[f2], w_col[g], count, count)
+        entry1 = entry0 + len(col)
+        c_tris.append(np.stack([f2 + p0, g + w0, c_inv + entry1], axis=1).ravel())
+        c_diag = np.searchsorted(c_row * count + c_col, np.arange(count) * (count + 1))
+        p_ptrs.append(p_ptr + p0)
+        p_cols.append(p_col)
+        pas.append(pa)
+        pdiags.append(pdiag)
+        a_ptrs.append(c_ptr)
+        a_cols.append(c_col)
+        e_diags.append(c_diag)
+        p0 += len(p_col)
+        w0 += len(w_col)
+        entry0 = entry1
+        # the next level's graph: aggregates joined by a fine edge
+        gu, gv = agg[graph_u], agg[graph_v]
+        keep = (gu >= 0) & (gv >= 0) & (gu != gv)
+        pair = np.unique(gu[keep] * count + gv[keep])
+        graph_u, graph_v = pair // count, pair % count
+        active = np.ones(count, dtype=bool)
+        n_l = count
+        level_rows.append(n_l)
+    levels = len(level_rows)
+    if levels < 2:
+        return NONE
+    row_off = np.concatenate([[0], np.cumsum(level_rows)])
+    rows_total = int(row_off[-1])
+    # global CSR pointers over the concatenated levels
+    a_ptr_g, base = [], 0
+    for p in a_ptrs:
+        a_ptr_g.append(p[:-1] + base)
+        base += int(p[-1])
+    a_ptr_g.append(np.array([base]))
+    entries = base
+    starts = np.cumsum([0] + [int(a[-1]) for a in a_ptrs[:-1]])
+    e_diag_g = np.concatenate([e + starts[k] for k, e in enumerate(e_diags)])
+    p_ptr_g = [p[:-1] for p in p_ptrs] + [np.full(level_rows[-1] + 1, p0, dtype=np.int64)]
+    hi = _pack(
+        [
+            np.array([levels, rows_total, entries, p0, w0]),
+            row_off,
+            np.concatenate(a_ptr_g),
+            np.concatenate(a_cols),
+            e_diag_g,
+            e_ab,
+            e_ba,
+            np.concatenate(p_ptr_g),
+            np.concatenate(p_cols),
+            np.concatenate([*pas, np.full(entries - sum(len(a) for a in pas), -1)]),
+            np.concatenate([*pdiags, np.full(level_rows[-1], -1)]),
+            np.cumsum([0] + [len(t) // 3 for t in w_tris]),
+            np.concatenate(w_tris),
+            np.cumsum([0] + [len(t) // 3 for t in c_tris]),
+            np.concatenate(c_tris),
+        ]
+    )
+    return Hierarchy(hi, levels, rows_total, entries, p0, w0, level_rows[-1])
