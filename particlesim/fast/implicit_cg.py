@@ -13,15 +13,18 @@ import numba
 import numpy as np
 
 from particlesim.fast.implicit_operator import matvec
-from particlesim.fast.implicit_precondition import invert_blocks, multigrid_setup, precondition
+from particlesim.fast.implicit_precondition import multigrid_setup, precondition
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+_inline = numba.njit(
+    cache=True, nogil=True, error_model="numpy", boundscheck=False, inline="always"
+)
 
 
-@_jit
+@_inline
 def pcg(
-    diag, offd, inv, hi, hb, hv, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap, stats
+    diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap, stats
 ):  # pragma: no cover - compiled
     """Solve A z = b ((d, n) each; b filtered in place, which is idempotent) by preconditioned
     CG from z = 0, A assembled in (diag, offd); first the preconditioner of ``diag`` / ``offd``
@@ -33,12 +36,7 @@ def pcg(
     positive definite), 2 no convergence in ``max_iter``.
     """
     d, n = b.shape
-    mg = hi[1] > hi[0] and hi[hi[0]] >= 2  # a hierarchy of two levels or more
-    direct = False
-    if mg:
-        direct = multigrid_setup(diag, offd, hi, hb, hv, lc)
-    else:
-        invert_blocks(diag, free, inv)
+    direct = multigrid_setup(diag, offd, hi, hb, hv, lc)
     bb = 0.0
     for i in range(n):
         for c in range(3):
@@ -51,7 +49,7 @@ def pcg(
     b_norm = math.sqrt(bb)
     if b_norm == 0.0:
         return 0
-    rs = precondition(inv, hi, hb, hv, lc, mg, direct, r, s)
+    rs = precondition(hi, hb, hv, lc, direct, r, s)
     for i in range(n):
         for c in range(3):
             p[i, c] = s[i, c] * free[i]
@@ -77,7 +75,7 @@ def pcg(
                 for i in range(n):
                     z[c, i] = zz[i, c]
             return 0
-        rs_new = precondition(inv, hi, hb, hv, lc, mg, direct, r, s)
+        rs_new = precondition(hi, hb, hv, lc, direct, r, s)
         beta = rs_new / rs
         for i in range(n):
             for c in range(3):

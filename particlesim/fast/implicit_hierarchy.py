@@ -48,9 +48,9 @@ SLOTS = 15
 @dataclass
 class Hierarchy:
     """The packed structure: ``hi`` int64 (header of SLOTS (start, stop) pairs, then the
-    arrays); ``levels`` (0: no multigrid, block Jacobi alone), ``rows`` (block rows of all
-    levels), ``entries``, ``p_entries``, ``w_entries`` (3x3 blocks of A, P and W), ``coarse``
-    (block rows of the coarsest level)."""
+    arrays); ``levels`` (1: the particles alone, the preconditioner is block Jacobi), ``rows``
+    (block rows of all levels), ``entries``, ``p_entries``, ``w_entries`` (3x3 blocks of A, P
+    and W), ``coarse`` (block rows of the densely factored coarsest level, 0 for one level)."""
 
     hi: np.ndarray
     levels: int
@@ -69,9 +69,6 @@ class Hierarchy:
         hv[3 * self.rows :] = 1.0  # the power iteration's start
         m = 3 * self.coarse
         return np.zeros((nb, 3, 3)), hv, np.zeros((m, m))
-
-
-NONE = Hierarchy(np.zeros(2 * SLOTS + 5, dtype=np.int64), 0, 0, 0, 0, 0, 0)
 
 
 def _pack(arrays: list[np.ndarray]) -> np.ndarray:
@@ -122,15 +119,13 @@ def _expand(counts: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray) -> Hierarchy:
     """The multigrid structure for n particles joined by springs (sp_i, sp_j), ``free`` (n,)
-    1.0 / 0.0 (pinned); :data:`NONE` when there are fewer than :data:`MIN_PARTICLES` free
-    particles with springs or the first aggregation does not coarsen."""
+    1.0 / 0.0 (pinned); one level (block Jacobi) when fewer than :data:`MIN_PARTICLES` free
+    particles have springs or the first aggregation does not coarsen."""
     freeb = free != 0
     ok = freeb[sp_i] & freeb[sp_j] & (sp_i != sp_j)
     active = np.zeros(n, dtype=bool)
     active[sp_i[ok]] = True
     active[sp_j[ok]] = True
-    if int(active.sum()) < MIN_PARTICLES:
-        return NONE
     # the fine operator's pattern: the diagonal and both couplings of every free spring
     idx = np.arange(n, dtype=np.int64)
     a_i, b_i = sp_i[ok].astype(np.int64), sp_j[ok].astype(np.int64)
@@ -149,7 +144,7 @@ def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
     p_ptrs, p_cols, pas, pdiags = [], [], [], []
     w_tris, c_tris = [], []
     n_l, entry0, p0, w0 = n, 0, 0, 0
-    for _ in range(MAX_LEVELS - 1):
+    for _ in range(MAX_LEVELS - 1 if int(active.sum()) >= MIN_PARTICLES else 0):
         if n_l <= COARSEST:
             break
         agg, count = aggregate(n_l, graph_u, graph_v, active)
@@ -194,8 +189,6 @@ def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
         n_l = count
         level_rows.append(n_l)
     levels = len(level_rows)
-    if levels < 2:
-        return NONE
     row_off = np.concatenate([[0], np.cumsum(level_rows)])
     rows_total = int(row_off[-1])
     # global CSR pointers over the concatenated levels
@@ -218,13 +211,13 @@ def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
             e_ab,
             e_ba,
             np.concatenate(p_ptr_g),
-            np.concatenate(p_cols),
+            np.concatenate([np.zeros(0, dtype=np.int64), *p_cols]),
             np.concatenate([*pas, np.full(entries - sum(len(a) for a in pas), -1)]),
             np.concatenate([*pdiags, np.full(level_rows[-1], -1)]),
             np.cumsum([0] + [len(t) // 3 for t in w_tris]),
-            np.concatenate(w_tris),
+            np.concatenate([np.zeros(0, dtype=np.int64), *w_tris]),
             np.cumsum([0] + [len(t) // 3 for t in c_tris]),
-            np.concatenate(c_tris),
+            np.concatenate([np.zeros(0, dtype=np.int64), *c_tris]),
         ]
     )
-    return Hierarchy(hi, levels, rows_total, entries, p0, w0, level_rows[-1])
+    return Hierarchy(hi, levels, rows_total, entries, p0, w0, level_rows[-1] if levels > 1 else 0)

@@ -21,33 +21,6 @@ _jit = numba.njit(
 
 
 @_jit
-def invert_blocks(diag, free, inv):  # pragma: no cover - compiled
-    """inv[i] = diag[i]^-1 (3x3 by cofactors), 0 for pinned particles (the filter)."""
-    n = diag.shape[0]
-    for i in range(n):
-        if free[i] == 0.0:
-            for r in range(3):
-                for s in range(3):
-                    inv[i, r, s] = 0.0
-            continue
-        a = diag[i]
-        c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
-        c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
-        c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
-        det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
-        g = 1.0 / det
-        inv[i, 0, 0] = c00 * g
-        inv[i, 1, 0] = c01 * g
-        inv[i, 2, 0] = c02 * g
-        inv[i, 0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * g
-        inv[i, 1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * g
-        inv[i, 2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * g
-        inv[i, 0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * g
-        inv[i, 1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * g
-        inv[i, 2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * g
-
-
-@_jit
 def aggregate_kernel(ptr, nbr, active):  # pragma: no cover - compiled
     """The aggregates of :func:`particlesim.fast.implicit_hierarchy.aggregate` for the graph
     in CSR (ptr (n + 1,), nbr): (agg (n,), count)."""
@@ -76,11 +49,6 @@ def aggregate_kernel(ptr, nbr, active):  # pragma: no cover - compiled
 
 
 @_jit
-def _slot(hi, k):  # pragma: no cover - compiled
-    return hi[hi[2 * k] : hi[2 * k + 1]]
-
-
-@_jit
 def _invert3(a, out):  # pragma: no cover - compiled
     """out = a^-1 (3x3, by cofactors)."""
     c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
@@ -106,21 +74,21 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
     from the last linearization's vector), P = (I - w D^-1 A) T, W = A P, A_{l+1} = P^T W;
     the coarsest level's dense Cholesky factor into ``lc``. Returns False when that level is
     not positive definite (the V-cycle then smooths it with block Jacobi instead)."""
-    meta = _slot(hi, 0)
+    meta = hi[hi[0] : hi[1]]
     levels, rows, entries, np_ = meta[0], meta[1], meta[2], meta[3]
-    row_off = _slot(hi, 1)
-    a_ptr = _slot(hi, 2)
-    a_col = _slot(hi, 3)
-    e_diag = _slot(hi, 4)
-    e_ab = _slot(hi, 5)
-    e_ba = _slot(hi, 6)
-    p_ptr = _slot(hi, 7)
-    pa = _slot(hi, 9)
-    pdiag = _slot(hi, 10)
-    w_off = _slot(hi, 11)
-    w_tri = _slot(hi, 12)
-    c_off = _slot(hi, 13)
-    c_tri = _slot(hi, 14)
+    row_off = hi[hi[2] : hi[3]]
+    a_ptr = hi[hi[4] : hi[5]]
+    a_col = hi[hi[6] : hi[7]]
+    e_diag = hi[hi[8] : hi[9]]
+    e_ab = hi[hi[10] : hi[11]]
+    e_ba = hi[hi[12] : hi[13]]
+    p_ptr = hi[hi[14] : hi[15]]
+    pa = hi[hi[18] : hi[19]]
+    pdiag = hi[hi[20] : hi[21]]
+    w_off = hi[hi[22] : hi[23]]
+    w_tri = hi[hi[24] : hi[25]]
+    c_off = hi[hi[26] : hi[27]]
+    c_tri = hi[hi[28] : hi[29]]
     blk = hb[:entries]
     dinv = hb[entries : entries + rows]
     pb = hb[entries + rows : entries + rows + np_]
@@ -222,6 +190,8 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
                 for c in range(3):
                     acc = pb[pe, 0, r] * wb[we, 0, c] + pb[pe, 1, r] * wb[we, 1, c]
                     blk[ce, r, c] += acc + pb[pe, 2, r] * wb[we, 2, c]
+    if levels == 1:
+        return False  # block Jacobi
     # the coarsest level: dense, symmetrized, Cholesky (lower) in place
     r0, r1 = row_off[levels - 1], row_off[levels]
     m = lc.shape[0]
@@ -252,49 +222,41 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
 
 
 @_jit
-def _sweep(a_ptr, a_col, e_diag, blk, dinv, r0, r1, x, b, forward):  # pragma: no cover
-    """One block Gauss-Seidel sweep over rows r0..r1-1 (forward or backward) of x for b."""
+def _sweep(a_ptr, a_col, blk, dinv, r0, r1, x, b, forward):  # pragma: no cover - compiled
+    """One block Gauss-Seidel sweep over rows r0..r1-1 (forward or backward) of x for b, in
+    residual form: x_i += D_i^-1 (b_i - sum_j A_ij x_j), the diagonal block included."""
     for t in range(r1 - r0):
         i = r0 + t if forward else r1 - 1 - t
-        ed = e_diag[i]
         a0, a1, a2 = b[i, 0], b[i, 1], b[i, 2]
         for e in range(a_ptr[i], a_ptr[i + 1]):
-            if e != ed:
-                j = r0 + a_col[e]
-                x0, x1, x2 = x[j, 0], x[j, 1], x[j, 2]
-                a0 -= blk[e, 0, 0] * x0 + blk[e, 0, 1] * x1 + blk[e, 0, 2] * x2
-                a1 -= blk[e, 1, 0] * x0 + blk[e, 1, 1] * x1 + blk[e, 1, 2] * x2
-                a2 -= blk[e, 2, 0] * x0 + blk[e, 2, 1] * x1 + blk[e, 2, 2] * x2
+            j = r0 + a_col[e]
+            x0, x1, x2 = x[j, 0], x[j, 1], x[j, 2]
+            a0 -= blk[e, 0, 0] * x0 + blk[e, 0, 1] * x1 + blk[e, 0, 2] * x2
+            a1 -= blk[e, 1, 0] * x0 + blk[e, 1, 1] * x1 + blk[e, 1, 2] * x2
+            a2 -= blk[e, 2, 0] * x0 + blk[e, 2, 1] * x1 + blk[e, 2, 2] * x2
         d = dinv[i]
-        for c in range(3):
-            x[i, c] = d[c, 0] * a0 + d[c, 1] * a1 + d[c, 2] * a2
+        x[i, 0] += d[0, 0] * a0 + d[0, 1] * a1 + d[0, 2] * a2
+        x[i, 1] += d[1, 0] * a0 + d[1, 1] * a1 + d[1, 2] * a2
+        x[i, 2] += d[2, 0] * a0 + d[2, 1] * a1 + d[2, 2] * a2
 
 
 @_jit
-def precondition(inv, hi, hb, hv, lc, mg, direct, r, s):  # pragma: no cover - compiled
-    """s = B r, returns r . s: block Jacobi (blockdiag(A)^-1, ``inv``) without multigrid,
-    else one V-cycle of the hierarchy (block Gauss-Seidel forward before and backward after
-    each coarse correction, the coarsest level solved by its Cholesky factor when ``direct``,
-    else smoothed like the others): symmetric and positive definite for CG."""
+def precondition(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - compiled
+    """s = B r (particle-major (n, 3) each), returns r . s: one V-cycle of the hierarchy
+    (block Gauss-Seidel forward before and backward after each coarse correction; the
+    coarsest level solved by its Cholesky factor when ``direct``, else by block Jacobi, which
+    for a one-level hierarchy is the whole preconditioner): symmetric and positive definite
+    for CG. Pinned particles have identity blocks and no couplings, and r is 0 there, so s is
+    0 there too."""
     n = r.shape[0]
-    if not mg:
-        rs = 0.0
-        for i in range(n):
-            r0, r1, r2 = r[i, 0], r[i, 1], r[i, 2]
-            s0 = inv[i, 0, 0] * r0 + inv[i, 0, 1] * r1 + inv[i, 0, 2] * r2
-            s1 = inv[i, 1, 0] * r0 + inv[i, 1, 1] * r1 + inv[i, 1, 2] * r2
-            s2 = inv[i, 2, 0] * r0 + inv[i, 2, 1] * r1 + inv[i, 2, 2] * r2
-            s[i, 0], s[i, 1], s[i, 2] = s0, s1, s2
-            rs += r0 * s0 + r1 * s1 + r2 * s2
-        return rs
-    meta = _slot(hi, 0)
+    meta = hi[hi[0] : hi[1]]
     levels, rows, entries, np_ = meta[0], meta[1], meta[2], meta[3]
-    row_off = _slot(hi, 1)
-    a_ptr = _slot(hi, 2)
-    a_col = _slot(hi, 3)
-    e_diag = _slot(hi, 4)
-    p_ptr = _slot(hi, 7)
-    p_col = _slot(hi, 8)
+    row_off = hi[hi[2] : hi[3]]
+    a_ptr = hi[hi[4] : hi[5]]
+    a_col = hi[hi[6] : hi[7]]
+    e_diag = hi[hi[8] : hi[9]]
+    p_ptr = hi[hi[14] : hi[15]]
+    p_col = hi[hi[16] : hi[17]]
     blk = hb[:entries]
     dinv = hb[entries : entries + rows]
     pb = hb[entries + rows : entries + rows + np_]
@@ -304,6 +266,7 @@ def precondition(inv, hi, hb, hv, lc, mg, direct, r, s):  # pragma: no cover - c
     for i in range(n):
         for c in range(3):
             b[i, c] = r[i, c]
+    forward = n > 0  # True, as a run-time bool: one compiled _sweep for both directions
     # down: smooth, restrict the residual
     for lev in range(levels - 1):
         r0, r1 = row_off[lev], row_off[lev + 1]
@@ -311,7 +274,7 @@ def precondition(inv, hi, hb, hv, lc, mg, direct, r, s):  # pragma: no cover - c
         for i in range(r0, r1):
             for c in range(3):
                 x[i, c] = 0.0
-        _sweep(a_ptr, a_col, e_diag, blk, dinv, r0, r1, x, b, True)
+        _sweep(a_ptr, a_col, blk, dinv, r0, r1, x, b, forward)
         for i in range(row_off[lev + 1], row_off[lev + 2]):
             for c in range(3):
                 b[i, c] = 0.0
@@ -362,7 +325,7 @@ def precondition(inv, hi, hb, hv, lc, mg, direct, r, s):  # pragma: no cover - c
                 a1 += pb[f, 1, 0] * y0 + pb[f, 1, 1] * y1 + pb[f, 1, 2] * y2
                 a2 += pb[f, 2, 0] * y0 + pb[f, 2, 1] * y1 + pb[f, 2, 2] * y2
             x[i, 0], x[i, 1], x[i, 2] = a0, a1, a2
-        _sweep(a_ptr, a_col, e_diag, blk, dinv, r0, r1, x, b, False)
+        _sweep(a_ptr, a_col, blk, dinv, r0, r1, x, b, not forward)
     rs = 0.0
     for i in range(n):
         for c in range(3):

@@ -80,7 +80,6 @@ def backward_euler_steps(
     ap = np.empty((n, 3))
     diag = np.empty((n, 3, 3))
     offd = np.empty((sp_i.shape[0], 3, 3))
-    inv = np.empty((n, 3, 3))
     for step in range(n_steps):
         k = k0 + step
         hk = h_last if k == n_total - 1 else h
@@ -125,7 +124,7 @@ def backward_euler_steps(
                         # m (F / m) with 1/m = 0 on pinned particles, like the numpy stepper
                         b[c, i] = hk * (m[i] * (F[c, i] * inv_m[i]) + kout[c, i])
             status = pcg(
-                diag, offd, inv, hi, hb, hv, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap,
+                diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap,
                 stats,
             )  # fmt: skip
             if status != 1 or mode != 0 or not first:
@@ -227,7 +226,6 @@ def midpoint_steps(
     ap = np.empty((n, 3))
     diag = np.empty((n, 3, 3))
     offd = np.empty((sp_i.shape[0], 3, 3))
-    inv = np.empty((n, 3, 3))
     for step in range(n_steps):
         k = k0 + step
         hk = h_last if k == n_total - 1 else h
@@ -279,7 +277,7 @@ def midpoint_steps(
                         d < 0, b, b, diag, offd,
                     )  # fmt: skip
                     status = pcg(
-                        diag, offd, inv, hi, hb, hv, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s,
+                        diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s,
                         p, ap, stats,
                     )  # fmt: skip
                     if status != 1 or mode != 0 or not first:
