@@ -49,12 +49,16 @@ def pcg(
     b_norm = math.sqrt(bb)
     if b_norm == 0.0:
         return 0
-    rs = precondition(hi, hb, hv, lc, direct, r, s)
-    for i in range(n):
-        for c in range(3):
-            p[i, c] = s[i, c] * free[i]
     zz = np.zeros((n, 3))
-    for _ in range(max_iter):
+    rs = 1.0
+    for it in range(max_iter):
+        # s = B r, p = s + beta p (one call site of the preconditioner: see the module doc)
+        rs_new = precondition(hi, hb, hv, lc, direct, r, s)
+        beta = rs_new / rs if it > 0 else 0.0
+        for i in range(n):
+            for c in range(3):
+                p[i, c] = s[i, c] + beta * p[i, c] if it > 0 else s[i, c] * free[i]
+        rs = rs_new
         matvec(diag, offd, sp_i, sp_j, free, p, ap)
         stats[1] += 1
         pap = 0.0
@@ -75,10 +79,4 @@ def pcg(
                 for i in range(n):
                     z[c, i] = zz[i, c]
             return 0
-        rs_new = precondition(hi, hb, hv, lc, direct, r, s)
-        beta = rs_new / rs
-        for i in range(n):
-            for c in range(3):
-                p[i, c] = s[i, c] + beta * p[i, c]
-        rs = rs_new
     return 2

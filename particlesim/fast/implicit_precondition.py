@@ -15,9 +15,9 @@ import numpy as np
 POWER_ITERATIONS = 2  # per linearization, from the last one's vector
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
-_jit = numba.njit(
-    cache=True, nogil=True, error_model="numpy", boundscheck=False, fastmath={"reassoc", "contract"}
-)
+_opts = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
+_opts["fastmath"] = {"reassoc", "contract"}
+_jit = numba.njit(**_opts)
 
 
 @_jit
@@ -46,24 +46,6 @@ def aggregate_kernel(ptr, nbr, active):  # pragma: no cover - compiled
                 agg[i] = count
                 count += 1
     return agg, count
-
-
-@_jit
-def _invert3(a, out):  # pragma: no cover - compiled
-    """out = a^-1 (3x3, by cofactors)."""
-    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
-    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
-    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
-    g = 1.0 / (a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02)
-    out[0, 0] = c00 * g
-    out[1, 0] = c01 * g
-    out[2, 0] = c02 * g
-    out[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * g
-    out[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * g
-    out[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * g
-    out[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * g
-    out[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * g
-    out[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * g
 
 
 @_jit
@@ -115,8 +97,22 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
                     blk[eb, r, c] -= sym
     for lev in range(levels):
         r0, r1 = row_off[lev], row_off[lev + 1]
-        for i in range(r0, r1):
-            _invert3(blk[e_diag[i]], dinv[i])
+        for i in range(r0, r1):  # D^-1 by cofactors
+            a = blk[e_diag[i]]
+            c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+            c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+            c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+            g = 1.0 / (a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02)
+            d = dinv[i]
+            d[0, 0] = c00 * g
+            d[1, 0] = c01 * g
+            d[2, 0] = c02 * g
+            d[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * g
+            d[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * g
+            d[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * g
+            d[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * g
+            d[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * g
+            d[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * g
         if lev == levels - 1:
             break
         # rho(D^-1 A) by power iteration (|y| / |x| of the last of a few)
@@ -195,9 +191,9 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
     # the coarsest level: dense, symmetrized, Cholesky (lower) in place
     r0, r1 = row_off[levels - 1], row_off[levels]
     m = lc.shape[0]
-    for a in range(m):
-        for b in range(m):
-            lc[a, b] = 0.0
+    for k in range(m):
+        for q in range(m):
+            lc[k, q] = 0.0
     for i in range(r0, r1):
         for e in range(a_ptr[i], a_ptr[i + 1]):
             j = a_col[e]
