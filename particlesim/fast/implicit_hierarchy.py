@@ -7,7 +7,7 @@ linearization with straight loops (no searching, no allocation).
 Smoothed aggregation (Vanek, Mandel & Brezina 1996): the free particles that springs join are
 grouped into aggregates (:func:`aggregate`); the tentative prolongator T maps an aggregate's three translations (the rigid
 translations, the near-null space of a spring network) onto its members; P = (I - w D^-1 A) T
-with D the 3x3 block diagonal, and A_{l+1} = P^T A_l P (Galerkin). Levels are built until
+with D the 3x3 block diagonal and w = 2/3, and A_{l+1} = P^T A_l P (Galerkin). Levels are built until
 about :data:`COARSEST` aggregates remain, whose operator is factored densely.
 
 Everything is packed into one int64 array (:class:`Hierarchy`): a header of (start, stop)
@@ -62,13 +62,11 @@ class Hierarchy:
 
     def work(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Float work arrays: blocks hb (entries + rows + p + w, 3, 3) (A, D^-1, P, W),
-        vectors hv (4 rows, 3) (x, b, residual, power-iteration vector), and the coarsest
-        level's dense factor (3 coarse, 3 coarse)."""
+        vectors hv (3 rows, 3) (x, b, a residual) and the coarsest level's dense factor
+        (3 coarse, 3 coarse)."""
         nb = self.entries + self.rows + self.p_entries + self.w_entries
-        hv = np.zeros((4 * self.rows, 3))
-        hv[3 * self.rows :] = 1.0  # the power iteration's start
         m = 3 * self.coarse
-        return np.zeros((nb, 3, 3)), hv, np.zeros((m, m))
+        return np.zeros((nb, 3, 3)), np.zeros((3 * self.rows, 3)), np.zeros((m, m))
 
 
 def _pack(arrays: list[np.ndarray]) -> np.ndarray:

@@ -84,7 +84,6 @@ def assemble(
     ub = np.zeros(3)
     ldot = np.zeros(3)
     kb = np.zeros((3, 3))
-    db = np.zeros((3, 3))
     lp = np.zeros(3)
     for e in range(fl_on.shape[0]):
         for i in range(n):
@@ -143,13 +142,12 @@ def assemble(
         for c in range(d):
             ub[c] /= safe
             rate += ub[c] * ldot[c]
-        texact = 1.0 - sp_r[p] / safe
-        t = texact
+        t = 1.0 - sp_r[p] / safe
         if definite and t < 0.0:
             t = 0.0
         k, cc = sp_k[p], sp_c[p]
-        # the exact K_p (for kout) and the operator's K_p (definite or exact);
-        # lp = l_dot^T (I - u u^T) / |l|
+        damp_x = cc != 0.0 and not definite  # the damping's position derivative, exact only
+        # the operator's K_p (definite or exact); lp = l_dot^T (I - u u^T) / |l|
         for s in range(d):
             acc = ldot[s]
             for c in range(d):
@@ -159,15 +157,11 @@ def assemble(
             for s in range(d):
                 uu = ub[r] * ub[s]
                 eye = 1.0 if r == s else 0.0
-                ke = -k * (texact * eye + (1.0 - texact) * uu)
-                kdamp = 0.0
-                if cc != 0.0:
-                    kdamp = -cc * (rate * (eye - uu) / safe + ub[r] * lp[s])
-                ke += kdamp
-                kop = ke if not definite else -k * (t * eye + (1.0 - t) * uu)
+                kop = -k * (t * eye + (1.0 - t) * uu)
+                if damp_x:
+                    kop -= cc * (rate * (eye - uu) / safe + ub[r] * lp[s])
                 kb[r, s] = kop
-                db[r, s] = -cc * uu
-                blk = -(tau * db[r, s] + t2 * kop)
+                blk = -(tau * (-cc * uu) + t2 * kop)
                 offd[p, r, s] = blk
                 diag[a, r, s] += blk
                 diag[b, r, s] += blk
