@@ -93,7 +93,8 @@ def aggregate(n: int, u: np.ndarray, v: np.ndarray, active: np.ndarray) -> tuple
     order = np.argsort(u * n + v, kind="stable")
     ptr = np.zeros(n + 1, dtype=np.int64)
     np.add.at(ptr, u + 1, 1)
-    agg, count = aggregate_kernel(np.cumsum(ptr), np.ascontiguousarray(v[order]), active)
+    agg = np.full(n, -1, dtype=np.int64)
+    count = aggregate_kernel(np.cumsum(ptr), np.ascontiguousarray(v[order]), active, agg)
     return agg, int(count)
 
 

@@ -34,7 +34,14 @@ import numba
 import numpy as np
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
-_jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+_jit = numba.njit(
+    cache=True,
+    nogil=True,
+    error_model="numpy",
+    boundscheck=False,
+    no_cpython_wrapper=True,  # called from compiled code only: no CPython or C wrappers
+    no_cfunc_wrapper=True,
+)
 
 
 @_jit

@@ -10,20 +10,20 @@ from __future__ import annotations
 import math
 
 import numba
-import numpy as np
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
 _opts = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
 _opts["fastmath"] = {"reassoc", "contract"}
 _jit = numba.njit(**_opts)
+# kernels only called from compiled code: no CPython or C wrappers to compile
+_inner = numba.njit(no_cpython_wrapper=True, no_cfunc_wrapper=True, **_opts)
 
 
 @_jit
-def aggregate_kernel(ptr, nbr, active):  # pragma: no cover - compiled
+def aggregate_kernel(ptr, nbr, active, agg):  # pragma: no cover - compiled
     """The aggregates of :func:`particlesim.fast.implicit_hierarchy.aggregate` for the graph
-    in CSR (ptr (n + 1,), nbr): (agg (n,), count)."""
+    in CSR (ptr (n + 1,), nbr) into agg (n,) (given all -1); returns their number."""
     n = active.shape[0]
-    agg = np.full(n, -1, dtype=np.int64)
     count = 0
     for i in range(n):
         if active[i] and agg[i] < 0:
@@ -43,10 +43,10 @@ def aggregate_kernel(ptr, nbr, active):  # pragma: no cover - compiled
             if agg[i] < 0:
                 agg[i] = count
                 count += 1
-    return agg, count
+    return count
 
 
-@_jit
+@_inner
 def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
     """The numbers of every level for the operator in (diag, offd) (see
     :mod:`particlesim.fast.implicit_hierarchy`): the fine operator's symmetric part in CSR
@@ -187,7 +187,7 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
     return True
 
 
-@_jit
+@_inner
 def _sweep(hi, hb, hv, o_ptr, o_col, o_dinv, o_b, r0, r1, forward):  # pragma: no cover
     """One block Gauss-Seidel sweep over rows r0..r1-1 (forward or backward) of x (the first
     vectors of ``hv``) for b (``hv`` from ``o_b``), in residual form:
@@ -207,7 +207,7 @@ def _sweep(hi, hb, hv, o_ptr, o_col, o_dinv, o_b, r0, r1, forward):  # pragma: n
         hv[i, 2] += hb[d, 2, 0] * a0 + hb[d, 2, 1] * a1 + hb[d, 2, 2] * a2
 
 
-@_jit
+@_inner
 def precondition(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - compiled
     """s = B r (particle-major (n, 3) each), returns r . s: one V-cycle of the hierarchy
     (block Gauss-Seidel forward before and backward after each coarse correction; the
