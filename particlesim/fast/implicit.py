@@ -180,6 +180,24 @@ class _CompiledImplicit:
         self.hb, self.hv, self.lc = hierarchy.work()
         self._warm_up()
 
+    def operator_products(self, vecs: FloatArray) -> tuple[FloatArray, FloatArray, bool]:
+        """The linear system of a step from the current state (tau = h, this stepper's
+        Jacobian: definite for ``jacobian: definite``, else exact) applied to ``vecs``
+        (k, n, 3), particle-major: (A vecs, B vecs, whether the coarsest level of the
+        preconditioner B was factored). For tests and diagnostics; compiles on first use."""
+        from particlesim.fast.implicit_cg import operator_products
+
+        st: Any = self
+        vecs = np.ascontiguousarray(vecs, dtype=np.float64)
+        out_a, out_b = np.zeros_like(vecs), np.zeros_like(vecs)
+        hb, hv, lc = self.hb.copy(), self.hv.copy(), self.lc.copy()
+        x, v = np.ascontiguousarray(self.y[0]), np.ascontiguousarray(self.y[1])
+        direct = operator_products(
+            x, v, float(st.h), self.c_mode == 2, self.c_m, self.c_free, *self.prog[1:],
+            self.hi, hb, hv, lc, vecs, out_a, out_b,
+        )  # fmt: skip
+        return out_a, out_b, bool(direct)
+
     def _warm_up(self) -> None:
         """Compile (or load from numba's cache) on a copy, so that cost is set-up time."""
         y, out = self.y.copy(), self.out.copy()

@@ -12,7 +12,7 @@ import math
 import numba
 import numpy as np
 
-from particlesim.fast.implicit_operator import matvec
+from particlesim.fast.implicit_operator import assemble, matvec
 from particlesim.fast.implicit_precondition import multigrid_setup, precondition
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
@@ -80,3 +80,27 @@ def pcg(
                     z[c, i] = zz[i, c]
             return 0
     return 2
+
+
+@_jit
+def operator_products(
+    x, v, tau, definite, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r, sp_i,
+    sp_j, sp_k, sp_c, sp_r, hi, hb, hv, lc, vecs, out_a, out_b,
+):  # fmt: skip  # pragma: no cover - compiled
+    """For tests and diagnostics (compiled only when called): A(tau) assembled at (x, v) (the
+    ``definite`` Jacobian, else the exact one) and its preconditioner B applied to each of
+    ``vecs`` (k, n, 3) particle-major: out_a[k] = A vecs[k], out_b[k] = B vecs[k]. Returns
+    whether the coarsest level was factored."""
+    d, n = x.shape
+    diag = np.empty((n, 3, 3))
+    offd = np.empty((sp_i.shape[0], 3, 3))
+    none = d < 0  # False, as a run-time bool (see implicit_operator.assemble)
+    assemble(
+        x, v, tau, definite, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r,
+        sp_i, sp_j, sp_k, sp_c, sp_r, none, x, x, diag, offd,
+    )  # fmt: skip
+    direct = multigrid_setup(diag, offd, hi, hb, hv, lc)
+    for k in range(vecs.shape[0]):
+        matvec(diag, offd, sp_i, sp_j, free, vecs[k], out_a[k])
+        precondition(hi, hb, hv, lc, direct, vecs[k], out_b[k])
+    return direct

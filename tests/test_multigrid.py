@@ -1,0 +1,167 @@
+"""The implicit solvers' multigrid preconditioner (fast/implicit_hierarchy.py,
+fast/implicit_precondition.py) on cloths: a symmetric positive definite operator close to A^-1,
+and CG through it reaching the requested tolerance in the true residual."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from particlesim.build import load
+from particlesim.fast.implicit_hierarchy import aggregate, build_hierarchy
+from particlesim.implementation import Engine
+from particlesim.solvers.implicit import BackwardEulerStepper
+
+
+def cloth_text(n: int, jacobian: str = "definite", cg_tol: float = 1e-8) -> str:
+    """An n x n hanging cloth like the benchmark's (structural and shear springs, 1 kg),
+    two corners pinned, gravity and a light wind, backward Euler at h = 1/60 s."""
+    return f"""
+name: cloth{n}
+duration: 10.0
+h: 0.016666666666666666
+solver: {{name: backward_euler, jacobian: {jacobian}, cg_tol: {cg_tol}}}
+particles:
+  - lattice: {{name: cloth, shape: [{n}, {n}], origin: [-0.5, 0.0, 0.0],
+               span: [[1.0, 0.0, 0.0], [0.0, 0.3, -0.954]], total_mass: 1.0,
+               fixed: [[0, 0], [-1, 0]]}}
+forces:
+  - {{type: gravity, g: [0.0, 0.0, -9.81]}}
+  - {{type: spring, topology: {{lattice: cloth, links: [structural, shear]}}, k: 2000.0,
+     damping: 0.5}}
+  - {{type: wind, velocity: [0.0, 1.0, 0.0], k: 0.0004}}
+"""
+
+
+def swung(n: int, steps: int, **kw):
+    """The compiled backward Euler stepper of the cloth after ``steps`` steps (swinging,
+    folded), and its setup."""
+    setup = load(cloth_text(n, **kw), text=True)
+    setup.engine = Engine("compiled")
+    stepper = setup.make_stepper()
+    stepper.advance(steps)
+    assert stepper.failure is None
+    return setup, stepper
+
+
+def test_aggregates_of_a_lattice_are_roots_with_their_neighbours():
+    """Standard aggregation on a 12 x 12 lattice with diagonals (8 neighbours): roots 3 apart,
+    each with its whole neighbourhood (3 x 3 patches, 2 x 2 at a corner); the inactive node
+    is left out; leftovers join a neighbour (a far-edge aggregate grows to at most 16 here);
+    every aggregate is connected."""
+    n = 12
+    idx = np.arange(n * n).reshape(n, n)
+    pairs = [
+        (idx[:-1].ravel(), idx[1:].ravel()),
+        (idx[:, :-1].ravel(), idx[:, 1:].ravel()),
+        (idx[:-1, :-1].ravel(), idx[1:, 1:].ravel()),
+        (idx[:-1, 1:].ravel(), idx[1:, :-1].ravel()),
+    ]
+    u = np.concatenate([p[0] for p in pairs] + [p[1] for p in pairs])
+    v = np.concatenate([p[1] for p in pairs] + [p[0] for p in pairs])
+    active = np.ones(n * n, dtype=bool)
+    active[-1] = False
+    agg, count = aggregate(n * n, u, v, active)
+    assert agg[-1] == -1 and (agg[:-1] >= 0).all()
+    sizes = np.bincount(agg[:-1], minlength=count)
+    assert count <= n * n // 4 and sizes.max() <= 16
+    grid = agg.reshape(n, n)
+    assert (grid[:2, :2] == grid[0, 0]).all() and (grid[:2, 2:5] == grid[0, 3]).all()
+    assert (grid[2:5, 2:5] == grid[3, 3]).all()
+    for g in range(count):  # connected: grown from one member through the edges
+        members = set(np.flatnonzero(agg == g).tolist())
+        seen, todo = set(), [min(members)]
+        while todo:
+            i = todo.pop()
+            if i in seen:
+                continue
+            seen.add(i)
+            todo.extend(int(j) for j in v[u == i] if int(j) in members)
+        assert seen == members
+
+
+def test_hierarchy_coarsens_and_leaves_pinned_particles_out():
+    setup = load(cloth_text(24), text=True)
+    springs = setup.system.forces[1]
+    free = (~setup.system.fixed).astype(float)
+    h = build_hierarchy(setup.system.n, springs.i, springs.j, free)
+    assert h.levels >= 3
+    assert 0 < h.coarse <= 40
+    # a cloth without enough particles is block Jacobi (one level)
+    small = load(cloth_text(6), text=True)
+    sp = small.system.forces[1]
+    assert build_hierarchy(small.system.n, sp.i, sp.j, np.ones(small.system.n)).levels == 1
+
+
+@pytest.fixture(scope="module")
+def dense_16():
+    """A and B as dense matrices on the free coordinates of a swung 16 x 16 cloth."""
+    _, stepper = swung(16, 30)
+    n = stepper.system.n
+    free = ~stepper.system.fixed
+    cols = np.flatnonzero(np.repeat(free, 3))  # particle-major coordinates i*3 + c
+    eye = np.zeros((len(cols), n, 3))
+    eye.reshape(len(cols), -1)[np.arange(len(cols)), cols] = 1.0
+    a, b, direct = stepper.operator_products(eye)
+    A = a.reshape(len(cols), -1)[:, cols].T
+    B = b.reshape(len(cols), -1)[:, cols].T
+    return A, B, direct
+
+
+def test_preconditioner_is_symmetric_positive_definite(dense_16):
+    A, B, direct = dense_16
+    assert direct  # the coarsest level was factored
+    assert np.abs(A - A.T).max() <= 1e-13 * np.abs(A).max()  # definite Jacobian: symmetric
+    assert np.abs(B - B.T).max() <= 1e-12 * np.abs(B).max()
+    assert np.linalg.eigvalsh(0.5 * (B + B.T)).min() > 0.0
+
+
+def test_preconditioned_operator_is_well_conditioned(dense_16):
+    """The eigenvalues of B A (those of L^T A L, B = L L^T) lie in (0, 1] and their
+    spread is small: kappa(B A) <= 8 where block Jacobi alone has hundreds (checked too)."""
+    A, B, _ = dense_16
+    L = np.linalg.cholesky(0.5 * (B + B.T))
+    lam = np.linalg.eigvalsh(L.T @ A @ L)
+    assert lam.min() > 0.0
+    assert lam.max() <= 1.0 + 1e-10  # a symmetric V-cycle: 0 < lambda(B A) <= 1
+    assert lam.max() / lam.min() <= 8.0  # 3.95 measured
+    # the same cloth with block Jacobi (3x3 diagonal blocks of A inverted)
+    blocks = np.zeros_like(A)
+    for i in range(0, A.shape[0], 3):
+        blocks[i : i + 3, i : i + 3] = np.linalg.inv(A[i : i + 3, i : i + 3])
+    Lj = np.linalg.cholesky(blocks)
+    lam_j = np.linalg.eigvalsh(Lj.T @ A @ Lj)
+    assert lam_j.max() / lam_j.min() > 40 * lam.max() / lam.min()
+
+
+@pytest.mark.parametrize("jacobian", ["definite", "auto"])
+def test_cg_reaches_the_requested_tolerance_in_the_true_residual(jacobian):
+    """Each compiled step's dv solves A dv = b to |A dv - b| <= cg_tol |b|, with A and b from
+    the numpy implementation (matrix-free, the forces' own Jacobian products); and CG needs
+    few iterations per step on a 24 x 24 cloth at cg_tol 1e-8."""
+    tol = 1e-8
+    setup, stepper = swung(24, 5, jacobian=jacobian, cg_tol=tol)
+    reference = BackwardEulerStepper(
+        setup.system, stepper.y.copy(), 0.0, 10.0, stepper.h, jacobian=jacobian
+    )
+    free = (~setup.system.fixed).astype(float)[None, :]
+    worst = 0.0
+    its0, steps0 = stepper.stats["cg_iterations"], stepper.steps
+    for _ in range(8):
+        x0, v0 = stepper.y[0].copy(), stepper.y[1].copy()
+        retries = stepper.stats.get("definite_retries", 0)
+        stepper.advance(1)
+        # after negative curvature (auto) the step solved with the definite Jacobian
+        retried = stepper.stats.get("definite_retries", 0) > retries
+        dv = stepper.y[1] - v0
+        h = stepper.h
+        acc = np.empty_like(x0)
+        setup.system.accelerate(x0, v0, acc)
+        definite = jacobian == "definite"
+        zero = np.zeros_like(v0)
+        b = h * (setup.system.m * acc + reference.jvp(x0, v0, h * v0, zero, definite)) * free
+        residual = reference.apply_A(x0, v0, h, dv, definite or retried) * free - b
+        worst = max(worst, float(np.linalg.norm(residual) / np.linalg.norm(b)))
+    assert worst <= tol
+    per_step = (stepper.stats["cg_iterations"] - its0) / (stepper.steps - steps0)
+    assert per_step <= 40
