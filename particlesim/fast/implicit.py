@@ -3,11 +3,12 @@ call into :mod:`particlesim.fast.implicit_steps` (no Python in the step).
 
 The linear algebra was chosen by measurement (``benchmarks/bench_cloth.py``, README): the
 operator A = M - tau D - tau^2 K is *assembled* once per linearization into 3x3 blocks (one per
-particle, one per spring) and solved by conjugate gradients with a block-Jacobi (3x3)
-preconditioner. Against the matrix-free numpy solver (two scatter passes per product through
-the forces' jvp) a product costs one pass over the stored blocks, and the block preconditioner
-takes each particle's coupled directions into account, which cuts the CG iterations of a cloth
-several-fold against the M^-1 (or diagonal Jacobi) one.
+particle, one per spring) and solved by conjugate gradients preconditioned by one V-cycle of
+smoothed-aggregation multigrid (:mod:`particlesim.fast.implicit_hierarchy`, its structure
+built once per run; block Jacobi for fewer than 64 particles with springs). Against the
+matrix-free numpy solver (two scatter passes per product through the forces' jvp) a product
+costs one pass over the stored blocks; the multigrid cuts the CG iterations of a 64 x 64 cloth
+from ~260 (block Jacobi with a 48-aggregate coarse correction) to ~40 per step.
 
 :func:`implicit_program` re-expresses a System as flat arrays by force kind (exact classes only:
 a force this module does not know makes the scene :class:`Unsupported`, and the numpy stepper
@@ -267,7 +268,7 @@ class _CompiledImplicit:
 
 class CompiledBackwardEulerStepper(_CompiledImplicit, BackwardEulerStepper):
     """Compiled linearized backward Euler (Baraff & Witkin 1998): one force evaluation, one
-    assembly and one block-Jacobi PCG solve per step."""
+    assembly and one multigrid-preconditioned CG solve per step."""
 
     def __init__(self, *args: Any, **kwargs: Any):
         BackwardEulerStepper.__init__(self, *args, **kwargs)
@@ -293,7 +294,7 @@ class CompiledBackwardEulerStepper(_CompiledImplicit, BackwardEulerStepper):
 
 class CompiledImplicitMidpointStepper(_CompiledImplicit, ImplicitMidpointStepper):
     """Compiled implicit midpoint rule: Newton iterations, each one assembly and one
-    block-Jacobi PCG solve (or fixed-point iterations)."""
+    multigrid-preconditioned CG solve (or fixed-point iterations)."""
 
     def __init__(self, *args: Any, **kwargs: Any):
         ImplicitMidpointStepper.__init__(self, *args, **kwargs)

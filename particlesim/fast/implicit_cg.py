@@ -1,5 +1,5 @@
 """The linear solve of the implicit solvers (compiled, numba): A(tau) z = b by conjugate
-gradients with the two-level preconditioner of :mod:`particlesim.fast.implicit_precondition`.
+gradients with the multigrid preconditioner of :mod:`particlesim.fast.implicit_precondition`.
 The retry on the definite Jacobian after negative curvature is the steps' (see
 :mod:`particlesim.fast.implicit_steps`): one call site of ``assemble`` and of :func:`pcg` per
 step kernel, because numba re-optimizes a callee's code inside every caller it is linked into.

@@ -1,8 +1,10 @@
-"""The two-level preconditioner of the implicit solvers' conjugate gradients (compiled, numba):
-block Jacobi (each particle's 3x3 block of A inverted) plus a coarse correction on aggregates of
-spring-connected particles (piecewise-constant translations, the Galerkin coarse matrix factored
-by Cholesky). Vectors are particle-major (n, 3); pinned particles (``free`` = 0) get a zero
-block, so the preconditioned vectors are 0 there (see :mod:`particlesim.fast.implicit_operator`).
+"""The multigrid preconditioner of the implicit solvers' conjugate gradients (compiled, numba): per
+linearization, the numbers of every level of the hierarchy built once per run by
+:mod:`particlesim.fast.implicit_hierarchy` (the fine operator's symmetric part, block-diagonal
+inverses, smoothed prolongators, Galerkin coarse operators, the coarsest level's Cholesky factor),
+and one V-cycle per CG iteration. Vectors are particle-major (n, 3); pinned particles
+(``free`` = 0) have identity blocks and no couplings, and every CG vector is 0 there (see
+:mod:`particlesim.fast.implicit_operator`).
 """
 
 from __future__ import annotations
