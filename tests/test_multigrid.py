@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import particlesim.fast.implicit_hierarchy as hierarchy
 from particlesim.build import load
 from particlesim.fast.implicit_hierarchy import aggregate, build_hierarchy
 from particlesim.implementation import Engine
@@ -35,10 +36,17 @@ forces:
 
 def swung(n: int, steps: int, **kw):
     """The compiled backward Euler stepper of the cloth after ``steps`` steps (swinging,
-    folded), and its setup."""
+    folded), and its setup; multigrid however small the cloth (the scenes below
+    MULTIGRID_MIN particles use block Jacobi)."""
     setup = load(cloth_text(n, **kw), text=True)
     setup.engine = Engine("compiled")
-    stepper = setup.make_stepper()
+    saved = hierarchy.MULTIGRID_MIN
+    hierarchy.MULTIGRID_MIN = 64
+    try:
+        stepper = setup.make_stepper()
+    finally:
+        hierarchy.MULTIGRID_MIN = saved
+    assert stepper.lc.ndim == 2  # multigrid
     stepper.advance(steps)
     assert stepper.failure is None
     return setup, stepper
@@ -78,6 +86,15 @@ def test_aggregates_of_a_lattice_are_roots_with_their_neighbours():
             seen.add(i)
             todo.extend(int(j) for j in v[u == i] if int(j) in members)
         assert seen == members
+
+
+def test_small_scenes_use_block_jacobi_large_ones_multigrid():
+    for n, kind in ((16, 1), (48, 2)):
+        setup = load(cloth_text(n), text=True)
+        springs = setup.system.forces[1]
+        free = (~setup.system.fixed).astype(float)
+        hi, hb, hv, lc = hierarchy.preconditioner_arrays(setup.system.n, springs.i, springs.j, free)
+        assert lc.ndim == kind
 
 
 def test_hierarchy_coarsens_and_leaves_pinned_particles_out():

@@ -5,7 +5,8 @@ The linear algebra was chosen by measurement (``benchmarks/bench_cloth.py``, REA
 operator A = M - tau D - tau^2 K is *assembled* once per linearization into 3x3 blocks (one per
 particle, one per spring) and solved by conjugate gradients preconditioned by one V-cycle of
 smoothed-aggregation multigrid (:mod:`particlesim.fast.implicit_hierarchy`, its structure
-built once per run; block Jacobi for fewer than 64 particles with springs). Against the
+built once per run) from 2048 particles with springs on, block Jacobi below (where it is as
+fast, and the scene then compiles no multigrid). Against the
 matrix-free numpy solver (two scatter passes per product through the forces' jvp) a product
 costs one pass over the stored blocks; the multigrid cuts the CG iterations of a 64 x 64 cloth
 from ~260 (block Jacobi with a 48-aggregate coarse correction) to ~40 per step.
@@ -22,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from particlesim.fast.implicit_hierarchy import build_hierarchy
+from particlesim.fast.implicit_hierarchy import preconditioner_arrays
 from particlesim.fast.plan import Unsupported  # the chooser then runs the numpy stepper
 from particlesim.forces.anchor import Anchor
 from particlesim.forces.drag import LinearDrag
@@ -174,11 +175,9 @@ class _CompiledImplicit:
         self.c_stats = np.zeros(4, dtype=np.int64)
         self.c_energy = np.zeros(2)
         self.c_mode = JACOBIAN_MODES[self.jacobian]  # type: ignore[attr-defined]
-        hierarchy = build_hierarchy(
+        self.hi, self.hb, self.hv, self.lc = preconditioner_arrays(
             self.system.n, self.program.sp_i, self.program.sp_j, self.c_free
         )
-        self.hi = hierarchy.hi
-        self.hb, self.hv, self.lc = hierarchy.work()
         self._warm_up()
 
     def operator_products(self, vecs: FloatArray) -> tuple[FloatArray, FloatArray, bool]:
@@ -186,8 +185,9 @@ class _CompiledImplicit:
         Jacobian: definite for ``jacobian: definite``, else exact) applied to ``vecs``
         (k, n, 3), particle-major: (A vecs, B vecs, whether the coarsest level of the
         preconditioner B was factored). For tests and diagnostics; compiles on first use."""
-        from particlesim.fast.implicit_cg import operator_products
+        from particlesim.fast.implicit_cg import operator_products as kernel
 
+        operator_products: Any = kernel
         st: Any = self
         vecs = np.ascontiguousarray(vecs, dtype=np.float64)
         out_a, out_b = np.zeros_like(vecs), np.zeros_like(vecs)

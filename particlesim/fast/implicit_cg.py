@@ -13,7 +13,7 @@ import numba
 import numpy as np
 
 from particlesim.fast.implicit_operator import assemble, matvec
-from particlesim.fast.implicit_precondition import multigrid_setup, precondition
+from particlesim.fast.implicit_precondition import apply, prepare
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
@@ -36,7 +36,7 @@ def pcg(
     positive definite), 2 no convergence in ``max_iter``.
     """
     d, n = b.shape
-    direct = multigrid_setup(diag, offd, hi, hb, hv, lc)
+    direct = prepare(diag, offd, hi, hb, hv, lc)
     bb = 0.0
     for i in range(n):
         for c in range(3):
@@ -53,7 +53,7 @@ def pcg(
     rs = 1.0
     for it in range(max_iter):
         # s = B r, p = s + beta p (one call site of the preconditioner: see the module doc)
-        rs_new = precondition(hi, hb, hv, lc, direct, r, s)
+        rs_new = apply(hi, hb, hv, lc, direct, r, s)
         beta = rs_new / rs if it > 0 else 0.0
         for i in range(n):
             for c in range(3):
@@ -99,8 +99,8 @@ def operator_products(
         x, v, tau, definite, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r,
         sp_i, sp_j, sp_k, sp_c, sp_r, none, x, x, diag, offd,
     )  # fmt: skip
-    direct = multigrid_setup(diag, offd, hi, hb, hv, lc)
+    direct = prepare(diag, offd, hi, hb, hv, lc)
     for k in range(vecs.shape[0]):
         matvec(diag, offd, sp_i, sp_j, free, vecs[k], out_a[k])
-        precondition(hi, hb, hv, lc, direct, vecs[k], out_b[k])
+        apply(hi, hb, hv, lc, direct, vecs[k], out_b[k])
     return direct

@@ -10,11 +10,13 @@ results do not depend on the thread count.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
-_jit = numba.njit(
+_njit: Any = numba.njit  # its stubs do not list the wrapper options
+_jit = _njit(
     cache=True,
     nogil=True,
     error_model="numpy",

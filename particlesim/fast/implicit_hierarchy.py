@@ -22,7 +22,11 @@ import numpy as np
 
 COARSEST = 40  # at most this many aggregates on the coarsest (densely factored) level
 MAX_LEVELS = 8
-MIN_PARTICLES = 64  # fewer free particles joined by springs: block Jacobi alone
+MIN_PARTICLES = 64  # fewer free particles joined by springs: one level (block Jacobi)
+# fewer free particles joined by springs: block Jacobi, and the scene compiles no multigrid;
+# measured (benchmarks/bench_cloth.py) the break-even lies between the 32 x 32 cloth (1024
+# particles: 6.5 ms per step either way) and the 64 x 64 one (4096: 32 ms against 53)
+MULTIGRID_MIN = 2048
 
 # the int slots (each an int64 array in the packed ``hi``; see the kernels for their use)
 (
@@ -67,6 +71,22 @@ class Hierarchy:
         nb = self.entries + self.rows + self.p_entries + self.w_entries
         m = 3 * self.coarse
         return np.zeros((nb, 3, 3)), np.zeros((3 * self.rows, 3)), np.zeros((m, m))
+
+
+def preconditioner_arrays(
+    n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The arrays (hi, hb, hv, lc) the compiled solve takes: a multigrid hierarchy and its work
+    arrays from :data:`MULTIGRID_MIN` free particles joined by springs on, else block Jacobi's
+    (hb (n, 3, 3) for the inverse blocks, lc 1-D: the kernels choose block Jacobi by it)."""
+    springy = np.zeros(n, dtype=bool)
+    ok = (free[sp_i] != 0) & (free[sp_j] != 0)
+    springy[sp_i[ok]] = True
+    springy[sp_j[ok]] = True
+    if int(springy.sum()) < MULTIGRID_MIN:
+        return np.zeros(1, dtype=np.int64), np.zeros((n, 3, 3)), np.zeros((0, 3)), np.zeros(0)
+    h = build_hierarchy(n, sp_i, sp_j, free)
+    return (h.hi, *h.work())
 
 
 def _pack(arrays: list[np.ndarray]) -> np.ndarray:
