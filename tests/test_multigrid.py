@@ -46,7 +46,7 @@ def swung(n: int, steps: int, **kw):
         stepper = setup.make_stepper()
     finally:
         hierarchy.MULTIGRID_MIN = saved
-    assert stepper.lc.ndim == 2  # multigrid
+    assert stepper.hv.ndim == 2  # multigrid
     stepper.advance(steps)
     assert stepper.failure is None
     return setup, stepper
@@ -94,7 +94,7 @@ def test_small_scenes_use_block_jacobi_large_ones_multigrid():
         springs = setup.system.forces[1]
         free = (~setup.system.fixed).astype(float)
         hi, hb, hv, lc = hierarchy.preconditioner_arrays(setup.system.n, springs.i, springs.j, free)
-        assert lc.ndim == kind
+        assert hv.ndim == kind
 
 
 def test_hierarchy_coarsens_and_leaves_pinned_particles_out():

@@ -36,7 +36,7 @@ def pcg(
     positive definite), 2 no convergence in ``max_iter``.
     """
     d, n = b.shape
-    direct = prepare(diag, offd, hi, hb, hv, lc)
+    direct = prepare(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc)
     bb = 0.0
     for i in range(n):
         for c in range(3):
@@ -99,7 +99,7 @@ def operator_products(
         x, v, tau, definite, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r,
         sp_i, sp_j, sp_k, sp_c, sp_r, none, x, x, diag, offd,
     )  # fmt: skip
-    direct = prepare(diag, offd, hi, hb, hv, lc)
+    direct = prepare(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc)
     for k in range(vecs.shape[0]):
         matvec(diag, offd, sp_i, sp_j, free, vecs[k], out_a[k])
         apply(hi, hb, hv, lc, direct, vecs[k], out_b[k])

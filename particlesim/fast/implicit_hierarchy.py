@@ -23,9 +23,10 @@ import numpy as np
 COARSEST = 40  # at most this many aggregates on the coarsest (densely factored) level
 MAX_LEVELS = 8
 MIN_PARTICLES = 64  # fewer free particles joined by springs: one level (block Jacobi)
-# fewer free particles joined by springs: block Jacobi, and the scene compiles no multigrid;
-# measured (benchmarks/bench_cloth.py) the break-even lies between the 32 x 32 cloth (1024
-# particles: 6.5 ms per step either way) and the 64 x 64 one (4096: 32 ms against 53)
+# fewer free particles joined by springs: the two-level block Jacobi, and the scene compiles
+# no multigrid (whose kernels take seconds to compile); measured (benchmarks/bench_cloth.py):
+# the 32 x 32 cloth (1024 particles) 6.4 ms per step with it, 5.0 with multigrid, the 64 x 64
+# one (4096) 53 against 32
 MULTIGRID_MIN = 2048
 
 # the int slots (each an int64 array in the packed ``hi``; see the kernels for their use)
@@ -77,14 +78,17 @@ def preconditioner_arrays(
     n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The arrays (hi, hb, hv, lc) the compiled solve takes: a multigrid hierarchy and its work
-    arrays from :data:`MULTIGRID_MIN` free particles joined by springs on, else block Jacobi's
-    (hb (n, 3, 3) for the inverse blocks, lc 1-D: the kernels choose block Jacobi by it)."""
+    arrays from :data:`MULTIGRID_MIN` free particles joined by springs on, else those of the
+    two-level block Jacobi of :mod:`particlesim.fast.implicit_twolevel` (hv 1-D: the kernels
+    choose by it)."""
     springy = np.zeros(n, dtype=bool)
     ok = (free[sp_i] != 0) & (free[sp_j] != 0)
     springy[sp_i[ok]] = True
     springy[sp_j[ok]] = True
     if int(springy.sum()) < MULTIGRID_MIN:
-        return np.zeros(1, dtype=np.int64), np.zeros((n, 3, 3)), np.zeros((0, 3)), np.zeros(0)
+        from particlesim.fast.implicit_twolevel import coarse_space
+
+        return coarse_space(n, sp_i, sp_j, free)
     h = build_hierarchy(n, sp_i, sp_j, free)
     return (h.hi, *h.work())
 

@@ -15,6 +15,9 @@ from typing import Any
 import numba
 from numba.extending import overload
 
+from particlesim.fast.implicit_twolevel import coarse_setup, invert_blocks
+from particlesim.fast.implicit_twolevel import precondition as two_level_apply
+
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
 _opts = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
 _opts["fastmath"] = {"reassoc", "contract"}
@@ -308,49 +311,11 @@ def precondition(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - compiled
     return rs
 
 
-@_inner
-def jacobi_setup(diag, inv):  # pragma: no cover - compiled
-    """inv (n, 3, 3) = the inverses of the symmetric parts of A's diagonal blocks (by
-    cofactors; pinned particles have identity blocks)."""
-    for i in range(diag.shape[0]):
-        a = diag[i]
-        s01 = 0.5 * (a[0, 1] + a[1, 0])
-        s02 = 0.5 * (a[0, 2] + a[2, 0])
-        s12 = 0.5 * (a[1, 2] + a[2, 1])
-        c00 = a[1, 1] * a[2, 2] - s12 * s12
-        c01 = s12 * s02 - s01 * a[2, 2]
-        c02 = s01 * s12 - a[1, 1] * s02
-        g = 1.0 / (a[0, 0] * c00 + s01 * c01 + s02 * c02)
-        inv[i, 0, 0] = c00 * g
-        inv[i, 0, 1] = c01 * g
-        inv[i, 1, 0] = c01 * g
-        inv[i, 0, 2] = c02 * g
-        inv[i, 2, 0] = c02 * g
-        inv[i, 1, 1] = (a[0, 0] * a[2, 2] - s02 * s02) * g
-        c12 = (s01 * s02 - a[0, 0] * s12) * g
-        inv[i, 1, 2] = c12
-        inv[i, 2, 1] = c12
-        inv[i, 2, 2] = (a[0, 0] * a[1, 1] - s01 * s01) * g
-
-
-@_inner
-def jacobi_apply(inv, r, s):  # pragma: no cover - compiled
-    """s = blockdiag(A)^-1 r (particle-major (n, 3)); returns r . s."""
-    rs = 0.0
-    for i in range(r.shape[0]):
-        r0, r1, r2 = r[i, 0], r[i, 1], r[i, 2]
-        s0 = inv[i, 0, 0] * r0 + inv[i, 0, 1] * r1 + inv[i, 0, 2] * r2
-        s1 = inv[i, 1, 0] * r0 + inv[i, 1, 1] * r1 + inv[i, 1, 2] * r2
-        s2 = inv[i, 2, 0] * r0 + inv[i, 2, 1] * r1 + inv[i, 2, 2] * r2
-        s[i, 0], s[i, 1], s[i, 2] = s0, s1, s2
-        rs += r0 * s0 + r1 * s1 + r2 * s2
-    return rs
-
-
-# The preconditioner a scene compiles is chosen by the type of ``lc``: a 2-D array (the
-# coarsest level's factor) is multigrid, a 1-D one block Jacobi. numba picks the overload while
-# typing, so a scene compiles only the one it runs (multigrid is most of the solve's code).
-def prepare(diag, offd, hi, hb, hv, lc):  # pragma: no cover - resolved by numba
+# The preconditioner a scene compiles is chosen by type: a 1-D ``hv`` is the two-level block
+# Jacobi of :mod:`particlesim.fast.implicit_twolevel` (the small scenes), a 2-D one multigrid.
+# numba picks the overload while typing, so a scene compiles only the one it runs (multigrid
+# is most of the solve's code).
+def prepare(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc):  # pragma: no cover - numba's
     """The preconditioner of A in (diag, offd); returns ``direct`` for :func:`apply`."""
     raise NotImplementedError("compiled only")
 
@@ -361,16 +326,16 @@ def apply(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - resolved by numba
 
 
 @overload(prepare)
-def _prepare(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
-    if lc.ndim == 1:
+def _prepare(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc):  # pragma: no cover - compiled
+    if hv.ndim == 1:  # hi: the aggregates, hb: the inverse blocks, lc: the coarse factor
 
-        def jacobi(diag, offd, hi, hb, hv, lc):
-            jacobi_setup(diag, hb)
-            return False
+        def two_level(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc):
+            invert_blocks(diag, free, hb)
+            return lc.shape[0] > 0 and coarse_setup(diag, offd, sp_i, sp_j, free, hi, lc)
 
-        return jacobi
+        return two_level
 
-    def multigrid(diag, offd, hi, hb, hv, lc):
+    def multigrid(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc):
         return multigrid_setup(diag, offd, hi, hb, hv, lc)
 
     return multigrid
@@ -378,12 +343,12 @@ def _prepare(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
 
 @overload(apply)
 def _apply(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - compiled
-    if lc.ndim == 1:
+    if hv.ndim == 1:
 
-        def jacobi(hi, hb, hv, lc, direct, r, s):
-            return jacobi_apply(hb, r, s)
+        def two_level(hi, hb, hv, lc, direct, r, s):
+            return two_level_apply(hb, hi, lc, direct, r, s, hv)
 
-        return jacobi
+        return two_level
 
     def multigrid(hi, hb, hv, lc, direct, r, s):
         return precondition(hi, hb, hv, lc, direct, r, s)
