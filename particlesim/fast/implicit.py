@@ -5,10 +5,10 @@ The linear algebra was chosen by measurement (``benchmarks/bench_cloth.py``, REA
 operator A = M - tau D - tau^2 K is *assembled* once per linearization into 3x3 blocks (one per
 particle, one per spring) and solved by conjugate gradients preconditioned by one V-cycle of
 smoothed-aggregation multigrid (:mod:`particlesim.fast.implicit_hierarchy`, its structure
-built once per run) from 2048 particles with springs on, block Jacobi below (where it is as
-fast, and the scene then compiles no multigrid). Against the
-matrix-free numpy solver (two scatter passes per product through the forces' jvp) a product
-costs one pass over the stored blocks; the multigrid cuts the CG iterations of a 64 x 64 cloth
+built once per run) from 1024 particles with springs on; below, block Jacobi with a coarse
+correction on 48 aggregates (:mod:`particlesim.fast.implicit_twolevel`), and the scene
+compiles no multigrid. Against the matrix-free numpy solver (two scatter passes per product
+through the forces' jvp) a product costs one pass over the stored blocks; the multigrid cuts the CG iterations of a 64 x 64 cloth
 from ~260 (block Jacobi with a 48-aggregate coarse correction) to ~40 per step.
 
 :func:`implicit_program` re-expresses a System as flat arrays by force kind (exact classes only:

@@ -24,10 +24,10 @@ COARSEST = 40  # at most this many aggregates on the coarsest (densely factored)
 MAX_LEVELS = 8
 MIN_PARTICLES = 64  # fewer free particles joined by springs: one level (block Jacobi)
 # fewer free particles joined by springs: the two-level block Jacobi, and the scene compiles
-# no multigrid (whose kernels take seconds to compile); measured (benchmarks/bench_cloth.py):
-# the 32 x 32 cloth (1024 particles) 6.4 ms per step with it, 5.0 with multigrid, the 64 x 64
-# one (4096) 53 against 32
-MULTIGRID_MIN = 2048
+# no multigrid (whose kernels add seconds to a first compile); measured
+# (benchmarks/bench_cloth.py, CPU ms per step): 32 x 32 cloth (1024 particles) 6.5 with the
+# two-level method, 5.0 with multigrid; 64 x 64 (4096) 53 against 34
+MULTIGRID_MIN = 1024
 
 # the int slots (each an int64 array in the packed ``hi``; see the kernels for their use)
 (

@@ -5,7 +5,7 @@ correction on about :data:`COARSE_AGGREGATES` aggregates of spring-connected par
 (piecewise-constant translations, the Galerkin coarse matrix factored by Cholesky). Vectors are
 particle-major (n, 3); pinned particles (``free`` = 0) get a zero block, so the preconditioned
 vectors are 0 there (see :mod:`particlesim.fast.implicit_operator`). It compiles in a fraction
-of the multigrid's time and is as fast on small cloths (``benchmarks/bench_cloth.py``).
+of the multigrid's time, and below about a thousand particles its solves cost about as much.
 """
 
 from __future__ import annotations
