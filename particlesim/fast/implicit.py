@@ -33,7 +33,7 @@ from particlesim.forces.spring import DampedSprings
 from particlesim.forces.wind import Wind
 from particlesim.solvers.base import Failure, first_bad_particles
 from particlesim.solvers.implicit import BackwardEulerStepper, ImplicitMidpointStepper
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, split_rows
 from particlesim.system import System
 
 JACOBIAN_MODES = {"auto": 0, "exact": 1, "definite": 2}
@@ -192,7 +192,7 @@ class _CompiledImplicit:
         vecs = np.ascontiguousarray(vecs, dtype=np.float64)
         out_a, out_b = np.zeros_like(vecs), np.zeros_like(vecs)
         hb, hv, lc = self.hb.copy(), self.hv.copy(), self.lc.copy()
-        x, v = np.ascontiguousarray(self.y[0]), np.ascontiguousarray(self.y[1])
+        x, v = (np.ascontiguousarray(rows) for rows in split_rows(self.y))
         direct = operator_products(
             x, v, float(st.h), self.c_mode == 2, self.c_m, self.c_free, *self.prog[1:],
             self.hi, hb, hv, lc, vecs, out_a, out_b,
