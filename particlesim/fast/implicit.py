@@ -3,11 +3,13 @@ call into :mod:`particlesim.fast.implicit_steps` (no Python in the step).
 
 The linear algebra was chosen by measurement (``benchmarks/bench_cloth.py``, README): the
 operator A = M - tau D - tau^2 K is *assembled* once per linearization into 3x3 blocks (one per
-particle, one per spring) and solved by conjugate gradients with a block-Jacobi (3x3)
-preconditioner. Against the matrix-free numpy solver (two scatter passes per product through
-the forces' jvp) a product costs one pass over the stored blocks, and the block preconditioner
-takes each particle's coupled directions into account, which cuts the CG iterations of a cloth
-several-fold against the M^-1 (or diagonal Jacobi) one.
+particle, one per spring) and solved by conjugate gradients preconditioned by one V-cycle of
+smoothed-aggregation multigrid (:mod:`particlesim.fast.implicit_hierarchy`, its structure
+built once per run) from 1024 particles with springs on; below, block Jacobi with a coarse
+correction on 48 aggregates (:mod:`particlesim.fast.implicit_twolevel`), and the scene
+compiles no multigrid. Against the matrix-free numpy solver (two scatter passes per product
+through the forces' jvp) a product costs one pass over the stored blocks; the multigrid cuts the CG iterations of a 64 x 64 cloth
+from ~260 (block Jacobi with a 48-aggregate coarse correction) to ~40 per step.
 
 :func:`implicit_program` re-expresses a System as flat arrays by force kind (exact classes only:
 a force this module does not know makes the scene :class:`Unsupported`, and the numpy stepper
@@ -21,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from particlesim.fast.implicit_hierarchy import preconditioner_arrays
 from particlesim.fast.plan import Unsupported  # the chooser then runs the numpy stepper
 from particlesim.forces.anchor import Anchor
 from particlesim.forces.drag import LinearDrag
@@ -30,7 +33,7 @@ from particlesim.forces.spring import DampedSprings
 from particlesim.forces.wind import Wind
 from particlesim.solvers.base import Failure, first_bad_particles
 from particlesim.solvers.implicit import BackwardEulerStepper, ImplicitMidpointStepper
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, split_rows
 from particlesim.system import System
 
 JACOBIAN_MODES = {"auto": 0, "exact": 1, "definite": 2}
@@ -145,28 +148,6 @@ def implicit_program(system: System) -> ImplicitProgram:
     )
 
 
-COARSE_AGGREGATES = 48  # about this many aggregates in the coarse space of the preconditioner
-COARSE_MIN_PARTICLES = 64  # fewer particles joined by springs: block Jacobi alone
-
-
-def coarse_space(
-    n: int, program: ImplicitProgram, free: FloatArray
-) -> tuple[np.ndarray, FloatArray]:
-    """The aggregates of the two-level preconditioner: agg (n,) and the coarse factor's
-    storage (3G, 3G) (0 x 0: none). Built once per run from the spring graph."""
-    from particlesim.fast.implicit_precondition import aggregate
-
-    springy = np.zeros(n, dtype=bool)
-    springy[program.sp_i] = True
-    springy[program.sp_j] = True
-    count = int(np.count_nonzero(springy & (free != 0)))
-    if count < COARSE_MIN_PARTICLES:
-        return np.full(n, -1, dtype=np.int64), np.zeros((0, 0))
-    size = max(8, -(-count // COARSE_AGGREGATES))
-    agg, groups = aggregate(n, program.sp_i, program.sp_j, free, size)
-    return agg, np.zeros((3 * int(groups), 3 * int(groups)))
-
-
 _FAILURES = {
     2: "conjugate gradients broke down (p.Ap <= 0): the linearized system is not positive "
     "definite (a strongly compressed spring, or a non-symmetric force Jacobian)",
@@ -194,8 +175,29 @@ class _CompiledImplicit:
         self.c_stats = np.zeros(4, dtype=np.int64)
         self.c_energy = np.zeros(2)
         self.c_mode = JACOBIAN_MODES[self.jacobian]  # type: ignore[attr-defined]
-        self.agg, self.lc = coarse_space(self.system.n, self.program, self.c_free)
+        self.hi, self.hb, self.hv, self.lc = preconditioner_arrays(
+            self.system.n, self.program.sp_i, self.program.sp_j, self.c_free
+        )
         self._warm_up()
+
+    def operator_products(self, vecs: FloatArray) -> tuple[FloatArray, FloatArray, bool]:
+        """The linear system of a step from the current state (tau = h, this stepper's
+        Jacobian: definite for ``jacobian: definite``, else exact) applied to ``vecs``
+        (k, n, 3), particle-major: (A vecs, B vecs, whether the coarsest level of the
+        preconditioner B was factored). For tests and diagnostics; compiles on first use."""
+        from particlesim.fast.implicit_cg import operator_products as kernel
+
+        operator_products: Any = kernel
+        st: Any = self
+        vecs = np.ascontiguousarray(vecs, dtype=np.float64)
+        out_a, out_b = np.zeros_like(vecs), np.zeros_like(vecs)
+        hb, hv, lc = self.hb.copy(), self.hv.copy(), self.lc.copy()
+        x, v = (np.ascontiguousarray(rows) for rows in split_rows(self.y))
+        direct = operator_products(
+            x, v, float(st.h), self.c_mode == 2, self.c_m, self.c_free, *self.prog[1:],
+            self.hi, hb, hv, lc, vecs, out_a, out_b,
+        )  # fmt: skip
+        return out_a, out_b, bool(direct)
 
     def _warm_up(self) -> None:
         """Compile (or load from numba's cache) on a copy, so that cost is set-up time."""
@@ -266,7 +268,7 @@ class _CompiledImplicit:
 
 class CompiledBackwardEulerStepper(_CompiledImplicit, BackwardEulerStepper):
     """Compiled linearized backward Euler (Baraff & Witkin 1998): one force evaluation, one
-    assembly and one block-Jacobi PCG solve per step."""
+    assembly and one multigrid-preconditioned CG solve per step."""
 
     def __init__(self, *args: Any, **kwargs: Any):
         BackwardEulerStepper.__init__(self, *args, **kwargs)
@@ -284,14 +286,15 @@ class CompiledBackwardEulerStepper(_CompiledImplicit, BackwardEulerStepper):
         done, status = kernel(
             work_y, out, self.h, self.h_last, k0, self.n_steps, count, self.c_mode,
             self.cg_tol, self.cg_max_iter, bool(self.system.nonconservative), self.c_m,
-            self.c_inv_m, self.c_free, *self.prog, self.agg, self.lc, stats, energy,
+            self.c_inv_m, self.c_free, *self.prog, self.hi, self.hb, self.hv, self.lc, stats,
+            energy,
         )  # fmt: skip
         return int(done), int(status)
 
 
 class CompiledImplicitMidpointStepper(_CompiledImplicit, ImplicitMidpointStepper):
     """Compiled implicit midpoint rule: Newton iterations, each one assembly and one
-    block-Jacobi PCG solve (or fixed-point iterations)."""
+    multigrid-preconditioned CG solve (or fixed-point iterations)."""
 
     def __init__(self, *args: Any, **kwargs: Any):
         ImplicitMidpointStepper.__init__(self, *args, **kwargs)
@@ -310,7 +313,8 @@ class CompiledImplicitMidpointStepper(_CompiledImplicit, ImplicitMidpointStepper
             work_y, out, self.h, self.h_last, k0, self.n_steps, count, self.c_mode,
             self.cg_tol, self.cg_max_iter, self.iteration == "newton", self.tol,
             self.max_iter, bool(self.system.nonconservative), self.c_m, self.c_inv_m,
-            self.c_free, *self.prog, self.agg, self.lc, stats, energy,
+            self.c_free, *self.prog, self.hi, self.hb, self.hv, self.lc, stats,
+            energy,
         )  # fmt: skip
         return int(done), int(status)
 

@@ -1,5 +1,5 @@
 """The linear solve of the implicit solvers (compiled, numba): A(tau) z = b by conjugate
-gradients with the two-level preconditioner of :mod:`particlesim.fast.implicit_precondition`.
+gradients with the multigrid preconditioner of :mod:`particlesim.fast.implicit_precondition`.
 The retry on the definite Jacobian after negative curvature is the steps' (see
 :mod:`particlesim.fast.implicit_steps`): one call site of ``assemble`` and of :func:`pcg` per
 step kernel, because numba re-optimizes a callee's code inside every caller it is linked into.
@@ -12,16 +12,19 @@ import math
 import numba
 import numpy as np
 
-from particlesim.fast.implicit_operator import matvec
-from particlesim.fast.implicit_precondition import coarse_setup, invert_blocks, precondition
+from particlesim.fast.implicit_operator import assemble, matvec
+from particlesim.fast.implicit_precondition import apply, prepare
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+_inline = numba.njit(
+    cache=True, nogil=True, error_model="numpy", boundscheck=False, inline="always"
+)
 
 
-@_jit
+@_inline
 def pcg(
-    diag, offd, inv, agg, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap, stats
+    diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap, stats
 ):  # pragma: no cover - compiled
     """Solve A z = b ((d, n) each; b filtered in place, which is idempotent) by preconditioned
     CG from z = 0, A assembled in (diag, offd); first the preconditioner of ``diag`` / ``offd``
@@ -33,9 +36,7 @@ def pcg(
     positive definite), 2 no convergence in ``max_iter``.
     """
     d, n = b.shape
-    invert_blocks(diag, free, inv)
-    coarse = lc.shape[0] > 0 and coarse_setup(diag, offd, sp_i, sp_j, free, agg, lc)
-    rc = np.zeros(lc.shape[0])
+    direct = prepare(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc)
     bb = 0.0
     for i in range(n):
         for c in range(3):
@@ -48,12 +49,16 @@ def pcg(
     b_norm = math.sqrt(bb)
     if b_norm == 0.0:
         return 0
-    rs = precondition(inv, agg, lc, coarse, r, s, rc)
-    for i in range(n):
-        for c in range(3):
-            p[i, c] = s[i, c] * free[i]
     zz = np.zeros((n, 3))
-    for _ in range(max_iter):
+    rs = 1.0
+    for it in range(max_iter):
+        # s = B r, p = s + beta p (one call site of the preconditioner: see the module doc)
+        rs_new = apply(hi, hb, hv, lc, direct, r, s)
+        beta = rs_new / rs if it > 0 else 0.0
+        for i in range(n):
+            for c in range(3):
+                p[i, c] = s[i, c] + beta * p[i, c] if it > 0 else s[i, c] * free[i]
+        rs = rs_new
         matvec(diag, offd, sp_i, sp_j, free, p, ap)
         stats[1] += 1
         pap = 0.0
@@ -74,10 +79,28 @@ def pcg(
                 for i in range(n):
                     z[c, i] = zz[i, c]
             return 0
-        rs_new = precondition(inv, agg, lc, coarse, r, s, rc)
-        beta = rs_new / rs
-        for i in range(n):
-            for c in range(3):
-                p[i, c] = s[i, c] + beta * p[i, c]
-        rs = rs_new
     return 2
+
+
+@_jit
+def operator_products(
+    x, v, tau, definite, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r, sp_i,
+    sp_j, sp_k, sp_c, sp_r, hi, hb, hv, lc, vecs, out_a, out_b,
+):  # fmt: skip  # pragma: no cover - compiled
+    """For tests and diagnostics (compiled only when called): A(tau) assembled at (x, v) (the
+    ``definite`` Jacobian, else the exact one) and its preconditioner B applied to each of
+    ``vecs`` (k, n, 3) particle-major: out_a[k] = A vecs[k], out_b[k] = B vecs[k]. Returns
+    whether the coarsest level was factored."""
+    d, n = x.shape
+    diag = np.empty((n, 3, 3))
+    offd = np.empty((sp_i.shape[0], 3, 3))
+    none = d < 0  # False, as a run-time bool (see implicit_operator.assemble)
+    assemble(
+        x, v, tau, definite, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r,
+        sp_i, sp_j, sp_k, sp_c, sp_r, none, x, x, diag, offd,
+    )  # fmt: skip
+    direct = prepare(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc)
+    for k in range(vecs.shape[0]):
+        matvec(diag, offd, sp_i, sp_j, free, vecs[k], out_a[k])
+        apply(hi, hb, hv, lc, direct, vecs[k], out_b[k])
+    return direct

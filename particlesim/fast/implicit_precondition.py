@@ -1,141 +1,184 @@
-"""The two-level preconditioner of the implicit solvers' conjugate gradients (compiled, numba):
-block Jacobi (each particle's 3x3 block of A inverted) plus a coarse correction on aggregates of
-spring-connected particles (piecewise-constant translations, the Galerkin coarse matrix factored
-by Cholesky). Vectors are particle-major (n, 3); pinned particles (``free`` = 0) get a zero
-block, so the preconditioned vectors are 0 there (see :mod:`particlesim.fast.implicit_operator`).
+"""The multigrid preconditioner of the implicit solvers' conjugate gradients (compiled, numba): per
+linearization, the numbers of every level of the hierarchy built once per run by
+:mod:`particlesim.fast.implicit_hierarchy` (the fine operator's symmetric part, block-diagonal
+inverses, smoothed prolongators, Galerkin coarse operators, the coarsest level's Cholesky factor),
+and one V-cycle per CG iteration. Vectors are particle-major (n, 3); pinned particles
+(``free`` = 0) have identity blocks and no couplings, and every CG vector is 0 there (see
+:mod:`particlesim.fast.implicit_operator`).
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
-import numpy as np
+from numba.extending import overload
+
+from particlesim.fast.implicit_twolevel import coarse_setup, invert_blocks
+from particlesim.fast.implicit_twolevel import precondition as two_level_apply
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
-_jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+_opts = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
+_opts["fastmath"] = {"reassoc", "contract"}
+_njit: Any = numba.njit  # its stubs do not list the wrapper options
+_jit = _njit(**_opts)
+# kernels only called from compiled code: no CPython or C wrappers to compile
+_inner = _njit(no_cpython_wrapper=True, no_cfunc_wrapper=True, **_opts)
 
 
 @_jit
-def invert_blocks(diag, free, inv):  # pragma: no cover - compiled
-    """inv[i] = diag[i]^-1 (3x3 by cofactors), 0 for pinned particles (the filter)."""
+def aggregate_kernel(ptr, nbr, active, agg):  # pragma: no cover - compiled
+    """The aggregates of :func:`particlesim.fast.implicit_hierarchy.aggregate` for the graph
+    in CSR (ptr (n + 1,), nbr) into agg (n,) (given all -1); returns their number."""
+    n = active.shape[0]
+    count = 0
+    for i in range(n):
+        if active[i] and agg[i] < 0:
+            free = True
+            for e in range(ptr[i], ptr[i + 1]):
+                free = free and agg[nbr[e]] < 0
+            if free:
+                agg[i] = count
+                for e in range(ptr[i], ptr[i + 1]):
+                    agg[nbr[e]] = count
+                count += 1
+    for i in range(n):
+        if active[i] and agg[i] < 0:
+            for e in range(ptr[i], ptr[i + 1]):
+                if agg[nbr[e]] >= 0 and agg[i] < 0:
+                    agg[i] = agg[nbr[e]]
+            if agg[i] < 0:
+                agg[i] = count
+                count += 1
+    return count
+
+
+@_inner
+def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
+    """The numbers of every level for the operator in (diag, offd) (see
+    :mod:`particlesim.fast.implicit_hierarchy`): the fine operator's symmetric part in CSR
+    blocks, then per level D^-1, P = (I - w D^-1 A) T, W = A P, A_{l+1} = P^T W; the
+    coarsest level's dense Cholesky factor into ``lc``. Returns False when there is one
+    level, or the coarsest is not positive definite (the V-cycle then applies block Jacobi
+    there instead)."""
+    o_meta = hi[0]
+    levels, rows, entries = hi[o_meta], hi[o_meta + 1], hi[o_meta + 2]
+    np_ = hi[o_meta + 3]
+    o_row_off = hi[2]
+    o_a_ptr = hi[4]
+    o_a_col = hi[6]
+    o_e_diag = hi[8]
+    o_e_ab = hi[10]
+    o_e_ba = hi[12]
+    o_p_ptr = hi[14]
+    o_pa = hi[18]
+    o_pdiag = hi[20]
+    o_w_off = hi[22]
+    o_w_tri = hi[24]
+    o_c_off = hi[26]
+    o_c_tri = hi[28]
+    o_dinv = entries
+    o_pb = entries + rows
+    o_wb = entries + rows + np_
+    # the fine level: the diagonal blocks and the symmetric part of each spring's coupling
+    for e in range(hi[o_a_ptr + hi[o_row_off + 1]]):
+        for r in range(3):
+            for c in range(3):
+                hb[e, r, c] = 0.0
     n = diag.shape[0]
     for i in range(n):
-        if free[i] == 0.0:
+        for r in range(3):
+            for c in range(3):
+                hb[hi[o_e_diag + i], r, c] = 0.5 * (diag[i, r, c] + diag[i, c, r])
+    for q in range(hi[11] - hi[10]):
+        ea, eb = hi[o_e_ab + q], hi[o_e_ba + q]
+        if ea >= 0:
             for r in range(3):
-                for s in range(3):
-                    inv[i, r, s] = 0.0
-            continue
-        a = diag[i]
-        c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
-        c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
-        c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
-        det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
-        g = 1.0 / det
-        inv[i, 0, 0] = c00 * g
-        inv[i, 1, 0] = c01 * g
-        inv[i, 2, 0] = c02 * g
-        inv[i, 0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * g
-        inv[i, 1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * g
-        inv[i, 2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * g
-        inv[i, 0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * g
-        inv[i, 1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * g
-        inv[i, 2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * g
-
-
-@_jit
-def aggregate(n, sp_i, sp_j, free, size):  # pragma: no cover - compiled
-    """Group the free particles that springs join into connected aggregates of about ``size``
-    particles (breadth-first from the lowest unassigned index; remnants smaller than size/2
-    join a neighbouring aggregate). Returns agg (n,) int64: each particle's aggregate, -1 for
-    pinned particles and those without springs; and the number of aggregates."""
-    deg = np.zeros(n + 1, dtype=np.int64)
-    for q in range(sp_i.shape[0]):
-        deg[sp_i[q] + 1] += 1
-        deg[sp_j[q] + 1] += 1
-    for i in range(n):
-        deg[i + 1] += deg[i]
-    nbr = np.empty(deg[n], dtype=np.int64)
-    fill = deg[:n].copy()
-    for q in range(sp_i.shape[0]):
-        a, b = sp_i[q], sp_j[q]
-        nbr[fill[a]] = b
-        fill[a] += 1
-        nbr[fill[b]] = a
-        fill[b] += 1
-    agg = np.full(n, -1, dtype=np.int64)
-    members = np.zeros(n, dtype=np.int64)
-    queue = np.empty(n, dtype=np.int64)
-    count = 0
-    for root in range(n):
-        if agg[root] >= 0 or free[root] == 0.0 or deg[root + 1] == deg[root]:
-            continue
-        head, tail = 0, 1
-        queue[0] = root
-        agg[root] = count
-        got = 1
-        while head < tail and got < size:
-            i = queue[head]
-            head += 1
-            for e in range(deg[i], deg[i + 1]):
-                j = nbr[e]
-                if agg[j] < 0 and free[j] != 0.0 and got < size:
-                    agg[j] = count
-                    queue[tail] = j
-                    tail += 1
-                    got += 1
-        members[count] = got
-        count += 1
-    # merge small remnants into a neighbouring aggregate
-    target = np.arange(count)
-    for i in range(n):
-        g = agg[i]
-        if g >= 0 and 2 * members[g] < size and target[g] == g:
-            for e in range(deg[i], deg[i + 1]):
-                h = agg[nbr[e]]
-                if h >= 0 and h != g and 2 * members[h] >= size:
-                    target[g] = h
-                    break
-    renum = np.full(count, -1, dtype=np.int64)
-    kept = 0
-    for g in range(count):
-        if target[g] == g:
-            renum[g] = kept
-            kept += 1
-    for i in range(n):
-        if agg[i] >= 0:
-            agg[i] = renum[target[agg[i]]]
-    return agg, kept
-
-
-@_jit
-def coarse_setup(diag, offd, sp_i, sp_j, free, agg, lc):  # pragma: no cover - compiled
-    """The Galerkin coarse operator P^T A P of piecewise-constant aggregates (3 translations
-    each) into ``lc`` (3G, 3G), then its Cholesky factor (lower) in place. False when the
-    coarse matrix is not positive definite (the coarse correction is then skipped)."""
+                for c in range(3):
+                    sym = 0.5 * (offd[q, r, c] + offd[q, c, r])
+                    hb[ea, r, c] -= sym
+                    hb[eb, r, c] -= sym
+    for lev in range(levels):
+        r0, r1 = hi[o_row_off + lev], hi[o_row_off + lev + 1]
+        for i in range(r0, r1):  # D^-1 by cofactors
+            a = hb[hi[o_e_diag + i]]
+            c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+            c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+            c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+            g = 1.0 / (a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02)
+            d = hb[o_dinv + i]
+            d[0, 0] = c00 * g
+            d[1, 0] = c01 * g
+            d[2, 0] = c02 * g
+            d[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * g
+            d[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * g
+            d[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * g
+            d[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * g
+            d[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * g
+            d[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * g
+        if lev == levels - 1:
+            break
+        # w = 4 / (3 rho(D^-1 A)) with rho = 2, a bound where every spring block is positive
+        # semi-definite (A <= 2 D): [S, -S; -S, S] <= 2 diag(S, S)
+        omega = 2.0 / 3.0
+        # P = T - w D^-1 A T
+        for f in range(hi[o_p_ptr + r0], hi[o_p_ptr + r1]):
+            for r in range(3):
+                for c in range(3):
+                    hb[o_pb + f, r, c] = 0.0
+        for i in range(r0, r1):
+            fd = hi[o_pdiag + i]
+            if fd >= 0:
+                for r in range(3):
+                    hb[o_pb + fd, r, r] += 1.0
+            d = hb[o_dinv + i]
+            for e in range(hi[o_a_ptr + i], hi[o_a_ptr + i + 1]):
+                f = hi[o_pa + e]
+                if f >= 0:
+                    for r in range(3):
+                        for c in range(3):
+                            acc = d[r, 0] * hb[e, 0, c] + d[r, 1] * hb[e, 1, c]
+                            hb[o_pb + f, r, c] -= omega * (acc + d[r, 2] * hb[e, 2, c])
+        # W = A P, then A_{l+1} = P^T W
+        t0, t1 = hi[o_w_off + lev], hi[o_w_off + lev + 1]
+        for t in range(t0, t1):
+            hb[o_wb + hi[o_w_tri + 3 * t + 2]] = 0.0
+        for t in range(t0, t1):
+            ae, pe, we = hi[o_w_tri + 3 * t], hi[o_w_tri + 3 * t + 1], hi[o_w_tri + 3 * t + 2]
+            for r in range(3):
+                for c in range(3):
+                    acc = hb[ae, r, 0] * hb[o_pb + pe, 0, c] + hb[ae, r, 1] * hb[o_pb + pe, 1, c]
+                    hb[o_wb + we, r, c] += acc + hb[ae, r, 2] * hb[o_pb + pe, 2, c]
+        e0, e1 = hi[o_a_ptr + r1], hi[o_a_ptr + hi[o_row_off + lev + 2]]
+        for e in range(e0, e1):
+            for r in range(3):
+                for c in range(3):
+                    hb[e, r, c] = 0.0
+        for t in range(hi[o_c_off + lev], hi[o_c_off + lev + 1]):
+            pe, we, ce = hi[o_c_tri + 3 * t], hi[o_c_tri + 3 * t + 1], hi[o_c_tri + 3 * t + 2]
+            for r in range(3):
+                for c in range(3):
+                    acc = (
+                        hb[o_pb + pe, 0, r] * hb[o_wb + we, 0, c]
+                        + hb[o_pb + pe, 1, r] * hb[o_wb + we, 1, c]
+                    )
+                    hb[ce, r, c] += acc + hb[o_pb + pe, 2, r] * hb[o_wb + we, 2, c]
+    if levels == 1:
+        return False  # block Jacobi
+    # the coarsest level: dense, symmetrized, Cholesky (lower) in place
+    r0, r1 = hi[o_row_off + levels - 1], hi[o_row_off + levels]
     m = lc.shape[0]
-    for a in range(m):
-        for b in range(m):
-            lc[a, b] = 0.0
-    for i in range(diag.shape[0]):
-        g = agg[i]
-        if g >= 0:
+    for k in range(m):
+        for q in range(m):
+            lc[k, q] = 0.0
+    for i in range(r0, r1):
+        for e in range(hi[o_a_ptr + i], hi[o_a_ptr + i + 1]):
+            j = hi[o_a_col + e]
             for r in range(3):
                 for c in range(3):
-                    lc[3 * g + r, 3 * g + c] += diag[i, r, c]
-    for q in range(sp_i.shape[0]):
-        ga, gb = agg[sp_i[q]], agg[sp_j[q]]
-        if ga >= 0 and gb >= 0:
-            for r in range(3):
-                for c in range(3):
-                    lc[3 * ga + r, 3 * gb + c] -= offd[q, r, c]
-                    lc[3 * gb + r, 3 * ga + c] -= offd[q, r, c]
-    # symmetrize (the exact damping Jacobian is not symmetric), then Cholesky
-    for a in range(m):
-        for b in range(a):
-            avg = 0.5 * (lc[a, b] + lc[b, a])
-            lc[a, b] = avg
-            lc[b, a] = avg
+                    lc[3 * (i - r0) + r, 3 * j + c] += 0.5 * hb[e, r, c]
+                    lc[3 * j + c, 3 * (i - r0) + r] += 0.5 * hb[e, r, c]
     for j in range(m):
         acc = lc[j, j]
         for k in range(j):
@@ -152,48 +195,162 @@ def coarse_setup(diag, offd, sp_i, sp_j, free, agg, lc):  # pragma: no cover - c
     return True
 
 
-@_jit
-def _coarse_solve(lc, rc):  # pragma: no cover - compiled
-    """rc <- (L L^T)^-1 rc with the factor from :func:`coarse_setup`."""
-    m = lc.shape[0]
-    for i in range(m):
-        acc = rc[i]
-        for k in range(i):
-            acc -= lc[i, k] * rc[k]
-        rc[i] = acc / lc[i, i]
-    for i in range(m - 1, -1, -1):
-        acc = rc[i]
-        for k in range(i + 1, m):
-            acc -= lc[k, i] * rc[k]
-        rc[i] = acc / lc[i, i]
+@_inner
+def _sweep(hi, hb, hv, o_ptr, o_col, o_dinv, o_b, r0, r1, forward):  # pragma: no cover
+    """One block Gauss-Seidel sweep over rows r0..r1-1 (forward or backward) of x (the first
+    vectors of ``hv``) for b (``hv`` from ``o_b``), in residual form:
+    x_i += D_i^-1 (b_i - sum_j A_ij x_j), the diagonal block included."""
+    for t in range(r1 - r0):
+        i = r0 + t if forward else r1 - 1 - t
+        a0, a1, a2 = hv[o_b + i, 0], hv[o_b + i, 1], hv[o_b + i, 2]
+        for e in range(hi[o_ptr + i], hi[o_ptr + i + 1]):
+            j = r0 + hi[o_col + e]
+            x0, x1, x2 = hv[j, 0], hv[j, 1], hv[j, 2]
+            a0 -= hb[e, 0, 0] * x0 + hb[e, 0, 1] * x1 + hb[e, 0, 2] * x2
+            a1 -= hb[e, 1, 0] * x0 + hb[e, 1, 1] * x1 + hb[e, 1, 2] * x2
+            a2 -= hb[e, 2, 0] * x0 + hb[e, 2, 1] * x1 + hb[e, 2, 2] * x2
+        d = o_dinv + i
+        hv[i, 0] += hb[d, 0, 0] * a0 + hb[d, 0, 1] * a1 + hb[d, 0, 2] * a2
+        hv[i, 1] += hb[d, 1, 0] * a0 + hb[d, 1, 1] * a1 + hb[d, 1, 2] * a2
+        hv[i, 2] += hb[d, 2, 0] * a0 + hb[d, 2, 1] * a1 + hb[d, 2, 2] * a2
 
 
-@_jit
-def precondition(inv, agg, lc, coarse, r, s, rc):  # pragma: no cover - compiled
-    """s = B r for the two-level additive preconditioner B = blockdiag(A)^-1 + P A_c^-1 P^T
-    (just the block-Jacobi part when ``coarse`` is off); returns r . s."""
+@_inner
+def precondition(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - compiled
+    """s = B r (particle-major (n, 3) each), returns r . s: one V-cycle of the hierarchy
+    (block Gauss-Seidel forward before and backward after each coarse correction; the
+    coarsest level solved by its Cholesky factor when ``direct``, else by block Jacobi, which
+    for a one-level hierarchy is the whole preconditioner): symmetric and positive definite
+    for CG. Pinned particles have identity blocks and no couplings, and r is 0 there, so s is
+    0 there too."""
     n = r.shape[0]
-    if coarse:
-        for k in range(rc.shape[0]):
-            rc[k] = 0.0
-        for i in range(n):
-            g = agg[i]
-            if g >= 0:
-                rc[3 * g] += r[i, 0]
-                rc[3 * g + 1] += r[i, 1]
-                rc[3 * g + 2] += r[i, 2]
-        _coarse_solve(lc, rc)
+    o_meta = hi[0]
+    levels, rows, entries = hi[o_meta], hi[o_meta + 1], hi[o_meta + 2]
+    o_row_off = hi[2]
+    o_a_ptr = hi[4]
+    o_a_col = hi[6]
+    o_e_diag = hi[8]
+    o_p_ptr = hi[14]
+    o_p_col = hi[16]
+    o_dinv = entries
+    o_pb = entries + rows
+    o_b = rows
+    o_res = 2 * rows
+    for i in range(n):
+        for c in range(3):
+            hv[o_b + i, c] = r[i, c]
+    forward = n > 0  # True, as a run-time bool: one compiled _sweep for both directions
+    # down: smooth, restrict the residual
+    for lev in range(levels - 1):
+        r0, r1 = hi[o_row_off + lev], hi[o_row_off + lev + 1]
+        n1 = hi[o_row_off + lev + 1]
+        for i in range(r0, r1):
+            for c in range(3):
+                hv[i, c] = 0.0
+        _sweep(hi, hb, hv, o_a_ptr, o_a_col, o_dinv, o_b, r0, r1, forward)
+        for i in range(hi[o_row_off + lev + 1], hi[o_row_off + lev + 2]):
+            for c in range(3):
+                hv[o_b + i, c] = 0.0
+        for i in range(r0, r1):
+            # the residual after a forward sweep from 0: each row was solved with the rows
+            # after it still 0, so only those rows' couplings remain: r_i = -sum_{j>i} A_ij x_j
+            a0 = a1 = a2 = 0.0
+            for e in range(hi[o_e_diag + i] + 1, hi[o_a_ptr + i + 1]):
+                j = r0 + hi[o_a_col + e]
+                x0, x1, x2 = hv[j, 0], hv[j, 1], hv[j, 2]
+                a0 -= hb[e, 0, 0] * x0 + hb[e, 0, 1] * x1 + hb[e, 0, 2] * x2
+                a1 -= hb[e, 1, 0] * x0 + hb[e, 1, 1] * x1 + hb[e, 1, 2] * x2
+                a2 -= hb[e, 2, 0] * x0 + hb[e, 2, 1] * x1 + hb[e, 2, 2] * x2
+            for f in range(hi[o_p_ptr + i], hi[o_p_ptr + i + 1]):
+                k = n1 + hi[o_p_col + f]
+                for c in range(3):
+                    hv[o_b + k, c] += (
+                        hb[o_pb + f, 0, c] * a0 + hb[o_pb + f, 1, c] * a1 + hb[o_pb + f, 2, c] * a2
+                    )
+    # the coarsest level
+    r0, r1 = hi[o_row_off + levels - 1], hi[o_row_off + levels]
+    if direct:
+        m = lc.shape[0]
+        for i in range(m):
+            acc = hv[o_b + r0 + i // 3, i % 3]
+            for k in range(i):
+                acc -= lc[i, k] * hv[o_res + r0 + k // 3, k % 3]
+            hv[o_res + r0 + i // 3, i % 3] = acc / lc[i, i]
+        for i in range(m - 1, -1, -1):
+            acc = hv[o_res + r0 + i // 3, i % 3]
+            for k in range(i + 1, m):
+                acc -= lc[k, i] * hv[r0 + k // 3, k % 3]
+            hv[r0 + i // 3, i % 3] = acc / lc[i, i]
+    else:
+        for i in range(r0, r1):
+            for c in range(3):
+                hv[i, c] = (
+                    hb[o_dinv + i, c, 0] * hv[o_b + i, 0]
+                    + hb[o_dinv + i, c, 1] * hv[o_b + i, 1]
+                    + hb[o_dinv + i, c, 2] * hv[o_b + i, 2]
+                )
+    # up: prolong the correction, smooth backward
+    for lev in range(levels - 2, -1, -1):
+        r0, r1 = hi[o_row_off + lev], hi[o_row_off + lev + 1]
+        n1 = hi[o_row_off + lev + 1]
+        for i in range(r0, r1):
+            a0, a1, a2 = hv[i, 0], hv[i, 1], hv[i, 2]
+            for f in range(hi[o_p_ptr + i], hi[o_p_ptr + i + 1]):
+                k = n1 + hi[o_p_col + f]
+                y0, y1, y2 = hv[k, 0], hv[k, 1], hv[k, 2]
+                a0 += hb[o_pb + f, 0, 0] * y0 + hb[o_pb + f, 0, 1] * y1 + hb[o_pb + f, 0, 2] * y2
+                a1 += hb[o_pb + f, 1, 0] * y0 + hb[o_pb + f, 1, 1] * y1 + hb[o_pb + f, 1, 2] * y2
+                a2 += hb[o_pb + f, 2, 0] * y0 + hb[o_pb + f, 2, 1] * y1 + hb[o_pb + f, 2, 2] * y2
+            hv[i, 0], hv[i, 1], hv[i, 2] = a0, a1, a2
+        _sweep(hi, hb, hv, o_a_ptr, o_a_col, o_dinv, o_b, r0, r1, not forward)
     rs = 0.0
     for i in range(n):
-        r0, r1, r2 = r[i, 0], r[i, 1], r[i, 2]
-        s0 = inv[i, 0, 0] * r0 + inv[i, 0, 1] * r1 + inv[i, 0, 2] * r2
-        s1 = inv[i, 1, 0] * r0 + inv[i, 1, 1] * r1 + inv[i, 1, 2] * r2
-        s2 = inv[i, 2, 0] * r0 + inv[i, 2, 1] * r1 + inv[i, 2, 2] * r2
-        g = agg[i]
-        if coarse and g >= 0:
-            s0 += rc[3 * g]
-            s1 += rc[3 * g + 1]
-            s2 += rc[3 * g + 2]
-        s[i, 0], s[i, 1], s[i, 2] = s0, s1, s2
-        rs += r0 * s0 + r1 * s1 + r2 * s2
+        for c in range(3):
+            s[i, c] = hv[i, c]
+            rs += r[i, c] * hv[i, c]
     return rs
+
+
+# The preconditioner a scene compiles is chosen by type: a 1-D ``hv`` is the two-level block
+# Jacobi of :mod:`particlesim.fast.implicit_twolevel` (the small scenes), a 2-D one multigrid.
+# numba picks the overload while typing, so a scene compiles only the one it runs (multigrid
+# is most of the solve's code).
+def prepare(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc):  # pragma: no cover - numba's
+    """The preconditioner of A in (diag, offd); returns ``direct`` for :func:`apply`."""
+    raise NotImplementedError("compiled only")
+
+
+def apply(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - resolved by numba
+    """s = B r (particle-major (n, 3)); returns r . s."""
+    raise NotImplementedError("compiled only")
+
+
+@overload(prepare)
+def _prepare(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc):  # pragma: no cover - compiled
+    if hv.ndim == 1:  # hi: the aggregates, hb: the inverse blocks, lc: the coarse factor
+
+        def two_level(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc):
+            invert_blocks(diag, free, hb)
+            return lc.shape[0] > 0 and coarse_setup(diag, offd, sp_i, sp_j, free, hi, lc)
+
+        return two_level
+
+    def multigrid(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc):
+        return multigrid_setup(diag, offd, hi, hb, hv, lc)
+
+    return multigrid
+
+
+@overload(apply)
+def _apply(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - compiled
+    if hv.ndim == 1:
+
+        def two_level(hi, hb, hv, lc, direct, r, s):
+            return two_level_apply(hb, hi, lc, direct, r, s, hv)
+
+        return two_level
+
+    def multigrid(hi, hb, hv, lc, direct, r, s):
+        return precondition(hi, hb, hv, lc, direct, r, s)
+
+    return multigrid
