@@ -80,12 +80,15 @@ def invert_blocks(diag, free, inv):  # pragma: no cover - compiled
         inv[i, 2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * g
 
 
-@_jit
-def aggregate(n, sp_i, sp_j, free, size):  # pragma: no cover - compiled
+def aggregate(n, sp_i, sp_j, free, size):
     """Group the free particles that springs join into connected aggregates of about ``size``
     particles (breadth-first from the lowest unassigned index; remnants smaller than size/2
     join a neighbouring aggregate). Returns agg (n,) int64: each particle's aggregate, -1 for
-    pinned particles and those without springs; and the number of aggregates."""
+    pinned particles and those without springs; and the number of aggregates.
+
+    Plain Python, once per run, for the scenes below MULTIGRID_MIN particles this
+    preconditioner serves (a few ms at 1000 particles): compiled, it cost 1.5 s of the
+    scene's first compile."""
     deg = np.zeros(n + 1, dtype=np.int64)
     for q in range(sp_i.shape[0]):
         deg[sp_i[q] + 1] += 1
