@@ -8,6 +8,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -68,3 +69,38 @@ def test_compiled_results_are_bit_identical_without_a_writable_cache(tmp_path):
     assert "compiled" in json.dumps(normal[0]) and "compiled" in json.dumps(other[0])
     np.testing.assert_array_equal(normal[1], other[1])
     np.testing.assert_array_equal(normal[2], other[2])
+
+
+def test_stale_machine_code_is_dropped_when_a_source_changes(tmp_path):
+    """numba keys a cached function on its own file only: a stamp of fast/'s sources beside
+    the machine code drops all of it when any of those files changed."""
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "a.py").write_text("x = 1\n")
+    (src / "b.py").write_text("y = 2\n")
+    folder = tmp_path / "pycache"
+    folder.mkdir()
+    code = [folder / "a.f-1.py311.nbi", folder / "a.f-1.py311.1.nbc"]
+    for f in code:
+        f.write_bytes(b"old")
+    digest = cache.sources_digest(src)
+    assert cache.drop_stale_machine_code(folder, digest)  # no stamp yet: not trusted
+    assert not any(f.exists() for f in code)
+    for f in code:
+        f.write_bytes(b"new")
+    assert not cache.drop_stale_machine_code(folder, digest)  # same sources: kept
+    assert all(f.exists() for f in code)
+    (src / "b.py").write_text("y = 3\n")  # a callee's file edited
+    changed = cache.sources_digest(src)
+    assert changed != digest
+    assert cache.drop_stale_machine_code(folder, changed)
+    assert not any(f.exists() for f in code)
+
+
+def test_the_numba_cache_folder_is_where_numba_writes(tmp_path):
+    from numba.core.caching import _CacheLocator
+
+    here = Path(cache.__file__).resolve().parent
+    assert cache.numba_cache_folder(here, None) == here / "__pycache__"
+    sub = _CacheLocator.get_suitable_cache_subpath(str(here / "cache.py"))
+    assert cache.numba_cache_folder(here, str(tmp_path)) == tmp_path / sub
