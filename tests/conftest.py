@@ -8,8 +8,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+# Hypothesis's timing checks (a 200 ms deadline per example, "input generation is slow") time
+# the machine, not the code: on 2 shared cores with numba compiling in the other test worker,
+# a trivial draw once took 1.2 s and failed CI. No test here asserts a time (speed goals live in
+# benchmarks/), so these checks are off for every property test.
+settings.register_profile(
+    "particlesim", deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
+settings.load_profile("particlesim")
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
