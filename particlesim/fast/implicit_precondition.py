@@ -9,13 +9,12 @@ and one V-cycle per CG iteration. Vectors are particle-major (n, 3); pinned part
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numba
 from numba.extending import overload
 
-from particlesim.fast.implicit_twolevel import coarse_setup, invert_blocks
+from particlesim.fast.implicit_twolevel import cholesky_in_place, coarse_setup, invert_blocks
 from particlesim.fast.implicit_twolevel import precondition as two_level_apply
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
@@ -179,20 +178,7 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
                 for c in range(3):
                     lc[3 * (i - r0) + r, 3 * j + c] += 0.5 * hb[e, r, c]
                     lc[3 * j + c, 3 * (i - r0) + r] += 0.5 * hb[e, r, c]
-    for j in range(m):
-        acc = lc[j, j]
-        for k in range(j):
-            acc -= lc[j, k] * lc[j, k]
-        if not (acc > 0.0):
-            return False
-        piv = math.sqrt(acc)
-        lc[j, j] = piv
-        for i in range(j + 1, m):
-            acc = lc[i, j]
-            for k in range(j):
-                acc -= lc[i, k] * lc[j, k]
-            lc[i, j] = acc / piv
-    return True
+    return cholesky_in_place(lc, m)
 
 
 @_inner

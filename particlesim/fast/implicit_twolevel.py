@@ -176,6 +176,13 @@ def coarse_setup(diag, offd, sp_i, sp_j, free, agg, lc):  # pragma: no cover - c
             avg = 0.5 * (lc[a, b] + lc[b, a])
             lc[a, b] = avg
             lc[b, a] = avg
+    return cholesky_in_place(lc, m)
+
+
+@_inner
+def cholesky_in_place(lc, m):  # pragma: no cover - compiled
+    """The lower Cholesky factor of the symmetric lc[:m, :m], in place; False when it is not
+    positive definite (a pivot <= 0 or nan). Both coarse solves use it (two-level, multigrid)."""
     for j in range(m):
         acc = lc[j, j]
         for k in range(j):
