@@ -139,18 +139,9 @@ class ModuleWriter(LineWriter):
             self.symmetric_pair_pass(info, indent, force)
             return
         d = self.plan.d
-        L = self.plan.lines
         pad = " " * indent
         o = self.out
-        sx = info["sx"]
-        if info["src"] is None:
-            rows = [f"x[{c}]" if c < d else L["zrow"] for c in range(3)]
-        else:
-            o.append(f"{pad}for jj in range({info['nsrc']}):")
-            o.append(f"{pad}    js = {info['src']}[jj]")
-            for c in range(d):
-                o.append(f"{pad}    {sx}[{c}, jj] = x[{c}, js]")
-            rows = [f"{sx}[{c}]" for c in range(3)]
+        rows = self._gather_rows(info, indent)
         o.append(f"{pad}S0 = {rows[0]}")
         o.append(f"{pad}S1 = {rows[1]}")
         o.append(f"{pad}S2 = {rows[2]}")
@@ -190,13 +181,12 @@ class ModuleWriter(LineWriter):
         accumulators; then each particle's sum over the blocks, in block order (``only``: the
         scene's one force, written into out as F/m rather than added)."""
         d = self.plan.d
-        L = self.plan.lines
         pad = " " * indent
         p2 = pad + "    "
         p3 = p2 + "    "
         o = self.out
         acc, bnd, s = info["acc"], info["bounds"], info["s"]
-        rows = [f"x[{c}]" if c < d else L["zrow"] for c in range(3)]
+        rows = self._gather_rows(info, indent)  # all particles are sources: x's own rows
         xi = [f"x[{c}, i]" if c < d else "0.0" for c in range(3)]
         args = f"{', '.join(xi)}, {s}[i], {', '.join(rows)}, {s}, A0, A1, A2, AP"
         o += [
