@@ -91,9 +91,7 @@ def assemble(
             for c in range(d):
                 kout[c, i] = 0.0
     ub = np.zeros(3)
-    ldot = np.zeros(3)
     kb = np.zeros((3, 3))
-    lp = np.zeros(3)
     for e in range(fl_on.shape[0]):
         for i in range(n):
             if fl_on[e, i]:
@@ -134,51 +132,47 @@ def assemble(
             diag[i, r, r] += tau * an_c[a]
             if want_k:
                 kout[r, i] += kx
+    # springs, in three components whatever d (the missing ones 0: their rows and columns of
+    # every block stay 0); straight-line code, 3 x 3 loops of known length, so the block
+    # arithmetic stays in registers
+    eye_d = (1.0, 1.0 if d > 1 else 0.0, 1.0 if d > 2 else 0.0)  # the identity's diagonal
     for p in range(sp_i.shape[0]):
         a, b = sp_i[p], sp_j[p]
-        if d < 3:  # the unused rows and columns of a block stay 0
-            for r in range(3):
-                for c in range(3):
-                    offd[p, r, c] = 0.0
-        s2 = 0.0
-        for c in range(d):
-            ub[c] = x[c, a] - x[c, b]
-            ldot[c] = v[c, a] - v[c, b]
-            s2 += ub[c] * ub[c]
-        dist = math.sqrt(s2)
+        l0 = x[0, a] - x[0, b]
+        w0 = v[0, a] - v[0, b]
+        l1 = x[1, a] - x[1, b] if d > 1 else 0.0
+        w1 = v[1, a] - v[1, b] if d > 1 else 0.0
+        l2 = x[2, a] - x[2, b] if d > 2 else 0.0
+        w2 = v[2, a] - v[2, b] if d > 2 else 0.0
+        dist = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
         safe = dist if dist > 0 else 1.0
-        rate = 0.0
-        for c in range(d):
-            ub[c] /= safe
-            rate += ub[c] * ldot[c]
+        u = (l0 / safe, l1 / safe, l2 / safe)
+        rate = u[0] * w0 + u[1] * w1 + u[2] * w2
         t = 1.0 - sp_r[p] / safe
         if definite and t < 0.0:
             t = 0.0
         k, cc = sp_k[p], sp_c[p]
-        damp_x = cc != 0.0 and not definite  # the damping's position derivative, exact only
-        # the operator's K_p (definite or exact); lp = l_dot^T (I - u u^T) / |l|
-        for s in range(d):
-            acc = ldot[s]
-            for c in range(d):
-                acc -= ldot[c] * ub[c] * ub[s]
-            lp[s] = acc / safe
-        for r in range(d):
-            for s in range(d):
-                uu = ub[r] * ub[s]
-                eye = 1.0 if r == s else 0.0
+        # the damping's position derivative (exact Jacobian only), with
+        # lp = l_dot^T (I - u u^T) / |l|
+        cx = cc if cc != 0.0 and not definite else 0.0
+        lp = ((w0 - u[0] * rate) / safe, (w1 - u[1] * rate) / safe, (w2 - u[2] * rate) / safe)
+        for r in range(3):
+            for s in range(3):
+                uu = u[r] * u[s]
+                eye = eye_d[r] if r == s else 0.0
                 kop = -k * (t * eye + (1.0 - t) * uu)
-                if damp_x:
-                    kop -= cc * (rate * (eye - uu) / safe + ub[r] * lp[s])
+                kop -= cx * (rate * (eye - uu) / safe + u[r] * lp[s])
                 kb[r, s] = kop
-                blk = -(tau * (-cc * uu) + t2 * kop)
+                blk = tau * cc * uu - t2 * kop
                 offd[p, r, s] = blk
                 diag[a, r, s] += blk
                 diag[b, r, s] += blk
         if want_k:
+            q0 = kin[0, a] - kin[0, b]
+            q1 = kin[1, a] - kin[1, b] if d > 1 else 0.0
+            q2 = kin[2, a] - kin[2, b] if d > 2 else 0.0
             for r in range(d):
-                acc = 0.0
-                for s in range(d):
-                    acc += kb[r, s] * (kin[s, a] - kin[s, b])
+                acc = kb[r, 0] * q0 + kb[r, 1] * q1 + kb[r, 2] * q2
                 kout[r, a] += acc
                 kout[r, b] -= acc
     # pinned particles: identity rows (never used: the vectors are filtered)

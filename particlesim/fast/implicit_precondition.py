@@ -19,7 +19,10 @@ from particlesim.fast.implicit_twolevel import precondition as two_level_apply
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
 _opts = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
-_opts["fastmath"] = {"reassoc", "contract"}
+# fused multiply-adds, but no reassociation: with it LLVM turns a -= (p + q + r) into a chain of
+# three dependent fused subtractions on a, which made a V-cycle twice as slow (64 x 64 cloth:
+# 1.0 ms against 0.5 ms per V-cycle)
+_opts["fastmath"] = {"contract"}
 _njit: Any = numba.njit  # its stubs do not list the wrapper options
 _jit = _njit(**_opts)
 # kernels only called from compiled code: no CPython or C wrappers to compile
