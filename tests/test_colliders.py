@@ -330,3 +330,78 @@ def test_collider_books_close_the_balance_against_springs(engine):
     col = system.post_step[0]
     assert col.collisions > 0 and col.dissipated > 0.1  # the bounces took real energy
     assert worst < 1e-9 * abs(e0)
+
+
+SPRINGS_ON_A_FLOOR = """
+duration: 2.0
+h: 0.001
+solver: SOLVER
+particles:
+  - {position: [0.0, 0.0, 1.0], velocity: [0.3, 0.0, 0.0], mass: 1.0}
+  - {position: [0.2, 0.0, 1.2], velocity: [0.0, 0.1, 0.0], mass: 1.0}
+  - {position: [0.0, 0.2, 1.4], mass: 1.0}
+forces:
+  - {type: gravity, g: [0.0, 0.0, -9.81]}
+  - {type: spring, pairs: [[0, 1], [1, 2], [0, 2]], k: 200.0, damping: DAMPING}
+colliders:
+  - {type: plane, point: [0.0, 0.0, 0.0], normal: [0.0, 0.0, 1.0], restitution: 0.5, friction: 0.3}
+  - {type: sphere, center: [0.1, 0.1, 0.0], radius: 0.2, restitution: 0.2}
+"""
+
+ANCHORED_ON_A_FLOOR = """
+duration: 2.0
+h: 0.001
+solver: SOLVER
+particles:
+  - {position: [0.0, 0.0, 0.5], velocity: [0.3, 0.0, -2.0], mass: 1.0}
+  - {position: [0.2, 0.0, 0.7], velocity: [0.0, 0.1, -1.0], mass: 2.0}
+forces:
+  - {type: gravity, g: [0.0, 0.0, -9.81]}
+  - {type: anchor, particles: [0, 1], point: [0.0, 0.0, 0.2], k: 20.0}
+colliders:
+  - {type: plane, point: [0.0, 0.0, 0.0], normal: [0.0, 0.0, 1.0], restitution: 0.5, friction: 0.3}
+"""
+
+
+@pytest.mark.parametrize(
+    "body, solver, damping, closes",
+    [
+        # springs (forces between particles): each collider bracketed by the whole K + U
+        pytest.param(SPRINGS_ON_A_FLOOR, "rk4", 0.5, 1e-8, id="springs-rk4"),
+        pytest.param(
+            SPRINGS_ON_A_FLOOR,
+            "{name: rk45, rtol: 1.0e-10, atol: 1.0e-12}",
+            0.5,
+            1e-8,
+            id="springs-rk45",
+        ),  # fmt: skip
+        pytest.param(SPRINGS_ON_A_FLOOR, "yoshida4", 0.0, 1e-8, id="springs-yoshida4"),
+        # an anchor (a point law): each response books the particle's own K + U
+        pytest.param(ANCHORED_ON_A_FLOOR, "rk4", 0.0, 1e-10, id="anchor-rk4"),
+        pytest.param(ANCHORED_ON_A_FLOOR, "yoshida4", 0.0, 1e-10, id="anchor-yoshida4"),
+    ],
+)
+def test_explicit_collider_books_are_exact_on_both_engines(engine, body, solver, damping, closes):
+    """Colliders against potentials other than a uniform field (springs, anchors), explicit
+    solvers: K + U + dissipated stays at E0 to the method's own error (4th-5th order at
+    h = 1 ms: below 1e-10 of E0 here), on the compiled engine as on numpy, only when every
+    correction books the exact change of K + U it makes. The colliders' own first-order
+    estimate (-m a . dx), which the compiled kernels booked before, fails every case (checked;
+    by 7e-4 of E0 with the springs and rk4)."""
+    text = body.replace("SOLVER", solver).replace("DAMPING", str(damping))
+    setup, st = stepper_for(text, engine)
+    system = setup.system
+    assert system.exact_post_books
+
+    def energy(y):  # type: ignore[no-untyped-def]
+        return system.kinetic_energy(y) + system.potential_energy(y)
+
+    e0 = energy(st.y)
+    worst = 0.0
+    while not st.done:
+        st.advance(10)
+        closing = energy(st.y) + st.energy_dissipated - e0
+        worst = max(worst, abs(closing))
+    assert sum(c.collisions for c in system.post_step) > 0
+    assert sum(c.dissipated for c in system.post_step) > 0.05 * abs(e0)  # real losses
+    assert worst < closes * abs(e0)

@@ -224,34 +224,57 @@ class LineWriter:
                 else:
                     o.append(f"{pad}pw = (pw + t{e}_3) if {mk}[p] != 0 else pw")
 
-    def candidates(self, A: list[str], B: list[str], indent: int) -> None:
-        """Line setting ``flag`` (0/1): some post law may act on particle p."""
+    def candidates(self, A: list[str], B: list[str], indent: int, only: int | None = None) -> None:
+        """Line setting ``flag`` (0/1): some post law (or law ``only``) may act on particle
+        p."""
         pad = " " * indent
         terms = []
-        for c, _r, mk, args in self._post_calls:
+        for k, (c, _r, mk, args) in enumerate(self._post_calls):
+            if only is not None and k != only:
+                continue
             call = f"{c}({', '.join(A)}, {', '.join(B)}{''.join(', ' + a for a in args)})"
             terms.append(f"(({mk}[p] != 0) & {call})" if mk is not None else f"({call})")
         self.out.append(f"{pad}flag = {' | '.join(terms) if terms else 'False'}")
 
-    def energy_terms(self, X: list[str], V: list[str], indent: int, sign: str) -> None:
+    def energy_terms(
+        self, X: list[str], V: list[str], indent: int, sign: str, ek: str = "ek", ep: str = "ep"
+    ) -> None:
         """Lines adding (sign "+") or removing ("-") particle p's kinetic and point-law
-        potential energy to/from the block sums ek, ep."""
+        potential energy to/from the block sums ``ek``, ``ep`` (sign "=": setting them)."""
         d = self.plan.d
         pad = " " * indent
         o = self.out
-        o.append(f"{pad}ek {sign}= 0.5 * mp * ({' + '.join(f'{V[c]} * {V[c]}' for c in range(d))})")
+        op = f"{sign}=" if sign != "=" else "="
+        o.append(f"{pad}{ek} {op} 0.5 * mp * ({' + '.join(f'{V[c]} * {V[c]}' for c in range(d))})")
+        if sign == "=":
+            o.append(f"{pad}{ep} = 0.0")
+            op = "+="
         for _f, mk, args, _diss, u, _x in self._point_calls:
             if u is None:
                 continue
             call = f"{u}({', '.join(X)}, mp{''.join(', ' + a for a in args)})"
             if mk is None:
-                o.append(f"{pad}ep {sign}= {call}")
+                o.append(f"{pad}{ep} {op} {call}")
             else:
-                o.append(f"{pad}ep {sign}= {call} if {mk}[p] != 0 else 0.0")
+                o.append(f"{pad}{ep} {op} {call} if {mk}[p] != 0 else 0.0")
 
-    def respond_block(self, y0: str, y1: str, indent: int, energy: bool = False) -> None:
+    @property
+    def books_globally(self) -> bool:
+        """The post-step effects' exact books need the whole K + U (forces between
+        particles have potentials): :meth:`particlesim.fast.writer.ModuleWriter.post_pass`
+        brackets each effect with two energy evaluations. Otherwise, when exact, each
+        particle's own K + U before and after its response is exact (point laws only)."""
+        potentials = any(u is not None for _f, u, _n, _d in self._array_calls)
+        potentials = potentials or any("prow" in info for info in self._pair_calls)
+        return self.plan.exact_books and potentials
+
+    def respond_block(
+        self, y0: str, y1: str, indent: int, energy: bool = False, only: int | None = None
+    ) -> None:
         """Lines answering the flagged particles lo .. hi-1 of block b (scalar, in order);
-        ``energy``: keep the block's energy sums ek, ep up to date (when ``track``)."""
+        ``energy``: keep the block's energy sums ek, ep up to date (when ``track``); ``only``:
+        post law ``only`` alone. With exact books (``plan.exact_books``) and point laws alone,
+        each response books the particle's K + U before it minus after it."""
         d = self.plan.d
         L = self.plan.lines
         o = self.out
@@ -269,18 +292,26 @@ class LineWriter:
         if energy:
             o.append(f"{p2}if track:")
             self.energy_terms(B, BV, len(p2) + 4, "-")
+        local = self.plan.exact_books and not self.books_globally
         for k, (cand, resp, mk, args) in enumerate(self._post_calls):
+            if only is not None and k != only:
+                continue
             extra = "".join(", " + a for a in args)
             test = f"{cand}({', '.join(A)}, {', '.join(B)}{extra})"
             if mk is not None:
                 test = f"{mk}[p] != 0 and {test}"
             o.append(f"{p2}if {test}:")
+            if local:
+                self.energy_terms(B, BV, len(p2) + 4, "=", "k_in", "u_in")
             outs = [f"b{c}" if c < d else f"_b{c}" for c in range(3)]
             outs += [f"bv{c}" if c < d else f"_bv{c}" for c in range(3)]
             o.append(
                 f"{p2}    {', '.join(outs)}, hh, dd = {resp}({', '.join(A)}, {', '.join(AV)}, "
                 f"{', '.join(B)}, {', '.join(BV)}, hk, mp{extra})"
             )
+            if local:
+                self.energy_terms(B, BV, len(p2) + 4, "=", "k_out", "u_out")
+                o.append(f"{p2}    dd = (k_in + u_in) - (k_out + u_out)")
             o.append(f"{p2}    {L['whits']}[b, {k}] += hh")
             o.append(f"{p2}    {L['wdiss']}[b, {k}] += dd")
         if energy:

@@ -39,6 +39,9 @@ class Plan:
     lines: dict[str, str] = field(default_factory=dict)  # workspace name -> its prm slot
     functions: list[Callable[..., Any]] = field(default_factory=list)
     bindings: list[str] = field(default_factory=list)  # "F0 = _law(module, name)" lines
+    # the post-step effects book the exact change of K + U they make (System.exact_post_books:
+    # a potential other than a uniform field, where -m a . dx is only a first-order estimate)
+    exact_books: bool = False
 
     @property
     def local(self) -> bool:
@@ -93,4 +96,5 @@ def make_plan(system: System, compensated: bool = False) -> Plan:
             raise Unsupported(f"post-step effect {kind!r} has no compiled law")
         plan.post.append(post)
         plan.names.append(str(getattr(e, "kind", "post")))
+    plan.exact_books = bool(getattr(system, "exact_post_books", False))
     return plan

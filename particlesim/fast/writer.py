@@ -262,10 +262,7 @@ class ModuleWriter(LineWriter):
 
     def post_pass(self) -> None:
         """post_pass(y0, y1, hk, m, prm, comp) -> changed: the post-step laws after a step."""
-        plan = self.plan
-        d = plan.d
         o = self.out
-        L = plan.lines
         o += [
             "",
             "@pkernel",
@@ -276,7 +273,25 @@ class ModuleWriter(LineWriter):
             return
         o += ["    n = y0.shape[2]", "    nblk = (n + BLOCK - 1) // BLOCK"]
         self.unpack(4)
+        if self.books_globally:
+            self._post_pass_booked()
+            return
+
         mark = len(o)
+        self._flag_blocks(None)
+        self.localize(mark)
+        o.append("        if cnt != 0:")
+        self.respond_block("y0", "y1", 12)
+        o.append("    moved = False")
+        self.post_totals(4)
+        o.append("    return moved")
+
+    def _flag_blocks(self, only: int | None) -> None:
+        """The block loop's head: flags of the particles some post law (or law ``only``) may
+        act on, and each block's count."""
+        d = self.plan.d
+        L = self.plan.lines
+        o = self.out
         o += [
             "    for b in prange(nblk):",
             "        lo = b * BLOCK",
@@ -287,17 +302,42 @@ class ModuleWriter(LineWriter):
         for c in range(d):
             o.append(f"            a{c} = y0[0, {c}, p]")
             o.append(f"            b{c} = y1[0, {c}, p]")
-        self.candidates(vec("a", d), vec("b", d), 12)
+        self.candidates(vec("a", d), vec("b", d), 12, only)
         o += [
             f"            {L['flags']}[p] = flag",
             "            cnt += flag",
             f"        {L['wcnt']}[b] = cnt",
         ]
-        self.localize(mark)
-        o.append("        if cnt != 0:")
-        self.respond_block("y0", "y1", 12)
+
+    def _post_pass_booked(self) -> None:
+        """post_pass's body with exact books where forces between particles have potentials
+        (like System.after_step): one post law after the other, each bracketed by the whole
+        K + U (a fresh pair pass) when it may act, and booked K + U before minus after."""
+        L = self.plan.lines
+        o = self.out
         o.append("    moved = False")
-        self.post_totals(4)
+        for k in range(len(self._post_calls)):
+            mark = len(o)
+            self._flag_blocks(k)
+            self.localize(mark)
+            o += [
+                "    tot = 0",
+                "    for b in range(nblk):",
+                f"        tot += {L['wcnt']}[b]",
+                "    if tot != 0:",
+                "        k_in, u_in = energies(y1, m, prm, True)",
+                "        for b in prange(nblk):",
+                "            lo = b * BLOCK",
+                "            hi = min(n, lo + BLOCK)",
+                f"            if {L['wcnt']}[b] != 0:",
+            ]
+            self.respond_block("y0", "y1", 16, only=k)
+            o.append(f"        booked = {L['diss']}[{k}]")
+            self.post_totals(8)
+            o += [
+                "        k_out, u_out = energies(y1, m, prm, True)",
+                f"        {L['diss']}[{k}] = booked + (k_in + u_in) - (k_out + u_out)",
+            ]
         o.append("    return moved")
 
     def post_dissipated(self) -> None:
