@@ -26,33 +26,38 @@ from particlesim.selection import Selection, per_item
 from particlesim.state import FloatArray
 
 
-def springs_force(x, v, out, si, sj, k, c, r, damped):
-    """The law on whole (d, n) arrays: adds each pair's F_a = f, F_b = -f into out, pair by pair
-    in order; returns the damping power -sum c (l_dot . l/|l|)^2 (W), 0 unless ``damped``."""
+def springs_force(x, v, F, si, sj, k, c, r, damped):
+    """The law on whole (d, n) arrays: adds each pair's F_a = f, F_b = -f into F, pair by pair
+    in order; returns the damping power -sum c (l_dot . l/|l|)^2 (W), 0 unless ``damped``.
+    Straight-line code in three components (the missing ones 0): with loops over d a spring
+    of benchmarks/effects_cost.py's chain cost 46 ns a particle-evaluation, 33 ns so."""
     d = x.shape[0]
     power = 0.0
     for s in range(si.shape[0]):
         i = si[s]
         j = sj[s]
-        s2 = 0.0
-        for q in range(d):
-            lq = x[q, i] - x[q, j]
-            s2 += lq * lq
-        dist = math.sqrt(s2)
+        l0 = x[0, i] - x[0, j]
+        l1 = x[1, i] - x[1, j] if d > 1 else 0.0
+        l2 = x[2, i] - x[2, j] if d > 2 else 0.0
+        dist = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
         safe = dist if dist > 0 else 1.0
         mag = k[s] * (dist - r[s])
         if damped:
-            dot = 0.0
-            for q in range(d):
-                dot += (v[q, i] - v[q, j]) * (x[q, i] - x[q, j])
-            rate = dot / safe
+            w0 = v[0, i] - v[0, j]
+            w1 = v[1, i] - v[1, j] if d > 1 else 0.0
+            w2 = v[2, i] - v[2, j] if d > 2 else 0.0
+            rate = (w0 * l0 + w1 * l1 + w2 * l2) / safe
             mag = mag + c[s] * rate
             power -= c[s] * rate * rate
         w = -(mag / safe)
-        for q in range(d):
-            f = w * (x[q, i] - x[q, j])
-            out[q, i] += f
-            out[q, j] -= f
+        F[0, i] += w * l0
+        F[0, j] -= w * l0
+        if d > 1:
+            F[1, i] += w * l1
+            F[1, j] -= w * l1
+        if d > 2:
+            F[2, i] += w * l2
+            F[2, j] -= w * l2
     return power
 
 
@@ -61,11 +66,12 @@ def springs_potential(x, si, sj, k, c, r, damped):
     d = x.shape[0]
     u = 0.0
     for s in range(si.shape[0]):
-        s2 = 0.0
-        for q in range(d):
-            lq = x[q, si[s]] - x[q, sj[s]]
-            s2 += lq * lq
-        e = math.sqrt(s2) - r[s]
+        i = si[s]
+        j = sj[s]
+        l0 = x[0, i] - x[0, j]
+        l1 = x[1, i] - x[1, j] if d > 1 else 0.0
+        l2 = x[2, i] - x[2, j] if d > 2 else 0.0
+        e = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2) - r[s]
         u += 0.5 * k[s] * e * e
     return u
 
