@@ -108,35 +108,51 @@ def rk_steps(y, out, K, xs, a_idx, a_cf, a_cnt, b_idx, b_cf, b_cnt, h, h_last, k
     work = 0.0
     changed = False
     P = np.zeros(s)
+    delta = np.empty(n)
+    # every sum runs term after term over whole contiguous rows (loops over p innermost, which
+    # LLVM vectorizes), in the same order per entry as one entry's loop over its terms
     for k in range(k0, k1):
         hk = h_last if k == n_steps - 1 else h
         for i in range(s):
             cnt = a_cnt[i]
             for cc in range(d):
+                xr = xs[cc]
+                vr = K[i, 0, cc]
+                y0r = y[0, cc]
+                y1r = y[1, cc]
                 for p in range(n):
-                    xv = y[0, cc, p]
-                    vv = y[1, cc, p]
-                    for t in range(cnt):
-                        j = a_idx[i, t]
-                        coef = hk * a_cf[i, t]
-                        xv += coef * K[j, 0, cc, p]
-                        vv += coef * K[j, 1, cc, p]
-                    xs[cc, p] = xv
-                    K[i, 0, cc, p] = vv
+                    xr[p] = y0r[p]
+                    vr[p] = y1r[p]
+                for t in range(cnt):
+                    j = a_idx[i, t]
+                    coef = hk * a_cf[i, t]
+                    kx = K[j, 0, cc]
+                    kv = K[j, 1, cc]
+                    for p in range(n):
+                        xr[p] += coef * kx[p]
+                        vr[p] += coef * kv[p]
             P[i] = accel(xs, K[i, 0], m, inv_m, prm, K[i, 1])
         for q in range(2):
             for cc in range(d):
                 for p in range(n):
-                    delta = 0.0
-                    for t in range(b_cnt):
-                        delta += (hk * b_cf[t]) * K[b_idx[t], q, cc, p]
-                    if kahan:
-                        yk = delta + comp[q, cc, p]
-                        tt = y[q, cc, p] + yk
-                        comp[q, cc, p] = (y[q, cc, p] - tt) + yk
-                        out[q, cc, p] = tt
-                    else:
-                        out[q, cc, p] = y[q, cc, p] + delta
+                    delta[p] = 0.0
+                for t in range(b_cnt):
+                    coef = hk * b_cf[t]
+                    kr = K[b_idx[t], q, cc]
+                    for p in range(n):
+                        delta[p] += coef * kr[p]
+                yr = y[q, cc]
+                orow = out[q, cc]
+                if kahan:
+                    cr = comp[q, cc]
+                    for p in range(n):
+                        yk = delta[p] + cr[p]
+                        tt = yr[p] + yk
+                        cr[p] = (yr[p] - tt) + yk
+                        orow[p] = tt
+                else:
+                    for p in range(n):
+                        orow[p] = yr[p] + delta[p]
         w = step_work(P, b_idx, b_cf, b_cnt, hk)
         if post_pass(y, out, hk, m, prm, comp):
             changed = True
