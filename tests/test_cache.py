@@ -95,6 +95,28 @@ def test_stale_machine_code_is_dropped_when_a_source_changes(tmp_path):
     assert changed != digest
     assert cache.drop_stale_machine_code(folder, changed)
     assert not any(f.exists() for f in code)
+    law = tmp_path / "law.py"  # a module outside the folder whose functions it compiles in
+    law.write_text("z = 1\n")
+    with_law = cache.sources_digest(src, (law,))
+    law.write_text("z = 2\n")
+    assert cache.sources_digest(src, (law,)) != with_law
+
+
+def test_the_stamp_covers_the_laws_fast_compiles_in():
+    """fast/implicit_forces.py compiles the spring force's law in: forces/spring.py is part of
+    fast/'s stamp (cache.LAW_SOURCES), every listed file exists, and every module outside fast/
+    that fast/'s static kernels import a law from is listed."""
+    package = Path(cache.__file__).resolve().parent.parent
+    assert all((package / rel).is_file() for rel in cache.LAW_SOURCES)
+    imported = set()
+    for f in (package / "fast").glob("*.py"):
+        lines = f.read_text("utf-8").splitlines()
+        if "import numba" not in lines:  # not a module of cached kernels
+            continue
+        for line in lines:
+            if line.startswith("from particlesim.forces."):
+                imported.add("forces/" + line.split()[1].split(".")[2] + ".py")
+    assert imported and imported <= set(cache.LAW_SOURCES)
 
 
 def test_the_numba_cache_folder_is_where_numba_writes(tmp_path):

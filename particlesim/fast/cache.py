@@ -65,12 +65,16 @@ def cache_dir() -> Path:
 
 
 STAMP = "particlesim-sources.sha256"
+# modules outside fast/ whose functions fast/'s cached kernels compile in (relative to the
+# package): their edits make that machine code stale too
+LAW_SOURCES = ("forces/spring.py",)
 
 
-def sources_digest(folder: Path) -> str:
-    """A hash of every module in ``folder`` (particlesim/fast): names and bytes."""
+def sources_digest(folder: Path, extra: tuple[Path, ...] = ()) -> str:
+    """A hash of every module in ``folder`` (particlesim/fast) and of the files ``extra``:
+    names and bytes."""
     h = hashlib.sha256()
-    for f in sorted(folder.glob("*.py")):
+    for f in (*sorted(folder.glob("*.py")), *extra):
         h.update(f.name.encode())
         h.update(f.read_bytes())
     return h.hexdigest()
@@ -122,8 +126,9 @@ def prepare_numba_cache() -> None:
     machine code that other edited modules of fast/ made stale (:func:`drop_stale_machine_code`)."""
     here = Path(__file__).resolve().parent
     _choose_numba_cache(here)
+    laws = tuple(here.parent / rel for rel in LAW_SOURCES)
     drop_stale_machine_code(
-        numba_cache_folder(here, os.environ.get(NUMBA_ENV)), sources_digest(here)
+        numba_cache_folder(here, os.environ.get(NUMBA_ENV)), sources_digest(here, laws)
     )
 
 

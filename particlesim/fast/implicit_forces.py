@@ -4,7 +4,10 @@ the non-conservative power, and the conservative stiffness product K_el dx.
 
 The arrays are built from a System by :mod:`particlesim.fast.implicit`; the layout is described
 in :mod:`particlesim.fast.implicit_operator`. Everything is serial and in a fixed order, so
-results do not depend on the thread count.
+results do not depend on the thread count. The springs' forces are the spring force's own
+compiled law (:func:`particlesim.forces.spring.springs_force`, the explicit kernels' too), so
+the law is written once; :mod:`particlesim.fast.cache` drops this machine code when that file
+changes.
 """
 
 from __future__ import annotations
@@ -13,6 +16,8 @@ import math
 from typing import Any
 
 import numba
+
+from particlesim.forces.spring import springs_force
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
 _njit: Any = numba.njit  # its stubs do not list the wrapper options
@@ -24,6 +29,7 @@ _jit = _njit(
     no_cpython_wrapper=True,  # called from compiled code only: no CPython or C wrappers
     no_cfunc_wrapper=True,
 )
+_springs_force = _jit(springs_force)
 
 
 @_jit
@@ -80,24 +86,8 @@ def forces(
         for c in range(d):
             F[c, i] -= an_k[a] * scale * (x[c, i] - an_p[c, a]) + an_c[a] * v[c, i]
             power -= an_c[a] * v[c, i] * v[c, i]
-    # springs
-    for p in range(sp_i.shape[0]):
-        a, b = sp_i[p], sp_j[p]
-        s2 = 0.0
-        rate = 0.0
-        for c in range(d):
-            l = x[c, a] - x[c, b]
-            s2 += l * l
-            rate += (v[c, a] - v[c, b]) * l
-        dist = math.sqrt(s2)
-        safe = dist if dist > 0 else 1.0
-        rate /= safe
-        mag = (sp_k[p] * (dist - sp_r[p]) + sp_c[p] * rate) / safe
-        for c in range(d):
-            f = -mag * (x[c, a] - x[c, b])
-            F[c, a] += f
-            F[c, b] -= f
-        power -= sp_c[p] * rate * rate
+    # springs: their compiled law (damping power included: 0 where c = 0)
+    power += _springs_force(x, v, F, sp_i, sp_j, sp_k, sp_c, sp_r, True)
     return power
 
 
@@ -127,20 +117,29 @@ def elastic_product(x, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_r, dx, out):
             for c in range(d):
                 u = (x[c, i] - an_p[c, a]) / dist
                 out[c, i] -= an_k[a] * (t * dx[c, i] + (1.0 - t) * u * ud)
+    # springs, in three components whatever d (the missing ones 0), straight-line code
     for p in range(sp_i.shape[0]):
         a, b = sp_i[p], sp_j[p]
-        s2 = 0.0
-        for c in range(d):
-            l = x[c, a] - x[c, b]
-            s2 += l * l
-        dist = math.sqrt(s2)
+        l0 = x[0, a] - x[0, b]
+        l1 = x[1, a] - x[1, b] if d > 1 else 0.0
+        l2 = x[2, a] - x[2, b] if d > 2 else 0.0
+        q0 = dx[0, a] - dx[0, b]
+        q1 = dx[1, a] - dx[1, b] if d > 1 else 0.0
+        q2 = dx[2, a] - dx[2, b] if d > 2 else 0.0
+        dist = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
         safe = dist if dist > 0 else 1.0
         t = 1.0 - sp_r[p] / safe
-        ud = 0.0
-        for c in range(d):
-            ud += (x[c, a] - x[c, b]) / safe * (dx[c, a] - dx[c, b])
-        for c in range(d):
-            u = (x[c, a] - x[c, b]) / safe
-            f = -sp_k[p] * (t * (dx[c, a] - dx[c, b]) + (1.0 - t) * u * ud)
-            out[c, a] += f
-            out[c, b] -= f
+        u0, u1, u2 = l0 / safe, l1 / safe, l2 / safe
+        ud = u0 * q0 + u1 * q1 + u2 * q2
+        kk = sp_k[p]
+        f0 = -kk * (t * q0 + (1.0 - t) * u0 * ud)
+        out[0, a] += f0
+        out[0, b] -= f0
+        if d > 1:
+            f1 = -kk * (t * q1 + (1.0 - t) * u1 * ud)
+            out[1, a] += f1
+            out[1, b] -= f1
+        if d > 2:
+            f2 = -kk * (t * q2 + (1.0 - t) * u2 * ud)
+            out[2, a] += f2
+            out[2, b] -= f2
