@@ -185,14 +185,17 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
 
 
 @_inner
-def _sweep(hi, hb, hv, o_ptr, o_col, o_dinv, o_b, r0, r1, forward):  # pragma: no cover
+def _sweep(hi, hb, hv, o_ptr, o_col, o_dinv, o_b, r0, r1, forward, o_diag):  # pragma: no cover
     """One block Gauss-Seidel sweep over rows r0..r1-1 (forward or backward) of x (the first
     vectors of ``hv``) for b (``hv`` from ``o_b``), in residual form:
-    x_i += D_i^-1 (b_i - sum_j A_ij x_j), the diagonal block included."""
+    x_i += D_i^-1 (b_i - sum_j A_ij x_j), the diagonal block included. ``o_diag`` >= 0 (the
+    slot of the diagonal entries): a forward sweep from x = 0, where only the columns before
+    the diagonal are not 0 yet, so the row stops there (half the blocks)."""
     for t in range(r1 - r0):
         i = r0 + t if forward else r1 - 1 - t
         a0, a1, a2 = hv[o_b + i, 0], hv[o_b + i, 1], hv[o_b + i, 2]
-        for e in range(hi[o_ptr + i], hi[o_ptr + i + 1]):
+        stop = hi[o_diag + i] if o_diag >= 0 else hi[o_ptr + i + 1]
+        for e in range(hi[o_ptr + i], stop):
             j = r0 + hi[o_col + e]
             x0, x1, x2 = hv[j, 0], hv[j, 1], hv[j, 2]
             a0 -= hb[e, 0, 0] * x0 + hb[e, 0, 1] * x1 + hb[e, 0, 2] * x2
@@ -236,7 +239,7 @@ def precondition(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - compiled
         for i in range(r0, r1):
             for c in range(3):
                 hv[i, c] = 0.0
-        _sweep(hi, hb, hv, o_a_ptr, o_a_col, o_dinv, o_b, r0, r1, forward)
+        _sweep(hi, hb, hv, o_a_ptr, o_a_col, o_dinv, o_b, r0, r1, forward, o_e_diag)
         for i in range(hi[o_row_off + lev + 1], hi[o_row_off + lev + 2]):
             for c in range(3):
                 hv[o_b + i, c] = 0.0
@@ -291,7 +294,7 @@ def precondition(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - compiled
                 a1 += hb[o_pb + f, 1, 0] * y0 + hb[o_pb + f, 1, 1] * y1 + hb[o_pb + f, 1, 2] * y2
                 a2 += hb[o_pb + f, 2, 0] * y0 + hb[o_pb + f, 2, 1] * y1 + hb[o_pb + f, 2, 2] * y2
             hv[i, 0], hv[i, 1], hv[i, 2] = a0, a1, a2
-        _sweep(hi, hb, hv, o_a_ptr, o_a_col, o_dinv, o_b, r0, r1, not forward)
+        _sweep(hi, hb, hv, o_a_ptr, o_a_col, o_dinv, o_b, r0, r1, not forward, -1)
     rs = 0.0
     for i in range(n):
         for c in range(3):
