@@ -293,6 +293,27 @@ def test_colliders_never_move_a_pinned_particle(engine):
     assert setup.system.post_step[0].collisions > 0  # the free particle did bounce
 
 
+def worst_balance(body: str, engine: str, chunk: int):
+    """Run ``body`` on ``engine`` in chunks of ``chunk`` steps: (system, the largest
+    |K + U + dissipated + numerical dissipation - E0| after a chunk, E0); the scene must book
+    its colliders exactly (System.exact_post_books)."""
+    setup, st = stepper_for(body, engine)
+    system = setup.system
+    assert system.exact_post_books
+
+    def energy(y):  # type: ignore[no-untyped-def]
+        return system.kinetic_energy(y) + system.potential_energy(y)
+
+    e0 = energy(st.y)
+    worst = 0.0
+    while not st.done:
+        st.advance(chunk)
+        numerical = getattr(st, "numerical_dissipation", 0.0)
+        closing = energy(st.y) + st.energy_dissipated + numerical - e0
+        worst = max(worst, abs(closing))
+    return system, worst, e0
+
+
 LINEAR_CHAIN_ON_A_FLOOR = """
 duration: 1.5
 h: 0.01
@@ -314,19 +335,7 @@ def test_collider_books_close_the_balance_against_springs(engine):
     numerical_dissipation is constant to round-off (tests/test_stiff.py), so the balance
     closes only if each collider correction is booked exactly. The first-order estimate the
     collider makes itself (-m a . dx) misses the springs' part: the test fails with it."""
-    setup, st = stepper_for(LINEAR_CHAIN_ON_A_FLOOR, engine)
-    system = setup.system
-    assert system.exact_post_books
-
-    def energy(y):  # type: ignore[no-untyped-def]
-        return system.kinetic_energy(y) + system.potential_energy(y)
-
-    e0 = energy(st.y)
-    worst = 0.0
-    while not st.done:
-        st.advance(1)
-        closing = energy(st.y) + st.energy_dissipated + st.numerical_dissipation - e0
-        worst = max(worst, abs(closing))
+    system, worst, e0 = worst_balance(LINEAR_CHAIN_ON_A_FLOOR, engine, 1)
     col = system.post_step[0]
     assert col.collisions > 0 and col.dissipated > 0.1  # the bounces took real energy
     assert worst < 1e-9 * abs(e0)
@@ -389,19 +398,7 @@ def test_explicit_collider_books_are_exact_on_both_engines(engine, body, solver,
     estimate (-m a . dx), which the compiled kernels booked before, fails every case (checked;
     by 7e-4 of E0 with the springs and rk4)."""
     text = body.replace("SOLVER", solver).replace("DAMPING", str(damping))
-    setup, st = stepper_for(text, engine)
-    system = setup.system
-    assert system.exact_post_books
-
-    def energy(y):  # type: ignore[no-untyped-def]
-        return system.kinetic_energy(y) + system.potential_energy(y)
-
-    e0 = energy(st.y)
-    worst = 0.0
-    while not st.done:
-        st.advance(10)
-        closing = energy(st.y) + st.energy_dissipated - e0
-        worst = max(worst, abs(closing))
+    system, worst, e0 = worst_balance(text, engine, 10)
     assert sum(c.collisions for c in system.post_step) > 0
     assert sum(c.dissipated for c in system.post_step) > 0.05 * abs(e0)  # real losses
     assert worst < closes * abs(e0)
