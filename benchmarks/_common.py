@@ -80,11 +80,12 @@ def main(
 def make_stepper(setup, t_end=None, h=None, *, compiled: bool, **options):  # type: ignore[no-untyped-def]
     """A stepper for ``setup`` (to ``t_end`` with step ``h``, by default the scene's) on the
     compiled engine or the numpy one, through the implementation chooser; ``options`` on top of
-    the scene's solver options."""
+    the scene's solver options. A compiled stepper the chooser cannot make (numba missing, an
+    effect without a compiled law) is an error, not a numpy row labelled compiled."""
     from particlesim.implementation import Engine
     from particlesim.implementation import make_stepper as choose
 
-    st, _ = choose(
+    st, impl = choose(
         setup.solver,
         setup.system,
         setup.state.y,
@@ -95,6 +96,13 @@ def make_stepper(setup, t_end=None, h=None, *, compiled: bool, **options):  # ty
         engine=Engine.COMPILED if compiled else Engine.NUMPY,
         threads=setup.threads,
     )
+    return expect_engine(st, impl, compiled)
+
+
+def expect_engine(st, impl, compiled: bool):  # type: ignore[no-untyped-def]
+    """``st`` when the chooser's ``impl`` ran the engine asked for; SystemExit otherwise."""
+    if compiled and impl.engine.value != "compiled":
+        raise SystemExit(f"the compiled engine cannot run this benchmark here: {impl.note}")
     return st
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks._common import have, interleaved, main, report
+from benchmarks._common import expect_engine, have, interleaved, main, report
 from particlesim.build import Setup, load
 from particlesim.implementation import Engine
 
@@ -160,7 +160,8 @@ def _per_step(stepper, steps: int, rounds: int, extra: dict | None = None) -> di
 
 def _engine(setup: Setup, engine: str):
     setup.engine = Engine(engine)
-    stepper = setup.make_stepper()
+    stepper, impl = setup.choose_stepper()
+    expect_engine(stepper, impl, engine == "compiled")
     stepper.advance(1)  # compile / load the kernels, first linearization, outside the timing
     return stepper
 
