@@ -308,8 +308,7 @@ def worst_balance(body: str, engine: str, chunk: int):
     worst = 0.0
     while not st.done:
         st.advance(chunk)
-        numerical = getattr(st, "numerical_dissipation", 0.0)
-        closing = energy(st.y) + st.energy_dissipated + numerical - e0
+        closing = energy(st.y) + st.energy_dissipated + st.numerical_dissipation - e0
         worst = max(worst, abs(closing))
     return system, worst, e0
 

@@ -240,23 +240,21 @@ class LineWriter:
         self, X: list[str], V: list[str], indent: int, sign: str, ek: str = "ek", ep: str = "ep"
     ) -> None:
         """Lines adding (sign "+") or removing ("-") particle p's kinetic and point-law
-        potential energy to/from the block sums ``ek``, ``ep`` (sign "=": setting them)."""
+        potential energy to/from the sums ``ek``, ``ep`` (the block's, by default)."""
         d = self.plan.d
         pad = " " * indent
         o = self.out
-        op = f"{sign}=" if sign != "=" else "="
-        o.append(f"{pad}{ek} {op} 0.5 * mp * ({' + '.join(f'{V[c]} * {V[c]}' for c in range(d))})")
-        if sign == "=":
-            o.append(f"{pad}{ep} = 0.0")
-            op = "+="
+        o.append(
+            f"{pad}{ek} {sign}= 0.5 * mp * ({' + '.join(f'{V[c]} * {V[c]}' for c in range(d))})"
+        )
         for _f, mk, args, _diss, u, _x in self._point_calls:
             if u is None:
                 continue
             call = f"{u}({', '.join(X)}, mp{''.join(', ' + a for a in args)})"
             if mk is None:
-                o.append(f"{pad}{ep} {op} {call}")
+                o.append(f"{pad}{ep} {sign}= {call}")
             else:
-                o.append(f"{pad}{ep} {op} {call} if {mk}[p] != 0 else 0.0")
+                o.append(f"{pad}{ep} {sign}= {call} if {mk}[p] != 0 else 0.0")
 
     @property
     def books_globally(self) -> bool:
@@ -301,8 +299,10 @@ class LineWriter:
             if mk is not None:
                 test = f"{mk}[p] != 0 and {test}"
             o.append(f"{p2}if {test}:")
-            if local:
-                self.energy_terms(B, BV, len(p2) + 4, "=", "k_in", "u_in")
+            if local:  # dd: the particle's K + U before the response minus after it
+                o.append(f"{p2}    dd_k = 0.0")
+                o.append(f"{p2}    dd_u = 0.0")
+                self.energy_terms(B, BV, len(p2) + 4, "+", "dd_k", "dd_u")
             outs = [f"b{c}" if c < d else f"_b{c}" for c in range(3)]
             outs += [f"bv{c}" if c < d else f"_bv{c}" for c in range(3)]
             o.append(
@@ -310,8 +310,8 @@ class LineWriter:
                 f"{', '.join(B)}, {', '.join(BV)}, hk, mp{extra})"
             )
             if local:
-                self.energy_terms(B, BV, len(p2) + 4, "=", "k_out", "u_out")
-                o.append(f"{p2}    dd = (k_in + u_in) - (k_out + u_out)")
+                self.energy_terms(B, BV, len(p2) + 4, "-", "dd_k", "dd_u")
+                o.append(f"{p2}    dd = dd_k + dd_u")
             o.append(f"{p2}    {L['whits']}[b, {k}] += hh")
             o.append(f"{p2}    {L['wdiss']}[b, {k}] += dd")
         if energy:

@@ -96,5 +96,5 @@ def make_plan(system: System, compensated: bool = False) -> Plan:
             raise Unsupported(f"post-step effect {kind!r} has no compiled law")
         plan.post.append(post)
         plan.names.append(str(getattr(e, "kind", "post")))
-    plan.exact_books = bool(getattr(system, "exact_post_books", False))
+    plan.exact_books = system.exact_post_books
     return plan

@@ -312,10 +312,11 @@ class ModuleWriter(LineWriter):
     def _post_pass_booked(self) -> None:
         """post_pass's body with exact books where forces between particles have potentials
         (like System.after_step): one post law after the other, each bracketed by the whole
-        K + U (a fresh pair pass) when it may act, and booked K + U before minus after."""
+        K + U (a fresh pair pass) when it may act, and booked K + U before minus after. The
+        K + U after one law is the next one's before (``known``): evaluated once."""
         L = self.plan.lines
         o = self.out
-        o.append("    moved = False")
+        o += ["    moved = False", "    known = False", "    k_out = 0.0", "    u_out = 0.0"]
         for k in range(len(self._post_calls)):
             mark = len(o)
             self._flag_blocks(k)
@@ -325,7 +326,10 @@ class ModuleWriter(LineWriter):
                 "    for b in range(nblk):",
                 f"        tot += {L['wcnt']}[b]",
                 "    if tot != 0:",
-                "        k_in, u_in = energies(y1, m, prm, True)",
+                "        if known:",
+                "            k_in, u_in = k_out, u_out",
+                "        else:",
+                "            k_in, u_in = energies(y1, m, prm, True)",
                 "        for b in prange(nblk):",
                 "            lo = b * BLOCK",
                 "            hi = min(n, lo + BLOCK)",
@@ -336,6 +340,7 @@ class ModuleWriter(LineWriter):
             self.post_totals(8)
             o += [
                 "        k_out, u_out = energies(y1, m, prm, True)",
+                "        known = True",
                 f"        {L['diss']}[{k}] = booked + (k_in + u_in) - (k_out + u_out)",
             ]
         o.append("    return moved")
