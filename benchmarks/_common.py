@@ -101,7 +101,9 @@ def make_stepper(setup, t_end=None, h=None, *, compiled: bool, **options):  # ty
 
 def expect_engine(st, impl, compiled: bool):  # type: ignore[no-untyped-def]
     """``st`` when the chooser's ``impl`` ran the engine asked for; SystemExit otherwise."""
-    if compiled and impl.engine.value != "compiled":
+    from particlesim.implementation import Engine
+
+    if compiled and impl.engine is not Engine.COMPILED:
         raise SystemExit(f"the compiled engine cannot run this benchmark here: {impl.note}")
     return st
 
