@@ -39,6 +39,18 @@ Each collider counts impacts (``collisions``) and the mechanical energy it remov
 (``dissipated``, J): the change of kinetic energy plus the change of potential energy estimated
 to first order in the displacement, -m a . dx with a = (v1 - v0) / h the step's mean
 acceleration (exact for uniform gravity).
+
+**Held contacts (implicit solvers).** Against stiff springs, putting a particle back on the
+surface after the step stretches its springs: the energy the correction puts in is the
+implicit step's to damp, every step the contact lasts (a cloth resting on a sphere: 35 W). So
+an implicit stepper *holds* the contacts inside its linear solve instead (Baraff & Witkin 1998,
+sec. 5.3; :mod:`particlesim.solvers.contacts`, which also does their friction). The collider
+keeps the list: a particle that the response left on the surface, not moving away faster than
+the pressing acceleration brings it back in a step (2 |a_n| h), is held in the next step, and
+so is one the solve held that pressed on it (normal impulse > 0); a step may also hold the
+particles its solve would carry behind a surface of restitution 0 (:meth:`Collider.arrivals`).
+A held particle gets no other response (one that pulled is free in the next step); round-off
+that leaves it behind the surface is taken back.
 """
 
 from __future__ import annotations
@@ -99,6 +111,12 @@ class Collider(ABC):
         self.collisions = 0  # impacts so far
         self.dissipated = 0.0  # mechanical energy removed so far (J)
         self.calls = 0
+        # held contacts (implicit steppers only; see the module docstring)
+        self.holding = False
+        self.held = np.zeros(0, dtype=np.int64)  # positions in the selection held next step
+        self._step = self.held  # the ones the step being finished held
+        self._pressed = self.held  # and those of them it pressed on
+        self._position = self.held  # particle -> position in the selection (-1: not in it)
 
     def cost_class(self, n: int) -> str:
         """How the cost of one application grows (for ``particlesim explain``)."""
@@ -131,10 +149,110 @@ class Collider(ABC):
         k = x0.shape[1]
         return np.zeros(k, dtype=bool), np.ones(k)
 
+    # -- held contacts (implicit steppers; see the module docstring) ------------------------
+    def start_holding(self) -> None:
+        """From now on an implicit stepper holds this collider's contacts in its solve."""
+        self.holding = True
+        self._position = np.full(len(self.m_all), -1, dtype=np.int64)
+        self._position[self._members()] = np.arange(len(self.m))
+
+    def _members(self) -> np.ndarray:
+        return np.arange(len(self.m_all)) if self.idx is None else self.idx
+
+    def contacts(self, y: FloatArray, h: float) -> tuple[np.ndarray, FloatArray, FloatArray]:
+        """The contacts it holds in the step of length h from ``y``: (particles (K,), unit
+        normals (d, K) at their positions, the normal velocities (K,) that put them on the
+        surface at the step's end, -s0 / h)."""
+        return self._contact_rows(y, h, self.held)
+
+    def arrivals(
+        self, y: FloatArray, h: float, x1: FloatArray
+    ) -> tuple[np.ndarray, FloatArray, FloatArray]:
+        """Like :meth:`contacts`, for the particles whose step from ``y`` ends at x1 (d, n)
+        behind the surface, when restitution is 0 (a plastic contact the step can hold; with
+        restitution the response after the step makes the bounce)."""
+        if self.e != 0.0:
+            return self._contact_rows(y, h, np.zeros(0, dtype=np.int64))
+        ends = x1 if self.idx is None else x1[:, self.idx]
+        return self._contact_rows(y, h, np.flatnonzero(self.distance(ends, slice(None)) < 0))
+
+    def _contact_rows(
+        self, y: FloatArray, h: float, k: np.ndarray
+    ) -> tuple[np.ndarray, FloatArray, FloatArray]:
+        x = split_rows(y)[0]
+        g = self._members()[k]
+        xk = x[:, g]
+        return np.asarray(g, dtype=np.int64), self.normal(xk, k), -self.distance(xk, k) / h
+
+    def take_impulses(self, g: np.ndarray, impulse: FloatArray, removed: float) -> None:
+        """The solve's normal impulses (K,) on the contacts it held, particles g (K,), and
+        the mechanical energy (J) they removed in the step (friction included)."""
+        self._step = self._position[g]
+        self._pressed = self._position[g[impulse > 0]]
+        self.dissipated += float(removed)
+
+    def _hold(
+        self, y_old: FloatArray, y_new: FloatArray, h: float
+    ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The contacts the step held and those it pressed on (positions in the selection),
+        each put on the surface if round-off left it behind; and whether ``y_new`` changed."""
+        k, pressed = self._step, self._pressed
+        self._step = self._pressed = np.zeros(0, dtype=np.int64)
+        if not len(k):
+            return k, pressed, False
+        g = self._members()[k]
+        new_x, new_v = split_rows(y_new)
+        x1 = new_x[:, g]
+        s = self.distance(x1, k)
+        under = s < 0
+        if not under.any():
+            return k, pressed, False
+        nx1 = x1.copy()
+        nx1[:, under] -= self.normal(x1[:, under], k[under]) * s[under]
+        v1 = new_v[:, g]
+        acc = (v1 - split_rows(y_old)[1][:, g]) / h
+        self._book(self.m[k], x1, v1, nx1, v1, acc, y_new, g)
+        return k, pressed, True
+
+    def _book(
+        self,
+        m: FloatArray,
+        x1: FloatArray,
+        v1: FloatArray,
+        nx1: FloatArray,
+        nv1: FloatArray,
+        acc: FloatArray,
+        y_new: FloatArray,
+        g: np.ndarray,
+    ) -> None:
+        """Write the corrected particles g into ``y_new`` and book the energy removed: the
+        kinetic change and -m a . dx, ``acc`` (d, K) the step's mean acceleration."""
+        ke = 0.5 * np.einsum("k,dk,dk->", m, nv1, nv1) - 0.5 * np.einsum("k,dk,dk->", m, v1, v1)
+        pe = -np.einsum("k,dk,dk->", m, acc, nx1 - x1)
+        self.dissipated -= float(ke + pe)
+        new_x, new_v = split_rows(y_new)
+        new_x[:, g] = nx1
+        new_v[:, g] = nv1
+
     # -- the post-step effect ---------------------------------------------------------------
     def apply(self, y_old: FloatArray, y_new: FloatArray, t: float, h: float) -> bool:
         """Correct the finished step in place; True when ``y_new`` was changed."""
         self.calls += 1
+        empty = np.zeros(0, dtype=np.int64)
+        held, pressed, moved = (
+            self._hold(y_old, y_new, h) if self.holding else (empty, empty, False)
+        )
+        settled, changed = self._respond(y_old, y_new, h, held)
+        if self.holding:
+            self.held = np.union1d(pressed, settled).astype(np.int64)
+        return moved or changed
+
+    def _respond(
+        self, y_old: FloatArray, y_new: FloatArray, h: float, skip: np.ndarray
+    ) -> tuple[np.ndarray, bool]:
+        """The response to every particle but those at positions ``skip`` (held in the
+        step); returns the positions it left resting on the surface (for holding) and
+        whether ``y_new`` changed."""
         old_x, old_v = split_rows(y_old)
         new_x, new_v = split_rows(y_new)
         if self.idx is None:
@@ -151,8 +269,10 @@ class Collider(ABC):
             through, frac = self.passes_through(x0_all[:, where], x1_all[:, where])
             cand[where[through]] = True
             hi[where[through]] = frac[through]
+        if self.holding and len(skip):
+            cand[skip] = False
         if not cand.any():
-            return False
+            return np.zeros(0, dtype=np.int64), False
         k = np.flatnonzero(cand)  # positions in the collider's selection
         g = k if self.idx is None else self.idx[k]  # particle indices
         x0, v0 = old_x[:, g], old_v[:, g]
@@ -193,13 +313,13 @@ class Collider(ABC):
                 # friction acts through the contact time r like a constant force: dx = dv r / 2
                 nx1[:, under] -= dvt * (0.5 * rest[under])
             nv1[:, under] = cv
-        ke = 0.5 * np.einsum("k,dk,dk->", m, nv1, nv1) - 0.5 * np.einsum("k,dk,dk->", m, v1, v1)
-        pe = -np.einsum("k,dk,dk->", m, acc, nx1 - x1)
-        self.dissipated -= float(ke + pe)
+        self._book(m, x1, v1, nx1, nv1, acc, y_new, g)
         self.collisions += int(impact.sum())
-        new_x[:, g] = nx1
-        new_v[:, g] = nv1
-        return True
+        if not self.holding:
+            return k, True
+        # resting: not leaving faster than the pressing acceleration brings back in a step
+        leaving = rowdot(self.normal(nx1, k), nv1)
+        return k[leaving <= 2.0 * press * h], True
 
     def _hit_fraction(
         self,

@@ -19,6 +19,7 @@ runs). Nothing here imports numba until a stepper is made.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -32,6 +33,7 @@ from particlesim.forces.quadratic_drag import QuadraticDrag
 from particlesim.forces.spring import DampedSprings
 from particlesim.forces.wind import Wind
 from particlesim.solvers.base import Failure, first_bad_particles
+from particlesim.solvers.contacts import Held
 from particlesim.solvers.implicit import BackwardEulerStepper, ImplicitMidpointStepper
 from particlesim.state import FloatArray, split_rows
 from particlesim.system import System
@@ -178,7 +180,27 @@ class _CompiledImplicit:
         self.hi, self.hb, self.hv, self.lc = preconditioner_arrays(
             self.system.n, self.program.sp_i, self.program.sp_j, self.c_free
         )
+        self._hold(None)
         self._warm_up()
+
+    def _hold(self, held: Held | None) -> None:
+        """The held contacts as the kernels read them: particles (K,), normals (K, 3),
+        sticking (K,) 1.0 / 0.0, target normal velocities (K,), friction impulses (K, 3), and
+        (K, 3) for their constraint impulses."""
+        k = 0 if held is None else len(held)
+        self.ct_i = np.zeros(k, dtype=np.int64)
+        self.ct_n = np.zeros((k, 3))
+        self.ct_s = np.zeros(k)
+        self.ct_t = np.zeros(k)
+        self.ct_f = np.zeros((k, 3))
+        self.ct_l = np.zeros((k, 3))
+        if held is not None and k:
+            d = held.normal.shape[0]
+            self.ct_i[:] = held.idx
+            self.ct_n[:, :d] = held.normal.T
+            self.ct_s[:] = held.stick
+            self.ct_t[:] = held.target
+            self.ct_f[:, :d] = held.push.T
 
     def operator_products(self, vecs: FloatArray) -> tuple[FloatArray, FloatArray, bool]:
         """The linear system of a step from the current state (tau = h, this stepper's
@@ -219,8 +241,15 @@ class _CompiledImplicit:
             # the per-step energy statistics, computed from the numpy energies)
             count = 1 if self.system.post_step or st.track_energy else stop - k
             stats = np.zeros(4, dtype=np.int64)
-            energy = np.zeros(2)
-            done, status = self._kernel(self.y, self.out, k, count, stats, energy)
+            # with colliders (one step per call), the step with its contacts held: the kernel
+            # steps a copy of y, so each solve of held_step starts from the same state
+            result, held, impulse, vel = st.held_step(
+                self.y, st.step_size(k), partial(self._solve, k, count, stats)
+            )
+            done, status, energy = result
+            if held is not None and status == 0:
+                dv = split_rows(self.out)[1] - split_rows(self.y)[1]
+                energy[1] -= st.settle(held, impulse, vel, dv)
             if self.system.post_step and status == 0:
                 # the kernel left the step in ``out``: effects see (y_old, y_new), then swap
                 # (through the System: its energy books, profiling)
@@ -237,6 +266,21 @@ class _CompiledImplicit:
                 return
             if st.track_energy:
                 st._track_energy()
+
+    def _solve(
+        self, k: int, count: int, stats: Any, held: Held | None
+    ) -> tuple[tuple[int, int, FloatArray], FloatArray, FloatArray]:
+        """Run the kernel from step k with the contacts ``held``: ((steps done, status, energy
+        books), the contacts' constraint impulses (d, K), the velocity of the method's
+        quadrature (d, n))."""
+        self._hold(held)
+        energy = np.zeros(2)
+        done, status = self._kernel(self.y, self.out, k, count, stats, energy)
+        d = self.system.d
+        return (done, status, energy), self.ct_l[:, :d].T.copy(), self._velocity()
+
+    def _velocity(self) -> FloatArray:
+        raise NotImplementedError
 
     def _account(self, stats: Any, energy: Any) -> None:
         st: Any = self
@@ -286,10 +330,13 @@ class CompiledBackwardEulerStepper(_CompiledImplicit, BackwardEulerStepper):
         done, status = kernel(
             work_y, out, self.h, self.h_last, k0, self.n_steps, count, self.c_mode,
             self.cg_tol, self.cg_max_iter, bool(self.system.nonconservative), self.c_m,
-            self.c_inv_m, self.c_free, *self.prog, self.hi, self.hb, self.hv, self.lc, stats,
-            energy,
+            self.c_inv_m, self.c_free, *self.prog, self.hi, self.hb, self.hv, self.lc,
+            self.ct_i, self.ct_n, self.ct_s, self.ct_t, self.ct_f, self.ct_l, stats, energy,
         )  # fmt: skip
         return int(done), int(status)
+
+    def _velocity(self) -> FloatArray:
+        return split_rows(self.out)[1]  # v1
 
 
 class CompiledImplicitMidpointStepper(_CompiledImplicit, ImplicitMidpointStepper):
@@ -313,10 +360,13 @@ class CompiledImplicitMidpointStepper(_CompiledImplicit, ImplicitMidpointStepper
             work_y, out, self.h, self.h_last, k0, self.n_steps, count, self.c_mode,
             self.cg_tol, self.cg_max_iter, self.iteration == "newton", self.tol,
             self.max_iter, bool(self.system.nonconservative), self.c_m, self.c_inv_m,
-            self.c_free, *self.prog, self.hi, self.hb, self.hv, self.lc, stats,
-            energy,
+            self.c_free, *self.prog, self.hi, self.hb, self.hv, self.lc, self.ct_i, self.ct_n,
+            self.ct_s, self.ct_t, self.ct_f, self.ct_l, stats, energy,
         )  # fmt: skip
         return int(done), int(status)
+
+    def _velocity(self) -> FloatArray:
+        return 0.5 * (split_rows(self.out)[1] + split_rows(self.y)[1])  # v_m
 
 
 STEPPERS = {

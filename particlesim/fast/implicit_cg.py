@@ -23,20 +23,46 @@ _inline = numba.njit(
 
 
 @_inline
+def hold(ct_i, ct_n, ct_s, vec):  # pragma: no cover - compiled
+    """Filter the held contacts' directions out of vec (n, 3): vec -= n (n . vec) at a sliding
+    one, vec = 0 at a sticking one (``ct_s`` 1)."""
+    for k in range(ct_i.shape[0]):
+        i = ct_i[k]
+        if ct_s[k]:
+            vec[i, 0] = 0.0
+            vec[i, 1] = 0.0
+            vec[i, 2] = 0.0
+            continue
+        n0, n1, n2 = ct_n[k, 0], ct_n[k, 1], ct_n[k, 2]
+        a = vec[i, 0] * n0 + vec[i, 1] * n1 + vec[i, 2] * n2
+        vec[i, 0] -= a * n0
+        vec[i, 1] -= a * n1
+        vec[i, 2] -= a * n2
+
+
+@_inline
 def pcg(
-    diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap, stats
-):  # pragma: no cover - compiled
+    diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, ct_i, ct_n, ct_s, ct_z, ct_l, b, tol,
+    max_iter, z, r, s, p, ap, stats,
+):  # fmt: skip  # pragma: no cover - compiled
     """Solve A z = b ((d, n) each; b filtered in place, which is idempotent) by preconditioned
     CG from z = 0, A assembled in (diag, offd); first the preconditioner of ``diag`` / ``offd``
     (see :func:`~particlesim.fast.implicit_precondition.precondition`). ``r``, ``s``, ``p``,
     ``ap`` are (n, 3) particle-major work vectors; ``stats`` (4,) int64 accumulates the CG
     iterations [0] and Jacobian products [1].
 
-    Returns the status: 0 converged (|r| <= tol |b|), 1 negative curvature (p.Ap <= 0: A not
+    Held contacts (see :mod:`particlesim.solvers.contacts`): particles ``ct_i`` (K,) with unit
+    normals ``ct_n`` (K, 3), sticking where ``ct_s`` is 1, get z = ``ct_z`` (K, 3) in their
+    held directions, and CG runs on the filtered rest (from the residual of that start, its
+    norm the reference of ``tol``); ``ct_l`` (K, 3) receives A z - b there.
+
+    Returns the status: 0 converged (|r| <= tol |r0|), 1 negative curvature (p.Ap <= 0: A not
     positive definite), 2 no convergence in ``max_iter``.
     """
     d, n = b.shape
     direct = prepare(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc)
+    contacts = ct_i.shape[0]
+    zz = np.zeros((n, 3))
     bb = 0.0
     for i in range(n):
         for c in range(3):
@@ -46,20 +72,34 @@ def pcg(
             z[c, i] = 0.0
             r[i, c] = b[c, i]
             bb += b[c, i] * b[c, i]
+    if contacts:  # the prescribed normal parts, then the residual of that start, filtered
+        for k in range(contacts):
+            for c in range(3):
+                zz[ct_i[k], c] = ct_z[k, c]
+        matvec(diag, offd, sp_i, sp_j, free, zz, ap)
+        stats[1] += 1
+        bb = 0.0
+        for i in range(n):
+            for c in range(3):
+                r[i, c] -= ap[i, c]
+        hold(ct_i, ct_n, ct_s, r)
+        for i in range(n):
+            bb += r[i, 0] * r[i, 0] + r[i, 1] * r[i, 1] + r[i, 2] * r[i, 2]
     b_norm = math.sqrt(bb)
     if b_norm == 0.0:
-        return 0
-    zz = np.zeros((n, 3))
+        return _held_end(diag, offd, sp_i, sp_j, free, ct_i, ct_l, b, zz, z, ap, stats)
     rs = 1.0
     for it in range(max_iter):
         # s = B r, p = s + beta p (one call site of the preconditioner: see the module doc)
         rs_new = apply(hi, hb, hv, lc, direct, r, s)
+        hold(ct_i, ct_n, ct_s, s)  # r is filtered, so r . s is the filtered one's
         beta = rs_new / rs if it > 0 else 0.0
         for i in range(n):
             for c in range(3):
                 p[i, c] = s[i, c] + beta * p[i, c] if it > 0 else s[i, c] * free[i]
         rs = rs_new
         matvec(diag, offd, sp_i, sp_j, free, p, ap)
+        hold(ct_i, ct_n, ct_s, ap)
         stats[1] += 1
         pap = 0.0
         for i in range(n):
@@ -75,11 +115,28 @@ def pcg(
             rr += r[i, 0] * r[i, 0] + r[i, 1] * r[i, 1] + r[i, 2] * r[i, 2]
         stats[0] += 1
         if math.sqrt(rr) <= tol * b_norm:
-            for c in range(d):
-                for i in range(n):
-                    z[c, i] = zz[i, c]
-            return 0
+            return _held_end(diag, offd, sp_i, sp_j, free, ct_i, ct_l, b, zz, z, ap, stats)
     return 2
+
+
+@_inline
+def _held_end(
+    diag, offd, sp_i, sp_j, free, ct_i, ct_l, b, zz, z, ap, stats
+):  # pragma: no cover - compiled
+    """z (d, n) = zz (n, 3), and A z - b at the held contacts into ct_l (K, 3); returns 0
+    (converged)."""
+    d, n = z.shape
+    for c in range(d):
+        for i in range(n):
+            z[c, i] = zz[i, c]
+    if ct_i.shape[0]:
+        matvec(diag, offd, sp_i, sp_j, free, zz, ap)
+        stats[1] += 1
+        for k in range(ct_i.shape[0]):
+            i = ct_i[k]
+            for c in range(d):
+                ct_l[k, c] = ap[i, c] - b[c, i]
+    return 0
 
 
 @_jit

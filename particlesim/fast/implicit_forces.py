@@ -143,3 +143,61 @@ def elastic_product(x, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_r, dx, out):
             f2 = -kk * (t * q2 + (1.0 - t) * u2 * ud)
             out[2, a] += f2
             out[2, b] -= f2
+
+
+@_jit
+def definite_excess(x, v, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, w):
+    # pragma: no cover - compiled
+    """w^T (K - K_def) w for w (d, n): how much the definite Jacobian (see
+    :func:`~particlesim.fast.implicit_operator.assemble`) leaves out of the exact position
+    Jacobian K at (x, v): the transverse stiffness of compressed springs and anchors, and the
+    dampers' position derivative. Backward Euler books h^2 times it, at w = v1, as numerical
+    dissipation: its step with the definite Jacobian loses that energy beyond the exact
+    linearization's."""
+    d, n = x.shape
+    total = 0.0
+    for a in range(an_i.shape[0]):
+        i = an_i[a]
+        if an_r[a] == 0.0:
+            continue
+        s2 = 0.0
+        ud = 0.0
+        ww = 0.0
+        for c in range(d):
+            l = x[c, i] - an_p[c, a]
+            s2 += l * l
+            ud += l * w[c, i]
+            ww += w[c, i] * w[c, i]
+        dist = math.sqrt(s2)
+        if dist == 0.0:
+            continue
+        t = 1.0 - an_r[a] / dist
+        ud /= dist
+        if t < 0.0:
+            total -= an_k[a] * t * (ww - ud * ud)
+    for p in range(sp_i.shape[0]):
+        a, b = sp_i[p], sp_j[p]
+        l0 = x[0, a] - x[0, b]
+        l1 = x[1, a] - x[1, b] if d > 1 else 0.0
+        l2 = x[2, a] - x[2, b] if d > 2 else 0.0
+        r0 = v[0, a] - v[0, b]
+        r1 = v[1, a] - v[1, b] if d > 1 else 0.0
+        r2 = v[2, a] - v[2, b] if d > 2 else 0.0
+        q0 = w[0, a] - w[0, b]
+        q1 = w[1, a] - w[1, b] if d > 1 else 0.0
+        q2 = w[2, a] - w[2, b] if d > 2 else 0.0
+        dist = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
+        safe = dist if dist > 0 else 1.0
+        u0, u1, u2 = l0 / safe, l1 / safe, l2 / safe
+        uq = u0 * q0 + u1 * q1 + u2 * q2
+        perp = q0 * q0 + q1 * q1 + q2 * q2 - uq * uq  # |q_perp|^2
+        t = 1.0 - sp_r[p] / safe
+        if t < 0.0:
+            total -= sp_k[p] * t * perp
+        cc = sp_c[p]
+        if cc != 0.0:
+            rate = u0 * r0 + u1 * r1 + u2 * r2
+            # l_dot . q_perp
+            lq = r0 * (q0 - u0 * uq) + r1 * (q1 - u1 * uq) + r2 * (q2 - u2 * uq)
+            total -= cc / safe * (rate * perp + uq * lq)
+    return total

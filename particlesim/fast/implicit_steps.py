@@ -13,11 +13,37 @@ import numba
 import numpy as np
 
 from particlesim.fast.implicit_cg import pcg
-from particlesim.fast.implicit_forces import elastic_product, forces
+from particlesim.fast.implicit_forces import definite_excess, elastic_product, forces
 from particlesim.fast.implicit_operator import assemble
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+
+
+@_jit
+def _prescribe(ct_i, ct_n, ct_s, ct_t, v, ct_z):  # pragma: no cover - compiled
+    """The velocity changes (K, 3) the held contacts prescribe from v (d, n): to the normal
+    velocity ``ct_t`` along n at a sliding one, to ct_t n at a sticking one (``ct_s`` 1)."""
+    d = v.shape[0]
+    for q in range(ct_i.shape[0]):
+        i = ct_i[q]
+        along = 0.0
+        for c in range(d):
+            along += ct_n[q, c] * v[c, i]
+        for c in range(3):
+            if ct_s[q]:
+                ct_z[q, c] = ct_t[q] * ct_n[q, c] - (v[c, i] if c < d else 0.0)
+            else:
+                ct_z[q, c] = ct_n[q, c] * (ct_t[q] - along)
+
+
+@_jit
+def _push(ct_i, ct_f, scale, b):  # pragma: no cover - compiled
+    """b (d, n) += scale ct_f at the held contacts: the sliding ones' friction impulses."""
+    d = b.shape[0]
+    for q in range(ct_i.shape[0]):
+        for c in range(d):
+            b[c, ct_i[q]] += scale * ct_f[q, c]
 
 
 # -- whole steps ---------------------------------------------------------------------
@@ -56,6 +82,12 @@ def backward_euler_steps(
     hb,
     hv,
     lc,
+    ct_i,
+    ct_n,
+    ct_s,
+    ct_t,
+    ct_f,
+    ct_l,
     stats,
     energy,
 ):  # pragma: no cover - compiled
@@ -63,9 +95,14 @@ def backward_euler_steps(
     in the run, the last of length ``h_last``), each from ``y`` into ``out`` and copied back.
 
     Returns (steps done, status): 0 fine, 1 a non-finite state (in ``out``), 2 negative
-    curvature in the linear solve, 3 CG did not converge in ``max_iter``. ``energy`` (2,)
+    curvature in the linear solve, 3 CG did not converge in ``max_iter``. Held contacts
+    (particles ``ct_i`` (K,), unit normals ``ct_n`` (K, 3), one step per call; see
+    :mod:`particlesim.solvers.contacts`): n . v1 = ``ct_t`` there, and v1 = ct_t n where
+    ``ct_s`` (K,) is 1 (sticking); the sliding ones' friction impulses ``ct_f`` (K, 3) join
+    the right-hand side; their constraint impulses go into ``ct_l`` (K, 3). ``energy`` (2,)
     accumulates the dissipated energy [0] (-h P_nc at the end state, when ``track``) and the
-    numerical damping [1], 1/2 dv^T M dv - 1/2 h^2 v1^T K_el v1. ``stats`` (4,): CG iterations,
+    numerical damping [1], 1/2 dv^T M dv - 1/2 h^2 v1^T K_el v1, plus h^2 v1^T (K - K_def) v1
+    when the step used the definite Jacobian K_def. ``stats`` (4,): CG iterations,
     Jacobian products, definite retries, Newton iterations (one per step).
     """
     _, d, n = y.shape
@@ -80,11 +117,13 @@ def backward_euler_steps(
     ap = np.empty((n, 3))
     diag = np.empty((n, 3, 3))
     offd = np.empty((sp_i.shape[0], 3, 3))
+    ct_z = np.empty((ct_i.shape[0], 3))
     for step in range(n_steps):
         k = k0 + step
         hk = h_last if k == n_total - 1 else h
         x0 = y[0]
         v0 = y[1]
+        _prescribe(ct_i, ct_n, ct_s, ct_t, v0, ct_z)
         forces(
             x0,
             v0,
@@ -123,10 +162,12 @@ def backward_euler_steps(
                     for i in range(n):
                         # m (F / m) with 1/m = 0 on pinned particles, like the numpy stepper
                         b[c, i] = hk * (m[i] * (F[c, i] * inv_m[i]) + kout[c, i])
+                _push(ct_i, ct_f, 1.0, b)
             status = pcg(
-                diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s, p, ap,
-                stats,
+                diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, ct_i, ct_n, ct_s, ct_z, ct_l, b,
+                tol, max_iter, z, r, s, p, ap, stats,
             )  # fmt: skip
+            definite = mode == 2 or not first
             if status != 1 or mode != 0 or not first:
                 break
             stats[2] += 1
@@ -152,6 +193,11 @@ def backward_euler_steps(
             for i in range(n):
                 v1k += out[1, c, i] * kin[c, i]
         lost = 0.5 * kinetic - 0.5 * hk * hk * v1k
+        if definite:  # what the definite Jacobian's step lost beyond the exact one's
+            excess = definite_excess(
+                x0, v0, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, out[1]
+            )
+            lost += hk * hk * excess
         if math.isfinite(lost):
             energy[1] += lost
         if track:  # the dissipative power at the end state (F is scratch here)
@@ -204,6 +250,12 @@ def midpoint_steps(
     hb,
     hv,
     lc,
+    ct_i,
+    ct_n,
+    ct_s,
+    ct_t,
+    ct_f,
+    ct_l,
     stats,
     energy,
 ):  # pragma: no cover - compiled
@@ -211,7 +263,9 @@ def midpoint_steps(
     like :func:`backward_euler_steps`. The midpoint velocity v_m solves
     M (v_m - v0) - h/2 F(x0 + h/2 v_m, v_m) = 0, iterated until max |delta v_m| <=
     newton_tol * max(|v_m|, |v0|); then x1 = x0 + h v_m, v1 = 2 v_m - v0. Status 4: the
-    iteration did not converge in ``newton_max``. ``energy[0]`` accumulates -h P_nc at the
+    iteration did not converge in ``newton_max``. Held contacts as there, on v_m, with
+    ``ct_l`` the constraint impulses over the step, 2 G(v_m) - f. ``energy[0]`` accumulates
+    -h P_nc at the
     midpoint state ((y + out)/2) when ``track``; ``stats[3]`` counts Newton iterations.
     """
     _, d, n = y.shape
@@ -226,6 +280,7 @@ def midpoint_steps(
     ap = np.empty((n, 3))
     diag = np.empty((n, 3, 3))
     offd = np.empty((sp_i.shape[0], 3, 3))
+    ct_z = np.empty((ct_i.shape[0], 3))
     for step in range(n_steps):
         k = k0 + step
         hk = h_last if k == n_total - 1 else h
@@ -263,11 +318,13 @@ def midpoint_steps(
                 F,
             )
             stats[3] += 1
+            for c in range(d):
+                for i in range(n):
+                    acc = F[c, i] * inv_m[i]
+                    b[c, i] = -(m[i] * (vm[c, i] - v0[c, i]) - half * (m[i] * acc))
             if newton:
-                for c in range(d):
-                    for i in range(n):
-                        acc = F[c, i] * inv_m[i]
-                        b[c, i] = -(m[i] * (vm[c, i] - v0[c, i]) - half * (m[i] * acc))
+                _prescribe(ct_i, ct_n, ct_s, ct_t, vm, ct_z)
+                _push(ct_i, ct_f, 0.5, b)
                 # after negative curvature (jacobian auto) once more, definite, the same b
                 for attempt in range(2):
                     first = attempt == 0  # run-time bools (see implicit_operator.assemble)
@@ -277,18 +334,31 @@ def midpoint_steps(
                         d < 0, b, b, diag, offd,
                     )  # fmt: skip
                     status = pcg(
-                        diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, b, tol, max_iter, z, r, s,
-                        p, ap, stats,
+                        diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, ct_i, ct_n, ct_s, ct_z,
+                        ct_l, b, tol, max_iter, z, r, s, p, ap, stats,
                     )  # fmt: skip
                     if status != 1 or mode != 0 or not first:
                         break
                     stats[2] += 1
                 if status != 0:
                     return step, 1 + status
+                for q in range(ct_i.shape[0]):
+                    for c in range(3):
+                        ct_l[q, c] *= 2.0  # the impulse over the step: (A z - b) / (1/2)
             else:
                 for c in range(d):
                     for i in range(n):
                         z[c, i] = v0[c, i] + half * (F[c, i] * inv_m[i]) - vm[c, i]
+                for q in range(ct_i.shape[0]):  # friction, then the held directions
+                    i = ct_i[q]
+                    for c in range(d):
+                        z[c, i] += 0.5 * ct_f[q, c] * inv_m[i]
+                        xm[c, i] = vm[c, i] + z[c, i]  # scratch: the new v_m
+                        ct_l[q, c] = -2.0 * b[c, i] - ct_f[q, c]  # 2 G(v_m) - f
+                _prescribe(ct_i, ct_n, ct_s, ct_t, xm, ct_z)
+                for q in range(ct_i.shape[0]):
+                    for c in range(d):
+                        z[c, ct_i[q]] += ct_z[q, c]
             size = 0.0
             scale = v_scale
             for c in range(d):

@@ -33,6 +33,12 @@ relative residual ``cg_tol``. No matrix is stored; no scipy.
   The iteration stops when max |delta v_m| <= tol * max(|v_m|, |v0|) (default tol = 1e-12), or
   fails the step after ``max_iter`` iterations with a diagnosis.
 
+Contacts with colliders are held inside the solve (Baraff & Witkin sec. 5.3,
+:mod:`particlesim.solvers.contacts`): a resting particle's normal velocity is prescribed and
+that direction filtered out of CG like a pinned particle's three, so the springs answer the
+contact in the same step; the unfiltered residual there is the contact's normal impulse, and a
+contact that pulls is released and the step solved again without it.
+
 A step whose linear or nonlinear solve does not converge stops the run like a non-finite state
 (status "diverged", the last good state kept). ``self.stats`` counts Newton iterations,
 CG iterations and Jacobian–vector products.
@@ -41,14 +47,18 @@ CG iterations and Jacobian–vector products.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
 
 from particlesim.solvers.base import Failure, FixedStepOptions, FixedStepper, StepperFactory
+from particlesim.solvers.contacts import PASSES, Contacts, Held
 from particlesim.state import FloatArray, position_rows, shape_of, split_rows, velocity_rows
 from particlesim.system import System
+
+Solved = tuple[Any, FloatArray, FloatArray]  # see ImplicitStepper.held_step
 
 
 class SolveError(RuntimeError):
@@ -88,6 +98,12 @@ class MidpointOptions(ImplicitOptions):
 class ImplicitStepper(FixedStepper):
     """Shared machinery: the operator A(tau), preconditioned CG, failure bookkeeping."""
 
+    # a step's impulse J enters the linear systems as impulse_scale J (backward Euler's
+    # M dv = h F + J; the midpoint rule's G(v_m) = J / 2), and whether a step holds the
+    # contacts it is about to make (restitution 0)
+    impulse_scale = 1.0
+    predict_contacts = True
+
     def __init__(
         self,
         system: System,
@@ -113,6 +129,8 @@ class ImplicitStepper(FixedStepper):
         self.acc = np.empty((d, n))
         self.delta = np.empty_like(self.y)
         self.stats = {"newton_iterations": 0, "cg_iterations": 0, "jacobian_products": 0}
+        self.contacts = Contacts(system, self.predict_contacts)
+        self._definite = False  # the Jacobian the last solve used
 
     # -- linear algebra ---------------------------------------------------------------------
     def jvp(
@@ -129,45 +147,122 @@ class ImplicitStepper(FixedStepper):
     def apply_A(
         self, x: FloatArray, v: FloatArray, tau: float, p: FloatArray, definite: bool = False
     ) -> FloatArray:
-        """A(tau) p = M p - tau (K tau p + D p), filtered (zero on pinned particles)."""
+        """A(tau) p = M p - tau (K tau p + D p), zero on pinned particles (not filtered at
+        held contacts)."""
         out: FloatArray = self.m * p - tau * self.jvp(x, v, tau * p, p, definite)
         if self.pinned:
             out *= self.free
         return out
 
-    def solve(self, x: FloatArray, v: FloatArray, tau: float, b: FloatArray) -> FloatArray:
+    def _rhs(self, b: FloatArray, held: Held | None) -> FloatArray:
+        """b with the sliding contacts' friction impulses added (their share of a step's
+        impulse in this method's equation: ``impulse_scale``)."""
+        if held is None or not len(held) or not held.push.any():
+            return b
+        out = b.copy()
+        out[:, held.idx] += self.impulse_scale * held.push
+        return out
+
+    def impulses(
+        self, x: FloatArray, v: FloatArray, tau: float, z: FloatArray, b: FloatArray, held: Held
+    ) -> FloatArray:
+        """The held contacts' constraint impulses over the step (d, K), N s: the unfiltered
+        residual A z - b there (friction included in b), over ``impulse_scale``, with the
+        Jacobian the solve of z used."""
+        r = self.apply_A(x, v, tau, z, self._definite) - self._rhs(b, held)
+        return np.asarray(r[:, held.idx] / self.impulse_scale)
+
+    def held_step(
+        self, y: FloatArray, h: float, run: Callable[[Held | None], Solved]
+    ) -> tuple[Any, Held | None, FloatArray, FloatArray]:
+        """One step with the colliders' contacts held (see :mod:`particlesim.solvers.contacts`):
+        ``run(held)`` solves the step with them and returns (its result, the contacts'
+        impulses (d, K), the velocity of the method's quadrature (d, n)); solved again while
+        :meth:`Contacts.revise` changes the contacts, at most PASSES times. Returns the last
+        (result, contacts, impulses, velocity); contacts None when the scene has none."""
+        if not self.contacts:
+            result, impulse, vel = run(None)
+            return result, None, impulse, vel
+        held = self.contacts.gather(y, h)
+        for attempt in range(PASSES):
+            result, impulse, vel = run(held)
+            if attempt == PASSES - 1:
+                break
+            ends = self.end_positions(y, h, vel)
+            held, changed = self.contacts.revise(held, impulse, y, h, ends)
+            if not changed:
+                break
+        return result, held, impulse, vel
+
+    def end_positions(self, y: FloatArray, h: float, vel: FloatArray) -> FloatArray:
+        """The step's end positions from the velocity of its quadrature: x0 + h vel."""
+        return np.asarray(split_rows(y)[0] + h * vel)
+
+    def solve(
+        self,
+        x: FloatArray,
+        v: FloatArray,
+        tau: float,
+        b: FloatArray,
+        held: Held | None = None,
+        base: FloatArray | None = None,
+    ) -> FloatArray:
         """Solve A(tau) z = b by CG preconditioned with M^-1; raise SolveError if it fails.
+        With ``held`` contacts, z there is what they prescribe from velocity ``base`` in their
+        held directions, their friction is added to b, and CG runs on the filtered rest.
 
         ``jacobian`` "auto": when CG meets negative curvature (A not positive definite:
         compressed springs at a large h), the solve is repeated once with the forces' definite
         Jacobian approximation (:meth:`Force.definite_jvp`); ``stats["definite_retries"]``
         counts those. "definite" uses that approximation from the start, "exact" never.
         """
-        if self.jacobian == "definite":
-            return self._cg(x, v, tau, b, definite=True)
+        if held is not None and len(held):
+            assert base is not None
+            b = self._rhs(b, held)
+            fixed = held.prescribed(base)
+        else:
+            held, fixed = None, None
+        self._definite = self.jacobian == "definite"
+        if self._definite:
+            return self._cg(x, v, tau, b, True, held, fixed)
         try:
-            return self._cg(x, v, tau, b, definite=False)
+            return self._cg(x, v, tau, b, False, held, fixed)
         except IndefiniteError:
             if self.jacobian == "exact":
                 raise
             self.stats["definite_retries"] = self.stats.get("definite_retries", 0) + 1
-            return self._cg(x, v, tau, b, definite=True)
+            self._definite = True
+            return self._cg(x, v, tau, b, True, held, fixed)
 
     def _cg(
-        self, x: FloatArray, v: FloatArray, tau: float, b: FloatArray, definite: bool
+        self,
+        x: FloatArray,
+        v: FloatArray,
+        tau: float,
+        b: FloatArray,
+        definite: bool,
+        held: Held | None,
+        fixed: FloatArray | None,
     ) -> FloatArray:
         z = np.zeros_like(b)
         if self.pinned:  # the filtered system: no velocity change of a pinned particle
             b = b * self.free
-        b_norm = math.sqrt(float(np.vdot(b, b)))
+        if held is not None:  # the prescribed parts, then the residual of that start
+            z[:, held.idx] = fixed
+            r = b - self.apply_A(x, v, tau, z, definite)
+            held.filter(r)
+        else:
+            r = b.copy()
+        b_norm = math.sqrt(float(np.vdot(r, r)))
         if b_norm == 0.0:
             return z
-        r = b.copy()
         s = r / self.m
         p = s.copy()
         rs = float(np.vdot(r, s))
         for _ in range(self.cg_max_iter):
             Ap = self.apply_A(x, v, tau, p, definite)
+            if held is not None:
+                held.filter(Ap)
             pAp = float(np.vdot(p, Ap))
             if not (pAp > 0 and math.isfinite(pAp)):
                 raise IndefiniteError(
@@ -233,19 +328,39 @@ class BackwardEulerStepper(ImplicitStepper):
         zero = np.zeros_like(v0)
         # the right-hand side with the Jacobian the solve starts with (definite or exact)
         b = h * (f0 + self.jvp(x0, v0, h * v0, zero, self.jacobian == "definite"))
-        dv = self.solve(x0, v0, h, b)
+
+        def run(held: Held | None) -> Solved:
+            dv = self.solve(x0, v0, h, b, held, v0)
+            if held is None or not len(held):
+                return dv, np.zeros((len(v0), 0)), v0 + dv
+            return dv, self.impulses(x0, v0, h, dv, b, held), v0 + dv
+
+        dv, held, impulse, v1 = self.held_step(y, h, run)
         self.stats["newton_iterations"] += 1
-        v1 = v0 + dv
         # numerical damping: the conservative stiffness alone (at v = 0 the dampers' position
         # derivatives vanish and velocity terms get dv = 0)
         kv = self.jvp(x0, zero, v1, zero)
         lost = 0.5 * float(np.einsum("dn,dn->", self.m * dv, dv)) - 0.5 * h * h * float(
             np.vdot(v1, kv)
         )
+        if self._definite:  # what the definite Jacobian's step lost beyond the exact one's
+            excess = self.jvp(x0, v0, v1, zero) - self.jvp(x0, v0, v1, zero, True)
+            lost += h * h * float(np.vdot(v1, excess))
+        if held is not None:
+            lost -= self.settle(held, impulse, v1, dv)
         if math.isfinite(lost):
             self.numerical_dissipation += lost
         position_rows(self.delta)[...] = h * v1
         self._finish(y, out, h, v1)
+
+    def settle(self, held: Held, impulse: FloatArray, v1: FloatArray, dv: FloatArray) -> float:
+        """Book the held contacts (:meth:`Contacts.settle`) with the end velocity v1 and the
+        inelastic loss 1/2 m |P dv|^2 of what they prescribed, a part of 1/2 dv^T M dv that
+        the contacts, not the method, decided; returns that part (J)."""
+        part = held.constrained(dv)
+        inelastic = 0.5 * self.system.m[held.idx] * np.einsum("dk,dk->k", part, part)
+        self.contacts.settle(held, impulse, v1, inelastic)
+        return float(np.sum(inelastic))
 
     def _dissipated_in_step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> float:
         """-h P_nc at the end state (x1, v1): backward Euler's own quadrature (order 1)."""
@@ -260,8 +375,12 @@ class ImplicitMidpointStepper(ImplicitStepper):
     K1 - K0 = h F(x_m, v_m).v_m exactly, and for a quadratic potential U1 - U0 = -h F_c(x_m).v_m,
     so K + U + dissipated closes to round-off for linear forces and to the method's own
     conservative energy error otherwise (the trapezoid rule on the step's ends does not: at
-    h omega = 4 its error is of the order of the energy itself).
+    h omega = 4 its error is of the order of the energy itself). A held contact removes
+    -lambda (n . v_m), its impulse's work with the midpoint velocity.
     """
+
+    impulse_scale = 0.5  # G(v_m) = M (v_m - v0) - h/2 F = J / 2
+    predict_contacts = False  # a prescribed v_m . n of an arrival would reverse its v1 . n
 
     def __init__(
         self,
@@ -280,30 +399,59 @@ class ImplicitMidpointStepper(ImplicitStepper):
     ):
         super().__init__(system, y0, t0, t_end, h, compensated, cg_tol, cg_max_iter, jacobian)
         self.tol, self.max_iter, self.iteration = float(tol), int(max_iter), iteration
+        self._impulse = np.zeros((0, 0))  # the held contacts' impulses, last iteration
 
     def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
         x0, v0 = split_rows(y)
         half = 0.5 * h
+
+        def run(held: Held | None) -> Solved:
+            vm = self._iterate(x0, v0, half, held)
+            return vm, self._impulse, vm
+
+        vm, held, impulse, _ = self.held_step(y, h, run)
+        if held is not None:
+            self.settle(held, impulse, vm, vm - v0)
+        position_rows(self.delta)[...] = h * vm
+        self._finish(y, out, h, 2.0 * vm - v0)
+
+    def settle(self, held: Held, impulse: FloatArray, vm: FloatArray, dv: FloatArray) -> float:
+        """Book the held contacts (:meth:`Contacts.settle`) with the midpoint velocity, the
+        midpoint rule's quadrature; it has no numerical damping to take a part of."""
+        self.contacts.settle(held, impulse, vm, np.zeros(len(held)))
+        return 0.0
+
+    def _iterate(
+        self, x0: FloatArray, v0: FloatArray, half: float, held: Held | None
+    ) -> FloatArray:
+        """The midpoint velocity v_m of the step, with the contacts ``held`` (v_m prescribed
+        in their held directions; their impulses over the step, 2 G(v_m) - f, into
+        ``self._impulse``); SolveError if it does not converge."""
+        self._impulse = np.zeros((len(v0), 0 if held is None else len(held)))
         vm = v0.copy()  # initial guess: the current velocity
         v_scale = float(np.max(np.abs(v0), initial=0.0))
         for _ in range(self.max_iter):
             xm = x0 + half * vm
             self.system.accelerate(xm, vm, self.acc)
             self.stats["newton_iterations"] += 1
+            residual = self.m * (vm - v0) - half * (self.m * self.acc)  # G(v_m)
             if self.iteration == "newton":
-                residual = self.m * (vm - v0) - half * (self.m * self.acc)  # G(v_m)
-                step = self.solve(xm, vm, half, -residual)
+                step = self.solve(xm, vm, half, -residual, held, vm)
+                if held is not None and len(held):
+                    self._impulse = self.impulses(xm, vm, half, step, -residual, held)
             else:
                 step = v0 + half * self.acc - vm
+                if held is not None and len(held):  # friction, then the held directions
+                    step[:, held.idx] += 0.5 * held.push / self.m[:, held.idx]
+                    step[:, held.idx] += held.prescribed(vm + step)
+                    self._impulse = 2.0 * residual[:, held.idx] - held.push
             vm += step
             size = float(np.max(np.abs(step), initial=0.0))
             scale = max(float(np.max(np.abs(vm), initial=0.0)), v_scale)
             if not math.isfinite(size):
                 break
             if size <= self.tol * scale or size == 0.0:
-                position_rows(self.delta)[...] = h * vm
-                self._finish(y, out, h, 2.0 * vm - v0)
-                return
+                return vm
         raise SolveError(
             f"{self.iteration.replace('_', '-')} iteration of the implicit midpoint rule did not "
             f"converge to tol = {self.tol:g} in {self.max_iter} iterations"
