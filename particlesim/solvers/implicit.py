@@ -316,7 +316,12 @@ class BackwardEulerStepper(ImplicitStepper):
     ``numerical_dissipation``. For linear forces K + U + dissipated + numerical_dissipation is
     constant to round-off: with M dv = h F(x1, v1), the kinetic change is
     h F(x1, v1).v1 - 1/2 dv^T M dv and the (quadratic) potential's is -h F_c(x1).v1
-    - 1/2 h^2 v1^T (-K) v1.
+    - 1/2 h^2 v1^T (-K) v1. A step solved with the definite Jacobian K_def adds
+    h^2 v1^T (K - K_def) v1 (K the exact position Jacobian), the energy that approximation
+    takes beyond the exact linearization (a crumpled cloth's compressed springs), so the balance
+    error stays the method's own and shrinks with h. Held contacts book -(lambda + f) . v1 and
+    the inelastic 1/2 m |P dv|^2 of what they prescribed, which leaves numerical_dissipation
+    (:meth:`settle`).
     """
 
     damps_numerically = True
