@@ -151,8 +151,10 @@ class Collider(ABC):
 
     # -- held contacts (implicit steppers; see the module docstring) ------------------------
     def start_holding(self) -> None:
-        """From now on an implicit stepper holds this collider's contacts in its solve."""
+        """From now on an implicit stepper holds this collider's contacts in its solve (a new
+        stepper starts with none held: a convergence study runs several on one System)."""
         self.holding = True
+        self.held = self._step = self._pressed = np.zeros(0, dtype=np.int64)
         self._position = np.full(len(self.m_all), -1, dtype=np.int64)
         self._position[self._members()] = np.arange(len(self.m))
 
