@@ -185,26 +185,111 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
 
 
 @_inner
-def _sweep(hi, hb, hv, o_ptr, o_col, o_dinv, o_b, r0, r1, forward, o_diag):  # pragma: no cover
-    """One block Gauss-Seidel sweep over rows r0..r1-1 (forward or backward) of x (the first
-    vectors of ``hv``) for b (``hv`` from ``o_b``), in residual form:
-    x_i += D_i^-1 (b_i - sum_j A_ij x_j), the diagonal block included. ``o_diag`` >= 0 (the
-    slot of the diagonal entries): a forward sweep from x = 0, where only the columns before
-    the diagonal are not 0 yet, so the row stops there (half the blocks)."""
+def _sweep(
+    hi, hb, x, b, xo, bo, o_ptr, o_col, o_dinv, r0, r1, forward, zero, o_diag
+):  # pragma: no cover - compiled
+    """One block Gauss-Seidel sweep over rows r0..r1-1 (forward or backward) of a coarse level
+    whose unknowns are x[xo + i - r0] for b[bo + i - r0]:
+    x_i = D_i^-1 (b_i - sum_{j != i} A_ij x_j). ``zero``: a forward sweep from x = 0, where
+    the columns after the diagonal are still 0 (half the blocks), and x need not be zeroed
+    first."""
     for t in range(r1 - r0):
         i = r0 + t if forward else r1 - 1 - t
-        a0, a1, a2 = hv[o_b + i, 0], hv[o_b + i, 1], hv[o_b + i, 2]
-        stop = hi[o_diag + i] if o_diag >= 0 else hi[o_ptr + i + 1]
+        a0, a1, a2 = b[bo + i - r0, 0], b[bo + i - r0, 1], b[bo + i - r0, 2]
+        ed = hi[o_diag + i]
+        stop = ed if zero else hi[o_ptr + i + 1]
         for e in range(hi[o_ptr + i], stop):
-            j = r0 + hi[o_col + e]
-            x0, x1, x2 = hv[j, 0], hv[j, 1], hv[j, 2]
+            if e == ed:
+                continue
+            j = xo + hi[o_col + e]
+            x0, x1, x2 = x[j, 0], x[j, 1], x[j, 2]
             a0 -= hb[e, 0, 0] * x0 + hb[e, 0, 1] * x1 + hb[e, 0, 2] * x2
             a1 -= hb[e, 1, 0] * x0 + hb[e, 1, 1] * x1 + hb[e, 1, 2] * x2
             a2 -= hb[e, 2, 0] * x0 + hb[e, 2, 1] * x1 + hb[e, 2, 2] * x2
         d = o_dinv + i
-        hv[i, 0] += hb[d, 0, 0] * a0 + hb[d, 0, 1] * a1 + hb[d, 0, 2] * a2
-        hv[i, 1] += hb[d, 1, 0] * a0 + hb[d, 1, 1] * a1 + hb[d, 1, 2] * a2
-        hv[i, 2] += hb[d, 2, 0] * a0 + hb[d, 2, 1] * a1 + hb[d, 2, 2] * a2
+        k = xo + i - r0
+        x[k, 0] = hb[d, 0, 0] * a0 + hb[d, 0, 1] * a1 + hb[d, 0, 2] * a2
+        x[k, 1] = hb[d, 1, 0] * a0 + hb[d, 1, 1] * a1 + hb[d, 1, 2] * a2
+        x[k, 2] = hb[d, 2, 0] * a0 + hb[d, 2, 1] * a1 + hb[d, 2, 2] * a2
+
+
+@_inner
+def _sweep_fine(
+    hi, hb, x, b, o_ptr, o_col, o_dinv, n, forward, zero, o_diag
+):  # pragma: no cover - compiled
+    """:func:`_sweep` on the fine level (rows 0..n-1, x and b (n, 3) themselves), whose
+    blocks are symmetric (the symmetric part of each spring's coupling): six loads a block,
+    not nine. The diagonal entry splits each row: the columns before it, then (unless
+    ``zero``) those after it."""
+    for t in range(n):
+        i = t if forward else n - 1 - t
+        a0, a1, a2 = b[i, 0], b[i, 1], b[i, 2]
+        ed = hi[o_diag + i]
+        for e in range(hi[o_ptr + i], ed):
+            j = hi[o_col + e]
+            x0, x1, x2 = x[j, 0], x[j, 1], x[j, 2]
+            s00, s01, s02 = hb[e, 0, 0], hb[e, 0, 1], hb[e, 0, 2]
+            s11, s12, s22 = hb[e, 1, 1], hb[e, 1, 2], hb[e, 2, 2]
+            a0 -= s00 * x0 + s01 * x1 + s02 * x2
+            a1 -= s01 * x0 + s11 * x1 + s12 * x2
+            a2 -= s02 * x0 + s12 * x1 + s22 * x2
+        for e in range(ed + 1, ed + 1 if zero else hi[o_ptr + i + 1]):
+            j = hi[o_col + e]
+            x0, x1, x2 = x[j, 0], x[j, 1], x[j, 2]
+            s00, s01, s02 = hb[e, 0, 0], hb[e, 0, 1], hb[e, 0, 2]
+            s11, s12, s22 = hb[e, 1, 1], hb[e, 1, 2], hb[e, 2, 2]
+            a0 -= s00 * x0 + s01 * x1 + s02 * x2
+            a1 -= s01 * x0 + s11 * x1 + s12 * x2
+            a2 -= s02 * x0 + s12 * x1 + s22 * x2
+        d = o_dinv + i
+        x[i, 0] = hb[d, 0, 0] * a0 + hb[d, 0, 1] * a1 + hb[d, 0, 2] * a2
+        x[i, 1] = hb[d, 1, 0] * a0 + hb[d, 1, 1] * a1 + hb[d, 1, 2] * a2
+        x[i, 2] = hb[d, 2, 0] * a0 + hb[d, 2, 1] * a1 + hb[d, 2, 2] * a2
+
+
+@_inner
+def _restrict(
+    hi, hb, x, xo, cb, o_ptr, o_col, o_diag, o_p_ptr, o_p_col, o_pb, r0, r1, n1, sym
+):  # pragma: no cover - compiled
+    """After a forward sweep from 0 over rows r0..r1-1 (unknowns x[xo + i - r0]): the
+    residual, whose row i is -sum_{j>i} A_ij x_j (each row was solved with the rows after it
+    still 0, so only those rows' couplings remain), restricted by P^T into cb[n1 + K] (the
+    next level's right-hand side, given 0). ``sym``: the blocks are symmetric (the fine
+    level), read as such."""
+    for i in range(r0, r1):
+        a0 = a1 = a2 = 0.0
+        for e in range(hi[o_diag + i] + 1, hi[o_ptr + i + 1]):
+            j = xo + hi[o_col + e]
+            x0, x1, x2 = x[j, 0], x[j, 1], x[j, 2]
+            s00, s01, s02 = hb[e, 0, 0], hb[e, 0, 1], hb[e, 0, 2]
+            s11, s12, s22 = hb[e, 1, 1], hb[e, 1, 2], hb[e, 2, 2]
+            s10 = s01 if sym else hb[e, 1, 0]
+            s20 = s02 if sym else hb[e, 2, 0]
+            s21 = s12 if sym else hb[e, 2, 1]
+            a0 -= s00 * x0 + s01 * x1 + s02 * x2
+            a1 -= s10 * x0 + s11 * x1 + s12 * x2
+            a2 -= s20 * x0 + s21 * x1 + s22 * x2
+        for f in range(hi[o_p_ptr + i], hi[o_p_ptr + i + 1]):
+            k = n1 + hi[o_p_col + f]
+            for c in range(3):
+                cb[k, c] += (
+                    hb[o_pb + f, 0, c] * a0 + hb[o_pb + f, 1, c] * a1 + hb[o_pb + f, 2, c] * a2
+                )
+
+
+@_inner
+def _prolong(hi, hb, x, xo, y, o_p_ptr, o_p_col, o_pb, r0, r1, n1):  # pragma: no cover
+    """x[xo + i - r0] += sum_K P_iK y[n1 + K] for the rows r0..r1-1 of a level."""
+    for i in range(r0, r1):
+        k0 = xo + i - r0
+        a0, a1, a2 = x[k0, 0], x[k0, 1], x[k0, 2]
+        for f in range(hi[o_p_ptr + i], hi[o_p_ptr + i + 1]):
+            k = n1 + hi[o_p_col + f]
+            y0, y1, y2 = y[k, 0], y[k, 1], y[k, 2]
+            a0 += hb[o_pb + f, 0, 0] * y0 + hb[o_pb + f, 0, 1] * y1 + hb[o_pb + f, 0, 2] * y2
+            a1 += hb[o_pb + f, 1, 0] * y0 + hb[o_pb + f, 1, 1] * y1 + hb[o_pb + f, 1, 2] * y2
+            a2 += hb[o_pb + f, 2, 0] * y0 + hb[o_pb + f, 2, 1] * y1 + hb[o_pb + f, 2, 2] * y2
+        x[k0, 0], x[k0, 1], x[k0, 2] = a0, a1, a2
 
 
 @_inner
@@ -213,7 +298,8 @@ def precondition(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - compiled
     (block Gauss-Seidel forward before and backward after each coarse correction; the
     coarsest level solved by its Cholesky factor when ``direct``, else by block Jacobi, which
     for a one-level hierarchy is the whole preconditioner): symmetric and positive definite
-    for CG. Pinned particles have identity blocks and no couplings, and r is 0 there, so s is
+    for CG. The fine level works in r and s themselves (no copies); the coarser levels in
+    ``hv``. Pinned particles have identity blocks and no couplings, and r is 0 there, so s is
     0 there too."""
     n = r.shape[0]
     o_meta = hi[0]
@@ -228,40 +314,41 @@ def precondition(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - compiled
     o_pb = entries + rows
     o_b = rows
     o_res = 2 * rows
-    for i in range(n):
-        for c in range(3):
-            hv[o_b + i, c] = r[i, c]
     forward = n > 0  # True, as a run-time bool: one compiled _sweep for both directions
-    # down: smooth, restrict the residual
+    # down: smooth from 0, restrict the residual (level 0: x in s, b in r; level l > 0: x in
+    # hv[r0:r1], b in hv[rows + r0:rows + r1])
     for lev in range(levels - 1):
         r0, r1 = hi[o_row_off + lev], hi[o_row_off + lev + 1]
         n1 = hi[o_row_off + lev + 1]
-        for i in range(r0, r1):
-            for c in range(3):
-                hv[i, c] = 0.0
-        _sweep(hi, hb, hv, o_a_ptr, o_a_col, o_dinv, o_b, r0, r1, forward, o_e_diag)
-        for i in range(hi[o_row_off + lev + 1], hi[o_row_off + lev + 2]):
+        for i in range(n1, hi[o_row_off + lev + 2]):
             for c in range(3):
                 hv[o_b + i, c] = 0.0
-        for i in range(r0, r1):
-            # the residual after a forward sweep from 0: each row was solved with the rows
-            # after it still 0, so only those rows' couplings remain: r_i = -sum_{j>i} A_ij x_j
-            a0 = a1 = a2 = 0.0
-            for e in range(hi[o_e_diag + i] + 1, hi[o_a_ptr + i + 1]):
-                j = r0 + hi[o_a_col + e]
-                x0, x1, x2 = hv[j, 0], hv[j, 1], hv[j, 2]
-                a0 -= hb[e, 0, 0] * x0 + hb[e, 0, 1] * x1 + hb[e, 0, 2] * x2
-                a1 -= hb[e, 1, 0] * x0 + hb[e, 1, 1] * x1 + hb[e, 1, 2] * x2
-                a2 -= hb[e, 2, 0] * x0 + hb[e, 2, 1] * x1 + hb[e, 2, 2] * x2
-            for f in range(hi[o_p_ptr + i], hi[o_p_ptr + i + 1]):
-                k = n1 + hi[o_p_col + f]
-                for c in range(3):
-                    hv[o_b + k, c] += (
-                        hb[o_pb + f, 0, c] * a0 + hb[o_pb + f, 1, c] * a1 + hb[o_pb + f, 2, c] * a2
-                    )
+        if lev == 0:
+            _sweep_fine(hi, hb, s, r, o_a_ptr, o_a_col, o_dinv, r1, forward, forward, o_e_diag)
+            _restrict(
+                hi, hb, s, 0, hv[o_b:], o_a_ptr, o_a_col, o_e_diag, o_p_ptr, o_p_col, o_pb, r0,
+                r1, n1, forward,
+            )  # fmt: skip
+        else:
+            _sweep(
+                hi, hb, hv, hv, r0, o_b + r0, o_a_ptr, o_a_col, o_dinv, r0, r1, forward, forward,
+                o_e_diag,
+            )  # fmt: skip
+            _restrict(
+                hi, hb, hv, r0, hv[o_b:], o_a_ptr, o_a_col, o_e_diag, o_p_ptr, o_p_col, o_pb, r0,
+                r1, n1, not forward,
+            )  # fmt: skip
     # the coarsest level
     r0, r1 = hi[o_row_off + levels - 1], hi[o_row_off + levels]
-    if direct:
+    if levels == 1:
+        for i in range(r0, r1):
+            for c in range(3):
+                s[i, c] = (
+                    hb[o_dinv + i, c, 0] * r[i, 0]
+                    + hb[o_dinv + i, c, 1] * r[i, 1]
+                    + hb[o_dinv + i, c, 2] * r[i, 2]
+                )
+    elif direct:
         m = lc.shape[0]
         for i in range(m):
             acc = hv[o_b + r0 + i // 3, i % 3]
@@ -285,21 +372,20 @@ def precondition(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - compiled
     for lev in range(levels - 2, -1, -1):
         r0, r1 = hi[o_row_off + lev], hi[o_row_off + lev + 1]
         n1 = hi[o_row_off + lev + 1]
-        for i in range(r0, r1):
-            a0, a1, a2 = hv[i, 0], hv[i, 1], hv[i, 2]
-            for f in range(hi[o_p_ptr + i], hi[o_p_ptr + i + 1]):
-                k = n1 + hi[o_p_col + f]
-                y0, y1, y2 = hv[k, 0], hv[k, 1], hv[k, 2]
-                a0 += hb[o_pb + f, 0, 0] * y0 + hb[o_pb + f, 0, 1] * y1 + hb[o_pb + f, 0, 2] * y2
-                a1 += hb[o_pb + f, 1, 0] * y0 + hb[o_pb + f, 1, 1] * y1 + hb[o_pb + f, 1, 2] * y2
-                a2 += hb[o_pb + f, 2, 0] * y0 + hb[o_pb + f, 2, 1] * y1 + hb[o_pb + f, 2, 2] * y2
-            hv[i, 0], hv[i, 1], hv[i, 2] = a0, a1, a2
-        _sweep(hi, hb, hv, o_a_ptr, o_a_col, o_dinv, o_b, r0, r1, not forward, -1)
+        if lev == 0:
+            _prolong(hi, hb, s, 0, hv, o_p_ptr, o_p_col, o_pb, r0, r1, n1)
+            _sweep_fine(
+                hi, hb, s, r, o_a_ptr, o_a_col, o_dinv, r1, not forward, not forward, o_e_diag
+            )
+        else:
+            _prolong(hi, hb, hv, r0, hv, o_p_ptr, o_p_col, o_pb, r0, r1, n1)
+            _sweep(
+                hi, hb, hv, hv, r0, o_b + r0, o_a_ptr, o_a_col, o_dinv, r0, r1, not forward,
+                not forward, o_e_diag,
+            )  # fmt: skip
     rs = 0.0
     for i in range(n):
-        for c in range(3):
-            s[i, c] = hv[i, c]
-            rs += r[i, c] * hv[i, c]
+        rs += r[i, 0] * s[i, 0] + r[i, 1] * s[i, 1] + r[i, 2] * s[i, 2]
     return rs
 
 
