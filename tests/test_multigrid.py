@@ -182,3 +182,41 @@ def test_cg_reaches_the_requested_tolerance_in_the_true_residual(jacobian):
     assert worst <= tol
     per_step = (stepper.stats["cg_iterations"] - its0) / (stepper.steps - steps0)
     assert per_step <= 40
+
+
+def test_a_pair_joined_twice_gives_the_preconditioner_of_the_summed_spring():
+    """The fine level sums the couplings of springs that join the same pair (the first one
+    written, the others added): the cloth with every spring split into two of half the
+    stiffness and damping has the same operator and preconditioner, to round-off."""
+    once = cloth_text(16)
+    spring = (
+        "  - {type: spring, topology: {lattice: cloth, links: [structural, shear]}, k: 2000.0,\n"
+        "     damping: 0.5}\n"
+    )
+    assert spring in once
+    half = spring.replace("2000.0", "1000.0").replace("0.5}", "0.25}")
+    twice = once.replace(spring, half + half)
+    rng = np.random.default_rng(3)
+    products = []
+    for text in (once, twice):
+        setup = load(text, text=True)
+        setup.engine = Engine("compiled")
+        saved = hierarchy.MULTIGRID_MIN
+        hierarchy.MULTIGRID_MIN = 64
+        try:
+            stepper = setup.make_stepper()
+        finally:
+            hierarchy.MULTIGRID_MIN = saved
+        assert stepper.hv.ndim == 2
+        stepper.advance(20)
+        assert stepper.failure is None
+        if products:  # the same state in both, so the same linearization
+            stepper.y[:] = products[0][0]
+        vecs = rng.standard_normal((3, setup.system.n, 3)) * (~setup.system.fixed)[None, :, None]
+        a, b, direct = stepper.operator_products(vecs if not products else products[0][1])
+        assert direct
+        products.append((stepper.y.copy(), vecs, a, b))
+    (_, _, a1, b1), (_, _, a2, b2) = products
+    assert np.abs(a2 - a1).max() <= 1e-12 * np.abs(a1).max()
+    assert np.abs(b2 - b1).max() <= 1e-9 * np.abs(b1).max()
+    assert np.abs(b1).max() > 0.0

@@ -42,12 +42,19 @@ MULTIGRID_MIN = 1024
     P_COL,  # (p entries,) column: the aggregate in the next level
     PA,  # (entries,) the P entry (i, agg(j)) that operator entry (i, j) smooths into, or -1
     PDIAG,  # (rows,) the P entry (i, agg(i)), or -1
-    W_OFF,  # (L,) first triple of each level's product W = A P
-    W_TRI,  # (3 T,) triples (operator entry, P entry, W entry): W[w] += A[a] P[p]
-    C_OFF,  # (L,) first triple of each level's coarse product A_{l+1} = P^T W
-    C_TRI,  # (3 T,) triples (P entry, W entry, coarse entry): A[c] += P[p]^T W[w]
-) = range(15)
-SLOTS = 15
+    W_OFF,  # (L,) first pair of each level's product W = A P
+    W_IDX,  # (T,) for every operator entry a = (i, j) in order and every P entry p of row j
+    # in order: the W entry w of W[w] += A[a] P[p], as -1 - w for the first term of w
+    # (written, not added: W is not zeroed)
+    W_PTR,  # (rows + 1,) CSR pointers of W (the coarsest level's rows empty)
+    C_OFF,  # (L,) first pair of each level's coarse product A_{l+1} = P^T W
+    C_IDX,  # (T,) for every P entry p = (i, I) in order and every W entry w = (i, J) of row i
+    # in order: the coarse entry c = (I, J) of A[c] += P[p]^T W[w] where J >= I (the upper
+    # triangle; -2 - c for the first term of c), -1 where J < I (the mirror of (J, I))
+    MIRROR,  # (entries,) the entry (j, i) of every entry (i, j) of each level
+    SP_FIRST,  # (P,) 1 for the first spring of each fine coupling (written, not added)
+) = range(18)
+SLOTS = 18
 
 
 @dataclass
@@ -133,6 +140,16 @@ def _csr(rows: np.ndarray, cols: np.ndarray, n_rows: int, n_cols: int):
     return np.cumsum(ptr), c, inv.reshape(-1), r
 
 
+def _first_negated(idx: np.ndarray, shift: int, keep: np.ndarray | None = None) -> np.ndarray:
+    """idx with the first occurrence of each value (among ``keep``) as shift - value (the
+    kernels write those terms and add the others, so nothing needs zeroing first)."""
+    out = idx.copy()
+    pos = np.flatnonzero(keep) if keep is not None else np.arange(len(idx))
+    _, first = np.unique(idx[pos], return_index=True)
+    out[pos[first]] = shift - idx[pos[first]]
+    return out
+
+
 def _expand(counts: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For every item k, the indices starts[k] .. starts[k] + counts[k] - 1: (item, index)."""
     item = np.repeat(np.arange(len(counts)), counts)
@@ -165,7 +182,7 @@ def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
     level_rows = [n]
     a_ptrs, a_cols, e_diags = [ptr], [col], [e_diag]
     p_ptrs, p_cols, pas, pdiags = [], [], [], []
-    w_tris, c_tris = [], []
+    w_idx, w_ptrs, c_idx = [], [], []
     n_l, entry0, p0, w0 = n, 0, 0, 0
     for _ in range(MAX_LEVELS - 1 if int(active.sum()) >= MIN_PARTICLES else 0):
         if n_l <= COARSEST:
@@ -185,13 +202,16 @@ def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
         p_count = np.diff(p_ptr)
         e, f = _expand(p_count[col], p_ptr[col])
         w_ptr, w_col, w_inv, w_row = _csr(a_row[e], p_col[f], n_l, count)
-        w_tris.append(np.stack([e + entry0, f + p0, w_inv + w0], axis=1).ravel())
+        w_idx.append(_first_negated(w_inv + w0, -1))
+        w_ptrs.append(w_ptr + w0)
         # A_c = P^T W: P entry f = (i, I) with every W entry g = (i, J) of row i
         w_count = np.diff(w_ptr)
         f2, g = _expand(w_count[p_row], w_ptr[p_row])
         c_ptr, c_col, c_inv, c_row = _csr(p_col[f2], w_col[g], count, count)
         entry1 = entry0 + len(col)
-        c_tris.append(np.stack([f2 + p0, g + w0, c_inv + entry1], axis=1).ravel())
+        upper = c_col[c_inv] >= c_row[c_inv]
+        c_full = _first_negated(c_inv + entry1, -2, upper)
+        c_idx.append(np.where(upper, c_full, -1))
         c_diag = np.searchsorted(c_row * count + c_col, np.arange(count) * (count + 1))
         p_ptrs.append(p_ptr + p0)
         p_cols.append(p_col)
@@ -224,6 +244,20 @@ def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
     starts = np.cumsum([0] + [int(a[-1]) for a in a_ptrs[:-1]])
     e_diag_g = np.concatenate([e + starts[k] for k, e in enumerate(e_diags)])
     p_ptr_g = [p[:-1] for p in p_ptrs] + [np.full(level_rows[-1] + 1, p0, dtype=np.int64)]
+    w_ptr_g = [p[:-1] for p in w_ptrs] + [np.full(level_rows[-1] + 1, w0, dtype=np.int64)]
+    # every entry's transpose, level by level (the patterns are symmetric)
+    mirrors = []
+    for k, (p, c) in enumerate(zip(a_ptrs, a_cols, strict=True)):
+        m = len(p) - 1
+        row = np.repeat(np.arange(m), np.diff(p))
+        key = row * m + c  # sorted: the CSR order
+        mirrors.append(np.searchsorted(key, c * m + row) + starts[k])
+    mirror = np.concatenate(mirrors)
+    # the first free spring of each fine coupling (a pair joined twice adds the second)
+    sp_first = np.zeros(len(sp_i), dtype=np.int64)
+    q_ok = np.flatnonzero(ok)
+    _, first = np.unique(np.minimum(e_ab[q_ok], e_ba[q_ok]), return_index=True)
+    sp_first[q_ok[first]] = 1
     hi = _pack(
         [
             np.array([levels, rows_total, entries, p0, w0]),
@@ -237,10 +271,13 @@ def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
             np.concatenate([np.zeros(0, dtype=np.int64), *p_cols]),
             np.concatenate([*pas, np.full(entries - sum(len(a) for a in pas), -1)]),
             np.concatenate([*pdiags, np.full(level_rows[-1], -1)]),
-            np.cumsum([0] + [len(t) // 3 for t in w_tris]),
-            np.concatenate([np.zeros(0, dtype=np.int64), *w_tris]),
-            np.cumsum([0] + [len(t) // 3 for t in c_tris]),
-            np.concatenate([np.zeros(0, dtype=np.int64), *c_tris]),
+            np.cumsum([0] + [len(t) for t in w_idx]),
+            np.concatenate([np.zeros(0, dtype=np.int64), *w_idx]),
+            np.concatenate(w_ptr_g),
+            np.cumsum([0] + [len(t) for t in c_idx]),
+            np.concatenate([np.zeros(0, dtype=np.int64), *c_idx]),
+            mirror,
+            sp_first,
         ]
     )
     return Hierarchy(hi, levels, rows_total, entries, p0, w0, level_rows[-1] if levels > 1 else 0)

@@ -60,10 +60,11 @@ def aggregate_kernel(ptr, nbr, active, agg):  # pragma: no cover - compiled
 def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
     """The numbers of every level for the operator in (diag, offd) (see
     :mod:`particlesim.fast.implicit_hierarchy`): the fine operator's symmetric part in CSR
-    blocks, then per level D^-1, P = (I - w D^-1 A) T, W = A P, A_{l+1} = P^T W; the
-    coarsest level's dense Cholesky factor into ``lc``. Returns False when there is one
-    level, or the coarsest is not positive definite (the V-cycle then applies block Jacobi
-    there instead)."""
+    blocks, then per level D^-1, P = (I - w D^-1 A) T, W = A P, A_{l+1} = P^T W (its upper
+    triangle of blocks, the lower one their transposes: exactly symmetric); the coarsest
+    level's dense Cholesky factor into ``lc``. Returns False when there is one level, or the
+    coarsest is not positive definite (the V-cycle then applies block Jacobi there
+    instead)."""
     o_meta = hi[0]
     levels, rows, entries = hi[o_meta], hi[o_meta + 1], hi[o_meta + 2]
     np_ = hi[o_meta + 3]
@@ -77,17 +78,17 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
     o_pa = hi[18]
     o_pdiag = hi[20]
     o_w_off = hi[22]
-    o_w_tri = hi[24]
-    o_c_off = hi[26]
-    o_c_tri = hi[28]
+    o_w_idx = hi[24]
+    o_w_ptr = hi[26]
+    o_c_off = hi[28]
+    o_c_idx = hi[30]
+    o_mirror = hi[32]
+    o_sp_first = hi[34]
     o_dinv = entries
     o_pb = entries + rows
     o_wb = entries + rows + np_
     # the fine level: the diagonal blocks and the symmetric part of each spring's coupling
-    for e in range(hi[o_a_ptr + hi[o_row_off + 1]]):
-        for r in range(3):
-            for c in range(3):
-                hb[e, r, c] = 0.0
+    # (every off-diagonal entry is some spring's: written by its first, no zeroing)
     n = diag.shape[0]
     for i in range(n):
         for r in range(3):
@@ -96,11 +97,16 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
     for q in range(hi[11] - hi[10]):
         ea, eb = hi[o_e_ab + q], hi[o_e_ba + q]
         if ea >= 0:
+            first = hi[o_sp_first + q] != 0
             for r in range(3):
                 for c in range(3):
-                    sym = 0.5 * (offd[q, r, c] + offd[q, c, r])
-                    hb[ea, r, c] -= sym
-                    hb[eb, r, c] -= sym
+                    sym = -0.5 * (offd[q, r, c] + offd[q, c, r])
+                    if first:
+                        hb[ea, r, c] = sym
+                        hb[eb, r, c] = sym
+                    else:
+                        hb[ea, r, c] += sym
+                        hb[eb, r, c] += sym
     for lev in range(levels):
         r0, r1 = hi[o_row_off + lev], hi[o_row_off + lev + 1]
         for i in range(r0, r1):  # D^-1 by cofactors
@@ -124,48 +130,85 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
         # w = 4 / (3 rho(D^-1 A)) with rho = 2, a bound where every spring block is positive
         # semi-definite (A <= 2 D): [S, -S; -S, S] <= 2 diag(S, S)
         omega = 2.0 / 3.0
-        # P = T - w D^-1 A T
-        for f in range(hi[o_p_ptr + r0], hi[o_p_ptr + r1]):
-            for r in range(3):
-                for c in range(3):
-                    hb[o_pb + f, r, c] = 0.0
+        # P = T - w D^-1 (A T): row by row, the blocks of A summed per aggregate (A T), then
+        # one product by D^-1 per entry of P
         for i in range(r0, r1):
-            fd = hi[o_pdiag + i]
-            if fd >= 0:
+            f0, f1 = hi[o_p_ptr + i], hi[o_p_ptr + i + 1]
+            for f in range(f0, f1):
                 for r in range(3):
-                    hb[o_pb + fd, r, r] += 1.0
-            d = hb[o_dinv + i]
+                    for c in range(3):
+                        hb[o_pb + f, r, c] = 0.0
             for e in range(hi[o_a_ptr + i], hi[o_a_ptr + i + 1]):
                 f = hi[o_pa + e]
                 if f >= 0:
                     for r in range(3):
                         for c in range(3):
-                            acc = d[r, 0] * hb[e, 0, c] + d[r, 1] * hb[e, 1, c]
-                            hb[o_pb + f, r, c] -= omega * (acc + d[r, 2] * hb[e, 2, c])
-        # W = A P, then A_{l+1} = P^T W
-        t0, t1 = hi[o_w_off + lev], hi[o_w_off + lev + 1]
-        for t in range(t0, t1):
-            hb[o_wb + hi[o_w_tri + 3 * t + 2]] = 0.0
-        for t in range(t0, t1):
-            ae, pe, we = hi[o_w_tri + 3 * t], hi[o_w_tri + 3 * t + 1], hi[o_w_tri + 3 * t + 2]
-            for r in range(3):
+                            hb[o_pb + f, r, c] += hb[e, r, c]
+            d = hb[o_dinv + i]
+            fd = hi[o_pdiag + i]
+            for f in range(f0, f1):
+                pf = hb[o_pb + f]
                 for c in range(3):
-                    acc = hb[ae, r, 0] * hb[o_pb + pe, 0, c] + hb[ae, r, 1] * hb[o_pb + pe, 1, c]
-                    hb[o_wb + we, r, c] += acc + hb[ae, r, 2] * hb[o_pb + pe, 2, c]
-        e0, e1 = hi[o_a_ptr + r1], hi[o_a_ptr + hi[o_row_off + lev + 2]]
-        for e in range(e0, e1):
-            for r in range(3):
+                    q0, q1, q2 = pf[0, c], pf[1, c], pf[2, c]
+                    for r in range(3):
+                        acc = d[r, 0] * q0 + d[r, 1] * q1 + d[r, 2] * q2
+                        pf[r, c] = (1.0 if f == fd and r == c else 0.0) - omega * acc
+        # W = A P: each block of A once, times every P entry of its column's row
+        t = hi[o_w_off + lev]
+        for e in range(hi[o_a_ptr + r0], hi[o_a_ptr + r1]):
+            j = r0 + hi[o_a_col + e]
+            a00, a01, a02 = hb[e, 0, 0], hb[e, 0, 1], hb[e, 0, 2]
+            a10, a11, a12 = hb[e, 1, 0], hb[e, 1, 1], hb[e, 1, 2]
+            a20, a21, a22 = hb[e, 2, 0], hb[e, 2, 1], hb[e, 2, 2]
+            for f in range(hi[o_p_ptr + j], hi[o_p_ptr + j + 1]):
+                w = hi[o_w_idx + t]
+                t += 1
+                pf = hb[o_pb + f]
+                wb = hb[o_wb + (w if w >= 0 else -1 - w)]
                 for c in range(3):
-                    hb[e, r, c] = 0.0
-        for t in range(hi[o_c_off + lev], hi[o_c_off + lev + 1]):
-            pe, we, ce = hi[o_c_tri + 3 * t], hi[o_c_tri + 3 * t + 1], hi[o_c_tri + 3 * t + 2]
-            for r in range(3):
-                for c in range(3):
-                    acc = (
-                        hb[o_pb + pe, 0, r] * hb[o_wb + we, 0, c]
-                        + hb[o_pb + pe, 1, r] * hb[o_wb + we, 1, c]
-                    )
-                    hb[ce, r, c] += acc + hb[o_pb + pe, 2, r] * hb[o_wb + we, 2, c]
+                    q0, q1, q2 = pf[0, c], pf[1, c], pf[2, c]
+                    y0 = a00 * q0 + a01 * q1 + a02 * q2
+                    y1 = a10 * q0 + a11 * q1 + a12 * q2
+                    y2 = a20 * q0 + a21 * q1 + a22 * q2
+                    if w < 0:
+                        wb[0, c], wb[1, c], wb[2, c] = y0, y1, y2
+                    else:
+                        wb[0, c] += y0
+                        wb[1, c] += y1
+                        wb[2, c] += y2
+        # A_{l+1} = P^T W: the upper triangle of blocks (J >= I), then their transposes
+        t = hi[o_c_off + lev]
+        for i in range(r0, r1):
+            g0, g1 = hi[o_w_ptr + i], hi[o_w_ptr + i + 1]
+            for f in range(hi[o_p_ptr + i], hi[o_p_ptr + i + 1]):
+                pf = hb[o_pb + f]
+                p00, p01, p02 = pf[0, 0], pf[0, 1], pf[0, 2]
+                p10, p11, p12 = pf[1, 0], pf[1, 1], pf[1, 2]
+                p20, p21, p22 = pf[2, 0], pf[2, 1], pf[2, 2]
+                for g in range(g0, g1):
+                    ce = hi[o_c_idx + t]
+                    t += 1
+                    if ce == -1:
+                        continue
+                    wg = hb[o_wb + g]
+                    cb = hb[ce if ce >= 0 else -2 - ce]
+                    for c in range(3):
+                        q0, q1, q2 = wg[0, c], wg[1, c], wg[2, c]
+                        y0 = p00 * q0 + p10 * q1 + p20 * q2
+                        y1 = p01 * q0 + p11 * q1 + p21 * q2
+                        y2 = p02 * q0 + p12 * q1 + p22 * q2
+                        if ce < 0:
+                            cb[0, c], cb[1, c], cb[2, c] = y0, y1, y2
+                        else:
+                            cb[0, c] += y0
+                            cb[1, c] += y1
+                            cb[2, c] += y2
+        for k in range(hi[o_row_off + lev + 1], hi[o_row_off + lev + 2]):
+            for e in range(hi[o_a_ptr + k], hi[o_e_diag + k]):
+                m = hi[o_mirror + e]
+                for r in range(3):
+                    for c in range(3):
+                        hb[e, r, c] = hb[m, c, r]
     if levels == 1:
         return False  # block Jacobi
     # the coarsest level: dense, symmetrized, Cholesky (lower) in place
