@@ -220,3 +220,28 @@ def test_a_pair_joined_twice_gives_the_preconditioner_of_the_summed_spring():
     assert np.abs(a2 - a1).max() <= 1e-12 * np.abs(a1).max()
     assert np.abs(b2 - b1).max() <= 1e-9 * np.abs(b1).max()
     assert np.abs(b1).max() > 0.0
+
+
+def test_a_hierarchy_of_one_level_is_block_jacobi():
+    """Where the particles do not coarsen (here: MIN_PARTICLES above the cloth's size), the
+    multigrid preconditioner is block Jacobi: B r = D^-1 r with D the 3x3 diagonal blocks of
+    A (and 0 on pinned particles)."""
+    saved = hierarchy.MIN_PARTICLES
+    hierarchy.MIN_PARTICLES = 10**9
+    try:
+        _, stepper = swung(12, 5)
+    finally:
+        hierarchy.MIN_PARTICLES = saved
+    n = stepper.system.n
+    free = ~stepper.system.fixed
+    r = np.random.default_rng(5).standard_normal((1, n, 3)) * free[None, :, None]
+    eye = np.zeros((3 * n, n, 3))
+    eye.reshape(3 * n, -1)[np.arange(3 * n), np.arange(3 * n)] = 1.0
+    a, b, direct = stepper.operator_products(np.concatenate([eye, r]))
+    assert not direct
+    A = a[:-1].reshape(3 * n, -1).T
+    expected = np.zeros((n, 3))
+    for i in np.flatnonzero(free):
+        block = A[3 * i : 3 * i + 3, 3 * i : 3 * i + 3]
+        expected[i] = np.linalg.solve(0.5 * (block + block.T), r[0, i])
+    assert np.abs(b[-1] - expected).max() <= 1e-10 * np.abs(expected).max()
