@@ -60,8 +60,16 @@ def pcg(
     positive definite), 2 no convergence in ``max_iter``.
     """
     d, n = b.shape
-    direct = prepare(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc)
     contacts = ct_i.shape[0]
+    agg = hi
+    if contacts and hv.ndim == 1:
+        # the two-level preconditioner (hi: the aggregates) of the filtered system: sticking
+        # contacts, held still like pinned particles, leave their aggregates
+        agg = hi.copy()
+        for k in range(contacts):
+            if ct_s[k]:
+                agg[ct_i[k]] = -1
+    direct = prepare(diag, offd, sp_i, sp_j, free, agg, hb, hv, lc)
     zz = np.zeros((n, 3))
     bb = 0.0
     for i in range(n):
@@ -91,7 +99,7 @@ def pcg(
     rs = 1.0
     for it in range(max_iter):
         # s = B r, p = s + beta p (one call site of the preconditioner: see the module doc)
-        rs_new = apply(hi, hb, hv, lc, direct, r, s)
+        rs_new = apply(agg, hb, hv, lc, direct, r, s)
         hold(ct_i, ct_n, ct_s, s)  # r is filtered, so r . s is the filtered one's
         beta = rs_new / rs if it > 0 else 0.0
         for i in range(n):

@@ -170,6 +170,11 @@ def coarse_setup(diag, offd, sp_i, sp_j, free, agg, lc):  # pragma: no cover - c
                 for c in range(3):
                     lc[3 * ga + r, 3 * gb + c] -= offd[q, r, c]
                     lc[3 * gb + r, 3 * ga + c] -= offd[q, r, c]
+    # an aggregate left without members (all of them held by contacts: agg -1 there, see
+    # implicit_cg.pcg) gets the identity, so the factor exists
+    for a in range(m):
+        if lc[a, a] == 0.0:
+            lc[a, a] = 1.0
     # symmetrize (the exact damping Jacobian is not symmetric), then Cholesky
     for a in range(m):
         for b in range(a):
