@@ -197,3 +197,44 @@ def test_a_contact_that_pulls_lets_go(engine):
     lift = int(np.argmax(height))
     assert height[lift] > 0.02 and not held[lift]  # let go, and lifted well off the floor
     assert held[-1] and abs(height[-1]) < 1e-12  # back on the floor, held there
+
+
+FLAT_LANDING = """
+duration: 0.5
+h: 0.016666666666666666
+solver: {name: backward_euler, jacobian: definite, cg_tol: 1.0e-10}
+particles:
+  - lattice:
+      name: cloth
+      shape: [12, 12]
+      origin: [-0.5, -0.5, 0.02]
+      span: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
+      total_mass: 0.5
+      velocity: [0.2, 0.0, 0.0]
+forces:
+  - {type: gravity, g: [0.0, 0.0, -9.81]}
+  - {type: spring, topology: {lattice: cloth, links: [structural, shear]}, k: 800.0, damping: 0.2}
+colliders:
+  - {type: plane, point: [0, 0, 0], normal: [0, 0, 1], friction: MU, restitution: 0.0}
+"""
+
+
+@pytest.mark.parametrize("mu", [0.5, 0.0])
+def test_a_cloth_landing_flat_sticks_where_friction_stops_it(engine, mu):
+    """A flat cloth sliding at 0.2 m/s lands from 2 cm (v_n 0.63 m/s): with mu = 0.5 the
+    landing's friction impulse (up to 0.31 m/s) stops it, every contact sticks (on the
+    compiled engine every aggregate of the two-level preconditioner is then empty of free
+    particles) and it stays where it landed; without friction it slides on at 0.2 m/s."""
+    setup, st = stepper_for(FLAT_LANDING.replace("MU", str(mu)), engine)
+    x_start = st.y[0].copy()
+    st.advance(12)  # it has landed (after about 4 steps)
+    x_landed = st.y[0].copy()
+    st.advance(st.n_steps - 12)
+    assert st.done and st.failure is None
+    assert np.abs(st.y[0][2]).max() < 1e-12  # on the floor
+    if mu:
+        assert np.abs(st.y[0] - x_landed).max() < 1e-12
+        assert np.abs(st.y[1]).max() < 1e-12
+        assert 0.0 < (x_landed - x_start)[0].min()  # it slid a little before it landed
+    else:
+        np.testing.assert_allclose(st.y[1][0], 0.2, rtol=1e-9)
