@@ -68,6 +68,27 @@ def _effects(setup: Setup) -> list[dict[str, Any]]:
     return out
 
 
+def _contacts(setup: Setup) -> str | None:
+    """How the colliders act with this solver (None without colliders): corrections after
+    each step, or contacts held in the implicit solve (:mod:`particlesim.solvers.contacts`)."""
+    if not setup.scene.colliders:
+        return None
+    if setup.solver.family != "implicit":
+        return "each collider corrects the particles after every step"
+    from particlesim.solvers.contacts import PASSES
+
+    text = (
+        "resting particles are held in the implicit solve, with Coulomb friction "
+        "(Baraff-Witkin); the collider corrects the others after every step"
+    )
+    if setup.solver.name == "backward_euler":
+        text += (
+            f"; arrivals on a surface of restitution 0 are held too, solving a step again "
+            f"(up to {PASSES} solves, so up to {PASSES} evaluations a step)"
+        )
+    return text
+
+
 def output_estimate(setup: Setup, steps: int) -> dict[str, Any]:
     """Frames and bytes of ``trajectory.h5`` for a run of ``steps`` steps
     (:meth:`particlesim.output.sizes.TrajectoryLayout.estimate`)."""
@@ -119,6 +140,7 @@ def explain(setup: Setup) -> dict[str, Any]:
         "steps": steps,
         "evaluations": steps * s.evals_per_step,
         "effects": _effects(setup),
+        "contacts": _contacts(setup),
         "output": output_estimate(setup, steps),
         "stability": stability(setup),
     }
@@ -145,6 +167,8 @@ def format_explain(info: dict[str, Any]) -> str:
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
     for r in rows:
         lines.append("  " + "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
+    if info["contacts"]:
+        lines.append(f"contacts: {info['contacts']}")
     o = info["output"]
     lines.append(
         f"output: {o['frames']} frames (every {o['every']} steps), about "

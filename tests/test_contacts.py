@@ -238,3 +238,21 @@ def test_a_cloth_landing_flat_sticks_where_friction_stops_it(engine, mu):
         assert 0.0 < (x_landed - x_start)[0].min()  # it slid a little before it landed
     else:
         np.testing.assert_allclose(st.y[1][0], 0.2, rtol=1e-9)
+
+
+def test_explain_says_how_the_colliders_act_with_the_solver():
+    """``particlesim explain`` names it: held in the implicit solve, or corrected after each
+    step; nothing for a scene without colliders."""
+    import particlesim
+    from particlesim.explain import explain, format_explain
+
+    implicit = particlesim.load(slope(0.5), text=True)
+    explicit = particlesim.load(
+        slope(0.5).replace("{name: backward_euler, cg_tol: 1.0e-12}", "rk4"), text=True
+    )
+    free = particlesim.load(slope(0.5).split("    colliders:")[0], text=True)
+    assert "held in the implicit solve" in format_explain(explain(implicit))
+    assert "arrivals" in explain(implicit)["contacts"]
+    assert explain(explicit)["contacts"] == "each collider corrects the particles after every step"
+    assert explain(free)["contacts"] is None
+    assert "contacts:" not in format_explain(explain(free))
