@@ -64,6 +64,17 @@ def split_rows(y: FloatArray) -> tuple[FloatArray, FloatArray]:
     return y[..., 0, :, :], y[..., 1, :, :]
 
 
+def rowdot(a: FloatArray, b: FloatArray) -> np.ndarray:
+    """Column-wise dot products (K,) of a (d, K) with b (d, K) or (d,), added in coordinate order
+    (as the per-particle law does: numpy's einsum changes its order with K, so it would make the
+    reference's round-off depend on how many particles are candidates)."""
+    bb = b if b.ndim == 2 else b[:, None]
+    out = a[0] * bb[0]
+    for c in range(1, a.shape[0]):
+        out = out + a[c] * bb[c]
+    return np.asarray(out)
+
+
 def shape_of(y: FloatArray) -> tuple[int, int]:
     """``(d, n)``: dimension and particle count of a ``(..., 2, d, n)`` buffer."""
     return int(y.shape[-2]), int(y.shape[-1])

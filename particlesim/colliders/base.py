@@ -66,20 +66,9 @@ from particlesim.config.strict import StrictModel
 from particlesim.drawing import Drawable
 from particlesim.laws import PostLaw
 from particlesim.selection import Selection
-from particlesim.state import FloatArray, split_rows
+from particlesim.state import FloatArray, rowdot, split_rows
 
 _ROOT_ITERATIONS = 60
-
-
-def rowdot(a: FloatArray, b: FloatArray) -> np.ndarray:
-    """Column-wise dot products (K,) of a (d, K) with b (d, K) or (d,), added in coordinate order
-    (as the per-particle law does: numpy's einsum changes its order with K, so it would make the
-    reference's round-off depend on how many particles are candidates)."""
-    bb = b if b.ndim == 2 else b[:, None]
-    out = a[0] * bb[0]
-    for c in range(1, a.shape[0]):
-        out = out + a[c] * bb[c]
-    return np.asarray(out)
 
 
 def hermite(

@@ -11,14 +11,14 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from particlesim.colliders.base import Collider, ColliderParams, rowdot
+from particlesim.colliders.base import Collider, ColliderParams
 from particlesim.colliders.law import never_crosses, specialize
 from particlesim.config.errors import ParamError
 from particlesim.drawing import Drawable, Wall
 from particlesim.forces.base import BuildContext
 from particlesim.laws import PostLaw, pad3
 from particlesim.selection import select_movable, vector
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, rowdot
 
 # -- the geometry in the per-particle form of particlesim.colliders.law --------------------------
 # geo = (n0, n1, n2, offset, side): the unit normal, n . point, and the particle's side (+1 / -1

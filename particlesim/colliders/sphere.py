@@ -13,13 +13,13 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from pydantic import Field
 
-from particlesim.colliders.base import Collider, ColliderParams, rowdot
+from particlesim.colliders.base import Collider, ColliderParams
 from particlesim.colliders.law import specialize
 from particlesim.drawing import Ball, Drawable
 from particlesim.forces.base import BuildContext
 from particlesim.laws import PostLaw, pad3
 from particlesim.selection import select_movable, vector
-from particlesim.state import FloatArray
+from particlesim.state import FloatArray, rowdot
 
 # -- the geometry in the per-particle form of particlesim.colliders.law --------------------------
 # geo = (c0, c1, c2, radius, inside): the centre, the radius, 1.0 for a container and 0.0 for

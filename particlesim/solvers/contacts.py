@@ -50,7 +50,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from particlesim.state import FloatArray, split_rows
+from particlesim.state import FloatArray, rowdot, split_rows
 from particlesim.system import System
 
 PASSES = 4  # solves per step at most (contacts released, or arrivals held)
@@ -74,14 +74,6 @@ class Holder(Protocol):
     def take_impulses(self, g: np.ndarray, impulse: FloatArray, removed: float) -> None: ...
 
 
-def _dot(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Column-wise a . b of (d, K) arrays, summed in coordinate order."""
-    out = a[0] * b[0]
-    for c in range(1, a.shape[0]):
-        out = out + a[c] * b[c]
-    return np.asarray(out)
-
-
 @dataclass(frozen=True)
 class Held:
     """The contacts held in one step: particles ``idx`` (K,), unit normals ``normal`` (d, K),
@@ -102,13 +94,13 @@ class Held:
 
     def normal_part(self, vec: FloatArray) -> FloatArray:
         """n . vec at each contact, (K,), for vec (d, n)."""
-        return _dot(self.normal, vec[:, self.idx])
+        return rowdot(self.normal, vec[:, self.idx])
 
     def prescribed(self, v: FloatArray) -> FloatArray:
         """The velocity changes (d, K) the contacts prescribe from velocity v (d, n): to the
         target along n (sliding), to target n (sticking)."""
         vk = v[:, self.idx]
-        out = self.normal * (self.target - _dot(self.normal, vk))
+        out = self.normal * (self.target - rowdot(self.normal, vk))
         if self.stick.any():
             out[:, self.stick] = (self.normal * self.target - vk)[:, self.stick]
         return np.asarray(out)
@@ -118,14 +110,14 @@ class Held:
         sliding contact, everything at a sticking one."""
         if len(self.idx):
             sub = vec[:, self.idx]
-            sub -= self.normal * _dot(self.normal, sub)
+            sub -= self.normal * rowdot(self.normal, sub)
             sub[:, self.stick] = 0.0
             vec[:, self.idx] = sub
 
     def constrained(self, dv: FloatArray) -> FloatArray:
         """The part (d, K) of dv (d, n) along the held directions."""
         sub = dv[:, self.idx]
-        out = self.normal * _dot(self.normal, sub)
+        out = self.normal * rowdot(self.normal, sub)
         out[:, self.stick] = sub[:, self.stick]
         return np.asarray(out)
 
@@ -202,10 +194,10 @@ class Contacts:
         # one that just started to slide: along the tangential impulse that no longer held it
         # (its velocity is still 0); else against its tangential velocity
         v = split_rows(y)[1][:, idx]
-        vt = v - normal * _dot(normal, v)
-        speed = np.sqrt(_dot(vt, vt))
+        vt = v - normal * rowdot(normal, v)
+        speed = np.sqrt(rowdot(vt, vt))
         slide = self.slide[:, idx]
-        started = _dot(slide, slide) > 0
+        started = rowdot(slide, slide) > 0
         # a sliding one that its friction would stop within the step sticks
         limit = mu * self.press[idx]
         stick |= (mu > 0) & ~started & (self.system_m[idx] * speed <= limit)
@@ -242,7 +234,7 @@ class Contacts:
         if not self.predict or x1 is None:
             return held, False
         fresh = self.tried[held.idx]
-        pulling = fresh & (_dot(held.normal, impulse) < 0)
+        pulling = fresh & (rowdot(held.normal, impulse) < 0)
         revised = held.kept(~pulling) if pulling.any() else held
         taken = ~self.movable | self.tried
         taken[held.idx] = True
@@ -258,17 +250,17 @@ class Contacts:
         method's quadrature); and set the next step's friction modes: a sticking contact
         whose tangential impulse left the cone (|lambda_t| > mu lambda_n) slides, a sliding
         one whose friction pushed it forward sticks."""
-        removed = inelastic - _dot(impulse + held.push, v[:, held.idx])
-        ln = _dot(held.normal, impulse)
+        removed = inelastic - rowdot(impulse + held.push, v[:, held.idx])
+        ln = rowdot(held.normal, impulse)
         for o, e in enumerate(self.holders):
             mine = held.owner == o
             e.take_impulses(held.idx[mine], ln[mine], float(np.sum(removed[mine])))
         lt = impulse - held.normal * ln
-        size = np.sqrt(_dot(lt, lt))
+        size = np.sqrt(rowdot(lt, lt))
         vk = v[:, held.idx]
-        vt = vk - held.normal * _dot(held.normal, vk)
+        vt = vk - held.normal * rowdot(held.normal, vk)
         slips = held.stick & (size > held.mu * ln)
-        sticks = ~held.stick & (held.mu > 0) & (_dot(held.push, vt) > 0)
+        sticks = ~held.stick & (held.mu > 0) & (rowdot(held.push, vt) > 0)
         self.pressed[:] = False
         self.stuck[:] = False
         on = ln > 0
