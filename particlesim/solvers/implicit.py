@@ -188,15 +188,11 @@ class ImplicitStepper(FixedStepper):
             result, impulse, vel = run(held)
             if attempt == PASSES - 1:
                 break
-            ends = self.end_positions(y, h, vel)
+            ends = split_rows(y)[0] + h * vel  # x1 = x0 + h v (v1, or v_m)
             held, changed = self.contacts.revise(held, impulse, y, h, ends)
             if not changed:
                 break
         return result, held, impulse, vel
-
-    def end_positions(self, y: FloatArray, h: float, vel: FloatArray) -> FloatArray:
-        """The step's end positions from the velocity of its quadrature: x0 + h vel."""
-        return np.asarray(split_rows(y)[0] + h * vel)
 
     def solve(
         self,
@@ -404,15 +400,14 @@ class ImplicitMidpointStepper(ImplicitStepper):
     ):
         super().__init__(system, y0, t0, t_end, h, compensated, cg_tol, cg_max_iter, jacobian)
         self.tol, self.max_iter, self.iteration = float(tol), int(max_iter), iteration
-        self._impulse = np.zeros((0, 0))  # the held contacts' impulses, last iteration
 
     def _step(self, y: FloatArray, out: FloatArray, t: float, h: float) -> None:
         x0, v0 = split_rows(y)
         half = 0.5 * h
 
         def run(held: Held | None) -> Solved:
-            vm = self._iterate(x0, v0, half, held)
-            return vm, self._impulse, vm
+            vm, impulse = self._iterate(x0, v0, half, held)
+            return vm, impulse, vm
 
         vm, held, impulse, _ = self.held_step(y, h, run)
         if held is not None:
@@ -428,11 +423,11 @@ class ImplicitMidpointStepper(ImplicitStepper):
 
     def _iterate(
         self, x0: FloatArray, v0: FloatArray, half: float, held: Held | None
-    ) -> FloatArray:
+    ) -> tuple[FloatArray, FloatArray]:
         """The midpoint velocity v_m of the step, with the contacts ``held`` (v_m prescribed
-        in their held directions; their impulses over the step, 2 G(v_m) - f, into
-        ``self._impulse``); SolveError if it does not converge."""
-        self._impulse = np.zeros((len(v0), 0 if held is None else len(held)))
+        in their held directions), and the contacts' impulses over the step, 2 G(v_m) - f
+        (d, K), from the last iteration; SolveError if it does not converge."""
+        impulse = np.zeros((len(v0), 0 if held is None else len(held)))
         vm = v0.copy()  # initial guess: the current velocity
         v_scale = float(np.max(np.abs(v0), initial=0.0))
         for _ in range(self.max_iter):
@@ -443,20 +438,20 @@ class ImplicitMidpointStepper(ImplicitStepper):
             if self.iteration == "newton":
                 step = self.solve(xm, vm, half, -residual, held, vm)
                 if held is not None and len(held):
-                    self._impulse = self.impulses(xm, vm, half, step, -residual, held)
+                    impulse = self.impulses(xm, vm, half, step, -residual, held)
             else:
                 step = v0 + half * self.acc - vm
                 if held is not None and len(held):  # friction, then the held directions
                     step[:, held.idx] += 0.5 * held.push / self.m[:, held.idx]
                     step[:, held.idx] += held.prescribed(vm + step)
-                    self._impulse = 2.0 * residual[:, held.idx] - held.push
+                    impulse = 2.0 * residual[:, held.idx] - held.push
             vm += step
             size = float(np.max(np.abs(step), initial=0.0))
             scale = max(float(np.max(np.abs(vm), initial=0.0)), v_scale)
             if not math.isfinite(size):
                 break
             if size <= self.tol * scale or size == 0.0:
-                return vm
+                return vm, impulse
         raise SolveError(
             f"{self.iteration.replace('_', '-')} iteration of the implicit midpoint rule did not "
             f"converge to tol = {self.tol:g} in {self.max_iter} iterations"
