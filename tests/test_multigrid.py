@@ -38,7 +38,12 @@ def swung(n: int, steps: int, **kw):
     """The compiled backward Euler stepper of the cloth after ``steps`` steps (swinging,
     folded), and its setup; multigrid however small the cloth (the scenes below
     MULTIGRID_MIN particles use block Jacobi)."""
-    setup = load(cloth_text(n, **kw), text=True)
+    return swung_scene(cloth_text(n, **kw), steps)
+
+
+def swung_scene(text: str, steps: int):
+    """:func:`swung` for the scene ``text``."""
+    setup = load(text, text=True)
     setup.engine = Engine("compiled")
     saved = hierarchy.MULTIGRID_MIN
     hierarchy.MULTIGRID_MIN = 64
@@ -199,17 +204,7 @@ def test_a_pair_joined_twice_gives_the_preconditioner_of_the_summed_spring():
     rng = np.random.default_rng(3)
     products = []
     for text in (once, twice):
-        setup = load(text, text=True)
-        setup.engine = Engine("compiled")
-        saved = hierarchy.MULTIGRID_MIN
-        hierarchy.MULTIGRID_MIN = 64
-        try:
-            stepper = setup.make_stepper()
-        finally:
-            hierarchy.MULTIGRID_MIN = saved
-        assert stepper.hv.ndim == 2
-        stepper.advance(20)
-        assert stepper.failure is None
+        setup, stepper = swung_scene(text, 20)
         if products:  # the same state in both, so the same linearization
             stepper.y[:] = products[0][0]
         vecs = rng.standard_normal((3, setup.system.n, 3)) * (~setup.system.fixed)[None, :, None]
