@@ -45,7 +45,7 @@ A particle two colliders hold is held by the first one only (one normal per part
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -122,28 +122,13 @@ class Held:
         return np.asarray(out)
 
     def kept(self, keep: np.ndarray) -> Held:
-        """These contacts where ``keep`` (K,) is True."""
-        return Held(
-            self.idx[keep],
-            self.normal[:, keep],
-            self.target[keep],
-            self.stick[keep],
-            self.push[:, keep],
-            self.mu[keep],
-            self.owner[keep],
-        )
+        """These contacts where ``keep`` (K,) is True (every field has the contacts last)."""
+        return Held(*(getattr(self, f.name)[..., keep] for f in fields(self)))
 
     def joined(self, other: Held) -> Held:
         """These contacts and ``other``'s."""
-        return Held(
-            np.concatenate([self.idx, other.idx]),
-            np.concatenate([self.normal, other.normal], axis=1),
-            np.concatenate([self.target, other.target]),
-            np.concatenate([self.stick, other.stick]),
-            np.concatenate([self.push, other.push], axis=1),
-            np.concatenate([self.mu, other.mu]),
-            np.concatenate([self.owner, other.owner]),
-        )
+        pairs = ((getattr(self, f.name), getattr(other, f.name)) for f in fields(self))
+        return Held(*(np.concatenate(pair, axis=-1) for pair in pairs))
 
 
 class Contacts:
