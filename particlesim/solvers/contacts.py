@@ -74,6 +74,16 @@ class Holder(Protocol):
     def take_impulses(self, g: np.ndarray, impulse: FloatArray, removed: float) -> None: ...
 
 
+def _tangential(normal: FloatArray, vec: FloatArray) -> FloatArray:
+    """vec (d, K) less its components along the unit normals (d, K)."""
+    return np.asarray(vec - normal * rowdot(normal, vec))
+
+
+def _unit(vec: FloatArray, size: FloatArray) -> FloatArray:
+    """vec (d, K) over its lengths ``size`` (K,), 0 where the length is 0."""
+    return np.asarray(np.where(size > 0, vec / np.where(size > 0, size, 1.0), 0.0))
+
+
 @dataclass(frozen=True)
 class Held:
     """The contacts held in one step: particles ``idx`` (K,), unit normals ``normal`` (d, K),
@@ -142,7 +152,7 @@ class Contacts:
             e.start_holding()
         self.predict = predict
         self.movable = ~system.fixed
-        self.system_m = system.m
+        self.m = system.m
         self.d = system.d
         # the last step's contacts, per particle: pressed, sticking, normal impulse, and the
         # direction of a sliding one's friction
@@ -178,16 +188,14 @@ class Contacts:
         stick = (mu > 0) & (~self.pressed[idx] | self.stuck[idx])
         # one that just started to slide: along the tangential impulse that no longer held it
         # (its velocity is still 0); else against its tangential velocity
-        v = split_rows(y)[1][:, idx]
-        vt = v - normal * rowdot(normal, v)
+        vt = _tangential(normal, split_rows(y)[1][:, idx])
         speed = np.sqrt(rowdot(vt, vt))
         slide = self.slide[:, idx]
         started = rowdot(slide, slide) > 0
         # a sliding one that its friction would stop within the step sticks
         limit = mu * self.press[idx]
-        stick |= (mu > 0) & ~started & (self.system_m[idx] * speed <= limit)
-        against = np.where(speed > 0, -vt / np.where(speed > 0, speed, 1.0), 0.0)
-        direction = np.where(started, slide, against)
+        stick |= (mu > 0) & ~started & (self.m[idx] * speed <= limit)
+        direction = np.where(started, slide, -_unit(vt, speed))
         push = direction * (limit * ~stick)
         targets = np.concatenate([q[2] for q in parts])
         return Held(idx, normal, targets, stick, np.asarray(push), mu, owner)
@@ -207,7 +215,7 @@ class Contacts:
         return held
 
     def revise(
-        self, held: Held, impulse: FloatArray, y: FloatArray, h: float, x1: FloatArray | None
+        self, held: Held, impulse: FloatArray, y: FloatArray, h: float, x1: FloatArray
     ) -> tuple[Held, bool]:
         """After a solve with ``held`` that gave the contacts' impulses (d, K) and would end
         at positions x1 (d, n): with ``predict``, the contacts for the next solve of the
@@ -216,7 +224,7 @@ class Contacts:
         whether that differs. (A contact carried over from the last step that pulls is
         released in the next step, not in this one; each particle joins and leaves at most
         once a step, so the passes end.)"""
-        if not self.predict or x1 is None:
+        if not self.predict:
             return held, False
         fresh = self.tried[held.idx]
         pulling = fresh & (rowdot(held.normal, impulse) < 0)
@@ -240,10 +248,9 @@ class Contacts:
         for o, e in enumerate(self.holders):
             mine = held.owner == o
             e.take_impulses(held.idx[mine], ln[mine], float(np.sum(removed[mine])))
-        lt = impulse - held.normal * ln
+        lt = _tangential(held.normal, impulse)
         size = np.sqrt(rowdot(lt, lt))
-        vk = v[:, held.idx]
-        vt = vk - held.normal * rowdot(held.normal, vk)
+        vt = _tangential(held.normal, v[:, held.idx])
         slips = held.stick & (size > held.mu * ln)
         sticks = ~held.stick & (held.mu > 0) & (rowdot(held.push, vt) > 0)
         self.pressed[:] = False
@@ -253,6 +260,5 @@ class Contacts:
         self.pressed[g] = True
         self.stuck[g] = ((held.stick & ~slips) | sticks)[on]
         self.press[g] = ln[on]
-        direction = np.where(slips, lt / np.where(size > 0, size, 1.0), 0.0)
         self.slide[:] = 0.0
-        self.slide[:, g] = direction[:, on]
+        self.slide[:, g] = np.where(slips, _unit(lt, size), 0.0)[:, on]
