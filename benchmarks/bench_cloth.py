@@ -9,8 +9,11 @@
 * the bundled ``configs/stiff_chain.yaml`` with ``implicit_midpoint``: at most 1 ms per step.
 
 Both sides step the same cloth from the same state, the reference advancing its own copy, for
-the same number of steps, in the same process, interleaved (CPU time, medians). particlesim runs
-with ``cg_tol = 1e-8`` like the reference. ``python -m benchmarks.bench_cloth [--smoke]``.
+the same number of steps, in the same process, interleaved (CPU time, medians; the 32 x 32
+solve is serial, like scipy's). particlesim runs with ``cg_tol = 1e-8`` like the reference. The
+64 x 64 cloth's multigrid solve runs over threads: it is timed in wall time, on one thread and
+on every core this process may use, interleaved (its results do not depend on the thread
+count). ``python -m benchmarks.bench_cloth [--smoke]``.
 """
 
 from __future__ import annotations
@@ -19,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks._common import expect_engine, have, interleaved, main, report
+from benchmarks._common import expect_engine, have, interleaved, main, report, wall_interleaved
 from particlesim.build import Setup, load
-from particlesim.implementation import Engine
+from particlesim.implementation import Engine, resolve_threads
 
 H = 1.0 / 60.0
 K_SPRING = 2000.0
@@ -177,6 +180,7 @@ def run(smoke: bool = False) -> str:
     rows: list[list[object]] = []
     # target 1: small x small cloth against the scipy.sparse reference, and the numpy engine
     setup = load(cloth_scene(small), text=True)
+    setup.threads = 1  # like scipy's solve: one thread (CPU time)
     compiled = _engine(setup, "compiled")
     extra = {}
     ref = None
@@ -194,7 +198,7 @@ def run(smoke: bool = False) -> str:
     rows.append(
         [
             label,
-            "backward_euler, compiled",
+            "backward_euler, compiled, 1 thread",
             1e3 * t["particlesim"],
             _its(compiled, before),
             f"{1e3 * t['particlesim'] / ref_ms:.3f}x scipy.sparse" if ref_ms else "n/a",
@@ -217,23 +221,39 @@ def run(smoke: bool = False) -> str:
             "",
         ]
     )
-    # target 2: large x large cloth in real time (the reference's tolerance, and a game's)
+    # target 2: large x large cloth in real time (the reference's tolerance, and a game's), on
+    # one thread and on every thread this process may use, wall time, interleaved (the same
+    # cloth from the same state on both; the results do not depend on the thread count)
+    cores = resolve_threads(None)
     for tol in (1e-8, 1e-3):
-        big = load(cloth_scene(large, cg_tol=tol), text=True)
-        st = _engine(big, "compiled")
-        before = (st.stats["cg_iterations"], st.steps)
-        tb = _per_step(st, steps, rounds)
-        springs = len(big.system.forces[1].i)
-        rows.append(
-            [
-                f"{large}x{large} cloth ({large * large} particles, {springs} springs)",
-                f"backward_euler, compiled, cg_tol {tol:g}",
-                1e3 * tb["particlesim"],
-                _its(st, before),
-                f"{1e3 * tb['particlesim'] / 16.7:.2f}x real time",
-                "<= 16.7 ms",
-            ]
+        runs = {}
+        for threads in sorted({1, cores}):
+            big = load(cloth_scene(large, cg_tol=tol), text=True)
+            big.threads = threads
+            runs[threads] = _engine(big, "compiled")
+        before = {k: (st.stats["cg_iterations"], st.steps) for k, st in runs.items()}
+        tb = wall_interleaved(
+            {k: (lambda st=st: st.advance(steps)) for k, st in runs.items()}, rounds
         )
+        springs = len(big.system.forces[1].i)
+        shown = set()
+        for threads, st in runs.items():
+            if st.threads in shown:  # a serial solve (small smoke cloth) on both
+                continue
+            shown.add(st.threads)
+            ms = 1e3 * tb[threads] / steps
+            rows.append(
+                [
+                    f"{large}x{large} cloth ({large * large} particles, {springs} springs)",
+                    f"backward_euler, compiled, cg_tol {tol:g}, {st.threads} thread"
+                    + ("s" if st.threads != 1 else "")
+                    + " (wall time)",
+                    ms,
+                    _its(st, before[threads]),
+                    f"{ms / 16.7:.2f}x real time",
+                    "<= 16.7 ms",
+                ]
+            )
     # target 3: the bundled stiff chain with implicit_midpoint
     chain = load(
         str(Path(__file__).resolve().parent.parent / "configs" / "stiff_chain.yaml"),
@@ -254,7 +274,8 @@ def run(smoke: bool = False) -> str:
         ]
     )
     return report(
-        "Implicit steps (CPU ms per step, median; h = 1/60 s for the cloths, 0.02 s for the chain)",
+        "Implicit steps (ms per step, median: CPU time, wall time where marked; h = 1/60 s for "
+        "the cloths, 0.02 s for the chain)",
         ["scene", "solver", "ms / step", "CG its / step", "ratio", "target"],
         rows,
     )

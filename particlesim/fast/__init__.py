@@ -26,6 +26,7 @@ from typing import Any
 
 from particlesim.fast.cache import prepare_numba_cache
 from particlesim.fast.plan import Unsupported
+from particlesim.fast.threads import use_threads
 from particlesim.solvers.base import SolverInfo, Stepper
 from particlesim.state import FloatArray
 from particlesim.system import System
@@ -35,16 +36,6 @@ prepare_numba_cache()  # before numba is imported: a read-only site-packages sti
 __all__ = ["COMPILING_MESSAGE", "Unsupported", "compiled_stepper"]
 
 COMPILING_MESSAGE = "compiling kernels for this scene, once"
-
-
-def _set_threads(threads: int) -> int:
-    """Let numba's parallel kernels use ``threads`` threads (at most what numba has): the
-    number set."""
-    import numba
-
-    count = max(1, min(int(threads), int(numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]
-    numba.set_num_threads(count)
-    return count
 
 
 @contextmanager
@@ -105,12 +96,12 @@ def compiled_stepper(
     """
     _require_numba()
     opts = dict(options)
+    used = use_threads(threads)
     if solver.family == "implicit":  # their own steppers (colliders applied after each step)
         from particlesim.fast.implicit import implicit_stepper
 
         with _announce_compiles(notify):
-            return implicit_stepper(solver.name, system, y0, t0, t_end, h, opts)
-    used = _set_threads(threads)
+            return implicit_stepper(solver.name, system, y0, t0, t_end, h, opts, threads=used)
     with _announce_compiles(notify):
         if "gauss_radau" in solver.method:  # ias15: its own whole-loop kernel
             from particlesim.fast.gauss_radau import compiled_gauss_radau

@@ -20,6 +20,7 @@ import numpy as np
 
 import particlesim.fast.generate as gen
 from particlesim.fast.plan import BLOCK, Plan, Unsupported
+from particlesim.fast.threads import use_threads
 from particlesim.solvers.adaptive import AdaptiveRKStepper
 from particlesim.solvers.base import Failure, FixedStepper, Stepper, first_bad_particles
 from particlesim.solvers.tableau import ButcherTableau, EmbeddedPair
@@ -71,9 +72,7 @@ class Kernels:
         self.diss: np.ndarray = self.prm[index["diss"]]
 
     def set_threads(self) -> None:
-        import numba
-
-        numba.set_num_threads(min(self.threads, int(numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]
+        use_threads(self.threads)
 
     def call(self, name: str, *args: Any) -> Any:
         """Call kernel ``name``; the first call in a process loads it from numba's cache or

@@ -18,14 +18,15 @@ runs). Nothing here imports numba until a stepper is made.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from typing import Any
 
 import numpy as np
 
-from particlesim.fast.implicit_hierarchy import preconditioner_arrays
+from particlesim.fast.implicit_hierarchy import preconditioner_arrays, spring_order
 from particlesim.fast.plan import Unsupported  # the chooser then runs the numpy stepper
+from particlesim.fast.threads import use_threads
 from particlesim.forces.anchor import Anchor
 from particlesim.forces.drag import LinearDrag
 from particlesim.forces.gravity import UniformGravity
@@ -39,6 +40,7 @@ from particlesim.state import FloatArray, split_rows
 from particlesim.system import System
 
 JACOBIAN_MODES = {"auto": 0, "exact": 1, "definite": 2}
+SPRING_FIELDS = ("sp_i", "sp_j", "sp_k", "sp_c", "sp_r")
 
 
 @dataclass
@@ -61,6 +63,13 @@ class ImplicitProgram:
     sp_k: FloatArray  # (P,)
     sp_c: FloatArray  # (P,)
     sp_r: FloatArray  # (P,)
+
+    def springs_in(self, order: np.ndarray) -> ImplicitProgram:
+        """The same forces with the springs in ``order`` (a permutation)."""
+        return replace(
+            self,
+            **{k: np.ascontiguousarray(getattr(self, k)[order]) for k in SPRING_FIELDS},
+        )
 
     def args(self) -> tuple[Any, ...]:
         return (
@@ -168,18 +177,25 @@ class _CompiledImplicit:
     y: FloatArray
     out: FloatArray
 
-    def _setup_compiled(self) -> None:
-        self.program = implicit_program(self.system)
-        self.prog = self.program.args()
+    def _setup_compiled(self, threads: int) -> None:
         self.c_m = np.ascontiguousarray(self.system.m)
         self.c_inv_m = np.ascontiguousarray(self.system.inv_m)
         self.c_free = np.ascontiguousarray((~self.system.fixed).astype(np.float64))
+        program = implicit_program(self.system)
+        # the springs grouped by chunk of particles: the multigrid's product with A runs
+        # each chunk's springs over threads
+        n = self.system.n
+        self.program = program.springs_in(spring_order(n, program.sp_i, program.sp_j, self.c_free))
+        self.prog = self.program.args()
         self.c_stats = np.zeros(4, dtype=np.int64)
         self.c_energy = np.zeros(2)
         self.c_mode = JACOBIAN_MODES[self.jacobian]  # type: ignore[attr-defined]
         self.hi, self.hb, self.hv, self.lc = preconditioner_arrays(
             self.system.n, self.program.sp_i, self.program.sp_j, self.c_free
         )
+        # the multigrid's solve runs over threads (the same results for any count); the
+        # small scenes' two-level solve is serial
+        self.threads = max(1, int(threads)) if self.hv.ndim == 2 else 1
         self._hold(None)
         self._warm_up()
 
@@ -223,6 +239,7 @@ class _CompiledImplicit:
 
     def _warm_up(self) -> None:
         """Compile (or load from numba's cache) on a copy, so that cost is set-up time."""
+        use_threads(self.threads)
         y, out = self.y.copy(), self.out.copy()
         stats, energy = self.c_stats.copy(), self.c_energy.copy()
         self._kernel(y, out, 0, 1, stats, energy)
@@ -234,6 +251,7 @@ class _CompiledImplicit:
 
     def advance(self, n: int) -> None:
         st: Any = self
+        use_threads(self.threads)
         stop = min(st.n_steps, st.steps + n)
         while st.steps < stop and st.failure is None:
             k = st.steps
@@ -314,9 +332,9 @@ class CompiledBackwardEulerStepper(_CompiledImplicit, BackwardEulerStepper):
     """Compiled linearized backward Euler (Baraff & Witkin 1998): one force evaluation, one
     assembly and one multigrid-preconditioned CG solve per step."""
 
-    def __init__(self, *args: Any, **kwargs: Any):
+    def __init__(self, *args: Any, threads: int = 1, **kwargs: Any):
         BackwardEulerStepper.__init__(self, *args, **kwargs)
-        self._setup_compiled()
+        self._setup_compiled(threads)
 
     def _kernel(
         self, y: FloatArray, out: FloatArray, k0: int, count: int, stats: Any, energy: Any
@@ -343,9 +361,9 @@ class CompiledImplicitMidpointStepper(_CompiledImplicit, ImplicitMidpointStepper
     """Compiled implicit midpoint rule: Newton iterations, each one assembly and one
     multigrid-preconditioned CG solve (or fixed-point iterations)."""
 
-    def __init__(self, *args: Any, **kwargs: Any):
+    def __init__(self, *args: Any, threads: int = 1, **kwargs: Any):
         ImplicitMidpointStepper.__init__(self, *args, **kwargs)
-        self._setup_compiled()
+        self._setup_compiled(threads)
 
     def _kernel(
         self, y: FloatArray, out: FloatArray, k0: int, count: int, stats: Any, energy: Any
@@ -383,9 +401,11 @@ def implicit_stepper(
     t_end: float,
     h: float,
     options: dict[str, Any],
+    threads: int = 1,
 ) -> BackwardEulerStepper | ImplicitMidpointStepper:
     """The compiled stepper of implicit ``solver`` for ``system``; :class:`Unsupported` when
-    it cannot run the scene (a force without a kernel, compensated summation)."""
+    it cannot run the scene (a force without a kernel, compensated summation). ``threads``:
+    how many threads its multigrid solve may use (the results do not depend on it)."""
     cls = STEPPERS.get(solver)
     if cls is None:
         raise Unsupported(f"{solver} is not an implicit solver with a compiled stepper")
@@ -393,6 +413,6 @@ def implicit_stepper(
         raise Unsupported("compensated summation runs on numpy")
     implicit_program(system)  # refuse early, before numba is imported
     stepper: BackwardEulerStepper | ImplicitMidpointStepper = cls(
-        system, y0, t0, t_end, h, **options
+        system, y0, t0, t_end, h, threads=threads, **options
     )  # type: ignore[assignment]
     return stepper

@@ -11,7 +11,9 @@ import math
 
 import numba
 import numpy as np
+from numba.extending import overload
 
+import particlesim.fast.implicit_parallel as par
 from particlesim.fast.implicit_operator import assemble, matvec
 from particlesim.fast.implicit_precondition import apply, prepare
 
@@ -102,29 +104,91 @@ def pcg(
         rs_new = apply(agg, hb, hv, lc, direct, r, s)
         hold(ct_i, ct_n, ct_s, s)  # r is filtered, so r . s is the filtered one's
         beta = rs_new / rs if it > 0 else 0.0
-        for i in range(n):
-            for c in range(3):
-                p[i, c] = s[i, c] + beta * p[i, c] if it > 0 else s[i, c] * free[i]
         rs = rs_new
-        matvec(diag, offd, sp_i, sp_j, free, p, ap)
+        direction_product(diag, offd, sp_i, sp_j, free, hi, hv, s, p, beta, it == 0, ap)
         hold(ct_i, ct_n, ct_s, ap)
         stats[1] += 1
-        pap = 0.0
-        for i in range(n):
-            pap += p[i, 0] * ap[i, 0] + p[i, 1] * ap[i, 1] + p[i, 2] * ap[i, 2]
+        pap = dot(p, ap, hv)
         if not (pap > 0.0 and math.isfinite(pap)):
             return 1
         alpha = rs / pap
-        rr = 0.0
-        for i in range(n):
-            for c in range(3):
-                zz[i, c] += alpha * p[i, c]
-                r[i, c] -= alpha * ap[i, c]
-            rr += r[i, 0] * r[i, 0] + r[i, 1] * r[i, 1] + r[i, 2] * r[i, 2]
+        rr = advance(zz, r, p, ap, alpha, hv)
         stats[0] += 1
         if math.sqrt(rr) <= tol * b_norm:
             return _held_end(diag, offd, sp_i, sp_j, free, ct_i, ct_l, b, zz, z, ap, stats)
     return 2
+
+
+# The vector steps of CG, chosen by the preconditioner's type like it (see
+# :mod:`particlesim.fast.implicit_precondition`): over threads with the multigrid (2-D ``hv``,
+# the large scenes), serial loops with the two-level block Jacobi (the small ones, where a
+# thread start costs more than the loop).
+def direction_product(
+    diag, offd, sp_i, sp_j, free, hi, hv, s, p, beta, first, out
+):  # fmt: skip  # pragma: no cover - resolved by numba
+    """p = s free (the first direction), else p = s + beta p; then out = A p."""
+    raise NotImplementedError("compiled only")
+
+
+def dot(a, b, hv):  # pragma: no cover - resolved by numba
+    """a . b of (n, 3) vectors."""
+    raise NotImplementedError("compiled only")
+
+
+def advance(zz, r, p, ap, alpha, hv):  # pragma: no cover - resolved by numba
+    """zz += alpha p, r -= alpha ap; returns r . r."""
+    raise NotImplementedError("compiled only")
+
+
+@overload(direction_product)
+def _direction_product(
+    diag, offd, sp_i, sp_j, free, hi, hv, s, p, beta, first, out
+):  # fmt: skip  # pragma: no cover - compiled
+    if hv.ndim == 2:
+
+        def threads(diag, offd, sp_i, sp_j, free, hi, hv, s, p, beta, first, out):
+            par.direction_product(diag, offd, sp_i, sp_j, free, hi, s, p, beta, first, out)
+
+        return threads
+
+    def serial(diag, offd, sp_i, sp_j, free, hi, hv, s, p, beta, first, out):
+        for i in range(s.shape[0]):
+            for c in range(3):
+                p[i, c] = s[i, c] * free[i] if first else s[i, c] + beta * p[i, c]
+        matvec(diag, offd, sp_i, sp_j, free, p, out)
+
+    return serial
+
+
+@overload(dot)
+def _dot(a, b, hv):  # pragma: no cover - compiled
+    if hv.ndim == 2:
+        return lambda a, b, hv: par.dot(a, b)
+
+    def serial(a, b, hv):
+        acc = 0.0
+        for i in range(a.shape[0]):
+            acc += a[i, 0] * b[i, 0] + a[i, 1] * b[i, 1] + a[i, 2] * b[i, 2]
+        return acc
+
+    return serial
+
+
+@overload(advance)
+def _advance(zz, r, p, ap, alpha, hv):  # pragma: no cover - compiled
+    if hv.ndim == 2:
+        return lambda zz, r, p, ap, alpha, hv: par.advance(zz, r, p, ap, alpha)
+
+    def serial(zz, r, p, ap, alpha, hv):
+        rr = 0.0
+        for i in range(r.shape[0]):
+            for c in range(3):
+                zz[i, c] += alpha * p[i, c]
+                r[i, c] -= alpha * ap[i, c]
+            rr += r[i, 0] * r[i, 0] + r[i, 1] * r[i, 1] + r[i, 2] * r[i, 2]
+        return rr
+
+    return serial
 
 
 @_inline
@@ -162,7 +226,7 @@ def operator_products(
     none = d < 0  # False, as a run-time bool (see implicit_operator.assemble)
     assemble(
         x, v, tau, definite, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r,
-        sp_i, sp_j, sp_k, sp_c, sp_r, none, x, x, diag, offd,
+        sp_i, sp_j, sp_k, sp_c, sp_r, none, x, x, diag, offd, hi, hv,
     )  # fmt: skip
     direct = prepare(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc)
     for k in range(vecs.shape[0]):

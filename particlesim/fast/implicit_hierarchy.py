@@ -53,8 +53,15 @@ MULTIGRID_MIN = 1024
     # triangle; -2 - c for the first term of c), -1 where J < I (the mirror of (J, I))
     MIRROR,  # (entries,) the entry (j, i) of every entry (i, j) of each level
     SP_FIRST,  # (P,) 1 for the first spring of each fine coupling (written, not added)
-) = range(18)
-SLOTS = 18
+    BOUNDS,  # (2 parts,) the fine level's parts (see :func:`split_rows`)
+    PT_PTR,  # (aggregates + 1,) CSR pointers of the fine prolongator's transpose
+    PT_F,  # (2 p entries of the fine level,) its P entries and their rows (pairs), aggregate
+    # by aggregate, by fine row
+    SPR_PTR,  # (CHUNKS + 2,) the springs of each chunk of particles, then the rest
+) = range(22)
+SLOTS = 22
+PARTS = 4  # the fine level's parts (threads share them; the results do not depend on threads)
+CHUNKS = 4  # the chunks of particles whose springs a product with A takes over threads
 
 
 @dataclass
@@ -107,6 +114,70 @@ def _pack(arrays: list[np.ndarray]) -> np.ndarray:
         head[2 * k], head[2 * k + 1] = pos, pos + len(a)
         pos += len(a)
     return np.concatenate([head, *[np.asarray(a, dtype=np.int64) for a in arrays]])
+
+
+def split_rows(ptr: np.ndarray, col: np.ndarray, parts: int = PARTS) -> np.ndarray:
+    """The fine level's rows (CSR pattern ptr, col with sorted columns, symmetric) split for
+    threads: ``bounds`` (2 k,) for k parts, interior q the rows bounds[2q] .. bounds[2q + 1] - 1
+    and separator q (q >= 1) the rows bounds[2q - 1] .. bounds[2q] - 1. The interiors couple
+    only to themselves and their neighbouring separators, the separators to no other
+    separator, so a Gauss-Seidel sweep in the order (interiors, then separators) runs the
+    interiors at once, then the separators at once: the same sweep for any thread count. Cut
+    near equal row counts, each separator the rows after its cut that rows before it reach
+    (one lattice row on a lattice); fewer parts where that fails (k = 1: one part)."""
+    n = len(ptr) - 1
+    reach = np.maximum.accumulate(
+        np.where(np.diff(ptr) > 0, col[np.maximum(ptr[1:] - 1, 0)], 0).astype(np.int64)
+    )
+    for k in range(min(parts, max(n // 64, 1)), 1, -1):
+        cuts = [(q * n) // k for q in range(1, k)]
+        bounds = [0]
+        for c in cuts:
+            bounds += [c, max(int(reach[c - 1]) + 1, c)]
+        bounds.append(n)
+        b = np.array(bounds, dtype=np.int64)
+        # every interior has rows; a separator's rows reach no further than the next cut (no
+        # separator couples to another)
+        clear = all(int(reach[b[2 * q] - 1]) < b[2 * q + 1] for q in range(1, k - 1))
+        if (b[1::2] > b[0::2]).all() and clear:
+            return b
+    return np.array([0, n], dtype=np.int64)
+
+
+def chunk_range(q: int, n: int, chunks: int = CHUNKS) -> tuple[int, int]:
+    """The rows of chunk q of n rows in ``chunks`` equal chunks (the kernels' own rule)."""
+    return (q * n) // chunks, ((q + 1) * n) // chunks
+
+
+def _chunk_keys(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """Each spring's chunk q of particles, when both its ends are free in chunk q, else
+    CHUNKS (across chunks, or at a pinned particle)."""
+    chunk = np.zeros(n, dtype=np.int64)
+    for q in range(CHUNKS):
+        lo, up = chunk_range(q, n)
+        chunk[lo:up] = q
+    ci, cj = chunk[sp_i], chunk[sp_j]
+    inside = (ci == cj) & (free[sp_i] != 0) & (free[sp_j] != 0)
+    return np.where(inside, ci, CHUNKS)
+
+
+def spring_order(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """The order of the springs that lets a product with the operator run over threads: those
+    inside chunk 0 of the particles, chunk 1, ..., then the rest (across chunks or at a pinned
+    particle), each group in its given order (the compiled steppers keep their springs so)."""
+    return np.argsort(_chunk_keys(n, sp_i, sp_j, free), kind="stable").astype(np.int64)
+
+
+def _spring_chunks(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """SPR_PTR: chunk q's springs are q = ptr[q] .. ptr[q + 1] - 1, the rest ptr[CHUNKS] ..
+    P - 1. Springs not in :func:`spring_order` are all "the rest" (a serial product)."""
+    key = _chunk_keys(n, sp_i, sp_j, free)
+    ptr = np.zeros(CHUNKS + 2, dtype=np.int64)
+    if len(key) and (np.diff(key) < 0).any():
+        ptr[-1] = len(key)
+        return ptr
+    np.add.at(ptr, key + 1, 1)
+    return np.cumsum(ptr)
 
 
 def aggregate(n: int, u: np.ndarray, v: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, int]:
@@ -181,7 +252,11 @@ def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
 
     level_rows = [n]
     a_ptrs, a_cols, e_diags = [ptr], [col], [e_diag]
-    p_ptrs, p_cols, pas, pdiags = [], [], [], []
+    bounds = split_rows(ptr, col)
+    pt_ptr, pt_f = np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    spr_ptr = _spring_chunks(n, sp_i, sp_j, free)
+    p_ptrs: list[np.ndarray] = []
+    p_cols, pas, pdiags = [], [], []
     w_idx, w_ptrs, c_idx = [], [], []
     n_l, entry0, p0, w0 = n, 0, 0, 0
     for _ in range(MAX_LEVELS - 1 if int(active.sum()) >= MIN_PARTICLES else 0):
@@ -213,6 +288,12 @@ def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
         c_full = _first_negated(c_inv + entry1, -2, upper)
         c_idx.append(np.where(upper, c_full, -1))
         c_diag = np.searchsorted(c_row * count + c_col, np.arange(count) * (count + 1))
+        if not p_ptrs:  # the fine prolongator's transpose (the restriction, gathered)
+            pt_ptr = np.zeros(count + 1, dtype=np.int64)
+            np.add.at(pt_ptr, p_col + 1, 1)
+            pt_ptr = np.cumsum(pt_ptr)
+            by_agg = np.lexsort((p_row, p_col))
+            pt_f = np.stack([by_agg, p_row[by_agg]], axis=1).ravel().astype(np.int64)
         p_ptrs.append(p_ptr + p0)
         p_cols.append(p_col)
         pas.append(pa)
@@ -278,6 +359,10 @@ def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
             np.concatenate([np.zeros(0, dtype=np.int64), *c_idx]),
             mirror,
             sp_first,
+            bounds,
+            pt_ptr,
+            pt_f,
+            spr_ptr,
         ]
     )
     return Hierarchy(hi, levels, rows_total, entries, p0, w0, level_rows[-1] if levels > 1 else 0)

@@ -2,7 +2,9 @@
 linearization, the numbers of every level of the hierarchy built once per run by
 :mod:`particlesim.fast.implicit_hierarchy` (the fine operator's symmetric part, block-diagonal
 inverses, smoothed prolongators, Galerkin coarse operators, the coarsest level's Cholesky factor),
-and one V-cycle per CG iteration. Vectors are particle-major (n, 3); pinned particles
+and one V-cycle per CG iteration, its fine level over threads
+(:mod:`particlesim.fast.implicit_parallel`), its coarse levels serial. Vectors are
+particle-major (n, 3); pinned particles
 (``free`` = 0) have identity blocks and no couplings, and every CG vector is 0 there (see
 :mod:`particlesim.fast.implicit_operator`).
 """
@@ -14,6 +16,7 @@ from typing import Any
 import numba
 from numba.extending import overload
 
+from particlesim.fast.implicit_parallel import fine_down, fine_up, prolong
 from particlesim.fast.implicit_twolevel import cholesky_in_place, coarse_setup, invert_blocks
 from particlesim.fast.implicit_twolevel import precondition as two_level_apply
 
@@ -257,48 +260,13 @@ def _sweep(
 
 
 @_inner
-def _sweep_fine(
-    hi, hb, x, b, o_ptr, o_col, o_dinv, n, forward, zero, o_diag
-):  # pragma: no cover - compiled
-    """:func:`_sweep` on the fine level (rows 0..n-1, x and b (n, 3) themselves), whose
-    blocks are symmetric (the symmetric part of each spring's coupling): six loads a block,
-    not nine. The diagonal entry splits each row: the columns before it, then (unless
-    ``zero``) those after it."""
-    for t in range(n):
-        i = t if forward else n - 1 - t
-        a0, a1, a2 = b[i, 0], b[i, 1], b[i, 2]
-        ed = hi[o_diag + i]
-        for e in range(hi[o_ptr + i], ed):
-            j = hi[o_col + e]
-            x0, x1, x2 = x[j, 0], x[j, 1], x[j, 2]
-            s00, s01, s02 = hb[e, 0, 0], hb[e, 0, 1], hb[e, 0, 2]
-            s11, s12, s22 = hb[e, 1, 1], hb[e, 1, 2], hb[e, 2, 2]
-            a0 -= s00 * x0 + s01 * x1 + s02 * x2
-            a1 -= s01 * x0 + s11 * x1 + s12 * x2
-            a2 -= s02 * x0 + s12 * x1 + s22 * x2
-        for e in range(ed + 1, ed + 1 if zero else hi[o_ptr + i + 1]):
-            j = hi[o_col + e]
-            x0, x1, x2 = x[j, 0], x[j, 1], x[j, 2]
-            s00, s01, s02 = hb[e, 0, 0], hb[e, 0, 1], hb[e, 0, 2]
-            s11, s12, s22 = hb[e, 1, 1], hb[e, 1, 2], hb[e, 2, 2]
-            a0 -= s00 * x0 + s01 * x1 + s02 * x2
-            a1 -= s01 * x0 + s11 * x1 + s12 * x2
-            a2 -= s02 * x0 + s12 * x1 + s22 * x2
-        d = o_dinv + i
-        x[i, 0] = hb[d, 0, 0] * a0 + hb[d, 0, 1] * a1 + hb[d, 0, 2] * a2
-        x[i, 1] = hb[d, 1, 0] * a0 + hb[d, 1, 1] * a1 + hb[d, 1, 2] * a2
-        x[i, 2] = hb[d, 2, 0] * a0 + hb[d, 2, 1] * a1 + hb[d, 2, 2] * a2
-
-
-@_inner
 def _restrict(
-    hi, hb, x, xo, cb, o_ptr, o_col, o_diag, o_p_ptr, o_p_col, o_pb, r0, r1, n1, sym
+    hi, hb, x, xo, cb, o_ptr, o_col, o_diag, o_p_ptr, o_p_col, o_pb, r0, r1, n1
 ):  # pragma: no cover - compiled
-    """After a forward sweep from 0 over rows r0..r1-1 (unknowns x[xo + i - r0]): the
-    residual, whose row i is -sum_{j>i} A_ij x_j (each row was solved with the rows after it
-    still 0, so only those rows' couplings remain), restricted by P^T into cb[n1 + K] (the
-    next level's right-hand side, given 0). ``sym``: the blocks are symmetric (the fine
-    level), read as such."""
+    """After a forward sweep from 0 over rows r0..r1-1 of a coarse level (unknowns
+    x[xo + i - r0]): the residual, whose row i is -sum_{j>i} A_ij x_j (each row was solved
+    with the rows after it still 0, so only those rows' couplings remain), restricted by P^T
+    into cb[n1 + K] (the next level's right-hand side, given 0)."""
     for i in range(r0, r1):
         a0 = a1 = a2 = 0.0
         for e in range(hi[o_diag + i] + 1, hi[o_ptr + i + 1]):
@@ -306,9 +274,7 @@ def _restrict(
             x0, x1, x2 = x[j, 0], x[j, 1], x[j, 2]
             s00, s01, s02 = hb[e, 0, 0], hb[e, 0, 1], hb[e, 0, 2]
             s11, s12, s22 = hb[e, 1, 1], hb[e, 1, 2], hb[e, 2, 2]
-            s10 = s01 if sym else hb[e, 1, 0]
-            s20 = s02 if sym else hb[e, 2, 0]
-            s21 = s12 if sym else hb[e, 2, 1]
+            s10, s20, s21 = hb[e, 1, 0], hb[e, 2, 0], hb[e, 2, 1]
             a0 -= s00 * x0 + s01 * x1 + s02 * x2
             a1 -= s10 * x0 + s11 * x1 + s12 * x2
             a2 -= s20 * x0 + s21 * x1 + s22 * x2
@@ -321,24 +287,10 @@ def _restrict(
 
 
 @_inner
-def _prolong(hi, hb, x, xo, y, o_p_ptr, o_p_col, o_pb, r0, r1, n1):  # pragma: no cover
-    """x[xo + i - r0] += sum_K P_iK y[n1 + K] for the rows r0..r1-1 of a level."""
-    for i in range(r0, r1):
-        k0 = xo + i - r0
-        a0, a1, a2 = x[k0, 0], x[k0, 1], x[k0, 2]
-        for f in range(hi[o_p_ptr + i], hi[o_p_ptr + i + 1]):
-            k = n1 + hi[o_p_col + f]
-            y0, y1, y2 = y[k, 0], y[k, 1], y[k, 2]
-            a0 += hb[o_pb + f, 0, 0] * y0 + hb[o_pb + f, 0, 1] * y1 + hb[o_pb + f, 0, 2] * y2
-            a1 += hb[o_pb + f, 1, 0] * y0 + hb[o_pb + f, 1, 1] * y1 + hb[o_pb + f, 1, 2] * y2
-            a2 += hb[o_pb + f, 2, 0] * y0 + hb[o_pb + f, 2, 1] * y1 + hb[o_pb + f, 2, 2] * y2
-        x[k0, 0], x[k0, 1], x[k0, 2] = a0, a1, a2
-
-
-@_inner
 def precondition(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - compiled
     """s = B r (particle-major (n, 3) each), returns r . s: one V-cycle of the hierarchy
-    (block Gauss-Seidel forward before and backward after each coarse correction; the
+    (block Gauss-Seidel forward before and backward after each coarse correction, the fine
+    level's in the order of :func:`~particlesim.fast.implicit_parallel.fine_down`; the
     coarsest level solved by its Cholesky factor when ``direct``, else by block Jacobi, which
     for a one-level hierarchy is the whole preconditioner): symmetric and positive definite
     for CG. The fine level works in r and s themselves (no copies); the coarser levels in
@@ -363,23 +315,19 @@ def precondition(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - compiled
     for lev in range(levels - 1):
         r0, r1 = hi[o_row_off + lev], hi[o_row_off + lev + 1]
         n1 = hi[o_row_off + lev + 1]
-        for i in range(n1, hi[o_row_off + lev + 2]):
-            for c in range(3):
-                hv[o_b + i, c] = 0.0
-        if lev == 0:
-            _sweep_fine(hi, hb, s, r, o_a_ptr, o_a_col, o_dinv, r1, forward, forward, o_e_diag)
-            _restrict(
-                hi, hb, s, 0, hv[o_b:], o_a_ptr, o_a_col, o_e_diag, o_p_ptr, o_p_col, o_pb, r0,
-                r1, n1, forward,
-            )  # fmt: skip
+        if lev == 0:  # over threads
+            fine_down(hi, hb, hv, r, s, o_dinv, o_pb, o_b, o_res, n1)
         else:
+            for i in range(n1, hi[o_row_off + lev + 2]):
+                for c in range(3):
+                    hv[o_b + i, c] = 0.0
             _sweep(
                 hi, hb, hv, hv, r0, o_b + r0, o_a_ptr, o_a_col, o_dinv, r0, r1, forward, forward,
                 o_e_diag,
             )  # fmt: skip
             _restrict(
                 hi, hb, hv, r0, hv[o_b:], o_a_ptr, o_a_col, o_e_diag, o_p_ptr, o_p_col, o_pb, r0,
-                r1, n1, not forward,
+                r1, n1,
             )  # fmt: skip
     # the coarsest level
     r0, r1 = hi[o_row_off + levels - 1], hi[o_row_off + levels]
@@ -415,13 +363,10 @@ def precondition(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - compiled
     for lev in range(levels - 2, -1, -1):
         r0, r1 = hi[o_row_off + lev], hi[o_row_off + lev + 1]
         n1 = hi[o_row_off + lev + 1]
-        if lev == 0:
-            _prolong(hi, hb, s, 0, hv, o_p_ptr, o_p_col, o_pb, r0, r1, n1)
-            _sweep_fine(
-                hi, hb, s, r, o_a_ptr, o_a_col, o_dinv, r1, not forward, not forward, o_e_diag
-            )
+        if lev == 0:  # over threads; returns r . s
+            return fine_up(hi, hb, hv, r, s, o_dinv, o_pb, n1)
         else:
-            _prolong(hi, hb, hv, r0, hv, o_p_ptr, o_p_col, o_pb, r0, r1, n1)
+            prolong(hi, hb, hv, r0, hv, o_p_ptr, o_p_col, o_pb, r0, r1, n1)
             _sweep(
                 hi, hb, hv, hv, r0, o_b + r0, o_a_ptr, o_a_col, o_dinv, r0, r1, not forward,
                 not forward, o_e_diag,

@@ -2,7 +2,8 @@
 midpoint (Newton or fixed point), each a loop of steps with no Python in it, on the forces of
 :mod:`particlesim.fast.implicit_forces`, the operator of :mod:`particlesim.fast.implicit_operator`
 and the solve of :mod:`particlesim.fast.implicit_cg`. States are (2, d, n) like the state
-buffer. Everything is serial and in a fixed order, so results do not depend on the thread count.
+buffer. The steps are serial; the multigrid's solve runs over threads in fixed parts
+(:mod:`particlesim.fast.implicit_parallel`), so results do not depend on the thread count.
 """
 
 from __future__ import annotations
@@ -154,7 +155,7 @@ def backward_euler_steps(
             assemble(
                 x0, v0, hk, mode == 2 or not first, m, free, fl_on, fl_k, fl_c, fl_w, an_i,
                 an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, first, kin, kout, diag,
-                offd,
+                offd, hi, hv,
             )  # fmt: skip
             if first:
                 stats[1] += 1
@@ -331,7 +332,7 @@ def midpoint_steps(
                     assemble(
                         xm, vm, half, mode == 2 or not first, m, free, fl_on, fl_k, fl_c,
                         fl_w, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r,
-                        d < 0, b, b, diag, offd,
+                        d < 0, b, b, diag, offd, hi, hv,
                     )  # fmt: skip
                     status = pcg(
                         diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, ct_i, ct_n, ct_s, ct_z,
