@@ -254,6 +254,29 @@ def run(smoke: bool = False) -> str:
                     "<= 16.7 ms",
                 ]
             )
+    # no target: the bundled cloth.yaml at large x large, draping over its sphere (its
+    # contacts held in the solve: more solves a step, the multigrid set up for the filtered
+    # system), wall time on every core, timed once the drape has begun
+    drape = load("cloth", overrides={"particles.0.lattice.shape": [large, large]})
+    drape.threads = cores
+    st = _engine(drape, "compiled")
+    st.advance(2 if smoke else 44)  # the cloth reaches the sphere after about 15 steps
+    sphere = drape.system.post_step[0]
+    before = (st.stats["cg_iterations"], st.steps)
+    n = 2 if smoke else 30
+    td = wall_interleaved({"drape": lambda: st.advance(n)}, 1 if smoke else 2)["drape"]
+    rows.append(
+        [
+            f"cloth.yaml at {large}x{large}, draping ({len(sphere.held)} contacts held)",
+            f"backward_euler, compiled, cg_tol 1e-8, {st.threads} thread"
+            + ("s" if st.threads != 1 else "")
+            + " (wall time)",
+            1e3 * td / n,
+            _its(st, before),
+            "",
+            "",
+        ]
+    )
     # target 3: the bundled stiff chain with implicit_midpoint
     chain = load(
         str(Path(__file__).resolve().parent.parent / "configs" / "stiff_chain.yaml"),

@@ -1,6 +1,8 @@
 """Contacts held inside the implicit solvers' solve (particlesim.solvers.contacts): the energy
 books with them, no energy pumped into stiff springs at rest, Coulomb friction against the
-analytic slope, release of a contact that pulls, numpy and compiled alike."""
+analytic slope, release of a contact that pulls, numpy and compiled alike (the compiled solve
+with either preconditioner: the small scenes' two-level one, and multigrid, which sets itself up
+for the filtered system)."""
 
 from __future__ import annotations
 
@@ -9,15 +11,30 @@ import math
 import numpy as np
 import pytest
 
+import particlesim.fast.implicit_hierarchy as hierarchy
 from particlesim.solvers.contacts import Contacts
-from tests.test_colliders import stepper_for
+from tests.test_colliders import stepper_for as engine_stepper
 
 G = 9.81
 
 
-@pytest.fixture(params=["numpy", "compiled"])
+@pytest.fixture(params=["numpy", "compiled", "multigrid"])
 def engine(request):
     return request.param
+
+
+def stepper_for(body: str, engine: str):
+    """The scene's stepper on ``engine``; "multigrid": the compiled one with the multigrid
+    preconditioner however small the cloth (below MULTIGRID_MIN particles the compiled
+    engine takes the two-level one)."""
+    if engine != "multigrid":
+        return engine_stepper(body, engine)
+    saved = hierarchy.MULTIGRID_MIN
+    hierarchy.MULTIGRID_MIN = 64
+    try:
+        return engine_stepper(body, "compiled")
+    finally:
+        hierarchy.MULTIGRID_MIN = saved
 
 
 def books(st, system) -> float:

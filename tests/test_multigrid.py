@@ -11,6 +11,7 @@ import particlesim.fast.implicit_hierarchy as hierarchy
 from particlesim.build import load
 from particlesim.fast.implicit_hierarchy import aggregate, build_hierarchy
 from particlesim.implementation import Engine
+from particlesim.solvers.contacts import Held
 from particlesim.solvers.implicit import BackwardEulerStepper
 
 
@@ -154,6 +155,63 @@ def test_preconditioned_operator_is_well_conditioned(dense_16):
     Lj = np.linalg.cholesky(blocks)
     lam_j = np.linalg.eigvalsh(Lj.T @ A @ Lj)
     assert lam_j.max() / lam_j.min() > 40 * lam.max() / lam.min()
+
+
+def _unit_block(vecs: np.ndarray, n: int) -> np.ndarray:
+    """The products of (k, n, 3) vectors as a (3 n, k) matrix, particle-major rows."""
+    return vecs.reshape(len(vecs), 3 * n).T
+
+
+def test_preconditioner_of_a_system_filtered_at_held_contacts():
+    """With contacts held (a patch of the cloth sticking, another sliding on a plane, a few
+    on random normals), CG solves the filtered system S A S on the free directions, and the
+    multigrid is set up for it: B maps into the free directions, is symmetric positive
+    definite there, and B A has its eigenvalues in (0, 1] with a small spread there, where
+    the preconditioner of the unfiltered A (the set-up that ignores the contacts) has a
+    spread many times larger on the same system."""
+    _, stepper = swung(16, 30)
+    n = stepper.system.n
+    rng = np.random.default_rng(11)
+    z = stepper.y[0][2] + 1e-9 * rng.standard_normal(n)  # the lowest particles touch
+    free = ~stepper.system.fixed
+    order = [i for i in np.argsort(z) if free[i]]
+    stick_idx, plane_idx, tilted_idx = order[:24], order[24:60], order[60:68]
+    idx = np.array(stick_idx + plane_idx + tilted_idx)
+    normal = np.zeros((3, len(idx)))
+    normal[2] = 1.0
+    tilted = rng.standard_normal((3, len(tilted_idx)))
+    normal[:, -len(tilted_idx) :] = tilted / np.linalg.norm(tilted, axis=0)
+    stick = np.arange(len(idx)) < len(stick_idx)
+    k = len(idx)
+    held = Held(idx, normal, np.zeros(k), stick, np.zeros((3, k)), np.zeros(k), np.zeros(k, int))
+    # S: the projector onto the free directions; Q: an orthonormal basis of its range
+    S = np.diag(np.repeat(free, 3).astype(float))
+    for c, i in enumerate(idx):
+        block = np.zeros((3, 3)) if stick[c] else np.eye(3) - np.outer(normal[:, c], normal[:, c])
+        S[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = block
+    w, V = np.linalg.eigh(S)
+    Q = V[:, w > 0.5]
+    eye = np.eye(3 * n).reshape(3 * n, n, 3)
+    a, b, direct = stepper.operator_products(eye, held)
+    _, b0, _ = stepper.operator_products(eye)
+    assert direct  # the coarsest level, kept definite, was factored
+    A, B, B0 = _unit_block(a, n), _unit_block(b, n), _unit_block(b0, n)
+    BQ = B @ Q
+    assert np.abs(BQ - S @ BQ).max() <= 1e-12 * np.abs(BQ).max()  # into the free directions
+    Af, Bf, B0f = Q.T @ A @ Q, Q.T @ BQ, Q.T @ B0 @ Q
+    assert np.abs(Bf - Bf.T).max() <= 1e-12 * np.abs(Bf).max()
+
+    def spread(prec: np.ndarray) -> tuple[float, float]:
+        L = np.linalg.cholesky(0.5 * (prec + prec.T))
+        lam = np.linalg.eigvalsh(L.T @ (0.5 * (Af + Af.T)) @ L)
+        assert lam.min() > 0.0
+        return float(lam.max()), float(lam.max() / lam.min())
+
+    top, kappa = spread(Bf)
+    assert top <= 1.0 + 1e-10  # a symmetric V-cycle of S A S
+    assert kappa <= 8.0
+    _, kappa0 = spread(B0f)
+    assert kappa0 > 5 * kappa
 
 
 @pytest.mark.parametrize("jacobian", ["definite", "auto"])

@@ -218,11 +218,15 @@ class _CompiledImplicit:
             self.ct_t[:] = held.target
             self.ct_f[:, :d] = held.push.T
 
-    def operator_products(self, vecs: FloatArray) -> tuple[FloatArray, FloatArray, bool]:
+    def operator_products(
+        self, vecs: FloatArray, held: Held | None = None
+    ) -> tuple[FloatArray, FloatArray, bool]:
         """The linear system of a step from the current state (tau = h, this stepper's
         Jacobian: definite for ``jacobian: definite``, else exact) applied to ``vecs``
         (k, n, 3), particle-major: (A vecs, B vecs, whether the coarsest level of the
-        preconditioner B was factored). For tests and diagnostics; compiles on first use."""
+        preconditioner B was factored), B set up for the system filtered at the contacts
+        ``held`` as CG sets it up (none by default). For tests and diagnostics; compiles on
+        first use."""
         from particlesim.fast.implicit_cg import operator_products as kernel
 
         operator_products: Any = kernel
@@ -231,10 +235,12 @@ class _CompiledImplicit:
         out_a, out_b = np.zeros_like(vecs), np.zeros_like(vecs)
         hb, hv, lc = self.hb.copy(), self.hv.copy(), self.lc.copy()
         x, v = (np.ascontiguousarray(rows) for rows in split_rows(self.y))
+        self._hold(held)
         direct = operator_products(
             x, v, float(st.h), self.c_mode == 2, self.c_m, self.c_free, *self.prog[1:],
-            self.hi, hb, hv, lc, vecs, out_a, out_b,
+            self.hi, hb, hv, lc, self.ct_i, self.ct_n, self.ct_s, vecs, out_a, out_b,
         )  # fmt: skip
+        self._hold(None)
         return out_a, out_b, bool(direct)
 
     def _warm_up(self) -> None:

@@ -43,6 +43,21 @@ def hold(ct_i, ct_n, ct_s, vec):  # pragma: no cover - compiled
 
 
 @_inline
+def held_aggregates(hi, hv, ct_i, ct_s):  # pragma: no cover - compiled
+    """The hierarchy the preconditioner of the filtered system takes: for the two-level one
+    (a 1-D ``hv``; ``hi``: the aggregates) sticking contacts, held still like pinned
+    particles, leave their aggregates (a copy); the multigrid filters its own set-up (see
+    :func:`~particlesim.fast.implicit_precondition.multigrid_setup`)."""
+    if ct_i.shape[0] == 0 or hv.ndim != 1:
+        return hi
+    agg = hi.copy()
+    for k in range(ct_i.shape[0]):
+        if ct_s[k]:
+            agg[ct_i[k]] = -1
+    return agg
+
+
+@_inline
 def pcg(
     diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, ct_i, ct_n, ct_s, ct_z, ct_l, b, tol,
     max_iter, z, r, s, p, ap, stats,
@@ -63,15 +78,8 @@ def pcg(
     """
     d, n = b.shape
     contacts = ct_i.shape[0]
-    agg = hi
-    if contacts and hv.ndim == 1:
-        # the two-level preconditioner (hi: the aggregates) of the filtered system: sticking
-        # contacts, held still like pinned particles, leave their aggregates
-        agg = hi.copy()
-        for k in range(contacts):
-            if ct_s[k]:
-                agg[ct_i[k]] = -1
-    direct = prepare(diag, offd, sp_i, sp_j, free, agg, hb, hv, lc)
+    agg = held_aggregates(hi, hv, ct_i, ct_s)
+    direct = prepare(diag, offd, sp_i, sp_j, free, agg, hb, hv, lc, ct_i, ct_n, ct_s)
     zz = np.zeros((n, 3))
     bb = 0.0
     for i in range(n):
@@ -214,10 +222,11 @@ def _held_end(
 @_jit
 def operator_products(
     x, v, tau, definite, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r, sp_i,
-    sp_j, sp_k, sp_c, sp_r, hi, hb, hv, lc, vecs, out_a, out_b,
+    sp_j, sp_k, sp_c, sp_r, hi, hb, hv, lc, ct_i, ct_n, ct_s, vecs, out_a, out_b,
 ):  # fmt: skip  # pragma: no cover - compiled
     """For tests and diagnostics (compiled only when called): A(tau) assembled at (x, v) (the
-    ``definite`` Jacobian, else the exact one) and its preconditioner B applied to each of
+    ``definite`` Jacobian, else the exact one) and its preconditioner B (of the system
+    filtered at the held contacts ct_i, ct_n, ct_s, as CG sets it up) applied to each of
     ``vecs`` (k, n, 3) particle-major: out_a[k] = A vecs[k], out_b[k] = B vecs[k]. Returns
     whether the coarsest level was factored."""
     d, n = x.shape
@@ -228,8 +237,9 @@ def operator_products(
         x, v, tau, definite, m, free, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r,
         sp_i, sp_j, sp_k, sp_c, sp_r, none, x, x, diag, offd, hi, hv,
     )  # fmt: skip
-    direct = prepare(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc)
+    agg = held_aggregates(hi, hv, ct_i, ct_s)
+    direct = prepare(diag, offd, sp_i, sp_j, free, agg, hb, hv, lc, ct_i, ct_n, ct_s)
     for k in range(vecs.shape[0]):
         matvec(diag, offd, sp_i, sp_j, free, vecs[k], out_a[k])
-        apply(hi, hb, hv, lc, direct, vecs[k], out_b[k])
+        apply(agg, hb, hv, lc, direct, vecs[k], out_b[k])
     return direct

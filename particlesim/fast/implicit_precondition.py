@@ -60,14 +60,57 @@ def aggregate_kernel(ptr, nbr, active, agg):  # pragma: no cover - compiled
 
 
 @_inner
-def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
+def _held_inverse(a, n0, n1, n2, stick, d):  # pragma: no cover - compiled
+    """d = the inverse of the diagonal block a (symmetric) on the directions a held contact
+    leaves free, 0 on the held ones: (S a S)^+ with S = I - n n^T (sliding), d = 0 (sticking).
+    Computed as (S a S + t n n^T)^-1 - n n^T / t, t = trace(a) / 3 (S a S + t n n^T is
+    positive definite and commutes with S)."""
+    if stick:
+        for r in range(3):
+            for c in range(3):
+                d[r, c] = 0.0
+        return
+    nn = (n0, n1, n2)
+    an = (
+        a[0, 0] * n0 + a[0, 1] * n1 + a[0, 2] * n2,
+        a[1, 0] * n0 + a[1, 1] * n1 + a[1, 2] * n2,
+        a[2, 0] * n0 + a[2, 1] * n1 + a[2, 2] * n2,
+    )
+    nan = an[0] * n0 + an[1] * n1 + an[2] * n2
+    t = (a[0, 0] + a[1, 1] + a[2, 2]) / 3.0
+    for r in range(3):
+        for c in range(3):
+            d[r, c] = a[r, c] - nn[r] * an[c] - an[r] * nn[c] + (nan + t) * nn[r] * nn[c]
+    c00 = d[1, 1] * d[2, 2] - d[1, 2] * d[2, 1]
+    c01 = d[1, 2] * d[2, 0] - d[1, 0] * d[2, 2]
+    c02 = d[1, 0] * d[2, 1] - d[1, 1] * d[2, 0]
+    c11 = d[0, 0] * d[2, 2] - d[0, 2] * d[2, 0]
+    c12 = d[0, 1] * d[2, 0] - d[0, 0] * d[2, 1]
+    c22 = d[0, 0] * d[1, 1] - d[0, 1] * d[1, 0]
+    g = 1.0 / (d[0, 0] * c00 + d[0, 1] * c01 + d[0, 2] * c02)
+    inv = ((c00 * g, c01 * g, c02 * g), (c01 * g, c11 * g, c12 * g), (c02 * g, c12 * g, c22 * g))
+    for r in range(3):
+        for c in range(3):
+            d[r, c] = inv[r][c] - nn[r] * nn[c] / t
+
+
+@_inner
+def multigrid_setup(diag, offd, hi, hb, hv, lc, ct_i, ct_n, ct_s):  # pragma: no cover - compiled
     """The numbers of every level for the operator in (diag, offd) (see
     :mod:`particlesim.fast.implicit_hierarchy`): the fine operator's symmetric part in CSR
     blocks, then per level D^-1, P = (I - w D^-1 A) T, W = A P, A_{l+1} = P^T W (its upper
     triangle of blocks, the lower one their transposes: exactly symmetric); the coarsest
     level's dense Cholesky factor into ``lc``. Returns False when there is one level, or the
     coarsest is not positive definite (the V-cycle then applies block Jacobi there
-    instead)."""
+    instead).
+
+    Held contacts (particles ``ct_i``, unit normals ``ct_n``, sticking ``ct_s``; at most one
+    per particle) make it the preconditioner of the filtered operator S A S that CG solves
+    with (S_i = I - n n^T sliding, 0 sticking): their fine D^-1 blocks are (S A_ii S)^+, so a
+    sweep keeps x_i in the free directions, and their rows of P are filtered, P' = S P, so
+    the coarse operators are P'^T A P' (the Galerkin ones of S A S). A coarse diagonal block
+    then may lose a direction (an aggregate that lies on a plane, or is held still): each
+    gets 1e-6 of its mean eigenvalue added (the identity where it is 0)."""
     o_meta = hi[0]
     levels, rows, entries = hi[o_meta], hi[o_meta + 1], hi[o_meta + 2]
     np_ = hi[o_meta + 3]
@@ -90,6 +133,7 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
     o_dinv = entries
     o_pb = entries + rows
     o_wb = entries + rows + np_
+    contacts = ct_i.shape[0]
     # the fine level: the diagonal blocks and the symmetric part of each spring's coupling
     # (every off-diagonal entry is some spring's: written by its first, no zeroing)
     n = diag.shape[0]
@@ -128,6 +172,13 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
             d[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * g
             d[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * g
             d[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * g
+        if lev == 0:
+            for k in range(contacts):
+                i = ct_i[k]
+                _held_inverse(
+                    hb[hi[o_e_diag + i]], ct_n[k, 0], ct_n[k, 1], ct_n[k, 2], ct_s[k] != 0,
+                    hb[o_dinv + i],
+                )  # fmt: skip
         if lev == levels - 1:
             break
         # w = 4 / (3 rho(D^-1 A)) with rho = 2, a bound where every spring block is positive
@@ -156,6 +207,17 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
                     for r in range(3):
                         acc = d[r, 0] * q0 + d[r, 1] * q1 + d[r, 2] * q2
                         pf[r, c] = (1.0 if f == fd and r == c else 0.0) - omega * acc
+        if lev == 0:  # P' = S P at the held contacts (their D^-1 rows are filtered already)
+            for k in range(contacts):
+                fd = hi[o_pdiag + ct_i[k]]
+                if fd < 0:
+                    continue
+                pf = hb[o_pb + fd]
+                n0, n1, n2 = ct_n[k, 0], ct_n[k, 1], ct_n[k, 2]
+                nn = (n0, n1, n2)
+                for r in range(3):
+                    for c in range(3):
+                        pf[r, c] -= (1.0 if r == c else 0.0) if ct_s[k] else nn[r] * nn[c]
         # W = A P: each block of A once, times every P entry of its column's row
         t = hi[o_w_off + lev]
         for e in range(hi[o_a_ptr + r0], hi[o_a_ptr + r1]):
@@ -212,6 +274,12 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc):  # pragma: no cover - compiled
                 for r in range(3):
                     for c in range(3):
                         hb[e, r, c] = hb[m, c, r]
+        if contacts:  # the coarse diagonal blocks kept definite (see above)
+            for k in range(hi[o_row_off + lev + 1], hi[o_row_off + lev + 2]):
+                cb = hb[hi[o_e_diag + k]]
+                t = (cb[0, 0] + cb[1, 1] + cb[2, 2]) / 3.0
+                for r in range(3):
+                    cb[r, r] += 1e-6 * t if t > 0.0 else 1.0
     if levels == 1:
         return False  # block Jacobi
     # the coarsest level: dense, symmetrized, Cholesky (lower) in place
@@ -381,8 +449,11 @@ def precondition(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - compiled
 # Jacobi of :mod:`particlesim.fast.implicit_twolevel` (the small scenes), a 2-D one multigrid.
 # numba picks the overload while typing, so a scene compiles only the one it runs (multigrid
 # is most of the solve's code).
-def prepare(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc):  # pragma: no cover - numba's
-    """The preconditioner of A in (diag, offd); returns ``direct`` for :func:`apply`."""
+def prepare(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc, ct_i, ct_n, ct_s):  # pragma: no cover
+    """The preconditioner of A in (diag, offd), filtered at the held contacts (ct_i, ct_n,
+    ct_s: see :func:`multigrid_setup`; the two-level one takes them out of their aggregates
+    in ``hi``, see :func:`~particlesim.fast.implicit_cg.held_aggregates`); returns ``direct``
+    for :func:`apply`."""
     raise NotImplementedError("compiled only")
 
 
@@ -392,17 +463,19 @@ def apply(hi, hb, hv, lc, direct, r, s):  # pragma: no cover - resolved by numba
 
 
 @overload(prepare)
-def _prepare(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc):  # pragma: no cover - compiled
+def _prepare(
+    diag, offd, sp_i, sp_j, free, hi, hb, hv, lc, ct_i, ct_n, ct_s
+):  # pragma: no cover - compiled
     if hv.ndim == 1:  # hi: the aggregates, hb: the inverse blocks, lc: the coarse factor
 
-        def two_level(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc):
+        def two_level(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc, ct_i, ct_n, ct_s):
             invert_blocks(diag, free, hb)
             return lc.shape[0] > 0 and coarse_setup(diag, offd, sp_i, sp_j, free, hi, lc)
 
         return two_level
 
-    def multigrid(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc):
-        return multigrid_setup(diag, offd, hi, hb, hv, lc)
+    def multigrid(diag, offd, sp_i, sp_j, free, hi, hb, hv, lc, ct_i, ct_n, ct_s):
+        return multigrid_setup(diag, offd, hi, hb, hv, lc, ct_i, ct_n, ct_s)
 
     return multigrid
 
