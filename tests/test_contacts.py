@@ -24,17 +24,18 @@ def engine(request):
 
 
 def stepper_for(body: str, engine: str):
-    """The scene's stepper on ``engine``; "multigrid": the compiled one with the multigrid
-    preconditioner however small the cloth (below MULTIGRID_MIN particles the compiled
-    engine takes the two-level one)."""
+    """The scene's stepper on ``engine``; "multigrid": the compiled one with a multigrid
+    preconditioner of two levels or more however small the cloth (below MULTIGRID_MIN
+    particles the compiled engine takes the two-level one, below MIN_PARTICLES the
+    multigrid has one level)."""
     if engine != "multigrid":
         return engine_stepper(body, engine)
-    saved = hierarchy.MULTIGRID_MIN
-    hierarchy.MULTIGRID_MIN = 64
+    saved = hierarchy.MULTIGRID_MIN, hierarchy.MIN_PARTICLES
+    hierarchy.MULTIGRID_MIN, hierarchy.MIN_PARTICLES = 16, 16
     try:
         return engine_stepper(body, "compiled")
     finally:
-        hierarchy.MULTIGRID_MIN = saved
+        hierarchy.MULTIGRID_MIN, hierarchy.MIN_PARTICLES = saved
 
 
 def books(st, system) -> float:
