@@ -60,38 +60,23 @@ def aggregate_kernel(ptr, nbr, active, agg):  # pragma: no cover - compiled
 
 
 @_inner
-def _held_inverse(a, n0, n1, n2, stick, d):  # pragma: no cover - compiled
-    """d = the inverse of the diagonal block a (symmetric) on the directions a held contact
-    leaves free, 0 on the held ones: (S a S)^+ with S = I - n n^T (sliding), d = 0 (sticking).
-    Computed as (S a S + t n n^T)^-1 - n n^T / t, t = trace(a) / 3 (S a S + t n n^T is
-    positive definite and commutes with S)."""
+def _held_inverse(n0, n1, n2, stick, d):  # pragma: no cover - compiled
+    """d, given a^-1 (a symmetric positive definite), becomes the inverse of a on the
+    directions a held contact leaves free, 0 on the held ones: (S a S)^+ with S = I - n n^T,
+    which is a^-1 - g g^T / (n . g), g = a^-1 n (sliding); d = 0 (sticking)."""
     if stick:
         for r in range(3):
             for c in range(3):
                 d[r, c] = 0.0
         return
-    nn = (n0, n1, n2)
-    an = (
-        a[0, 0] * n0 + a[0, 1] * n1 + a[0, 2] * n2,
-        a[1, 0] * n0 + a[1, 1] * n1 + a[1, 2] * n2,
-        a[2, 0] * n0 + a[2, 1] * n1 + a[2, 2] * n2,
-    )
-    nan = an[0] * n0 + an[1] * n1 + an[2] * n2
-    t = (a[0, 0] + a[1, 1] + a[2, 2]) / 3.0
+    g0 = d[0, 0] * n0 + d[0, 1] * n1 + d[0, 2] * n2
+    g1 = d[1, 0] * n0 + d[1, 1] * n1 + d[1, 2] * n2
+    g2 = d[2, 0] * n0 + d[2, 1] * n1 + d[2, 2] * n2
+    w = 1.0 / (g0 * n0 + g1 * n1 + g2 * n2)
+    g = (g0, g1, g2)
     for r in range(3):
         for c in range(3):
-            d[r, c] = a[r, c] - nn[r] * an[c] - an[r] * nn[c] + (nan + t) * nn[r] * nn[c]
-    c00 = d[1, 1] * d[2, 2] - d[1, 2] * d[2, 1]
-    c01 = d[1, 2] * d[2, 0] - d[1, 0] * d[2, 2]
-    c02 = d[1, 0] * d[2, 1] - d[1, 1] * d[2, 0]
-    c11 = d[0, 0] * d[2, 2] - d[0, 2] * d[2, 0]
-    c12 = d[0, 1] * d[2, 0] - d[0, 0] * d[2, 1]
-    c22 = d[0, 0] * d[1, 1] - d[0, 1] * d[1, 0]
-    g = 1.0 / (d[0, 0] * c00 + d[0, 1] * c01 + d[0, 2] * c02)
-    inv = ((c00 * g, c01 * g, c02 * g), (c01 * g, c11 * g, c12 * g), (c02 * g, c12 * g, c22 * g))
-    for r in range(3):
-        for c in range(3):
-            d[r, c] = inv[r][c] - nn[r] * nn[c] / t
+            d[r, c] -= g[r] * g[c] * w
 
 
 @_inner
@@ -174,11 +159,8 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc, ct_i, ct_n, ct_s):  # pragma: no
             d[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * g
         if lev == 0:
             for k in range(contacts):
-                i = ct_i[k]
-                _held_inverse(
-                    hb[hi[o_e_diag + i]], ct_n[k, 0], ct_n[k, 1], ct_n[k, 2], ct_s[k] != 0,
-                    hb[o_dinv + i],
-                )  # fmt: skip
+                d = hb[o_dinv + ct_i[k]]
+                _held_inverse(ct_n[k, 0], ct_n[k, 1], ct_n[k, 2], ct_s[k] != 0, d)
         if lev == levels - 1:
             break
         # w = 4 / (3 rho(D^-1 A)) with rho = 2, a bound where every spring block is positive
