@@ -36,7 +36,7 @@ import numpy as np
 from numba import prange
 from numba.extending import overload
 
-from particlesim.fast.implicit_parallel import PRANGE_ONLY
+from particlesim.fast.implicit_parallel import PRANGE_ONLY, spring_chunks
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
 _njit: Any = numba.njit  # its stubs do not list the wrapper options
@@ -259,8 +259,7 @@ def springs_threaded(
     """:func:`_spring_blocks` of the springs inside each chunk of particles over threads (each
     writes its own chunk's rows), then of the rest (the hierarchy's spring chunks, see
     :func:`~particlesim.fast.implicit_hierarchy.spring_order`)."""
-    o_ptr = hi[42]
-    chunks = hi[43] - o_ptr - 2
+    o_ptr, chunks = spring_chunks(hi)
     kb = np.zeros((chunks + 1, 3, 3))
     for q in prange(chunks):  # the chunks over threads; the rest once they are done
         _spring_range(

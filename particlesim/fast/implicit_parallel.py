@@ -285,6 +285,14 @@ def advance(zz, r, p, ap, alpha):  # pragma: no cover - compiled
     return _total(part)
 
 
+@_inline
+def spring_chunks(hi):  # pragma: no cover - compiled
+    """Where the hierarchy's spring chunks are (its SPR_PTR slot): (offset of the pointers,
+    the number of chunks); chunk q's springs are hi[o + q] .. hi[o + q + 1] - 1, the rest
+    (across chunks or at a pinned particle) hi[o + chunks] .. hi[o + chunks + 1] - 1."""
+    return hi[42], hi[43] - hi[42] - 2
+
+
 @_inner
 def _chunk_product(
     diag, offd, sp_i, sp_j, free, hi, s, p, beta, first, out, q, chunks
@@ -292,7 +300,7 @@ def _chunk_product(
     """Chunk q of the particles: p = s free (the first direction) or s + beta p there, then
     its diagonal blocks' and inside springs' terms of A p (which read p of this chunk
     only)."""
-    o_ptr = hi[42]
+    o_ptr = spring_chunks(hi)[0]
     i0, i1 = _range(q, chunks, p.shape[0])
     for i in range(i0, i1):
         w = free[i]
@@ -315,8 +323,7 @@ def direction_product(
     its diagonal blocks and the springs inside it (over threads), then the springs across
     chunks or at a pinned particle (the hierarchy's spring chunks: the springs in
     :func:`~particlesim.fast.implicit_hierarchy.spring_order`); 0 on pinned particles."""
-    o_ptr = hi[42]
-    chunks = hi[43] - o_ptr - 2
+    o_ptr, chunks = spring_chunks(hi)
     for q in prange(chunks):
         _chunk_product(diag, offd, sp_i, sp_j, free, hi, s, p, beta, first, out, q, chunks)
     for e in range(hi[o_ptr + chunks], hi[o_ptr + chunks + 1]):
