@@ -7,6 +7,7 @@ for the filtered system)."""
 from __future__ import annotations
 
 import math
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -30,12 +31,8 @@ def stepper_for(body: str, engine: str):
     multigrid has one level)."""
     if engine != "multigrid":
         return engine_stepper(body, engine)
-    saved = hierarchy.MULTIGRID_MIN, hierarchy.MIN_PARTICLES
-    hierarchy.MULTIGRID_MIN, hierarchy.MIN_PARTICLES = 16, 16
-    try:
+    with mock.patch.multiple(hierarchy, MULTIGRID_MIN=16, MIN_PARTICLES=16):
         return engine_stepper(body, "compiled")
-    finally:
-        hierarchy.MULTIGRID_MIN, hierarchy.MIN_PARTICLES = saved
 
 
 def books(st, system) -> float:

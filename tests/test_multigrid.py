@@ -4,6 +4,8 @@ and CG through it reaching the requested tolerance in the true residual."""
 
 from __future__ import annotations
 
+from unittest import mock
+
 import numpy as np
 import pytest
 
@@ -46,12 +48,8 @@ def swung_scene(text: str, steps: int):
     """:func:`swung` for the scene ``text``."""
     setup = load(text, text=True)
     setup.engine = Engine("compiled")
-    saved = hierarchy.MULTIGRID_MIN
-    hierarchy.MULTIGRID_MIN = 64
-    try:
+    with mock.patch.object(hierarchy, "MULTIGRID_MIN", 64):
         stepper = setup.make_stepper()
-    finally:
-        hierarchy.MULTIGRID_MIN = saved
     assert stepper.hv.ndim == 2  # multigrid
     stepper.advance(steps)
     assert stepper.failure is None
@@ -157,8 +155,9 @@ def test_preconditioned_operator_is_well_conditioned(dense_16):
     assert lam_j.max() / lam_j.min() > 40 * lam.max() / lam.min()
 
 
-def _unit_block(vecs: np.ndarray, n: int) -> np.ndarray:
-    """The products of (k, n, 3) vectors as a (3 n, k) matrix, particle-major rows."""
+def _as_matrix(vecs: np.ndarray, n: int) -> np.ndarray:
+    """The images of the 3 n unit vectors, (3 n, n, 3), as the (3 n, 3 n) matrix, particle-major
+    rows."""
     return vecs.reshape(len(vecs), 3 * n).T
 
 
@@ -195,7 +194,7 @@ def test_preconditioner_of_a_system_filtered_at_held_contacts():
     a, b, direct = stepper.operator_products(eye, held)
     _, b0, _ = stepper.operator_products(eye)
     assert direct  # the coarsest level, kept definite, was factored
-    A, B, B0 = _unit_block(a, n), _unit_block(b, n), _unit_block(b0, n)
+    A, B, B0 = _as_matrix(a, n), _as_matrix(b, n), _as_matrix(b0, n)
     BQ = B @ Q
     assert np.abs(BQ - S @ BQ).max() <= 1e-12 * np.abs(BQ).max()  # into the free directions
     Af, Bf, B0f = Q.T @ A @ Q, Q.T @ BQ, Q.T @ B0 @ Q
@@ -279,12 +278,8 @@ def test_a_hierarchy_of_one_level_is_block_jacobi():
     """Where the particles do not coarsen (here: MIN_PARTICLES above the cloth's size), the
     multigrid preconditioner is block Jacobi: B r = D^-1 r with D the 3x3 diagonal blocks of
     A (and 0 on pinned particles)."""
-    saved = hierarchy.MIN_PARTICLES
-    hierarchy.MIN_PARTICLES = 10**9
-    try:
+    with mock.patch.object(hierarchy, "MIN_PARTICLES", 10**9):
         _, stepper = swung(12, 5)
-    finally:
-        hierarchy.MIN_PARTICLES = saved
     n = stepper.system.n
     free = ~stepper.system.fixed
     r = np.random.default_rng(5).standard_normal((1, n, 3)) * free[None, :, None]
