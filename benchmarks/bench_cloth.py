@@ -169,6 +169,11 @@ def _engine(setup: Setup, engine: str):
     return stepper
 
 
+def _threads(stepper) -> str:
+    """'1 thread' or 'k threads': what the stepper's solve ran on."""
+    return f"{stepper.threads} thread" + ("s" if stepper.threads != 1 else "")
+
+
 def _its(stepper, before: tuple[int, int]) -> float:
     its, steps = before
     return (stepper.stats.get("cg_iterations", 0) - its) / max(stepper.steps - steps, 1)
@@ -245,9 +250,7 @@ def run(smoke: bool = False) -> str:
             rows.append(
                 [
                     f"{large}x{large} cloth ({large * large} particles, {springs} springs)",
-                    f"backward_euler, compiled, cg_tol {tol:g}, {st.threads} thread"
-                    + ("s" if st.threads != 1 else "")
-                    + " (wall time)",
+                    f"backward_euler, compiled, cg_tol {tol:g}, {_threads(st)} (wall time)",
                     ms,
                     _its(st, before[threads]),
                     f"{ms / 16.7:.2f}x real time",
@@ -268,9 +271,7 @@ def run(smoke: bool = False) -> str:
     rows.append(
         [
             f"cloth.yaml at {large}x{large}, draping ({len(sphere.held)} contacts held)",
-            f"backward_euler, compiled, cg_tol 1e-8, {st.threads} thread"
-            + ("s" if st.threads != 1 else "")
-            + " (wall time)",
+            f"backward_euler, compiled, cg_tol 1e-8, {_threads(st)} (wall time)",
             1e3 * td / n,
             _its(st, before),
             "",
