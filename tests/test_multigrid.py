@@ -155,6 +155,92 @@ def test_preconditioned_operator_is_well_conditioned(dense_16):
     assert lam_j.max() / lam_j.min() > 40 * lam.max() / lam.min()
 
 
+def _pattern(ptr: np.ndarray, col: np.ndarray):
+    """P's pattern as a dense 0/1 mask (3 n, 3 m) (block row i: the aggregates
+    col[ptr[i]:ptr[i + 1]]), and the projection onto the matrices of that pattern whose block
+    rows sum to 0 (each row's mean block over its entries subtracted)."""
+    n, m = len(ptr) - 1, int(col.max()) + 1
+    mask = np.zeros((3 * n, 3 * m))
+    for i in range(n):
+        for J in col[ptr[i] : ptr[i + 1]]:
+            mask[3 * i : 3 * i + 3, 3 * J : 3 * J + 3] = 1.0
+
+    def project(u: np.ndarray) -> np.ndarray:
+        u = u * mask
+        for i in range(n):
+            cols = col[ptr[i] : ptr[i + 1]]
+            if len(cols):
+                mean = sum(u[3 * i : 3 * i + 3, 3 * J : 3 * J + 3] for J in cols) / len(cols)
+                for J in cols:
+                    u[3 * i : 3 * i + 3, 3 * J : 3 * J + 3] -= mean
+        return u
+
+    return mask, project
+
+
+def test_fine_prolongator_is_the_energy_minimized_one():
+    """The fine level's prolongator (fast/implicit_prolongator.py), computed at a
+    linearization and kept for REFRESH of them, equals a numpy reference of its minimization
+    on that linearization's A: CG from the tentative T on the energy trace(P^T A P) over P's
+    pattern, every aggregated row's blocks summing to I (the translations kept), the scalar
+    rows' Gershgorin bounds as preconditioner; its energy is below T's and the
+    Jacobi-smoothed P = T - 2/3 D^-1 A T's."""
+    from particlesim.fast.implicit_hierarchy import PDIAG
+    from particlesim.fast.implicit_prolongator import ITERATIONS, REFRESH, kept
+
+    _, stepper = swung(16, 30)
+    n = stepper.system.n
+    a, _, _ = stepper.operator_products(np.eye(3 * n).reshape(3 * n, n, 3))
+    A = _as_matrix(a, n)
+    fixed = np.repeat(stepper.system.fixed, 3)  # the set-up's pinned rows: I, no couplings
+    A[fixed, :] = 0.0
+    A[:, fixed] = 0.0
+    A[fixed, fixed] = 1.0
+    ptr, col, blocks, age = kept(stepper.hi, stepper.hb)
+    age[0, 0, 0] = 0.0  # computed anew at the next linearization: this state's A
+    stepper.advance(1)
+    assert age[0, 0, 0] == REFRESH - 1
+    mask, project = _pattern(ptr, col)
+    m = mask.shape[1] // 3
+    # T: the identity at each aggregated row's own aggregate (its P entry PDIAG)
+    pdiag = stepper.hi[stepper.hi[2 * PDIAG] : stepper.hi[2 * PDIAG] + n]
+    T = np.zeros_like(mask)
+    for i in np.flatnonzero(pdiag >= 0):
+        J = col[pdiag[i]]
+        T[3 * i : 3 * i + 3, 3 * J : 3 * J + 3] = np.eye(3)
+    g = np.abs(A).sum(axis=1)
+    gi = (1.0 / np.where(g > 0, g, np.inf))[:, None]
+    P, R, D, rz_old = T.copy(), project(-(A @ T)), np.zeros_like(T), 1.0
+    for it in range(ITERATIONS):
+        Z = gi * R
+        rz = float((R * Z).sum())
+        D = Z + (rz / rz_old) * D if it else Z
+        rz_old = rz
+        AD = project(A @ D)
+        alpha = rz / float((D * AD).sum())
+        P, R = P + alpha * D, R - alpha * AD
+    ours = np.zeros_like(P)
+    for i in range(n):
+        for f in range(ptr[i], ptr[i + 1]):
+            ours[3 * i : 3 * i + 3, 3 * col[f] : 3 * col[f] + 3] = blocks[f]
+    assert np.abs(ours - P).max() <= 1e-9 * np.abs(P).max()
+    # the translations kept: each aggregated row's blocks sum to I
+    aggregated = np.repeat(pdiag >= 0, 3)
+    assert aggregated.sum() > 0.9 * 3 * n
+    rowsum = ours.reshape(3 * n, m, 3).sum(axis=1)
+    assert np.abs(rowsum - np.tile(np.eye(3), (n, 1)))[aggregated].max() <= 1e-12
+    # less energy than T and the Jacobi-smoothed prolongator of the same pattern
+    Dinv = np.zeros_like(A)
+    for i in range(0, 3 * n, 3):
+        Dinv[i : i + 3, i : i + 3] = np.linalg.inv(A[i : i + 3, i : i + 3])
+    jacobi = (T - 2.0 / 3.0 * Dinv @ (A @ T)) * mask
+
+    def energy(p: np.ndarray) -> float:
+        return float(np.trace(p.T @ A @ p))
+
+    assert energy(ours) < 0.9 * energy(jacobi) < energy(T)
+
+
 def _as_matrix(vecs: np.ndarray, n: int) -> np.ndarray:
     """The images of the 3 n unit vectors, (3 n, n, 3), as the (3 n, 3 n) matrix, particle-major
     rows."""

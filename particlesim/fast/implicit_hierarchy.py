@@ -5,10 +5,12 @@ the products A_l P_l, and the index lists that let the compiled kernels of
 linearization with straight loops (no searching, no allocation).
 
 Smoothed aggregation (Vanek, Mandel & Brezina 1996): the free particles that springs join are
-grouped into aggregates (:func:`aggregate`); the tentative prolongator T maps an aggregate's three translations (the rigid
-translations, the near-null space of a spring network) onto its members; P = (I - w D^-1 A) T
-with D the 3x3 block diagonal and w = 2/3, and A_{l+1} = P^T A_l P (Galerkin). Levels are built until
-about :data:`COARSEST` aggregates remain, whose operator is factored densely.
+grouped into aggregates (:func:`aggregate`); the tentative prolongator T maps an aggregate's
+three translations (the rigid translations, the near-null space of a spring network) onto its
+members; P = (I - w D^-1 A) T with D the 3x3 block diagonal and w = 2/3 on the coarser levels,
+the energy-minimized P of :mod:`particlesim.fast.implicit_prolongator` (the same pattern) on
+the fine one, and A_{l+1} = P^T A_l P (Galerkin). Levels are built until about
+:data:`COARSEST` aggregates remain, whose operator is factored densely.
 
 Everything is packed into one int64 array (:class:`Hierarchy`): a header of (start, stop)
 slots, then the arrays; the float work arrays are sized from it.
@@ -58,8 +60,10 @@ MULTIGRID_MIN = 1024
     PT_F,  # (2 p entries of the fine level,) its P entries and their rows (pairs), aggregate
     # by aggregate, by fine row
     SPR_PTR,  # (CHUNKS + 2,) the springs of each chunk of particles, then the rest
-) = range(22)
-SLOTS = 22
+    P_W,  # (fine p entries,) the W entry (i, J) of every fine P entry (i, J) (W's pattern
+    # holds P's): A times a matrix of P's pattern, restricted to it, gathered from W
+) = range(23)
+SLOTS = 23
 PARTS = 4  # the fine level's parts (threads share them; the results do not depend on threads)
 CHUNKS = 4  # the chunks of particles whose springs a product with A takes over threads
 
@@ -80,10 +84,13 @@ class Hierarchy:
     coarse: int
 
     def work(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Float work arrays: blocks hb (entries + rows + p + w, 3, 3) (A, D^-1, P, W),
+        """Float work arrays: blocks hb (entries + rows + p + w + fine p + 1, 3, 3) (A,
+        D^-1, P, W, then the fine level's energy-minimized prolongator kept between
+        linearizations and its age, see :mod:`particlesim.fast.implicit_prolongator`),
         vectors hv (3 rows, 3) (x, b, a residual) and the coarsest level's dense factor
         (3 coarse, 3 coarse)."""
-        nb = self.entries + self.rows + self.p_entries + self.w_entries
+        fine_p = int(self.hi[2 * P_W + 1] - self.hi[2 * P_W])
+        nb = self.entries + self.rows + self.p_entries + self.w_entries + fine_p + 1
         m = 3 * self.coarse
         return np.zeros((nb, 3, 3)), np.zeros((3 * self.rows, 3)), np.zeros((m, m))
 
@@ -254,6 +261,7 @@ def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
     a_ptrs, a_cols, e_diags = [ptr], [col], [e_diag]
     bounds = split_rows(ptr, col)
     pt_ptr, pt_f = np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    p_w = np.zeros(0, dtype=np.int64)
     spr_ptr = _spring_chunks(n, sp_i, sp_j, free)
     p_ptrs: list[np.ndarray] = []
     p_cols, pas, pdiags = [], [], []
@@ -289,6 +297,7 @@ def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
         c_idx.append(np.where(upper, c_full, -1))
         c_diag = np.searchsorted(c_row * count + c_col, np.arange(count) * (count + 1))
         if not p_ptrs:  # the fine prolongator's transpose (the restriction, gathered)
+            p_w = np.searchsorted(w_row * count + w_col, p_row * count + p_col)
             pt_ptr = np.zeros(count + 1, dtype=np.int64)
             np.add.at(pt_ptr, p_col + 1, 1)
             pt_ptr = np.cumsum(pt_ptr)
@@ -363,6 +372,7 @@ def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
             pt_ptr,
             pt_f,
             spr_ptr,
+            p_w,
         ]
     )
     return Hierarchy(hi, levels, rows_total, entries, p0, w0, level_rows[-1] if levels > 1 else 0)

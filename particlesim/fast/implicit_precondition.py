@@ -17,6 +17,7 @@ import numba
 from numba.extending import overload
 
 from particlesim.fast.implicit_parallel import fine_down, fine_up, prolong
+from particlesim.fast.implicit_prolongator import a_times, fine_prolongator
 from particlesim.fast.implicit_twolevel import cholesky_in_place, coarse_setup, invert_blocks
 from particlesim.fast.implicit_twolevel import precondition as two_level_apply
 
@@ -83,7 +84,9 @@ def _held_inverse(n0, n1, n2, stick, d):  # pragma: no cover - compiled
 def multigrid_setup(diag, offd, hi, hb, hv, lc, ct_i, ct_n, ct_s):  # pragma: no cover - compiled
     """The numbers of every level for the operator in (diag, offd) (see
     :mod:`particlesim.fast.implicit_hierarchy`): the fine operator's symmetric part in CSR
-    blocks, then per level D^-1, P = (I - w D^-1 A) T, W = A P, A_{l+1} = P^T W (its upper
+    blocks, then per level D^-1, P (the fine level's energy-minimized one of
+    :mod:`particlesim.fast.implicit_prolongator`, the coarser levels'
+    P = (I - w D^-1 A) T), W = A P, A_{l+1} = P^T W (its upper
     triangle of blocks, the lower one their transposes: exactly symmetric); the coarsest
     level's dense Cholesky factor into ``lc``. Returns False when there is one level, or the
     coarsest is not positive definite (the V-cycle then applies block Jacobi there
@@ -108,8 +111,6 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc, ct_i, ct_n, ct_s):  # pragma: no
     o_p_ptr = hi[14]
     o_pa = hi[18]
     o_pdiag = hi[20]
-    o_w_off = hi[22]
-    o_w_idx = hi[24]
     o_w_ptr = hi[26]
     o_c_off = hi[28]
     o_c_idx = hi[30]
@@ -163,66 +164,37 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc, ct_i, ct_n, ct_s):  # pragma: no
                 _held_inverse(ct_n[k, 0], ct_n[k, 1], ct_n[k, 2], ct_s[k] != 0, d)
         if lev == levels - 1:
             break
-        # w = 4 / (3 rho(D^-1 A)) with rho = 2, a bound where every spring block is positive
-        # semi-definite (A <= 2 D): [S, -S; -S, S] <= 2 diag(S, S)
-        omega = 2.0 / 3.0
-        # P = T - w D^-1 (A T): row by row, the blocks of A summed per aggregate (A T), then
-        # one product by D^-1 per entry of P
-        for i in range(r0, r1):
-            f0, f1 = hi[o_p_ptr + i], hi[o_p_ptr + i + 1]
-            for f in range(f0, f1):
-                for r in range(3):
-                    for c in range(3):
-                        hb[o_pb + f, r, c] = 0.0
-            for e in range(hi[o_a_ptr + i], hi[o_a_ptr + i + 1]):
-                f = hi[o_pa + e]
-                if f >= 0:
+        if lev == 0:  # energy-minimized, kept between linearizations, filtered at contacts
+            fine_prolongator(hi, hb, ct_i, ct_n, ct_s)
+        else:
+            # w = 4 / (3 rho(D^-1 A)) with rho = 2, a bound where every spring block is positive
+            # semi-definite (A <= 2 D): [S, -S; -S, S] <= 2 diag(S, S)
+            omega = 2.0 / 3.0
+            # P = T - w D^-1 (A T): row by row, the blocks of A summed per aggregate (A T), then
+            # one product by D^-1 per entry of P
+            for i in range(r0, r1):
+                f0, f1 = hi[o_p_ptr + i], hi[o_p_ptr + i + 1]
+                for f in range(f0, f1):
                     for r in range(3):
                         for c in range(3):
-                            hb[o_pb + f, r, c] += hb[e, r, c]
-            d = hb[o_dinv + i]
-            fd = hi[o_pdiag + i]
-            for f in range(f0, f1):
-                pf = hb[o_pb + f]
-                for c in range(3):
-                    q0, q1, q2 = pf[0, c], pf[1, c], pf[2, c]
-                    for r in range(3):
-                        acc = d[r, 0] * q0 + d[r, 1] * q1 + d[r, 2] * q2
-                        pf[r, c] = (1.0 if f == fd and r == c else 0.0) - omega * acc
-        if lev == 0:  # P' = S P at the held contacts (their D^-1 rows are filtered already)
-            for k in range(contacts):
-                fd = hi[o_pdiag + ct_i[k]]
-                if fd < 0:
-                    continue
-                pf = hb[o_pb + fd]
-                n0, n1, n2 = ct_n[k, 0], ct_n[k, 1], ct_n[k, 2]
-                nn = (n0, n1, n2)
-                for r in range(3):
+                            hb[o_pb + f, r, c] = 0.0
+                for e in range(hi[o_a_ptr + i], hi[o_a_ptr + i + 1]):
+                    f = hi[o_pa + e]
+                    if f >= 0:
+                        for r in range(3):
+                            for c in range(3):
+                                hb[o_pb + f, r, c] += hb[e, r, c]
+                d = hb[o_dinv + i]
+                fd = hi[o_pdiag + i]
+                for f in range(f0, f1):
+                    pf = hb[o_pb + f]
                     for c in range(3):
-                        pf[r, c] -= (1.0 if r == c else 0.0) if ct_s[k] else nn[r] * nn[c]
-        # W = A P: each block of A once, times every P entry of its column's row
-        t = hi[o_w_off + lev]
-        for e in range(hi[o_a_ptr + r0], hi[o_a_ptr + r1]):
-            j = r0 + hi[o_a_col + e]
-            a00, a01, a02 = hb[e, 0, 0], hb[e, 0, 1], hb[e, 0, 2]
-            a10, a11, a12 = hb[e, 1, 0], hb[e, 1, 1], hb[e, 1, 2]
-            a20, a21, a22 = hb[e, 2, 0], hb[e, 2, 1], hb[e, 2, 2]
-            for f in range(hi[o_p_ptr + j], hi[o_p_ptr + j + 1]):
-                w = hi[o_w_idx + t]
-                t += 1
-                pf = hb[o_pb + f]
-                wb = hb[o_wb + (w if w >= 0 else -1 - w)]
-                for c in range(3):
-                    q0, q1, q2 = pf[0, c], pf[1, c], pf[2, c]
-                    y0 = a00 * q0 + a01 * q1 + a02 * q2
-                    y1 = a10 * q0 + a11 * q1 + a12 * q2
-                    y2 = a20 * q0 + a21 * q1 + a22 * q2
-                    if w < 0:
-                        wb[0, c], wb[1, c], wb[2, c] = y0, y1, y2
-                    else:
-                        wb[0, c] += y0
-                        wb[1, c] += y1
-                        wb[2, c] += y2
+                        q0, q1, q2 = pf[0, c], pf[1, c], pf[2, c]
+                        for r in range(3):
+                            acc = d[r, 0] * q0 + d[r, 1] * q1 + d[r, 2] * q2
+                            pf[r, c] = (1.0 if f == fd and r == c else 0.0) - omega * acc
+        # W = A P
+        a_times(hi, hb, lev, hb[o_pb:], hb[o_wb:])
         # A_{l+1} = P^T W: the upper triangle of blocks (J >= I), then their transposes
         t = hi[o_c_off + lev]
         for i in range(r0, r1):
