@@ -379,3 +379,21 @@ def test_a_hierarchy_of_one_level_is_block_jacobi():
         block = A[3 * i : 3 * i + 3, 3 * i : 3 * i + 3]
         expected[i] = np.linalg.solve(0.5 * (block + block.T), r[0, i])
     assert np.abs(b[-1] - expected).max() <= 1e-10 * np.abs(expected).max()
+
+
+def test_backward_euler_starts_cg_from_the_last_steps_extrapolated():
+    """Each backward Euler solve starts from 2 dv_1 - dv_2 of the last two steps, with the
+    stopping rule of a start from 0: on the swinging cloth CG takes fewer iterations than
+    from 0, and both runs agree to the solves' tolerance."""
+    _, warm = swung(16, 30)
+    _, cold = swung(16, 30)
+    its = {"warm": warm.stats["cg_iterations"], "cold": cold.stats["cg_iterations"]}
+    assert its["warm"] == its["cold"]
+    for _ in range(20):
+        cold.c_known[0] = 0  # no guess: CG from 0
+        cold.advance(1)
+        warm.advance(1)
+    spent = {k: st.stats["cg_iterations"] - its[k] for k, st in (("warm", warm), ("cold", cold))}
+    assert spent["warm"] < 0.9 * spent["cold"]
+    v = cold.y[1]
+    assert np.abs(warm.y[1] - v).max() <= 1e-6 * np.abs(v).max()

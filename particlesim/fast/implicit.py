@@ -196,6 +196,10 @@ class _CompiledImplicit:
         # the multigrid's solve runs over threads (the same results for any count); the
         # small scenes' two-level solve is serial
         self.threads = max(1, int(threads)) if self.hv.ndim == 2 else 1
+        # backward Euler's guesses: the last two steps' velocity changes (see
+        # implicit_steps.backward_euler_steps), kept once a step is accepted
+        self.c_hist = np.zeros((4, self.system.d, n))
+        self.c_known = np.zeros(2, dtype=np.int64)
         self._hold(None)
         self._warm_up()
 
@@ -271,6 +275,9 @@ class _CompiledImplicit:
                 self.y, st.step_size(k), partial(self._solve, k, count, stats)
             )
             done, status, energy = result
+            if status == 0:  # the accepted solve's guesses for the next steps
+                self.c_hist[:2] = self.c_hist[2:]
+                self.c_known[0] = self.c_known[1]
             if held is not None and status == 0:
                 dv = split_rows(self.out)[1] - split_rows(self.y)[1]
                 energy[1] -= st.settle(held, impulse, vel, dv)
@@ -356,6 +363,7 @@ class CompiledBackwardEulerStepper(_CompiledImplicit, BackwardEulerStepper):
             self.cg_tol, self.cg_max_iter, bool(self.system.nonconservative), self.c_m,
             self.c_inv_m, self.c_free, *self.prog, self.hi, self.hb, self.hv, self.lc,
             self.ct_i, self.ct_n, self.ct_s, self.ct_t, self.ct_f, self.ct_l, stats, energy,
+            self.c_hist, self.c_known,
         )  # fmt: skip
         return int(done), int(status)
 

@@ -60,10 +60,12 @@ def held_aggregates(hi, hv, ct_i, ct_s):  # pragma: no cover - compiled
 @_inline
 def pcg(
     diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, ct_i, ct_n, ct_s, ct_z, ct_l, b, tol,
-    max_iter, z, r, s, p, ap, stats,
+    max_iter, warm, z, r, s, p, ap, stats,
 ):  # fmt: skip  # pragma: no cover - compiled
     """Solve A z = b ((d, n) each; b filtered in place, which is idempotent) by preconditioned
-    CG from z = 0, A assembled in (diag, offd); first the preconditioner of ``diag`` / ``offd``
+    CG from z = 0, or from the guess in z when ``warm`` (the stopping rule the same:
+    relative to the residual of z = 0), A assembled in (diag, offd); first the
+    preconditioner of ``diag`` / ``offd``
     (see :func:`~particlesim.fast.implicit_precondition.precondition`). ``r``, ``s``, ``p``,
     ``ap`` are (n, 3) particle-major work vectors; ``stats`` (4,) int64 accumulates the CG
     iterations [0] and Jacobian products [1].
@@ -87,7 +89,6 @@ def pcg(
             r[i, c] = 0.0
         for c in range(d):
             b[c, i] *= free[i]
-            z[c, i] = 0.0
             r[i, c] = b[c, i]
             bb += b[c, i] * b[c, i]
     if contacts:  # the prescribed normal parts, then the residual of that start, filtered
@@ -106,6 +107,25 @@ def pcg(
     b_norm = math.sqrt(bb)
     if b_norm == 0.0:
         return _held_end(diag, offd, sp_i, sp_j, free, ct_i, ct_l, b, zz, z, ap, stats)
+    if warm:  # start from the guess (its held directions the prescribed ones): r = b - A zz
+        for i in range(n):
+            for c in range(3):
+                ap[i, c] = 0.0
+            for c in range(d):
+                ap[i, c] = z[c, i] * free[i]
+        hold(ct_i, ct_n, ct_s, ap)
+        for i in range(n):
+            for c in range(3):
+                zz[i, c] += ap[i, c]
+                r[i, c] = b[c, i] if c < d else 0.0
+        matvec(diag, offd, sp_i, sp_j, free, zz, ap)
+        stats[1] += 1
+        for i in range(n):
+            for c in range(3):
+                r[i, c] -= ap[i, c]
+        hold(ct_i, ct_n, ct_s, r)
+        if math.sqrt(dot(r, r, hv)) <= tol * b_norm:  # the guess is a solution already
+            return _held_end(diag, offd, sp_i, sp_j, free, ct_i, ct_l, b, zz, z, ap, stats)
     rs = 1.0
     for it in range(max_iter):
         # s = B r, p = s + beta p (one call site of the preconditioner: see the module doc)

@@ -91,6 +91,8 @@ def backward_euler_steps(
     ct_l,
     stats,
     energy,
+    hist,
+    known,
 ):  # pragma: no cover - compiled
     """Up to ``n_steps`` linearized backward Euler steps from step index k0 (``n_total`` steps
     in the run, the last of length ``h_last``), each from ``y`` into ``out`` and copied back.
@@ -105,8 +107,18 @@ def backward_euler_steps(
     numerical damping [1], 1/2 dv^T M dv - 1/2 h^2 v1^T K_el v1, plus h^2 v1^T (K - K_def) v1
     when the step used the definite Jacobian K_def. ``stats`` (4,): CG iterations,
     Jacobian products, definite retries, Newton iterations (one per step).
+
+    Each solve starts from the last two steps' dv extrapolated linearly (2 dv_1 - dv_2; dv_1
+    after one step; 0 at the first), the stopping rule unchanged (relative to the residual of
+    0): ``hist`` (4, d, n) holds dv_1, dv_2 of the steps before this call and receives those
+    after it in [2], [3]; ``known`` (2,) how many of them there are (0, 1, 2), before [0]
+    and after [1] (the caller keeps the second pair once it accepts the steps).
     """
     _, d, n = y.shape
+    dv1 = hist[0].copy()
+    dv2 = hist[1].copy()
+    kn = known[0]
+    known[1] = 0
     F = np.empty((d, n))
     b = np.empty((d, n))
     kin = np.empty((d, n))
@@ -148,6 +160,9 @@ def backward_euler_steps(
         for c in range(d):
             for i in range(n):
                 kin[c, i] = hk * v0[c, i]
+        for c in range(d):  # the guess
+            for i in range(n):
+                z[c, i] = 2.0 * dv1[c, i] - dv2[c, i] if kn > 1 else dv1[c, i]
         # A(h) and, in the same pass, K (h v0) with the same Jacobian; after negative
         # curvature (jacobian auto) once more with the definite Jacobian, the same b
         for attempt in range(2):
@@ -166,7 +181,7 @@ def backward_euler_steps(
                 _push(ct_i, ct_f, 1.0, b)
             status = pcg(
                 diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, ct_i, ct_n, ct_s, ct_z, ct_l, b,
-                tol, max_iter, z, r, s, p, ap, stats,
+                tol, max_iter, kn > 0, z, r, s, p, ap, stats,
             )  # fmt: skip
             definite = mode == 2 or not first
             if status != 1 or mode != 0 or not first:
@@ -210,6 +225,16 @@ def backward_euler_steps(
             for c in range(d):
                 for i in range(n):
                     y[a, c, i] = out[a, c, i]
+        for c in range(d):
+            for i in range(n):
+                dv2[c, i] = dv1[c, i]
+                dv1[c, i] = z[c, i]
+        kn = min(kn + 1, 2)
+        for c in range(d):
+            for i in range(n):
+                hist[2, c, i] = dv1[c, i]
+                hist[3, c, i] = dv2[c, i]
+        known[1] = kn
     return n_steps, 0
 
 
@@ -336,7 +361,7 @@ def midpoint_steps(
                     )  # fmt: skip
                     status = pcg(
                         diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, ct_i, ct_n, ct_s, ct_z,
-                        ct_l, b, tol, max_iter, z, r, s, p, ap, stats,
+                        ct_l, b, tol, max_iter, d < 0, z, r, s, p, ap, stats,
                     )  # fmt: skip
                     if status != 1 or mode != 0 or not first:
                         break
