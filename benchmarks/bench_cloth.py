@@ -10,7 +10,9 @@
 
 Both sides step the same cloth from the same state, the reference advancing its own copy, for
 the same number of steps, in the same process, interleaved (CPU time, medians; the 32 x 32
-solve is serial, like scipy's). particlesim runs with ``cg_tol = 1e-8`` like the reference. The
+solve is serial, like scipy's). Every cloth is timed after its first second (``SETTLE``
+steps, untimed): it falls from rest, flat and unstretched, and the solves are easy then (the
+64 x 64 one takes a third of the iterations a step it takes swinging afterwards). particlesim runs with ``cg_tol = 1e-8`` like the reference. The
 64 x 64 cloth's multigrid solve runs over threads: it is timed in wall time, on one thread and
 on every core this process may use, interleaved (its results do not depend on the thread
 count). ``python -m benchmarks.bench_cloth [--smoke]``.
@@ -30,6 +32,7 @@ H = 1.0 / 60.0
 K_SPRING = 2000.0
 C_SPRING = 0.5
 K_ANCHOR = 1.0e4
+SETTLE = 60  # steps (1 s) before the cloths are timed: the fall from rest, then the swing
 
 
 def cloth_scene(n: int, solver: str = "backward_euler", cg_tol: float = 1e-8) -> str:
@@ -161,11 +164,13 @@ def _per_step(stepper, steps: int, rounds: int, extra: dict | None = None) -> di
     return {k: v / steps for k, v in t.items()}
 
 
-def _engine(setup: Setup, engine: str):
+def _engine(setup: Setup, engine: str, settle: int = 0):
+    """The stepper of ``setup`` on ``engine``, compiled, after one step and ``settle`` more
+    (all outside the timings)."""
     setup.engine = Engine(engine)
     stepper, impl = setup.choose_stepper()
     expect_engine(stepper, impl, engine == "compiled")
-    stepper.advance(1)  # compile / load the kernels, first linearization, outside the timing
+    stepper.advance(1 + settle)  # compile / load the kernels, first linearization
     return stepper
 
 
@@ -182,15 +187,17 @@ def _its(stepper, before: tuple[int, int]) -> float:
 def run(smoke: bool = False) -> str:
     small, large = (6, 8) if smoke else (32, 64)
     steps, rounds = (2, 1) if smoke else (10, 5)
+    settle = 2 if smoke else SETTLE
     rows: list[list[object]] = []
     # target 1: small x small cloth against the scipy.sparse reference, and the numpy engine
     setup = load(cloth_scene(small), text=True)
     setup.threads = 1  # like scipy's solve: one thread (CPU time)
-    compiled = _engine(setup, "compiled")
+    compiled = _engine(setup, "compiled", settle)
     extra = {}
     ref = None
     if have("scipy"):
         ref = ScipyReferenceStep(setup)
+        ref.y[...] = compiled.y  # from the same state
         ref.step()
         extra["scipy"] = lambda: [ref.step() for _ in range(steps)]
     before = (compiled.stats["cg_iterations"], compiled.steps)
@@ -213,7 +220,7 @@ def run(smoke: bool = False) -> str:
     if ref is not None:
         rows.append([label, "scipy.sparse reference (Jacobi PCG)", ref_ms, ref_its, "1", ""])
     numpy_setup = load(cloth_scene(small), text=True)
-    numpy_stepper = _engine(numpy_setup, "numpy")
+    numpy_stepper = _engine(numpy_setup, "numpy", settle)
     before = (numpy_stepper.stats["cg_iterations"], numpy_stepper.steps)
     tn = _per_step(numpy_stepper, 1 if not smoke else 1, 1 if not smoke else 1)
     rows.append(
@@ -235,7 +242,7 @@ def run(smoke: bool = False) -> str:
         for threads in sorted({1, cores}):
             big = load(cloth_scene(large, cg_tol=tol), text=True)
             big.threads = threads
-            runs[threads] = _engine(big, "compiled")
+            runs[threads] = _engine(big, "compiled", settle)
         before = {k: (st.stats["cg_iterations"], st.steps) for k, st in runs.items()}
         tb = wall_interleaved(
             {k: (lambda st=st: st.advance(steps)) for k, st in runs.items()}, rounds

@@ -1,6 +1,7 @@
 """The multigrid solve's fine level over threads (compiled, numba, ``parallel``): the two
 smoothing sweeps, the restriction and the prolongation of the fine level, the operator product
-and the vector updates of conjugate gradients, for the scenes the multigrid runs (from
+and the vector updates of conjugate gradients, the product A X of the set-up and of the
+prolongator's minimization (:mod:`particlesim.fast.implicit_prolongator`), for the scenes the multigrid runs (from
 :data:`~particlesim.fast.implicit_hierarchy.MULTIGRID_MIN` particles; the small scenes keep
 the serial code, where starting threads would cost more than it saves).
 
@@ -340,3 +341,60 @@ def _spring(offd, sp_i, sp_j, e, p, out, wa, wb):  # pragma: no cover - compiled
         o0, o1, o2 = offd[e, r, 0], offd[e, r, 1], offd[e, r, 2]
         out[a, r] -= wa * (o0 * pb0 + o1 * pb1 + o2 * pb2)
         out[b, r] -= wb * (o0 * pa0 + o1 * pa1 + o2 * pa2)
+
+
+@_inner
+def a_times_range(hi, hb, src, dst, e0, e1, t, r0):  # pragma: no cover - compiled
+    """W = A X for the operator entries e0..e1-1 (whole rows) of the level whose first row is
+    r0, X with P's pattern
+    (blocks ``src[f]`` for every P entry f), into ``dst[w]`` for every W entry w those rows
+    have; ``t``: the position in W_IDX of entry e0's first pair (see the W_* slots of
+    :mod:`particlesim.fast.implicit_hierarchy`). Each block of A once, times every entry of
+    X in its column's row."""
+    o_a_col = hi[6]
+    o_p_ptr = hi[14]
+    o_w_idx = hi[24]
+    for e in range(e0, e1):
+        j = r0 + hi[o_a_col + e]
+        a00, a01, a02 = hb[e, 0, 0], hb[e, 0, 1], hb[e, 0, 2]
+        a10, a11, a12 = hb[e, 1, 0], hb[e, 1, 1], hb[e, 1, 2]
+        a20, a21, a22 = hb[e, 2, 0], hb[e, 2, 1], hb[e, 2, 2]
+        for f in range(hi[o_p_ptr + j], hi[o_p_ptr + j + 1]):
+            w = hi[o_w_idx + t]
+            t += 1
+            pf = src[f]
+            wb = dst[w if w >= 0 else -1 - w]
+            for c in range(3):
+                q0, q1, q2 = pf[0, c], pf[1, c], pf[2, c]
+                y0 = a00 * q0 + a01 * q1 + a02 * q2
+                y1 = a10 * q0 + a11 * q1 + a12 * q2
+                y2 = a20 * q0 + a21 * q1 + a22 * q2
+                if w < 0:
+                    wb[0, c], wb[1, c], wb[2, c] = y0, y1, y2
+                else:
+                    wb[0, c] += y0
+                    wb[1, c] += y1
+                    wb[2, c] += y2
+
+
+@_inner
+def _a_times_chunk(hi, hb, src, dst, q):  # pragma: no cover - compiled
+    """Chunk q of the fine rows of W = A X (see :func:`a_times_range`)."""
+    o_a_ptr = hi[4]
+    o_a_col = hi[6]
+    o_p_ptr = hi[14]
+    n = hi[hi[2] + 1]
+    i0, i1 = _range(q, CHUNKS, n)
+    t = hi[hi[22]]  # W_OFF of the fine level, then every pair of the rows before i0
+    for e in range(hi[o_a_ptr], hi[o_a_ptr + i0]):
+        j = hi[o_a_col + e]
+        t += hi[o_p_ptr + j + 1] - hi[o_p_ptr + j]
+    a_times_range(hi, hb, src, dst, hi[o_a_ptr + i0], hi[o_a_ptr + i1], t, 0)
+
+
+@_par()
+def fine_a_times(hi, hb, src, dst):  # pragma: no cover - compiled
+    """W = A X on the fine level by chunks of rows (each W entry written by its row's
+    chunk alone: the same results for every thread count)."""
+    for q in prange(CHUNKS):
+        _a_times_chunk(hi, hb, src, dst, q)

@@ -27,6 +27,8 @@ from typing import Any
 import numba
 import numpy as np
 
+from particlesim.fast.implicit_parallel import a_times_range, fine_a_times
+
 # as implicit_precondition: cached, IEEE division, fused multiply-adds without reassociation
 _opts = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
 _opts["fastmath"] = {"contract"}
@@ -40,37 +42,16 @@ REFRESH = 8  # linearizations that share one minimized prolongator
 @_inner
 def a_times(hi, hb, lev, src, dst):  # pragma: no cover - compiled
     """W = A_lev X for X with P's pattern (blocks ``src[f]`` for every P entry f of the level)
-    into ``dst[w]`` for every W entry w: each block of A once, times every entry of X in its
-    column's row (see the W_* slots of :mod:`particlesim.fast.implicit_hierarchy`)."""
+    into ``dst[w]`` for every W entry w (see
+    :func:`~particlesim.fast.implicit_parallel.a_times_range`); the fine level's over
+    threads."""
+    if lev == 0:
+        fine_a_times(hi, hb, src, dst)
+        return
     o_row_off = hi[2]
     o_a_ptr = hi[4]
-    o_a_col = hi[6]
-    o_p_ptr = hi[14]
-    o_w_off = hi[22]
-    o_w_idx = hi[24]
     r0, r1 = hi[o_row_off + lev], hi[o_row_off + lev + 1]
-    t = hi[o_w_off + lev]
-    for e in range(hi[o_a_ptr + r0], hi[o_a_ptr + r1]):
-        j = r0 + hi[o_a_col + e]
-        a00, a01, a02 = hb[e, 0, 0], hb[e, 0, 1], hb[e, 0, 2]
-        a10, a11, a12 = hb[e, 1, 0], hb[e, 1, 1], hb[e, 1, 2]
-        a20, a21, a22 = hb[e, 2, 0], hb[e, 2, 1], hb[e, 2, 2]
-        for f in range(hi[o_p_ptr + j], hi[o_p_ptr + j + 1]):
-            w = hi[o_w_idx + t]
-            t += 1
-            pf = src[f]
-            wb = dst[w if w >= 0 else -1 - w]
-            for c in range(3):
-                q0, q1, q2 = pf[0, c], pf[1, c], pf[2, c]
-                y0 = a00 * q0 + a01 * q1 + a02 * q2
-                y1 = a10 * q0 + a11 * q1 + a12 * q2
-                y2 = a20 * q0 + a21 * q1 + a22 * q2
-                if w < 0:
-                    wb[0, c], wb[1, c], wb[2, c] = y0, y1, y2
-                else:
-                    wb[0, c] += y0
-                    wb[1, c] += y1
-                    wb[2, c] += y2
+    a_times_range(hi, hb, src, dst, hi[o_a_ptr + r0], hi[o_a_ptr + r1], hi[hi[22] + lev], r0)
 
 
 @_inner
@@ -108,11 +89,10 @@ def _inner_product(u, v, m):  # pragma: no cover - compiled
 
 
 @_inner
-def energy_prolongator(hi, hb, p, work, iterations):  # pragma: no cover - compiled
-    """The fine level's prolongator into ``p`` (the fine P entries' blocks) from the fine
-    operator's blocks in ``hb`` (A's symmetric part, written by the set-up); ``work``: 4 fine
-    P entries' blocks of scratch, and the W blocks of ``hb`` are overwritten (the set-up
-    writes them afterwards)."""
+def energy_prolongator(hi, hb, out, iterations):  # pragma: no cover - compiled
+    """The fine level's prolongator into ``out`` (the fine P entries' blocks) from the fine
+    operator's blocks in ``hb`` (A's symmetric part, written by the set-up); the W blocks of
+    ``hb`` are overwritten (the set-up writes them afterwards)."""
     o_meta = hi[0]
     rows, entries, np_ = hi[o_meta + 1], hi[o_meta + 2], hi[o_meta + 3]
     o_row_off = hi[2]
@@ -124,10 +104,11 @@ def energy_prolongator(hi, hb, p, work, iterations):  # pragma: no cover - compi
     o_wb = entries + rows + np_
     n = hi[o_row_off + 1]
     m = hi[o_p_ptr + n]
-    res = work[0:m]
-    z = work[m : 2 * m]
-    d = work[2 * m : 3 * m]
-    ad = work[3 * m : 4 * m]
+    p = np.empty((m, 3, 3))
+    res = np.empty((m, 3, 3))
+    z = np.empty((m, 3, 3))
+    d = np.empty((m, 3, 3))
+    ad = np.empty((m, 3, 3))
     wb = hb[o_wb:]
     gw = np.empty((n, 3))  # 1 / each scalar row's Gershgorin bound sum_j |A_rj|
     for i in range(n):
@@ -163,7 +144,7 @@ def energy_prolongator(hi, hb, p, work, iterations):  # pragma: no cover - compi
                         z[f, r, c] = g * res[f, r, c]
                         rz += res[f, r, c] * z[f, r, c]
         if not rz > 0.0:
-            return
+            break
         beta = rz / rz_old if it > 0 else 0.0
         rz_old = rz
         for f in range(m):
@@ -180,13 +161,17 @@ def energy_prolongator(hi, hb, p, work, iterations):  # pragma: no cover - compi
         _keep_translations(hi, ad, n)
         dad = _inner_product(d, ad, m)
         if not dad > 0.0:
-            return
+            break
         alpha = rz / dad
         for f in range(m):
             for r in range(3):
                 for c in range(3):
                     p[f, r, c] += alpha * d[f, r, c]
                     res[f, r, c] -= alpha * ad[f, r, c]
+    for f in range(m):
+        for r in range(3):
+            for c in range(3):
+                out[f, r, c] = p[f, r, c]
 
 
 @_inner
@@ -205,7 +190,7 @@ def fine_prolongator(hi, hb, ct_i, ct_n, ct_s):  # pragma: no cover - compiled
     m = hi[o_p_ptr + n]
     kept = hb[o_ps : o_ps + m]
     if hb[o_ps + m, 0, 0] <= 0.0:
-        energy_prolongator(hi, hb, kept, np.empty((4 * m, 3, 3)), ITERATIONS)
+        energy_prolongator(hi, hb, kept, ITERATIONS)
         hb[o_ps + m, 0, 0] = REFRESH
     hb[o_ps + m, 0, 0] -= 1.0
     for f in range(m):
