@@ -12,7 +12,9 @@ Both sides step the same cloth from the same state, the reference advancing its 
 the same number of steps, in the same process, interleaved (CPU time, medians; the 32 x 32
 solve is serial, like scipy's). Every cloth is timed after its first second (``SETTLE``
 steps, untimed): it falls from rest, flat and unstretched, and the solves are easy then (the
-64 x 64 one takes a third of the iterations a step it takes swinging afterwards). particlesim runs with ``cg_tol = 1e-8`` like the reference. The
+64 x 64 one takes a third of the iterations a step it takes swinging afterwards). The 64 x 64
+cloth is timed twice: in its first swing (from step 62), the hardest solves of its run, and
+after 10 s (``LATE`` steps), its swing damped, hanging stretched. particlesim runs with ``cg_tol = 1e-8`` like the reference. The
 64 x 64 cloth's multigrid solve runs over threads: it is timed in wall time, on one thread and
 on every core this process may use, interleaved (its results do not depend on the thread
 count). ``python -m benchmarks.bench_cloth [--smoke]``.
@@ -33,6 +35,7 @@ K_SPRING = 2000.0
 C_SPRING = 0.5
 K_ANCHOR = 1.0e4
 SETTLE = 60  # steps (1 s) before the cloths are timed: the fall from rest, then the swing
+LATE = 600  # steps (10 s) before the large cloth is timed once more, its swing damped
 
 
 def cloth_scene(n: int, solver: str = "backward_euler", cg_tol: float = 1e-8) -> str:
@@ -188,6 +191,7 @@ def run(smoke: bool = False) -> str:
     small, large = (6, 8) if smoke else (32, 64)
     steps, rounds = (2, 1) if smoke else (10, 5)
     settle = 2 if smoke else SETTLE
+    late = settle + 4 if smoke else LATE
     rows: list[list[object]] = []
     # target 1: small x small cloth against the scipy.sparse reference, and the numpy engine
     setup = load(cloth_scene(small), text=True)
@@ -243,27 +247,35 @@ def run(smoke: bool = False) -> str:
             big = load(cloth_scene(large, cg_tol=tol), text=True)
             big.threads = threads
             runs[threads] = _engine(big, "compiled", settle)
-        before = {k: (st.stats["cg_iterations"], st.steps) for k, st in runs.items()}
-        tb = wall_interleaved(
-            {k: (lambda st=st: st.advance(steps)) for k, st in runs.items()}, rounds
-        )
         springs = len(big.system.forces[1].i)
-        shown = set()
-        for threads, st in runs.items():
-            if st.threads in shown:  # a serial solve (small smoke cloth) on both
-                continue
-            shown.add(st.threads)
-            ms = 1e3 * tb[threads] / steps
-            rows.append(
-                [
-                    f"{large}x{large} cloth ({large * large} particles, {springs} springs)",
-                    f"backward_euler, compiled, cg_tol {tol:g}, {_threads(st)} (wall time)",
-                    ms,
-                    _its(st, before[threads]),
-                    f"{ms / 16.7:.2f}x real time",
-                    "<= 16.7 ms",
-                ]
+        # twice: in the cloth's first swing, and once it has settled (the swing damped)
+        for when, upto in (("swinging", None), ("settled", late)):
+            if upto is not None:
+                for st in runs.values():
+                    st.advance(upto - st.steps)
+            before = {k: (st.stats["cg_iterations"], st.steps) for k, st in runs.items()}
+            first = next(iter(runs.values())).steps + 1
+            tb = wall_interleaved(
+                {k: (lambda st=st: st.advance(steps)) for k, st in runs.items()}, rounds
             )
+            last = next(iter(runs.values())).steps
+            shown = set()
+            for threads, st in runs.items():
+                if st.threads in shown:  # a serial solve (small smoke cloth) on both
+                    continue
+                shown.add(st.threads)
+                ms = 1e3 * tb[threads] / steps
+                rows.append(
+                    [
+                        f"{large}x{large} cloth ({large * large} particles, {springs} "
+                        f"springs), {when} (steps {first}-{last})",
+                        f"backward_euler, compiled, cg_tol {tol:g}, {_threads(st)} (wall time)",
+                        ms,
+                        _its(st, before[threads]),
+                        f"{ms / 16.7:.2f}x real time",
+                        "<= 16.7 ms",
+                    ]
+                )
     # no target: the bundled cloth.yaml at large x large, draping over its sphere (its
     # contacts held in the solve: more solves a step, the multigrid set up for the filtered
     # system), wall time on every core, timed once the drape has begun
