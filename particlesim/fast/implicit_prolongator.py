@@ -26,14 +26,18 @@ from typing import Any
 
 import numba
 import numpy as np
+from numba import prange
 
-from particlesim.fast.implicit_parallel import a_times_range, fine_a_times
+from particlesim.fast.implicit_parallel import CHUNKS, PRANGE_ONLY, a_times_range, fine_a_times
 
 # as implicit_precondition: cached, IEEE division, fused multiply-adds without reassociation
 _opts = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
 _opts["fastmath"] = {"contract"}
 _njit: Any = numba.njit
 _inner = _njit(no_cpython_wrapper=True, no_cfunc_wrapper=True, **_opts)
+# the minimization's steps over threads by chunks of rows, sums added chunk by chunk in order
+# (the same results for every thread count; see implicit_parallel)
+_par = _njit(parallel=dict(PRANGE_ONLY), **_opts)
 
 ITERATIONS = 8  # CG steps of the minimization (measured: see benchmarks/README.md)
 REFRESH = 8  # linearizations that share one minimized prolongator
@@ -79,13 +83,117 @@ def _keep_translations(hi, u, n):  # pragma: no cover - compiled
 
 
 @_inner
-def _inner_product(u, v, m):  # pragma: no cover - compiled
+def _rows(hi, q):  # pragma: no cover - compiled
+    """Chunk q of the fine rows: (first row, row after its last)."""
+    n = hi[hi[2] + 1]
+    return (q * n) // CHUNKS, ((q + 1) * n) // CHUNKS
+
+
+@_inner
+def _scale_rows(hi, gw, res, z, q):  # pragma: no cover - compiled
+    """z = G^-1 res on chunk q's rows (gw: 1 / each scalar row's Gershgorin bound); returns
+    res . z there."""
+    o_p_ptr = hi[14]
+    i0, i1 = _rows(hi, q)
     acc = 0.0
-    for f in range(m):
+    for i in range(i0, i1):
+        g0, g1, g2 = gw[i, 0], gw[i, 1], gw[i, 2]
+        for f in range(hi[o_p_ptr + i], hi[o_p_ptr + i + 1]):
+            for c in range(3):
+                a0, a1, a2 = res[f, 0, c], res[f, 1, c], res[f, 2, c]
+                z[f, 0, c], z[f, 1, c], z[f, 2, c] = g0 * a0, g1 * a1, g2 * a2
+                acc += g0 * a0 * a0 + g1 * a1 * a1 + g2 * a2 * a2
+    return acc
+
+
+@_inner
+def _direction_rows(hi, z, d, beta, first, q):  # pragma: no cover - compiled
+    """d = z (the first direction) or z + beta d on chunk q's rows."""
+    o_p_ptr = hi[14]
+    i0, i1 = _rows(hi, q)
+    for f in range(hi[o_p_ptr + i0], hi[o_p_ptr + i1]):
         for r in range(3):
             for c in range(3):
-                acc += u[f, r, c] * v[f, r, c]
+                d[f, r, c] = z[f, r, c] if first else z[f, r, c] + beta * d[f, r, c]
+
+
+@_inner
+def _project_rows(hi, wb, ad, d, q):  # pragma: no cover - compiled
+    """ad = (A d) on P's pattern (gathered from W = A d in ``wb``), projected (each row's
+    mean block subtracted: see :func:`_keep_translations`), on chunk q's rows; returns
+    d . ad there."""
+    o_p_ptr = hi[14]
+    o_pw = hi[44]
+    i0, i1 = _rows(hi, q)
+    acc = 0.0
+    for i in range(i0, i1):
+        f0, f1 = hi[o_p_ptr + i], hi[o_p_ptr + i + 1]
+        if f1 - f0 < 2:
+            for f in range(f0, f1):
+                for r in range(3):
+                    for c in range(3):
+                        ad[f, r, c] = 0.0
+            continue
+        g = 1.0 / (f1 - f0)
+        for r in range(3):
+            for c in range(3):
+                mean = 0.0
+                for f in range(f0, f1):
+                    mean += wb[hi[o_pw + f], r, c]
+                mean *= g
+                for f in range(f0, f1):
+                    v = wb[hi[o_pw + f], r, c] - mean
+                    ad[f, r, c] = v
+                    acc += d[f, r, c] * v
     return acc
+
+
+@_inner
+def _update_rows(hi, p, res, d, ad, alpha, q):  # pragma: no cover - compiled
+    """p += alpha d, res -= alpha ad on chunk q's rows."""
+    o_p_ptr = hi[14]
+    i0, i1 = _rows(hi, q)
+    for f in range(hi[o_p_ptr + i0], hi[o_p_ptr + i1]):
+        for r in range(3):
+            for c in range(3):
+                p[f, r, c] += alpha * d[f, r, c]
+                res[f, r, c] -= alpha * ad[f, r, c]
+
+
+@_inner
+def _total(part):  # pragma: no cover - compiled
+    acc = 0.0
+    for q in range(part.shape[0]):
+        acc += part[q]
+    return acc
+
+
+@_par
+def _scaled(hi, gw, res, z):  # pragma: no cover - compiled
+    part = np.zeros(CHUNKS)
+    for q in prange(CHUNKS):
+        part[q] = _scale_rows(hi, gw, res, z, q)
+    return _total(part)
+
+
+@_par
+def _direction(hi, z, d, beta, first):  # pragma: no cover - compiled
+    for q in prange(CHUNKS):
+        _direction_rows(hi, z, d, beta, first, q)
+
+
+@_par
+def _projected(hi, wb, ad, d):  # pragma: no cover - compiled
+    part = np.zeros(CHUNKS)
+    for q in prange(CHUNKS):
+        part[q] = _project_rows(hi, wb, ad, d, q)
+    return _total(part)
+
+
+@_par
+def _update(hi, p, res, d, ad, alpha):  # pragma: no cover - compiled
+    for q in prange(CHUNKS):
+        _update_rows(hi, p, res, d, ad, alpha, q)
 
 
 @_inner
@@ -100,7 +208,6 @@ def energy_prolongator(hi, hb, out, iterations):  # pragma: no cover - compiled
     o_p_ptr = hi[14]
     o_pa = hi[18]
     o_pdiag = hi[20]
-    o_pw = hi[44]
     o_wb = entries + rows + np_
     n = hi[o_row_off + 1]
     m = hi[o_p_ptr + n]
@@ -135,39 +242,18 @@ def energy_prolongator(hi, hb, out, iterations):  # pragma: no cover - compiled
     rz_old = 1.0
     for it in range(iterations):
         # z = G^-1 res (a row scaling keeps the constraint), then the direction d = z + beta d
-        rz = 0.0
-        for i in range(n):
-            for r in range(3):
-                g = gw[i, r]
-                for f in range(hi[o_p_ptr + i], hi[o_p_ptr + i + 1]):
-                    for c in range(3):
-                        z[f, r, c] = g * res[f, r, c]
-                        rz += res[f, r, c] * z[f, r, c]
+        rz = _scaled(hi, gw, res, z)
         if not rz > 0.0:
             break
         beta = rz / rz_old if it > 0 else 0.0
         rz_old = rz
-        for f in range(m):
-            for r in range(3):
-                for c in range(3):
-                    d[f, r, c] = z[f, r, c] + beta * d[f, r, c] if it > 0 else z[f, r, c]
+        _direction(hi, z, d, beta, it == 0)
         # A d restricted to the pattern (gathered from W = A d), projected
         a_times(hi, hb, 0, d, wb)
-        for f in range(m):
-            w = hi[o_pw + f]
-            for r in range(3):
-                for c in range(3):
-                    ad[f, r, c] = wb[w, r, c]
-        _keep_translations(hi, ad, n)
-        dad = _inner_product(d, ad, m)
+        dad = _projected(hi, wb, ad, d)
         if not dad > 0.0:
             break
-        alpha = rz / dad
-        for f in range(m):
-            for r in range(3):
-                for c in range(3):
-                    p[f, r, c] += alpha * d[f, r, c]
-                    res[f, r, c] -= alpha * ad[f, r, c]
+        _update(hi, p, res, d, ad, rz / dad)
     for f in range(m):
         for r in range(3):
             for c in range(3):
