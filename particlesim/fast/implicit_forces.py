@@ -92,74 +92,21 @@ def forces(
 
 
 @_jit
-def elastic_product(x, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_r, dx, out):  # pragma: no cover
-    """out (d, n) = K_el dx: the conservative stiffness alone (exact), for the numerical
-    damping of backward Euler."""
-    d, n = x.shape
-    for c in range(d):
-        for i in range(n):
-            out[c, i] = 0.0
-    for a in range(an_i.shape[0]):
-        i = an_i[a]
-        s2 = 0.0
-        ud = 0.0
-        for c in range(d):
-            l = x[c, i] - an_p[c, a]
-            s2 += l * l
-            ud += l * dx[c, i]
-        dist = math.sqrt(s2)
-        if an_r[a] == 0.0 or dist == 0.0:
-            for c in range(d):
-                out[c, i] -= an_k[a] * dx[c, i]
-        else:
-            t = 1.0 - an_r[a] / dist
-            ud /= dist
-            for c in range(d):
-                u = (x[c, i] - an_p[c, a]) / dist
-                out[c, i] -= an_k[a] * (t * dx[c, i] + (1.0 - t) * u * ud)
-    # springs, in three components whatever d (the missing ones 0), straight-line code
-    for p in range(sp_i.shape[0]):
-        a, b = sp_i[p], sp_j[p]
-        l0 = x[0, a] - x[0, b]
-        l1 = x[1, a] - x[1, b] if d > 1 else 0.0
-        l2 = x[2, a] - x[2, b] if d > 2 else 0.0
-        q0 = dx[0, a] - dx[0, b]
-        q1 = dx[1, a] - dx[1, b] if d > 1 else 0.0
-        q2 = dx[2, a] - dx[2, b] if d > 2 else 0.0
-        dist = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
-        safe = dist if dist > 0 else 1.0
-        t = 1.0 - sp_r[p] / safe
-        u0, u1, u2 = l0 / safe, l1 / safe, l2 / safe
-        ud = u0 * q0 + u1 * q1 + u2 * q2
-        kk = sp_k[p]
-        f0 = -kk * (t * q0 + (1.0 - t) * u0 * ud)
-        out[0, a] += f0
-        out[0, b] -= f0
-        if d > 1:
-            f1 = -kk * (t * q1 + (1.0 - t) * u1 * ud)
-            out[1, a] += f1
-            out[1, b] -= f1
-        if d > 2:
-            f2 = -kk * (t * q2 + (1.0 - t) * u2 * ud)
-            out[2, a] += f2
-            out[2, b] -= f2
-
-
-@_jit
-def definite_excess(x, v, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, w):
+def stiffness_forms(x, v, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, w, definite):
     # pragma: no cover - compiled
-    """w^T (K - K_def) w for w (d, n): how much the definite Jacobian (see
+    """(w^T K_el w, w^T (K - K_def) w) for w (d, n) at (x, v), in one pass over the anchors
+    and springs: the conservative stiffness alone (exact), for backward Euler's numerical
+    damping, and, when ``definite``, how much the definite Jacobian (see
     :func:`~particlesim.fast.implicit_operator.assemble`) leaves out of the exact position
-    Jacobian K at (x, v): the transverse stiffness of compressed springs and anchors, and the
-    dampers' position derivative. Backward Euler books h^2 times it, at w = v1, as numerical
-    dissipation: its step with the definite Jacobian loses that energy beyond the exact
-    linearization's."""
+    Jacobian K (the transverse stiffness of compressed springs and anchors, and the dampers'
+    position derivative), else 0. Backward Euler books h^2 times the second, at w = v1, as
+    numerical dissipation: its step with the definite Jacobian loses that energy beyond the
+    exact linearization's."""
     d, n = x.shape
-    total = 0.0
+    elastic = 0.0
+    excess = 0.0
     for a in range(an_i.shape[0]):
         i = an_i[a]
-        if an_r[a] == 0.0:
-            continue
         s2 = 0.0
         ud = 0.0
         ww = 0.0
@@ -169,20 +116,20 @@ def definite_excess(x, v, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, 
             ud += l * w[c, i]
             ww += w[c, i] * w[c, i]
         dist = math.sqrt(s2)
-        if dist == 0.0:
+        if an_r[a] == 0.0 or dist == 0.0:
+            elastic -= an_k[a] * ww
             continue
         t = 1.0 - an_r[a] / dist
         ud /= dist
-        if t < 0.0:
-            total -= an_k[a] * t * (ww - ud * ud)
+        elastic -= an_k[a] * (t * ww + (1.0 - t) * ud * ud)
+        if definite and t < 0.0:
+            excess -= an_k[a] * t * (ww - ud * ud)
+    # springs, in three components whatever d (the missing ones 0), straight-line code
     for p in range(sp_i.shape[0]):
         a, b = sp_i[p], sp_j[p]
         l0 = x[0, a] - x[0, b]
         l1 = x[1, a] - x[1, b] if d > 1 else 0.0
         l2 = x[2, a] - x[2, b] if d > 2 else 0.0
-        r0 = v[0, a] - v[0, b]
-        r1 = v[1, a] - v[1, b] if d > 1 else 0.0
-        r2 = v[2, a] - v[2, b] if d > 2 else 0.0
         q0 = w[0, a] - w[0, b]
         q1 = w[1, a] - w[1, b] if d > 1 else 0.0
         q2 = w[2, a] - w[2, b] if d > 2 else 0.0
@@ -190,14 +137,21 @@ def definite_excess(x, v, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, 
         safe = dist if dist > 0 else 1.0
         u0, u1, u2 = l0 / safe, l1 / safe, l2 / safe
         uq = u0 * q0 + u1 * q1 + u2 * q2
-        perp = q0 * q0 + q1 * q1 + q2 * q2 - uq * uq  # |q_perp|^2
+        qq = q0 * q0 + q1 * q1 + q2 * q2
         t = 1.0 - sp_r[p] / safe
+        elastic -= sp_k[p] * (t * qq + (1.0 - t) * uq * uq)
+        if not definite:
+            continue
+        perp = qq - uq * uq  # |q_perp|^2
         if t < 0.0:
-            total -= sp_k[p] * t * perp
+            excess -= sp_k[p] * t * perp
         cc = sp_c[p]
         if cc != 0.0:
+            r0 = v[0, a] - v[0, b]
+            r1 = v[1, a] - v[1, b] if d > 1 else 0.0
+            r2 = v[2, a] - v[2, b] if d > 2 else 0.0
             rate = u0 * r0 + u1 * r1 + u2 * r2
             # l_dot . q_perp
             lq = r0 * (q0 - u0 * uq) + r1 * (q1 - u1 * uq) + r2 * (q2 - u2 * uq)
-            total -= cc / safe * (rate * perp + uq * lq)
-    return total
+            excess -= cc / safe * (rate * perp + uq * lq)
+    return elastic, excess

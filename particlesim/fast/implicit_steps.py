@@ -14,7 +14,7 @@ import numba
 import numpy as np
 
 from particlesim.fast.implicit_cg import pcg
-from particlesim.fast.implicit_forces import definite_excess, elastic_product, forces
+from particlesim.fast.implicit_forces import forces, stiffness_forms
 from particlesim.fast.implicit_operator import assemble
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
@@ -203,17 +203,12 @@ def backward_euler_steps(
                 total += x1 + v1
         if not math.isfinite(total):
             return step, 1
-        elastic_product(x0, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_r, out[1], kin)
-        v1k = 0.0
-        for c in range(d):
-            for i in range(n):
-                v1k += out[1, c, i] * kin[c, i]
-        lost = 0.5 * kinetic - 0.5 * hk * hk * v1k
-        if definite:  # what the definite Jacobian's step lost beyond the exact one's
-            excess = definite_excess(
-                x0, v0, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, out[1]
-            )
-            lost += hk * hk * excess
+        # v1^T K_el v1, and (definite) what the definite Jacobian's step lost beyond the
+        # exact one's
+        v1k, excess = stiffness_forms(
+            x0, v0, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, out[1], definite
+        )
+        lost = 0.5 * kinetic - 0.5 * hk * hk * v1k + hk * hk * excess
         if math.isfinite(lost):
             energy[1] += lost
         if track:  # the dissipative power at the end state (F is scratch here)
