@@ -234,11 +234,12 @@ def fine_up(hi, hb, hv, r, s, o_dinv, o_pb, n1):  # pragma: no cover - compiled
     part = np.zeros(parts)
     for q in prange(parts):
         part[q] = _up_interior(hi, hb, r, s, o_dinv, q)
-    return _total(part)
+    return chunk_total(part)
 
 
 @_inner
-def _total(part):  # pragma: no cover - compiled
+def chunk_total(part):  # pragma: no cover - compiled
+    """The sum of the parts' partial sums, in part order (the same for every thread count)."""
     total = 0.0
     for q in range(part.shape[0]):
         total += part[q]
@@ -261,7 +262,7 @@ def dot(a, b):  # pragma: no cover - compiled
     for q in prange(CHUNKS):
         i0, i1 = _range(q, CHUNKS, n)
         part[q] = _dot_rows(a, b, i0, i1)
-    return _total(part)
+    return chunk_total(part)
 
 
 @_inner
@@ -283,7 +284,7 @@ def advance(zz, r, p, ap, alpha):  # pragma: no cover - compiled
     for q in prange(CHUNKS):
         i0, i1 = _range(q, CHUNKS, n)
         part[q] = _advance_rows(zz, r, p, ap, alpha, i0, i1)
-    return _total(part)
+    return chunk_total(part)
 
 
 @_inline

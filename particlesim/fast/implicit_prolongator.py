@@ -28,7 +28,13 @@ import numba
 import numpy as np
 from numba import prange
 
-from particlesim.fast.implicit_parallel import CHUNKS, PRANGE_ONLY, a_times_range, fine_a_times
+from particlesim.fast.implicit_parallel import (
+    CHUNKS,
+    PRANGE_ONLY,
+    a_times_range,
+    chunk_total,
+    fine_a_times,
+)
 
 # as implicit_precondition: cached, IEEE division, fused multiply-adds without reassociation
 _opts = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
@@ -56,30 +62,6 @@ def a_times(hi, hb, lev, src, dst):  # pragma: no cover - compiled
     o_a_ptr = hi[4]
     r0, r1 = hi[o_row_off + lev], hi[o_row_off + lev + 1]
     a_times_range(hi, hb, src, dst, hi[o_a_ptr + r0], hi[o_a_ptr + r1], hi[hi[22] + lev], r0)
-
-
-@_inner
-def _keep_translations(hi, u, n):  # pragma: no cover - compiled
-    """Project u (P's pattern, the fine rows 0..n-1) onto the matrices whose blocks sum to 0
-    in every row: subtract each row's mean block (the constraint's tangent space)."""
-    o_p_ptr = hi[14]
-    for i in range(n):
-        f0, f1 = hi[o_p_ptr + i], hi[o_p_ptr + i + 1]
-        if f1 - f0 < 2:
-            for f in range(f0, f1):  # one aggregate: the row is T's, fixed
-                for r in range(3):
-                    for c in range(3):
-                        u[f, r, c] = 0.0
-            continue
-        g = 1.0 / (f1 - f0)
-        for r in range(3):
-            for c in range(3):
-                mean = 0.0
-                for f in range(f0, f1):
-                    mean += u[f, r, c]
-                mean *= g
-                for f in range(f0, f1):
-                    u[f, r, c] -= mean
 
 
 @_inner
@@ -119,9 +101,10 @@ def _direction_rows(hi, z, d, beta, first, q):  # pragma: no cover - compiled
 
 @_inner
 def _project_rows(hi, wb, ad, d, q):  # pragma: no cover - compiled
-    """ad = (A d) on P's pattern (gathered from W = A d in ``wb``), projected (each row's
-    mean block subtracted: see :func:`_keep_translations`), on chunk q's rows; returns
-    d . ad there."""
+    """ad = (A d) on P's pattern (gathered from W = A d in ``wb``), projected onto the
+    matrices whose blocks sum to 0 in every row (the constraint's tangent space: each row's
+    mean block subtracted; a row of one aggregate is T's, fixed: 0), on chunk q's rows;
+    returns d . ad there."""
     o_p_ptr = hi[14]
     o_pw = hi[44]
     i0, i1 = _rows(hi, q)
@@ -160,20 +143,12 @@ def _update_rows(hi, p, res, d, ad, alpha, q):  # pragma: no cover - compiled
                 res[f, r, c] -= alpha * ad[f, r, c]
 
 
-@_inner
-def _total(part):  # pragma: no cover - compiled
-    acc = 0.0
-    for q in range(part.shape[0]):
-        acc += part[q]
-    return acc
-
-
 @_par
 def _scaled(hi, gw, res, z):  # pragma: no cover - compiled
     part = np.zeros(CHUNKS)
     for q in prange(CHUNKS):
         part[q] = _scale_rows(hi, gw, res, z, q)
-    return _total(part)
+    return chunk_total(part)
 
 
 @_par
@@ -187,7 +162,7 @@ def _projected(hi, wb, ad, d):  # pragma: no cover - compiled
     part = np.zeros(CHUNKS)
     for q in prange(CHUNKS):
         part[q] = _project_rows(hi, wb, ad, d, q)
-    return _total(part)
+    return chunk_total(part)
 
 
 @_par
@@ -206,7 +181,6 @@ def energy_prolongator(hi, hb, out, iterations):  # pragma: no cover - compiled
     o_row_off = hi[2]
     o_a_ptr = hi[4]
     o_p_ptr = hi[14]
-    o_pa = hi[18]
     o_pdiag = hi[20]
     o_wb = entries + rows + np_
     n = hi[o_row_off + 1]
@@ -224,21 +198,19 @@ def energy_prolongator(hi, hb, out, iterations):  # pragma: no cover - compiled
             for e in range(hi[o_a_ptr + i], hi[o_a_ptr + i + 1]):
                 g += abs(hb[e, r, 0]) + abs(hb[e, r, 1]) + abs(hb[e, r, 2])
             gw[i, r] = 1.0 / g if g > 0.0 else 0.0
-    # P = T; the residual -A T restricted to the pattern: A's blocks summed per aggregate
+    # P = T; the residual -A T on the pattern, projected
     for i in range(n):
         fd = hi[o_pdiag + i]
         for f in range(hi[o_p_ptr + i], hi[o_p_ptr + i + 1]):
             for r in range(3):
                 for c in range(3):
                     p[f, r, c] = 1.0 if f == fd and r == c else 0.0
-                    res[f, r, c] = 0.0
-        for e in range(hi[o_a_ptr + i], hi[o_a_ptr + i + 1]):
-            f = hi[o_pa + e]
-            if f >= 0:
-                for r in range(3):
-                    for c in range(3):
-                        res[f, r, c] -= hb[e, r, c]
-    _keep_translations(hi, res, n)
+    a_times(hi, hb, 0, p, wb)
+    _projected(hi, wb, res, p)
+    for f in range(m):
+        for r in range(3):
+            for c in range(3):
+                res[f, r, c] = -res[f, r, c]
     rz_old = 1.0
     for it in range(iterations):
         # z = G^-1 res (a row scaling keeps the constraint), then the direction d = z + beta d
