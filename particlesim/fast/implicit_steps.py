@@ -110,13 +110,14 @@ def backward_euler_steps(
 
     Each solve starts from the last two steps' dv extrapolated linearly (2 dv_1 - dv_2; dv_1
     after one step; 0 at the first), the stopping rule unchanged (relative to the residual of
-    0): ``hist`` (4, d, n) holds dv_1, dv_2 of the steps before this call and receives those
-    after it in [2], [3]; ``known`` (2,) how many of them there are (0, 1, 2), before [0]
-    and after [1] (the caller keeps the second pair once it accepts the steps).
+    0): ``hist`` (4, d, n) holds dv_1, dv_2 of the steps before this call, and [2], [3] are
+    kept up to date with this call's steps (the caller keeps that pair once it accepts the
+    steps); ``known`` (2,) how many of them there are (0, 1, 2), before [0] and after [1].
     """
     _, d, n = y.shape
-    dv1 = hist[0].copy()
-    dv2 = hist[1].copy()
+    dv1, dv2 = hist[2], hist[3]  # the last two steps' dv, this call's once it stepped
+    dv1[...] = hist[0]
+    dv2[...] = hist[1]
     kn = known[0]
     known[1] = 0
     F = np.empty((d, n))
@@ -225,10 +226,6 @@ def backward_euler_steps(
                 dv2[c, i] = dv1[c, i]
                 dv1[c, i] = z[c, i]
         kn = min(kn + 1, 2)
-        for c in range(d):
-            for i in range(n):
-                hist[2, c, i] = dv1[c, i]
-                hist[3, c, i] = dv2[c, i]
         known[1] = kn
     return n_steps, 0
 
