@@ -62,8 +62,10 @@ MULTIGRID_MIN = 1024
     SPR_PTR,  # (CHUNKS + 2,) the springs of each chunk of particles, then the rest
     P_W,  # (fine p entries,) the W entry (i, J) of every fine P entry (i, J) (W's pattern
     # holds P's): A times a matrix of P's pattern, restricted to it, gathered from W
-) = range(23)
-SLOTS = 23
+    W_CHUNK,  # (CHUNKS,) where in W_IDX each chunk of the fine rows starts (their W = A P
+    # over threads)
+) = range(24)
+SLOTS = 24
 PARTS = 4  # the fine level's parts (threads share them; the results do not depend on threads)
 CHUNKS = 4  # the chunks of particles whose springs a product with A takes over threads
 
@@ -262,6 +264,7 @@ def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
     bounds = split_rows(ptr, col)
     pt_ptr, pt_f = np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64)
     p_w = np.zeros(0, dtype=np.int64)
+    w_chunk = np.zeros(CHUNKS, dtype=np.int64)
     spr_ptr = _spring_chunks(n, sp_i, sp_j, free)
     p_ptrs: list[np.ndarray] = []
     p_cols, pas, pdiags = [], [], []
@@ -298,6 +301,8 @@ def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
         c_diag = np.searchsorted(c_row * count + c_col, np.arange(count) * (count + 1))
         if not p_ptrs:  # the fine prolongator's transpose (the restriction, gathered)
             p_w = np.searchsorted(w_row * count + w_col, p_row * count + p_col)
+            pairs = np.concatenate([[0], np.cumsum(np.bincount(a_row[e], minlength=n_l))])
+            w_chunk = pairs[[chunk_range(q, n_l)[0] for q in range(CHUNKS)]]
             pt_ptr = np.zeros(count + 1, dtype=np.int64)
             np.add.at(pt_ptr, p_col + 1, 1)
             pt_ptr = np.cumsum(pt_ptr)
@@ -373,6 +378,7 @@ def build_hierarchy(n: int, sp_i: np.ndarray, sp_j: np.ndarray, free: np.ndarray
             pt_f,
             spr_ptr,
             p_w,
+            w_chunk,
         ]
     )
     return Hierarchy(hi, levels, rows_total, entries, p0, w0, level_rows[-1] if levels > 1 else 0)

@@ -382,14 +382,9 @@ def a_times_range(hi, hb, src, dst, e0, e1, t, r0):  # pragma: no cover - compil
 def _a_times_chunk(hi, hb, src, dst, q):  # pragma: no cover - compiled
     """Chunk q of the fine rows of W = A X (see :func:`a_times_range`)."""
     o_a_ptr = hi[4]
-    o_a_col = hi[6]
-    o_p_ptr = hi[14]
     n = hi[hi[2] + 1]
     i0, i1 = _range(q, CHUNKS, n)
-    t = hi[hi[22]]  # W_OFF of the fine level, then every pair of the rows before i0
-    for e in range(hi[o_a_ptr], hi[o_a_ptr + i0]):
-        j = hi[o_a_col + e]
-        t += hi[o_p_ptr + j + 1] - hi[o_p_ptr + j]
+    t = hi[hi[22]] + hi[hi[46] + q]  # W_OFF of the fine level, then the chunk's W_CHUNK
     a_times_range(hi, hb, src, dst, hi[o_a_ptr + i0], hi[o_a_ptr + i1], t, 0)
 
 
