@@ -344,6 +344,18 @@ def _spring(offd, sp_i, sp_j, e, p, out, wa, wb):  # pragma: no cover - compiled
         out[b, r] -= wb * (o0 * pa0 + o1 * pa1 + o2 * pa2)
 
 
+@_inline
+def put_column(blk, c, y0, y1, y2, first):  # pragma: no cover - compiled
+    """Column c of the 3x3 block ``blk``: (y0, y1, y2) written when ``first`` (a sum's first
+    term: nothing is zeroed before), else added."""
+    if first:
+        blk[0, c], blk[1, c], blk[2, c] = y0, y1, y2
+    else:
+        blk[0, c] += y0
+        blk[1, c] += y1
+        blk[2, c] += y2
+
+
 @_inner
 def a_times_range(hi, hb, src, dst, e0, e1, t, r0):  # pragma: no cover - compiled
     """W = A X for the operator entries e0..e1-1 (whole rows) of the level whose first row is
@@ -370,12 +382,7 @@ def a_times_range(hi, hb, src, dst, e0, e1, t, r0):  # pragma: no cover - compil
                 y0 = a00 * q0 + a01 * q1 + a02 * q2
                 y1 = a10 * q0 + a11 * q1 + a12 * q2
                 y2 = a20 * q0 + a21 * q1 + a22 * q2
-                if w < 0:
-                    wb[0, c], wb[1, c], wb[2, c] = y0, y1, y2
-                else:
-                    wb[0, c] += y0
-                    wb[1, c] += y1
-                    wb[2, c] += y2
+                put_column(wb, c, y0, y1, y2, w < 0)
 
 
 @_inner

@@ -16,7 +16,7 @@ from typing import Any
 import numba
 from numba.extending import overload
 
-from particlesim.fast.implicit_parallel import fine_down, fine_up, prolong
+from particlesim.fast.implicit_parallel import fine_down, fine_up, prolong, put_column
 from particlesim.fast.implicit_prolongator import a_times, fine_prolongator
 from particlesim.fast.implicit_twolevel import cholesky_in_place, coarse_setup, invert_blocks
 from particlesim.fast.implicit_twolevel import precondition as two_level_apply
@@ -216,12 +216,7 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc, ct_i, ct_n, ct_s):  # pragma: no
                         y0 = p00 * q0 + p10 * q1 + p20 * q2
                         y1 = p01 * q0 + p11 * q1 + p21 * q2
                         y2 = p02 * q0 + p12 * q1 + p22 * q2
-                        if ce < 0:
-                            cb[0, c], cb[1, c], cb[2, c] = y0, y1, y2
-                        else:
-                            cb[0, c] += y0
-                            cb[1, c] += y1
-                            cb[2, c] += y2
+                        put_column(cb, c, y0, y1, y2, ce < 0)
         for k in range(hi[o_row_off + lev + 1], hi[o_row_off + lev + 2]):
             for e in range(hi[o_a_ptr + k], hi[o_e_diag + k]):
                 m = hi[o_mirror + e]
