@@ -86,13 +86,17 @@ class Hierarchy:
     coarse: int
 
     def work(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Float work arrays: blocks hb (entries + rows + p + w + fine p + 1, 3, 3) (A,
-        D^-1, P, W, then the fine level's energy-minimized prolongator kept between
-        linearizations and its age, see :mod:`particlesim.fast.implicit_prolongator`),
-        vectors hv (3 rows, 3) (x, b, a residual) and the coarsest level's dense factor
-        (3 coarse, 3 coarse)."""
+        """Float work arrays: blocks hb (entries + rows + p + w + fine p + 1 + packed, 3, 3)
+        (A, D^-1, P, W, then the fine level's energy-minimized prolongator kept between
+        linearizations and its age, see :mod:`particlesim.fast.implicit_prolongator`, then
+        the fine blocks of A packed six numbers each, see
+        :func:`~particlesim.fast.implicit_parallel.packed_couplings`), vectors hv (3 rows,
+        3) (x, b, a residual) and the coarsest level's dense factor (3 coarse, 3 coarse)."""
         fine_p = int(self.hi[2 * P_W + 1] - self.hi[2 * P_W])
-        nb = self.entries + self.rows + self.p_entries + self.w_entries + fine_p + 1
+        n = int(self.hi[self.hi[2 * ROW_OFF] + 1])
+        fine_e = int(self.hi[self.hi[2 * A_PTR] + n])
+        packed = (6 * fine_e + 8) // 9
+        nb = self.entries + self.rows + self.p_entries + self.w_entries + fine_p + 1 + packed
         m = 3 * self.coarse
         return np.zeros((nb, 3, 3)), np.zeros((3 * self.rows, 3)), np.zeros((m, m))
 

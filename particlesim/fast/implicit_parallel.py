@@ -57,14 +57,38 @@ _inline = _njit(inline="always", **_opts)
 
 
 @_inline
-def _minus_couplings(hi, hb, x, o_col, e0, e1, a0, a1, a2):  # pragma: no cover - compiled
-    """(a0, a1, a2) - sum over the fine entries e0..e1-1 of A_ij x_j, the blocks symmetric
-    (six loads a block)."""
+def packed_couplings(hi, hb):  # pragma: no cover - compiled
+    """The fine operator's blocks packed (their upper triangles, six numbers each: entry e's
+    (00, 01, 02, 11, 12, 22) at 6 e .. 6 e + 5), a flat view of the last blocks of ``hb``
+    (see :meth:`~particlesim.fast.implicit_hierarchy.Hierarchy.work`). The blocks are
+    symmetric; the sweeps read these, a third fewer bytes than the 3x3 blocks (a fine sweep
+    pair of the 64 x 64 cloth 0.25 ms with 3x3 blocks, 0.20 packed, one thread)."""
+    o_meta = hi[0]
+    rows, entries, np_, nw = hi[o_meta + 1], hi[o_meta + 2], hi[o_meta + 3], hi[o_meta + 4]
+    n = hi[hi[2] + 1]
+    o = entries + rows + np_ + nw + hi[hi[14] + n] + 1  # after the kept prolongator, its age
+    k = (6 * hi[hi[4] + n] + 8) // 9
+    return hb[o : o + k].reshape(9 * k)
+
+
+@_inline
+def pack_couplings(hi, hb, e0, e1):  # pragma: no cover - compiled
+    """Entries e0..e1-1 of the fine operator (blocks in ``hb``) into their packed copies."""
+    hs = packed_couplings(hi, hb)
+    for e in range(e0, e1):
+        hs[6 * e], hs[6 * e + 1], hs[6 * e + 2] = hb[e, 0, 0], hb[e, 0, 1], hb[e, 0, 2]
+        hs[6 * e + 3], hs[6 * e + 4], hs[6 * e + 5] = hb[e, 1, 1], hb[e, 1, 2], hb[e, 2, 2]
+
+
+@_inline
+def _minus_couplings(hi, hs, x, o_col, e0, e1, a0, a1, a2):  # pragma: no cover - compiled
+    """(a0, a1, a2) - sum over the fine entries e0..e1-1 of A_ij x_j, the blocks symmetric,
+    packed (see :func:`packed_couplings`)."""
     for e in range(e0, e1):
         j = hi[o_col + e]
         x0, x1, x2 = x[j, 0], x[j, 1], x[j, 2]
-        s00, s01, s02 = hb[e, 0, 0], hb[e, 0, 1], hb[e, 0, 2]
-        s11, s12, s22 = hb[e, 1, 1], hb[e, 1, 2], hb[e, 2, 2]
+        s00, s01, s02 = hs[6 * e], hs[6 * e + 1], hs[6 * e + 2]
+        s11, s12, s22 = hs[6 * e + 3], hs[6 * e + 4], hs[6 * e + 5]
         a0 -= s00 * x0 + s01 * x1 + s02 * x2
         a1 -= s01 * x0 + s11 * x1 + s12 * x2
         a2 -= s02 * x0 + s12 * x1 + s22 * x2
@@ -72,16 +96,16 @@ def _minus_couplings(hi, hb, x, o_col, e0, e1, a0, a1, a2):  # pragma: no cover 
 
 
 @_inline
-def _row(hi, hb, x, b, o_ptr, o_col, o_dinv, o_diag, i, zero):  # pragma: no cover - compiled
+def _row(hi, hb, hs, x, b, o_ptr, o_col, o_dinv, o_diag, i, zero):  # pragma: no cover
     """Row i of a block Gauss-Seidel sweep of the fine level,
     x_i = D_i^-1 (b_i - sum_{j != i} A_ij x_j), whose blocks are symmetric (the symmetric part
-    of each spring's coupling): six loads a block, not nine. The diagonal entry splits the
+    of each spring's coupling), read packed from ``hs``. The diagonal entry splits the
     row: the columns before it, then (unless ``zero``: a forward sweep from x = 0, where the
     columns after the diagonal are still 0) those after it."""
     ed = hi[o_diag + i]
-    a0, a1, a2 = _minus_couplings(hi, hb, x, o_col, hi[o_ptr + i], ed, b[i, 0], b[i, 1], b[i, 2])
+    a0, a1, a2 = _minus_couplings(hi, hs, x, o_col, hi[o_ptr + i], ed, b[i, 0], b[i, 1], b[i, 2])
     a0, a1, a2 = _minus_couplings(
-        hi, hb, x, o_col, ed + 1, ed + 1 if zero else hi[o_ptr + i + 1], a0, a1, a2
+        hi, hs, x, o_col, ed + 1, ed + 1 if zero else hi[o_ptr + i + 1], a0, a1, a2
     )
     d = o_dinv + i
     x[i, 0] = hb[d, 0, 0] * a0 + hb[d, 0, 1] * a1 + hb[d, 0, 2] * a2
@@ -90,13 +114,13 @@ def _row(hi, hb, x, b, o_ptr, o_col, o_dinv, o_diag, i, zero):  # pragma: no cov
 
 
 @_inner
-def _sweep(hi, hb, x, b, o_dinv, lo, up, forward, zero):  # pragma: no cover - compiled
+def _sweep(hi, hb, hs, x, b, o_dinv, lo, up, forward, zero):  # pragma: no cover - compiled
     """One block Gauss-Seidel sweep of the fine rows lo..up-1, forward or backward (see
     :func:`_row`)."""
     o_ptr, o_col, o_diag = hi[4], hi[6], hi[8]
     for t in range(up - lo):
         i = lo + t if forward else up - 1 - t
-        _row(hi, hb, x, b, o_ptr, o_col, o_dinv, o_diag, i, zero)
+        _row(hi, hb, hs, x, b, o_ptr, o_col, o_dinv, o_diag, i, zero)
 
 
 @_inner
@@ -106,7 +130,7 @@ def _range(q, parts, n):  # pragma: no cover - compiled
 
 
 @_inner
-def _residual_rows(hi, hb, s, res, lo, up, low, top):  # pragma: no cover - compiled
+def _residual_rows(hi, hs, s, res, lo, up, low, top):  # pragma: no cover - compiled
     """After the forward sweep from 0: the residual of rows lo..up-1 into res, -sum A_ij s_j
     over the columns j visited after row i: those after the diagonal and below ``top`` (a
     separator's own rows: the interior above it was visited before it), and those before
@@ -121,8 +145,8 @@ def _residual_rows(hi, hb, s, res, lo, up, low, top):  # pragma: no cover - comp
         above = ed + 1  # the columns after the diagonal, before ``top``
         while above < hi[o_ptr + i + 1] and hi[o_col + above] < top:
             above += 1
-        a0, a1, a2 = _minus_couplings(hi, hb, s, o_col, first, below, 0.0, 0.0, 0.0)
-        a0, a1, a2 = _minus_couplings(hi, hb, s, o_col, ed + 1, above, a0, a1, a2)
+        a0, a1, a2 = _minus_couplings(hi, hs, s, o_col, first, below, 0.0, 0.0, 0.0)
+        a0, a1, a2 = _minus_couplings(hi, hs, s, o_col, ed + 1, above, a0, a1, a2)
         res[i, 0], res[i, 1], res[i, 2] = a0, a1, a2
 
 
@@ -137,7 +161,8 @@ def _down_interior(hi, hb, r, s, o_dinv, q):  # pragma: no cover - compiled
     for i in range(hi[o_bounds + 2 * q - 1] if q > 0 else 0, hi[o_bounds + 2 * q]):
         s[i, 0] = s[i, 1] = s[i, 2] = 0.0
     fw = q >= 0  # True, as a run-time bool
-    _sweep(hi, hb, s, r, o_dinv, hi[o_bounds + 2 * q], hi[o_bounds + 2 * q + 1], fw, fw)
+    hs = packed_couplings(hi, hb)
+    _sweep(hi, hb, hs, s, r, o_dinv, hi[o_bounds + 2 * q], hi[o_bounds + 2 * q + 1], fw, fw)
 
 
 @_inner
@@ -146,8 +171,9 @@ def _down_separator(hi, hb, r, s, res, o_dinv, q):  # pragma: no cover - compile
     o_bounds = hi[36]
     lo, up = hi[o_bounds + 2 * q + 1], hi[o_bounds + 2 * q + 2]
     fw = q >= 0  # True, as a run-time bool
-    _sweep(hi, hb, s, r, o_dinv, lo, up, fw, not fw)
-    _residual_rows(hi, hb, s, res, lo, up, 0, up)
+    hs = packed_couplings(hi, hb)
+    _sweep(hi, hb, hs, s, r, o_dinv, lo, up, fw, not fw)
+    _residual_rows(hi, hs, s, res, lo, up, 0, up)
 
 
 @_inner
@@ -183,7 +209,7 @@ def fine_down(hi, hb, hv, r, s, o_dinv, o_pb, o_b, o_res, n1):  # pragma: no cov
         _down_separator(hi, hb, r, s, res, o_dinv, q)
     for q in prange(parts):  # interior q's residual: its separator below was visited after it
         lo, up = hi[o_bounds + 2 * q], hi[o_bounds + 2 * q + 1]
-        _residual_rows(hi, hb, s, res, lo, up, lo if q > 0 else 0, n)
+        _residual_rows(hi, packed_couplings(hi, hb), s, res, lo, up, lo if q > 0 else 0, n)
     for q in prange(CHUNKS):
         _gather(hi, hb, res, hv, o_pb, o_b, n1, q)
 
@@ -210,7 +236,7 @@ def _up_interior(hi, hb, r, s, o_dinv, q):  # pragma: no cover - compiled
     o_bounds = hi[36]
     bw = q < 0  # False, as a run-time bool
     lo, up = hi[o_bounds + 2 * q], hi[o_bounds + 2 * q + 1]
-    _sweep(hi, hb, s, r, o_dinv, lo, up, bw, bw)
+    _sweep(hi, hb, packed_couplings(hi, hb), s, r, o_dinv, lo, up, bw, bw)
     acc = 0.0
     for i in range(hi[o_bounds + 2 * q - 1] if q > 0 else 0, up):
         acc += r[i, 0] * s[i, 0] + r[i, 1] * s[i, 1] + r[i, 2] * s[i, 2]
@@ -230,7 +256,7 @@ def fine_up(hi, hb, hv, r, s, o_dinv, o_pb, n1):  # pragma: no cover - compiled
         prolong(hi, hb, s, i0, hv, hi[14], hi[16], o_pb, i0, i1, n1)
     for q in prange(parts - 1):  # the separators
         lo, up = hi[o_bounds + 2 * q + 1], hi[o_bounds + 2 * q + 2]
-        _sweep(hi, hb, s, r, o_dinv, lo, up, bw, bw)
+        _sweep(hi, hb, packed_couplings(hi, hb), s, r, o_dinv, lo, up, bw, bw)
     part = np.zeros(parts)
     for q in prange(parts):
         part[q] = _up_interior(hi, hb, r, s, o_dinv, q)

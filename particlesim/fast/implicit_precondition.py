@@ -16,7 +16,13 @@ from typing import Any
 import numba
 from numba.extending import overload
 
-from particlesim.fast.implicit_parallel import fine_down, fine_up, prolong, put_column
+from particlesim.fast.implicit_parallel import (
+    fine_down,
+    fine_up,
+    pack_couplings,
+    prolong,
+    put_column,
+)
 from particlesim.fast.implicit_prolongator import a_times, fine_prolongator
 from particlesim.fast.implicit_twolevel import cholesky_in_place, coarse_setup, invert_blocks
 from particlesim.fast.implicit_twolevel import precondition as two_level_apply
@@ -140,6 +146,7 @@ def multigrid_setup(diag, offd, hi, hb, hv, lc, ct_i, ct_n, ct_s):  # pragma: no
                     else:
                         hb[ea, r, c] += sym
                         hb[eb, r, c] += sym
+    pack_couplings(hi, hb, 0, hi[o_a_ptr + n])  # the copy the fine sweeps read
     for lev in range(levels):
         r0, r1 = hi[o_row_off + lev], hi[o_row_off + lev + 1]
         for i in range(r0, r1):  # D^-1 by cofactors
