@@ -14,7 +14,8 @@ solve is serial, like scipy's). Every cloth is timed after its first second (``S
 steps, untimed): it falls from rest, flat and unstretched, and the solves are easy then (the
 64 x 64 one takes a third of the iterations a step it takes swinging afterwards). The 64 x 64
 cloth is timed twice: in its first swing (from step 62), the hardest solves of its run, and
-after 10 s (``LATE`` steps), its swing damped, hanging stretched. particlesim runs with ``cg_tol = 1e-8`` like the reference. The
+after 10 s (``LATE`` steps), its swing damped, hanging stretched; the steps in between are
+timed as one run each, so the three rows together cover its first 11 s. particlesim runs with ``cg_tol = 1e-8`` like the reference. The
 64 x 64 cloth's multigrid solve runs over threads: it is timed in wall time, on one thread and
 on every core this process may use, interleaved (its results do not depend on the thread
 count). ``python -m benchmarks.bench_cloth [--smoke]``.
@@ -26,7 +27,15 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks._common import expect_engine, have, interleaved, main, report, wall_interleaved
+from benchmarks._common import (
+    expect_engine,
+    have,
+    interleaved,
+    main,
+    report,
+    wall_interleaved,
+    wall_time,
+)
 from particlesim.build import Setup, load
 from particlesim.implementation import Engine, resolve_threads
 
@@ -191,7 +200,7 @@ def run(smoke: bool = False) -> str:
     small, large = (6, 8) if smoke else (32, 64)
     steps, rounds = (2, 1) if smoke else (10, 5)
     settle = 2 if smoke else SETTLE
-    late = settle + 4 if smoke else LATE
+    late = settle + 1 + steps * (rounds + 1) + 2 if smoke else LATE  # after the swing window
     rows: list[list[object]] = []
     # target 1: small x small cloth against the scipy.sparse reference, and the numpy engine
     setup = load(cloth_scene(small), text=True)
@@ -248,11 +257,32 @@ def run(smoke: bool = False) -> str:
             big.threads = threads
             runs[threads] = _engine(big, "compiled", settle)
         springs = len(big.system.forces[1].i)
-        # twice: in the cloth's first swing, and once it has settled (the swing damped)
+        label = f"{large}x{large} cloth ({large * large} particles, {springs} springs)"
+        # twice: in the cloth's first swing, and once it has settled (the swing damped); the
+        # steps in between timed too (one run each: hundreds of steps), so the three rows
+        # together are the cloth's first 11 s
         for when, upto in (("swinging", None), ("settled", late)):
             if upto is not None:
-                for st in runs.values():
-                    st.advance(upto - st.steps)
+                before = {k: (st.stats["cg_iterations"], st.steps) for k, st in runs.items()}
+                first = next(iter(runs.values())).steps + 1
+                between = {
+                    k: wall_time(lambda st=st, upto=upto: st.advance(upto - st.steps))
+                    for k, st in runs.items()
+                }
+                for threads, st in runs.items():
+                    if threads != cores and st.threads == runs[cores].threads:
+                        continue
+                    ms = 1e3 * between[threads] / (upto - first + 1)
+                    rows.append(
+                        [
+                            f"{label}, in between (steps {first}-{upto}, one run)",
+                            f"backward_euler, compiled, cg_tol {tol:g}, {_threads(st)} (wall time)",
+                            ms,
+                            _its(st, before[threads]),
+                            f"{ms / 16.7:.2f}x real time",
+                            "<= 16.7 ms",
+                        ]
+                    )
             before = {k: (st.stats["cg_iterations"], st.steps) for k, st in runs.items()}
             first = next(iter(runs.values())).steps + 1
             tb = wall_interleaved(
@@ -267,8 +297,7 @@ def run(smoke: bool = False) -> str:
                 ms = 1e3 * tb[threads] / steps
                 rows.append(
                     [
-                        f"{large}x{large} cloth ({large * large} particles, {springs} "
-                        f"springs), {when} (steps {first}-{last})",
+                        f"{label}, {when} (steps {first}-{last})",
                         f"backward_euler, compiled, cg_tol {tol:g}, {_threads(st)} (wall time)",
                         ms,
                         _its(st, before[threads]),
