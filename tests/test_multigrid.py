@@ -397,3 +397,27 @@ def test_backward_euler_starts_cg_from_the_last_steps_extrapolated():
     assert spent["warm"] < 0.9 * spent["cold"]
     v = cold.y[1]
     assert np.abs(warm.y[1] - v).max() <= 1e-6 * np.abs(v).max()
+
+
+def test_the_fine_sweeps_read_the_blocks_of_this_linearization_packed():
+    """The fine level's Gauss-Seidel sweeps read A's blocks packed, six numbers each
+    (fast/implicit_parallel.packed_couplings): the blocks are symmetric, and after every
+    linearization the packed copy holds their upper triangles, not an earlier step's."""
+    from particlesim.fast.implicit_hierarchy import A_PTR, ROW_OFF
+    from particlesim.fast.implicit_parallel import packed_couplings
+
+    _, stepper = swung(16, 30)
+    hi, hb = stepper.hi, stepper.hb
+    n = int(hi[hi[2 * ROW_OFF] + 1])
+    fine = int(hi[hi[2 * A_PTR] + n])  # the fine level's entries: blocks 0 .. fine - 1
+    upper = np.triu_indices(3)
+    before = None
+    for _ in range(2):
+        blocks = hb[:fine]
+        assert np.array_equal(blocks, blocks.transpose(0, 2, 1))
+        packed = packed_couplings(hi, hb)[: 6 * fine].reshape(fine, 6)
+        assert np.array_equal(packed, blocks[:, upper[0], upper[1]])
+        if before is not None:
+            assert not np.array_equal(packed, before)  # a new linearization, repacked
+        before = packed.copy()
+        stepper.advance(1)
