@@ -100,12 +100,21 @@ class Profiler:
         return moved
 
     # -- the report ---------------------------------------------------------------------------
-    def report(self, wall_time_s: float, steps: int, evaluations: int) -> dict[str, Any]:
+    def report(
+        self,
+        wall_time_s: float,
+        steps: int,
+        evaluations: int,
+        phases: Sequence[tuple[str, str, float]] | None = None,
+    ) -> dict[str, Any]:
         """Per effect: calls, seconds, share of the integration time; and per-step figures.
 
         ``other`` is the rest of the integration time: the solver's own vector arithmetic,
         the finite-state checks and recording the frames. ``note`` (None when the breakdown
         is complete) says why the effects show no calls: a compiled stepper ran them fused.
+        ``phases`` (a compiled implicit stepper's, see :meth:`Stepper.phases`): where its
+        kernels' time went, (name, what it covers, seconds), reported as ``phases`` with
+        their shares of the integration time (None: no such breakdown).
         """
         wall = max(wall_time_s, 1e-300)
         effects = [
@@ -129,5 +138,23 @@ class Profiler:
             "steps": steps,
             "evaluations_per_step": evaluations / steps if steps else 0.0,
             "us_per_step": 1e6 * wall_time_s / steps if steps else 0.0,
-            "note": NOT_BROKEN_DOWN if fused else None,
+            "note": (NOT_BROKEN_DOWN + ("; the kernels' phases: below" if phases else ""))
+            if fused
+            else None,
+            "phases": None if phases is None else _phases(phases, wall_time_s),
         }
+
+
+OUTSIDE = "the Python between kernel calls: per-step energy statistics, frames, contacts"
+
+
+def _phases(phases: Sequence[tuple[str, str, float]], wall_time_s: float) -> list[dict[str, Any]]:
+    """The kernel phases as report rows, then the rest of the integration time, outside the
+    kernels."""
+    wall = max(wall_time_s, 1e-300)
+    rest = max(0.0, wall_time_s - sum(sec for _, _, sec in phases))
+    rows = [*phases, ("outside the kernels", OUTSIDE, rest)]
+    return [
+        {"name": name, "covers": covers, "time_s": sec, "share": sec / wall}
+        for name, covers, sec in rows
+    ]

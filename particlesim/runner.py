@@ -312,7 +312,7 @@ def _run(
         )
     evaluations = system.evaluations - evals0
     profile = (
-        setup.profiler.report(outcome.wall_time_s, outcome.steps, evaluations)
+        setup.profiler.report(outcome.wall_time_s, outcome.steps, evaluations, stepper.phases())
         if setup.profiler is not None
         else None
     )

@@ -154,3 +154,45 @@ def test_explain_output_estimate_matches_the_written_file(tmp_path):
     assert estimate["frames"] == summary.frames
     size = (tmp_path / "o" / "trajectory.h5").stat().st_size
     assert 0.7 * size <= estimate["bytes"] <= 1.5 * size
+
+
+def test_profile_times_the_phases_of_a_compiled_implicit_step(tmp_path):
+    """The compiled implicit solvers fuse the effects in one kernel: --profile reports the
+    kernel's phases instead (forces, assembly, the preconditioner's set-up, CG, the energy
+    books, the rest of the kernel, and the Python outside it), which add up to the
+    integration time, and profiling changes no result."""
+    from particlesim.fast.cycles import PHASES
+
+    scene = tmp_path / "s.yaml"
+    scene.write_text((CONFIGS / "stiff_chain.yaml").read_text())
+    runs = {}
+    for label, extra in (("plain", []), ("profiled", ["--profile"])):
+        out = tmp_path / label
+        args = ["run", str(scene), "--out", str(out), "--json", "--no-plots", *extra]
+        res = runner.invoke(app, [*args, "--engine", "compiled"])
+        assert res.exit_code == 0, res.output
+        runs[label] = json.loads(res.stdout)
+        with h5py.File(out / "trajectory.h5", "r") as f:
+            runs[label]["final"] = [
+                f[f"particles/all/{key}/value"][-1].tobytes() for key in ("position", "velocity")
+            ]
+    assert runs["plain"]["final"] == runs["profiled"]["final"]  # bit-identical
+    assert runs["plain"].get("profile") is None
+    prof = runs["profiled"]["profile"]
+    assert all(e["calls"] == 0 for e in prof["effects"])  # fused: not broken down by effect
+    phases = {p["name"]: p for p in prof["phases"]}
+    names = [name for name, _ in PHASES]
+    assert list(phases) == [*names, "other", "outside the kernels"]
+    # implicit midpoint with Newton: each iteration assembles and solves
+    for name in ("forces", "assembly", "preconditioner set-up", "conjugate gradients"):
+        assert phases[name]["time_s"] > 0.0, name
+    inside = sum(p["time_s"] for p in prof["phases"][:-1])
+    assert 0.0 < inside <= prof["wall_time_s"]
+    total = sum(p["time_s"] for p in prof["phases"])
+    assert total == pytest.approx(prof["wall_time_s"], rel=1e-9)
+    # the numpy engine has no kernel phases
+    out = tmp_path / "numpy"
+    args = ["run", str(scene), "--out", str(out), "--json", "--no-plots", "--profile"]
+    res = runner.invoke(app, [*args, "--engine", "numpy", "--duration", "0.2"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["profile"]["phases"] is None

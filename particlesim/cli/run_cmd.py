@@ -72,6 +72,16 @@ def format_profile(profile: dict[str, Any]) -> str:
     )
     if profile.get("note"):
         lines.append(f"    note: {profile['note']}")
+    if profile.get("phases"):
+        table = [("kernel phase", "time [s]", "share", "covers")]
+        for ph in profile["phases"]:
+            table.append(
+                (ph["name"], f"{ph['time_s']:.4f}", f"{100 * ph['share']:.1f}%", ph["covers"])
+            )
+        widths = [max(len(t[i]) for t in table) for i in range(len(table[0]))]
+        for t in table:
+            cells = "  ".join(c.ljust(w) for c, w in zip(t, widths, strict=True))
+            lines.append("    " + cells.rstrip())
     return "\n".join(lines)
 
 

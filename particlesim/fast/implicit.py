@@ -18,12 +18,14 @@ runs). Nothing here imports numba until a stepper is made.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, replace
 from functools import partial
 from typing import Any
 
 import numpy as np
 
+from particlesim.fast.cycles import SLOTS, phase_seconds
 from particlesim.fast.implicit_hierarchy import preconditioner_arrays, spring_order
 from particlesim.fast.plan import Unsupported  # the chooser then runs the numpy stepper
 from particlesim.fast.threads import use_threads
@@ -189,6 +191,11 @@ class _CompiledImplicit:
         self.prog = self.program.args()
         self.c_stats = np.zeros(4, dtype=np.int64)
         self.c_energy = np.zeros(2)
+        # --profile: the kernels' phases in cycles (fast/cycles.py), and the wall time of the
+        # kernel calls that counted them; empty (no counter read) otherwise
+        profiling = self.system.profiler is not None
+        self.c_prof = np.zeros(SLOTS if profiling else 0, dtype=np.int64)
+        self.c_prof_wall = 0.0
         self.c_mode = JACOBIAN_MODES[self.jacobian]  # type: ignore[attr-defined]
         self.hi, self.hb, self.hv, self.lc = preconditioner_arrays(
             self.system.n, self.program.sp_i, self.program.sp_j, self.c_free
@@ -248,11 +255,23 @@ class _CompiledImplicit:
         return out_a, out_b, bool(direct)
 
     def _warm_up(self) -> None:
-        """Compile (or load from numba's cache) on a copy, so that cost is set-up time."""
+        """Compile (or load from numba's cache) on a copy, so that cost is set-up time (and
+        is not profiled)."""
         use_threads(self.threads)
         y, out = self.y.copy(), self.out.copy()
         stats, energy = self.c_stats.copy(), self.c_energy.copy()
-        self._kernel(y, out, 0, 1, stats, energy)
+        prof, self.c_prof = self.c_prof, np.zeros(0, dtype=np.int64)
+        try:
+            self._kernel(y, out, 0, 1, stats, energy)
+        finally:
+            self.c_prof = prof
+
+    def phases(self) -> list[tuple[str, str, float]] | None:
+        """With ``--profile``: where the kernels' time went, (phase, what it covers, seconds)
+        (see :func:`particlesim.fast.cycles.phase_seconds`); else None."""
+        if self.c_prof.shape[0] == 0:
+            return None
+        return phase_seconds(self.c_prof, self.c_prof_wall)
 
     def _kernel(
         self, y: FloatArray, out: FloatArray, k0: int, count: int, stats: Any, energy: Any
@@ -306,7 +325,10 @@ class _CompiledImplicit:
         quadrature (d, n))."""
         self._hold(held)
         energy = np.zeros(2)
+        t0 = time.perf_counter()
         done, status = self._kernel(self.y, self.out, k, count, stats, energy)
+        if self.c_prof.shape[0]:
+            self.c_prof_wall += time.perf_counter() - t0
         d = self.system.d
         return (done, status, energy), self.ct_l[:, :d].T.copy(), self._velocity()
 
@@ -363,7 +385,7 @@ class CompiledBackwardEulerStepper(_CompiledImplicit, BackwardEulerStepper):
             self.cg_tol, self.cg_max_iter, bool(self.system.nonconservative), self.c_m,
             self.c_inv_m, self.c_free, *self.prog, self.hi, self.hb, self.hv, self.lc,
             self.ct_i, self.ct_n, self.ct_s, self.ct_t, self.ct_f, self.ct_l, stats, energy,
-            self.c_hist, self.c_known,
+            self.c_hist, self.c_known, self.c_prof,
         )  # fmt: skip
         return int(done), int(status)
 
@@ -393,7 +415,7 @@ class CompiledImplicitMidpointStepper(_CompiledImplicit, ImplicitMidpointStepper
             self.cg_tol, self.cg_max_iter, self.iteration == "newton", self.tol,
             self.max_iter, bool(self.system.nonconservative), self.c_m, self.c_inv_m,
             self.c_free, *self.prog, self.hi, self.hb, self.hv, self.lc, self.ct_i, self.ct_n,
-            self.ct_s, self.ct_t, self.ct_f, self.ct_l, stats, energy,
+            self.ct_s, self.ct_t, self.ct_f, self.ct_l, stats, energy, self.c_prof,
         )  # fmt: skip
         return int(done), int(status)
 

@@ -14,6 +14,7 @@ import numpy as np
 from numba.extending import overload
 
 import particlesim.fast.implicit_parallel as par
+from particlesim.fast.cycles import SETUP, clock, lap
 from particlesim.fast.implicit_operator import assemble, matvec
 from particlesim.fast.implicit_precondition import apply, prepare
 
@@ -60,7 +61,7 @@ def held_aggregates(hi, hv, ct_i, ct_s):  # pragma: no cover - compiled
 @_inline
 def pcg(
     diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, ct_i, ct_n, ct_s, ct_z, ct_l, b, tol,
-    max_iter, warm, z, r, s, p, ap, stats,
+    max_iter, warm, z, r, s, p, ap, stats, prof,
 ):  # fmt: skip  # pragma: no cover - compiled
     """Solve A z = b ((d, n) each; b filtered in place, which is idempotent) by preconditioned
     CG from z = 0, or from the guess in z when ``warm`` (the stopping rule the same:
@@ -68,7 +69,8 @@ def pcg(
     preconditioner of ``diag`` / ``offd``
     (see :func:`~particlesim.fast.implicit_precondition.precondition`). ``r``, ``s``, ``p``,
     ``ap`` are (n, 3) particle-major work vectors; ``stats`` (4,) int64 accumulates the CG
-    iterations [0] and Jacobian products [1].
+    iterations [0] and Jacobian products [1]; ``prof`` (empty, or see
+    :mod:`particlesim.fast.cycles`) the preconditioner set-up's cycles.
 
     Held contacts (see :mod:`particlesim.solvers.contacts`): particles ``ct_i`` (K,) with unit
     normals ``ct_n`` (K, 3), sticking where ``ct_s`` is 1, get z = ``ct_z`` (K, 3) in their
@@ -81,7 +83,9 @@ def pcg(
     d, n = b.shape
     contacts = ct_i.shape[0]
     agg = held_aggregates(hi, hv, ct_i, ct_s)
+    t0 = clock(prof)
     direct = prepare(diag, offd, sp_i, sp_j, free, agg, hb, hv, lc, ct_i, ct_n, ct_s)
+    lap(prof, SETUP, t0)
     zz = np.zeros((n, 3))
     bb = 0.0
     for i in range(n):

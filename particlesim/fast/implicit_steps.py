@@ -13,6 +13,7 @@ import math
 import numba
 import numpy as np
 
+from particlesim.fast.cycles import ASSEMBLY, ENERGY, FORCES, SOLVE, TOTAL, clock, lap
 from particlesim.fast.implicit_cg import pcg
 from particlesim.fast.implicit_forces import forces, stiffness_forms
 from particlesim.fast.implicit_operator import assemble
@@ -93,6 +94,7 @@ def backward_euler_steps(
     energy,
     hist,
     known,
+    prof,
 ):  # pragma: no cover - compiled
     """Up to ``n_steps`` linearized backward Euler steps from step index k0 (``n_total`` steps
     in the run, the last of length ``h_last``), each from ``y`` into ``out`` and copied back.
@@ -113,6 +115,7 @@ def backward_euler_steps(
     0): ``hist`` (4, d, n) holds dv_1, dv_2 of the steps before this call, and [2], [3] are
     kept up to date with this call's steps (the caller keeps that pair once it accepts the
     steps); ``known`` (2,) how many of them there are (0, 1, 2), before [0] and after [1].
+    ``prof``: empty, or the phases' cycles (see :mod:`particlesim.fast.cycles`).
     """
     _, d, n = y.shape
     dv1, dv2 = hist[2], hist[3]  # the last two steps' dv, this call's once it stepped
@@ -132,12 +135,14 @@ def backward_euler_steps(
     diag = np.empty((n, 3, 3))
     offd = np.empty((sp_i.shape[0], 3, 3))
     ct_z = np.empty((ct_i.shape[0], 3))
+    start = clock(prof)
     for step in range(n_steps):
         k = k0 + step
         hk = h_last if k == n_total - 1 else h
         x0 = y[0]
         v0 = y[1]
         _prescribe(ct_i, ct_n, ct_s, ct_t, v0, ct_z)
+        t0 = clock(prof)
         forces(
             x0,
             v0,
@@ -158,6 +163,7 @@ def backward_euler_steps(
             sp_r,
             F,
         )
+        lap(prof, FORCES, t0)
         for c in range(d):
             for i in range(n):
                 kin[c, i] = hk * v0[c, i]
@@ -168,11 +174,13 @@ def backward_euler_steps(
         # curvature (jacobian auto) once more with the definite Jacobian, the same b
         for attempt in range(2):
             first = attempt == 0  # run-time bools (see implicit_operator.assemble)
+            t0 = clock(prof)
             assemble(
                 x0, v0, hk, mode == 2 or not first, m, free, fl_on, fl_k, fl_c, fl_w, an_i,
                 an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, first, kin, kout, diag,
                 offd, hi, hv,
             )  # fmt: skip
+            t0 = lap(prof, ASSEMBLY, t0)
             if first:
                 stats[1] += 1
                 for c in range(d):
@@ -182,14 +190,16 @@ def backward_euler_steps(
                 _push(ct_i, ct_f, 1.0, b)
             status = pcg(
                 diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, ct_i, ct_n, ct_s, ct_z, ct_l, b,
-                tol, max_iter, kn > 0, z, r, s, p, ap, stats,
+                tol, max_iter, kn > 0, z, r, s, p, ap, stats, prof,
             )  # fmt: skip
+            lap(prof, SOLVE, t0)
             definite = mode == 2 or not first
             if status != 1 or mode != 0 or not first:
                 break
             stats[2] += 1
         stats[3] += 1
         if status != 0:
+            lap(prof, TOTAL, start)
             return step, 1 + status
         # v1 = v0 + dv, x1 = x0 + h v1
         kinetic = 0.0
@@ -203,9 +213,11 @@ def backward_euler_steps(
                 kinetic += m[i] * z[c, i] * z[c, i]
                 total += x1 + v1
         if not math.isfinite(total):
+            lap(prof, TOTAL, start)
             return step, 1
         # v1^T K_el v1, and (definite) what the definite Jacobian's step lost beyond the
         # exact one's
+        t0 = clock(prof)
         v1k, excess = stiffness_forms(
             x0, v0, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_c, sp_r, out[1], definite
         )
@@ -217,6 +229,7 @@ def backward_euler_steps(
                 out[0], out[1], f_const, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r,
                 sp_i, sp_j, sp_k, sp_c, sp_r, F,
             )  # fmt: skip
+        lap(prof, ENERGY, t0)
         for a in range(2):
             for c in range(d):
                 for i in range(n):
@@ -227,6 +240,7 @@ def backward_euler_steps(
                 dv1[c, i] = z[c, i]
         kn = min(kn + 1, 2)
         known[1] = kn
+    lap(prof, TOTAL, start)
     return n_steps, 0
 
 
@@ -276,6 +290,7 @@ def midpoint_steps(
     ct_l,
     stats,
     energy,
+    prof,
 ):  # pragma: no cover - compiled
     """Up to ``n_steps`` implicit midpoint steps (Newton, or fixed-point when not ``newton``),
     like :func:`backward_euler_steps`. The midpoint velocity v_m solves
@@ -284,7 +299,8 @@ def midpoint_steps(
     iteration did not converge in ``newton_max``. Held contacts as there, on v_m, with
     ``ct_l`` the constraint impulses over the step, 2 G(v_m) - f. ``energy[0]`` accumulates
     -h P_nc at the
-    midpoint state ((y + out)/2) when ``track``; ``stats[3]`` counts Newton iterations.
+    midpoint state ((y + out)/2) when ``track``; ``stats[3]`` counts Newton iterations;
+    ``prof`` as there.
     """
     _, d, n = y.shape
     F = np.empty((d, n))
@@ -299,6 +315,7 @@ def midpoint_steps(
     diag = np.empty((n, 3, 3))
     offd = np.empty((sp_i.shape[0], 3, 3))
     ct_z = np.empty((ct_i.shape[0], 3))
+    start = clock(prof)
     for step in range(n_steps):
         k = k0 + step
         hk = h_last if k == n_total - 1 else h
@@ -315,6 +332,7 @@ def midpoint_steps(
             for c in range(d):
                 for i in range(n):
                     xm[c, i] = x0[c, i] + half * vm[c, i]
+            t0 = clock(prof)
             forces(
                 xm,
                 vm,
@@ -340,25 +358,30 @@ def midpoint_steps(
                 for i in range(n):
                     acc = F[c, i] * inv_m[i]
                     b[c, i] = -(m[i] * (vm[c, i] - v0[c, i]) - half * (m[i] * acc))
+            lap(prof, FORCES, t0)
             if newton:
                 _prescribe(ct_i, ct_n, ct_s, ct_t, vm, ct_z)
                 _push(ct_i, ct_f, 0.5, b)
                 # after negative curvature (jacobian auto) once more, definite, the same b
                 for attempt in range(2):
                     first = attempt == 0  # run-time bools (see implicit_operator.assemble)
+                    t0 = clock(prof)
                     assemble(
                         xm, vm, half, mode == 2 or not first, m, free, fl_on, fl_k, fl_c,
                         fl_w, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r,
                         d < 0, b, b, diag, offd, hi, hv,
                     )  # fmt: skip
+                    t0 = lap(prof, ASSEMBLY, t0)
                     status = pcg(
                         diag, offd, hi, hb, hv, lc, sp_i, sp_j, free, ct_i, ct_n, ct_s, ct_z,
-                        ct_l, b, tol, max_iter, d < 0, z, r, s, p, ap, stats,
+                        ct_l, b, tol, max_iter, d < 0, z, r, s, p, ap, stats, prof,
                     )  # fmt: skip
+                    lap(prof, SOLVE, t0)
                     if status != 1 or mode != 0 or not first:
                         break
                     stats[2] += 1
                 if status != 0:
+                    lap(prof, TOTAL, start)
                     return step, 1 + status
                 for q in range(ct_i.shape[0]):
                     for c in range(3):
@@ -390,6 +413,7 @@ def midpoint_steps(
                 converged = True
                 break
         if not converged:
+            lap(prof, TOTAL, start)
             return step, 4
         total = 0.0  # the finite-state check
         for c in range(d):
@@ -400,7 +424,9 @@ def midpoint_steps(
                 out[1, c, i] = v1
                 total += x1 + v1
         if not math.isfinite(total):
+            lap(prof, TOTAL, start)
             return step, 1
+        t0 = clock(prof)
         if track:  # the dissipative power at the midpoint state (F is scratch here)
             for c in range(d):
                 for i in range(n):
@@ -410,8 +436,10 @@ def midpoint_steps(
                 xm, vm, f_const, fl_on, fl_k, fl_c, fl_w, an_i, an_p, an_k, an_c, an_r, sp_i,
                 sp_j, sp_k, sp_c, sp_r, F,
             )  # fmt: skip
+        lap(prof, ENERGY, t0)
         for a in range(2):
             for c in range(d):
                 for i in range(n):
                     y[a, c, i] = out[a, c, i]
+    lap(prof, TOTAL, start)
     return n_steps, 0

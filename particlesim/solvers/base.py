@@ -169,6 +169,12 @@ class Stepper(ABC):
     def done(self) -> bool:
         return self.failure is not None or self.t >= self.t_end
 
+    def phases(self) -> list[tuple[str, str, float]] | None:
+        """With ``--profile``, where a compiled kernel's time went, (phase, what it covers,
+        seconds), for steppers that time their own phases (the compiled implicit ones);
+        None for the rest, whose effects the System times (see :mod:`particlesim.profile`)."""
+        return None
+
     @abstractmethod
     def advance(self, n: int) -> None:
         """Take up to ``n`` steps; stop early at ``t_end`` or at a non-finite state."""
