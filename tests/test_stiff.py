@@ -417,3 +417,56 @@ def test_run_summary_and_file_report_numerical_dissipation(tmp_path):
         assert "numerical_dissipation" in f["parameters/particlesim"].attrs
     mid = particlesim.load(LINEAR.replace("backward_euler", "implicit_midpoint"), text=True)
     assert particlesim.run(mid, tmp_path / "mid", plots=False).numerical_dissipation is None
+
+
+@pytest.mark.parametrize("solver", ["backward_euler", "implicit_midpoint"])
+def test_compiled_implicit_kernels_fold_the_energy_statistics_of_every_step(solver):
+    """Without post-step effects the compiled implicit kernels take many steps a call and fold
+    each step's K + U (their compiled potential) into the per-step energy statistics: the
+    same statistics as the numpy energies of every step, one step a call, and the same
+    trajectory to the bit."""
+    text = f"""
+name: chain
+duration: 1.0
+h: 0.02
+solver: {{name: {solver}}}
+particles:
+  - {{position: [0.0, 0.0], fixed: true}}
+  - {{position: [0.1, -0.02]}}
+  - {{position: [0.2, -0.05]}}
+  - {{position: [0.3, -0.02], mass: 2.0}}
+forces:
+  - {{type: gravity, g: [0.0, -9.81]}}
+  - {{type: spring, pairs: [[0, 1], [1, 2], [2, 3]], k: 400.0, damping: 0.3, rest_length: 0.1}}
+  - {{type: anchor, particles: [3], point: [0.35, 0.0], k: 50.0, damping: 0.1}}
+  - {{type: drag, k: 0.05}}
+"""
+    steppers = []
+    for _ in range(2):
+        setup = particlesim.load(text, text=True)
+        setup.engine = Engine("compiled")
+        st = setup.make_stepper()
+        assert st.compiled and not setup.system.post_step
+        st.start_energy_tracking()
+        steppers.append((setup, st))
+    (_, fused), (setup, ref) = steppers
+    fused.advance(50)  # one call: the kernel folds the statistics
+    stats = {"dev": 0.0, "bal": abs(ref.energy_dissipated), "scale": 0.0}
+    e0 = ref.energy_e0
+    for _ in range(50):  # one step a call, the statistics from numpy's energies
+        track, ref.track_energy = ref.track_energy, False
+        ref.advance(1)
+        ref.track_energy = track
+        ke, pe = setup.system.kinetic_energy(ref.y), setup.system.potential_energy(ref.y)
+        stats["dev"] = max(stats["dev"], abs(ke + pe - e0))
+        stats["bal"] = max(stats["bal"], abs(ke + pe + ref.energy_dissipated - e0))
+        stats["scale"] = max(stats["scale"], abs(ke) + abs(pe))
+    np.testing.assert_array_equal(fused.y, ref.y)
+    assert fused.steps == ref.steps == 50
+    assert fused.energy_dissipated == ref.energy_dissipated > 0.0
+    tol = 1e-12 * stats["scale"]
+    assert abs(fused.energy_max_deviation - stats["dev"]) <= tol
+    assert abs(fused.energy_max_balance_deviation - stats["bal"]) <= tol
+    assert fused.energy_max_scale == pytest.approx(stats["scale"], rel=1e-12)
+    assert fused.energy_now == pytest.approx((ke, pe), rel=1e-12, abs=1e-12 * stats["scale"])
+    assert stats["dev"] > 1e3 * tol  # the statistics are not trivially 0

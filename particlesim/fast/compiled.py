@@ -159,29 +159,6 @@ class _KernelStepper:
         """Whether the kernels run over threads (the scene is big enough)."""
         return self.kernels.parallel
 
-    def _energy_in(self) -> np.ndarray:
-        st: Any = self
-        et = np.zeros(8)
-        if getattr(st, "track_energy", False):
-            et[:] = (
-                1.0,
-                st.energy_e0,
-                st.energy_max_deviation,
-                st.energy_max_balance_deviation,
-                st.energy_max_scale,
-                *st.energy_now,
-                st.energy_dissipated,
-            )
-        return et
-
-    def _energy_out(self, et: np.ndarray) -> None:
-        st: Any = self
-        if et[0] != 0.0:
-            st.energy_max_deviation = float(et[2])
-            st.energy_max_balance_deviation = float(et[3])
-            st.energy_max_scale = float(et[4])
-            st.energy_now = (float(et[5]), float(et[6]))
-
 
 class _CompiledFixed(_KernelStepper, FixedStepper):
     """Shared bookkeeping of the fixed-step compiled steppers."""

@@ -196,6 +196,9 @@ class _CompiledImplicit:
         profiling = self.system.profiler is not None
         self.c_prof = np.zeros(SLOTS if profiling else 0, dtype=np.int64)
         self.c_prof_wall = 0.0
+        # the per-step energy statistics the kernels fold in (when tracking, without post-step
+        # effects: see advance)
+        self.c_et = np.zeros(8)
         self.c_mode = JACOBIAN_MODES[self.jacobian]  # type: ignore[attr-defined]
         self.hi, self.hb, self.hv, self.lc = preconditioner_arrays(
             self.system.n, self.program.sp_i, self.program.sp_j, self.c_free
@@ -285,8 +288,11 @@ class _CompiledImplicit:
         while st.steps < stop and st.failure is None:
             k = st.steps
             # one step per call when something must happen between steps (post-step effects,
-            # the per-step energy statistics, computed from the numpy energies)
-            count = 1 if self.system.post_step or st.track_energy else stop - k
+            # and then the per-step energy statistics, from the numpy energies after them);
+            # else the kernel folds each step's energies into the statistics itself
+            count = 1 if self.system.post_step else stop - k
+            in_kernel = st.track_energy and not self.system.post_step
+            self.c_et = st._energy_in() if in_kernel else np.zeros(8)
             stats = np.zeros(4, dtype=np.int64)
             # with colliders (one step per call), the step with its contacts held: the kernel
             # steps a copy of y, so each solve of held_step starts from the same state
@@ -309,12 +315,14 @@ class _CompiledImplicit:
                 else:
                     self.y, self.out = self.out, self.y
             self._account(stats, energy)
+            if in_kernel:
+                st._energy_out(self.c_et)
             st.steps = k + done
             st.t = st.time_at(st.steps)
             if status:
                 self._fail(status)
                 return
-            if st.track_energy:
+            if st.track_energy and not in_kernel:
                 st._track_energy()
 
     def _solve(
@@ -385,7 +393,7 @@ class CompiledBackwardEulerStepper(_CompiledImplicit, BackwardEulerStepper):
             self.cg_tol, self.cg_max_iter, bool(self.system.nonconservative), self.c_m,
             self.c_inv_m, self.c_free, *self.prog, self.hi, self.hb, self.hv, self.lc,
             self.ct_i, self.ct_n, self.ct_s, self.ct_t, self.ct_f, self.ct_l, stats, energy,
-            self.c_hist, self.c_known, self.c_prof,
+            self.c_hist, self.c_known, self.c_et, self.c_prof,
         )  # fmt: skip
         return int(done), int(status)
 
@@ -415,7 +423,7 @@ class CompiledImplicitMidpointStepper(_CompiledImplicit, ImplicitMidpointStepper
             self.cg_tol, self.cg_max_iter, self.iteration == "newton", self.tol,
             self.max_iter, bool(self.system.nonconservative), self.c_m, self.c_inv_m,
             self.c_free, *self.prog, self.hi, self.hb, self.hv, self.lc, self.ct_i, self.ct_n,
-            self.ct_s, self.ct_t, self.ct_f, self.ct_l, stats, energy, self.c_prof,
+            self.ct_s, self.ct_t, self.ct_f, self.ct_l, stats, energy, self.c_et, self.c_prof,
         )  # fmt: skip
         return int(done), int(status)
 

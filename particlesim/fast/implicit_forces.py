@@ -1,6 +1,7 @@
 """Compiled (numba) forces of the implicit solvers' scenes (gravity and constant fields, drag,
 quadratic drag, wind, anchors, springs) on coordinate-major (d, n) arrays: the total force with
-the non-conservative power, and the conservative stiffness product K_el dx.
+the non-conservative power, the conservative stiffness product K_el dx, and the potential
+energy.
 
 The arrays are built from a System by :mod:`particlesim.fast.implicit`; the layout is described
 in :mod:`particlesim.fast.implicit_operator`. Everything is serial and in a fixed order, so
@@ -17,7 +18,8 @@ from typing import Any
 
 import numba
 
-from particlesim.forces.spring import springs_force
+from particlesim.forces.anchor import _anchor_stretch
+from particlesim.forces.spring import springs_force, springs_potential
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
 _njit: Any = numba.njit  # its stubs do not list the wrapper options
@@ -30,6 +32,31 @@ _jit = _njit(
     no_cfunc_wrapper=True,
 )
 _springs_force = _jit(springs_force)
+_springs_potential = _jit(springs_potential)
+_anchor_stretch_c = _jit(_anchor_stretch)
+
+
+@_jit
+def potential(x, f_const, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r):
+    # pragma: no cover - compiled
+    """The potential energy U (J) at x (d, n): the constant fields' -f . x (gravity's -m g .
+    x), the anchors' and the springs' k/2 (|l| - r)^2 (the anchors' stretch by their own
+    compiled law, the springs' energy by :func:`particlesim.forces.spring.springs_potential`);
+    the drags and wind have none."""
+    d, n = x.shape
+    u = 0.0
+    for c in range(d):
+        for i in range(n):
+            u -= f_const[c, i] * x[c, i]
+    for a in range(an_i.shape[0]):
+        i = an_i[a]
+        x1 = x[1, i] if d > 1 else 0.0
+        x2 = x[2, i] if d > 2 else 0.0
+        p1 = an_p[1, a] if d > 1 else 0.0
+        p2 = an_p[2, a] if d > 2 else 0.0
+        s0, s1, s2 = _anchor_stretch_c(x[0, i], x1, x2, an_p[0, a], p1, p2, an_r[a])
+        u += 0.5 * an_k[a] * (s0 * s0 + s1 * s1 + s2 * s2)
+    return u + _springs_potential(x, sp_i, sp_j, sp_k, sp_c, sp_r, True)
 
 
 @_jit

@@ -15,11 +15,15 @@ import numpy as np
 
 from particlesim.fast.cycles import ASSEMBLY, ENERGY, FORCES, SOLVE, TOTAL, clock, lap
 from particlesim.fast.implicit_cg import pcg
-from particlesim.fast.implicit_forces import forces, stiffness_forms
+from particlesim.fast.implicit_forces import forces, potential, stiffness_forms
 from particlesim.fast.implicit_operator import assemble
+from particlesim.fast.loops import note_energy
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+_inline = numba.njit(
+    cache=True, nogil=True, error_model="numpy", boundscheck=False, inline="always"
+)
 
 
 @_jit
@@ -49,6 +53,26 @@ def _push(ct_i, ct_f, scale, b):  # pragma: no cover - compiled
 
 
 # -- whole steps ---------------------------------------------------------------------
+_note_energy = _jit(note_energy)
+
+
+@_inline
+def _track(y, m, et, energy, f_const, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r):
+    # pragma: no cover - compiled
+    """After a step, when et[0] is 1: K and U of the state reached (y) folded into the energy
+    statistics ``et``, with the dissipated energy so far (et[7] at the call's start, plus
+    this call's ``energy[0]``), by the rule the explicit kernels use."""
+    if et[0] == 0.0:
+        return
+    _, d, n = y.shape
+    ke = 0.0
+    for c in range(d):
+        for i in range(n):
+            ke += m[i] * y[1, c, i] * y[1, c, i]
+    pe = potential(y[0], f_const, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r)
+    _note_energy(et, 0.5 * ke, pe, et[7] + energy[0])
+
+
 @_jit
 def backward_euler_steps(
     y,
@@ -94,6 +118,7 @@ def backward_euler_steps(
     energy,
     hist,
     known,
+    et,
     prof,
 ):  # pragma: no cover - compiled
     """Up to ``n_steps`` linearized backward Euler steps from step index k0 (``n_total`` steps
@@ -115,7 +140,9 @@ def backward_euler_steps(
     0): ``hist`` (4, d, n) holds dv_1, dv_2 of the steps before this call, and [2], [3] are
     kept up to date with this call's steps (the caller keeps that pair once it accepts the
     steps); ``known`` (2,) how many of them there are (0, 1, 2), before [0] and after [1].
-    ``prof``: empty, or the phases' cycles (see :mod:`particlesim.fast.cycles`).
+    ``et`` (8,): the per-step energy statistics, updated after every step when et[0] is 1
+    (packed by :meth:`~particlesim.solvers.base.Stepper._energy_in`); ``prof``: empty,
+    or the phases' cycles (see :mod:`particlesim.fast.cycles`).
     """
     _, d, n = y.shape
     dv1, dv2 = hist[2], hist[3]  # the last two steps' dv, this call's once it stepped
@@ -234,6 +261,11 @@ def backward_euler_steps(
             for c in range(d):
                 for i in range(n):
                     y[a, c, i] = out[a, c, i]
+        t0 = clock(prof)
+        _track(
+            y, m, et, energy, f_const, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r
+        )
+        lap(prof, ENERGY, t0)
         for c in range(d):
             for i in range(n):
                 dv2[c, i] = dv1[c, i]
@@ -290,6 +322,7 @@ def midpoint_steps(
     ct_l,
     stats,
     energy,
+    et,
     prof,
 ):  # pragma: no cover - compiled
     """Up to ``n_steps`` implicit midpoint steps (Newton, or fixed-point when not ``newton``),
@@ -300,7 +333,7 @@ def midpoint_steps(
     ``ct_l`` the constraint impulses over the step, 2 G(v_m) - f. ``energy[0]`` accumulates
     -h P_nc at the
     midpoint state ((y + out)/2) when ``track``; ``stats[3]`` counts Newton iterations;
-    ``prof`` as there.
+    ``et``, ``prof`` as there.
     """
     _, d, n = y.shape
     F = np.empty((d, n))
@@ -441,5 +474,10 @@ def midpoint_steps(
             for c in range(d):
                 for i in range(n):
                     y[a, c, i] = out[a, c, i]
+        t0 = clock(prof)
+        _track(
+            y, m, et, energy, f_const, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r
+        )
+        lap(prof, ENERGY, t0)
     lap(prof, TOTAL, start)
     return n_steps, 0

@@ -157,6 +157,32 @@ class Stepper(ABC):
         if self.track_energy:
             self.note_energy(*self.energies())
 
+    def _energy_in(self) -> np.ndarray:
+        """The energy statistics for a compiled loop that folds in each step itself, packed
+        as et (8,) = [track, E0, max |E - E0|, max |E + D - E0|, max |K| + |U|, K, U, D at
+        the call's start] (all 0 when not tracking)."""
+        et = np.zeros(8)
+        if self.track_energy:
+            assert self.energy_now is not None
+            et[:] = (
+                1.0,
+                self.energy_e0,
+                self.energy_max_deviation,
+                self.energy_max_balance_deviation,
+                self.energy_max_scale,
+                *self.energy_now,
+                self.energy_dissipated,
+            )
+        return et
+
+    def _energy_out(self, et: np.ndarray) -> None:
+        """Take back the statistics a compiled loop updated in ``et`` (see :meth:`_energy_in`)."""
+        if et[0] != 0.0:
+            self.energy_max_deviation = float(et[2])
+            self.energy_max_balance_deviation = float(et[3])
+            self.energy_max_scale = float(et[4])
+            self.energy_now = (float(et[5]), float(et[6]))
+
     @property
     def energy_dissipated(self) -> float:
         """Mechanical energy removed so far (J): by forces, plus by post-step effects."""
