@@ -4,7 +4,9 @@
 ``accel`` (one evaluation of the scene's derivative), ``post_pass`` (the post-step effects),
 ``nc_power`` and ``energies``, and then appends the text of this file below the ``TEMPLATE``
 marker. These loops call those functions by name, so one text serves every scene; everything
-above the marker only makes this file importable for linting (it is never imported at run time).
+above the marker only makes this file importable for linting. At run time only
+:mod:`particlesim.fast.implicit_steps` imports it, for :func:`note_energy` (the energy
+statistics' rule, compiled there too).
 
 Conventions shared by every loop (the numpy steppers' contract, see solvers/base.py):
 
