@@ -67,7 +67,7 @@ def cache_dir() -> Path:
 STAMP = "particlesim-sources.sha256"
 # modules outside fast/ whose functions fast/'s cached kernels compile in (relative to the
 # package): their edits make that machine code stale too
-LAW_SOURCES = ("forces/spring.py",)
+LAW_SOURCES = ("forces/anchor.py", "forces/spring.py")
 
 
 def sources_digest(folder: Path, extra: tuple[Path, ...] = ()) -> str:

@@ -21,7 +21,7 @@ from particlesim.fast.loops import note_energy
 
 # every kernel: cached on disk, no bounds checks, IEEE division (inf/nan, no exceptions)
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
-_inline = numba.njit(
+_jit_inline = numba.njit(
     cache=True, nogil=True, error_model="numpy", boundscheck=False, inline="always"
 )
 
@@ -56,7 +56,7 @@ def _push(ct_i, ct_f, scale, b):  # pragma: no cover - compiled
 _note_energy = _jit(note_energy)
 
 
-@_inline
+@_jit_inline
 def _track(y, m, et, energy, f_const, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r):
     # pragma: no cover - compiled
     """After a step, when et[0] is 1: K and U of the state reached (y) folded into the energy
