@@ -37,7 +37,7 @@ _anchor_stretch_c = _jit(_anchor_stretch)
 
 
 @_jit
-def potential(x, f_const, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r):
+def potential(x, f_const, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_c, sp_r):
     # pragma: no cover - compiled
     """The potential energy U (J) at x (d, n): the constant fields' -f . x (gravity's -m g .
     x), the anchors' and the springs' k/2 (|l| - r)^2 (the anchors' stretch by their own

@@ -57,7 +57,7 @@ _note_energy = _jit(note_energy)
 
 
 @_jit_inline
-def _track(y, m, et, energy, f_const, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r):
+def _track(y, m, et, energy, f_const, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_c, sp_r):
     # pragma: no cover - compiled
     """After a step, when et[0] is 1: K and U of the state reached (y) folded into the energy
     statistics ``et``, with the dissipated energy so far (et[7] at the call's start, plus
@@ -69,7 +69,7 @@ def _track(y, m, et, energy, f_const, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, 
     for c in range(d):
         for i in range(n):
             ke += m[i] * y[1, c, i] * y[1, c, i]
-    pe = potential(y[0], f_const, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r)
+    pe = potential(y[0], f_const, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_c, sp_r)
     _note_energy(et, 0.5 * ke, pe, et[7] + energy[0])
 
 
@@ -262,9 +262,7 @@ def backward_euler_steps(
                 for i in range(n):
                     y[a, c, i] = out[a, c, i]
         t0 = clock(prof)
-        _track(
-            y, m, et, energy, f_const, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r
-        )
+        _track(y, m, et, energy, f_const, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_c, sp_r)
         lap(prof, ENERGY, t0)
         for c in range(d):
             for i in range(n):
@@ -475,9 +473,7 @@ def midpoint_steps(
                 for i in range(n):
                     y[a, c, i] = out[a, c, i]
         t0 = clock(prof)
-        _track(
-            y, m, et, energy, f_const, an_i, an_p, an_k, an_c, an_r, sp_i, sp_j, sp_k, sp_c, sp_r
-        )
+        _track(y, m, et, energy, f_const, an_i, an_p, an_k, an_r, sp_i, sp_j, sp_k, sp_c, sp_r)
         lap(prof, ENERGY, t0)
     lap(prof, TOTAL, start)
     return n_steps, 0
