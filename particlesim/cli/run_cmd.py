@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -62,10 +63,7 @@ def format_profile(profile: dict[str, Any]) -> str:
             "",
         )
     )
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    lines = ["  profile:"]
-    for r in rows:
-        lines.append("    " + "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
+    lines = ["  profile:", *_table(rows)]
     lines.append(
         f"    {profile['evaluations_per_step']:.3g} derivative evaluations per step, "
         f"{profile['us_per_step']:.2f} µs per step"
@@ -78,11 +76,15 @@ def format_profile(profile: dict[str, Any]) -> str:
             table.append(
                 (ph["name"], f"{ph['time_s']:.4f}", f"{100 * ph['share']:.1f}%", ph["covers"])
             )
-        widths = [max(len(t[i]) for t in table) for i in range(len(table[0]))]
-        for t in table:
-            cells = "  ".join(c.ljust(w) for c, w in zip(t, widths, strict=True))
-            lines.append("    " + cells.rstrip())
+        lines += _table(table)
     return "\n".join(lines)
+
+
+def _table(rows: Sequence[tuple[str, ...]]) -> list[str]:
+    """Rows of cells as indented lines, each column as wide as its widest cell."""
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    cells = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    return ["    " + line.rstrip() for line in cells]
 
 
 def run_command(
