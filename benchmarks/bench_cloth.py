@@ -196,6 +196,37 @@ def _its(stepper, before: tuple[int, int]) -> float:
     return (stepper.stats.get("cg_iterations", 0) - its) / max(stepper.steps - steps, 1)
 
 
+def _real_time_rows(
+    label: str,
+    tol: float,
+    runs: dict,
+    seconds: dict,
+    steps: int,
+    before: dict,
+) -> list[list[object]]:
+    """The large cloth's rows against real time: per thread count of ``runs`` (once where
+    both ran serially, a small smoke cloth), ms a step from ``seconds`` over ``steps``, and
+    CG iterations a step since ``before``."""
+    out: list[list[object]] = []
+    shown = set()
+    for threads, st in runs.items():
+        if st.threads in shown:
+            continue
+        shown.add(st.threads)
+        ms = 1e3 * seconds[threads] / steps
+        out.append(
+            [
+                label,
+                f"backward_euler, compiled, cg_tol {tol:g}, {_threads(st)} (wall time)",
+                ms,
+                _its(st, before[threads]),
+                f"{ms / 16.7:.2f}x real time",
+                "<= 16.7 ms",
+            ]
+        )
+    return out
+
+
 def run(smoke: bool = False) -> str:
     small, large = (6, 8) if smoke else (32, 64)
     steps, rounds = (2, 1) if smoke else (10, 5)
@@ -269,42 +300,19 @@ def run(smoke: bool = False) -> str:
                     k: wall_time(lambda st=st, upto=upto: st.advance(upto - st.steps))
                     for k, st in runs.items()
                 }
-                for threads, st in runs.items():
-                    if threads != cores and st.threads == runs[cores].threads:
-                        continue
-                    ms = 1e3 * between[threads] / (upto - first + 1)
-                    rows.append(
-                        [
-                            f"{label}, in between (steps {first}-{upto}, one run)",
-                            f"backward_euler, compiled, cg_tol {tol:g}, {_threads(st)} (wall time)",
-                            ms,
-                            _its(st, before[threads]),
-                            f"{ms / 16.7:.2f}x real time",
-                            "<= 16.7 ms",
-                        ]
-                    )
+                rows += _real_time_rows(
+                    f"{label}, in between (steps {first}-{upto}, one run)",
+                    tol, runs, between, upto - first + 1, before,
+                )  # fmt: skip
             before = {k: (st.stats["cg_iterations"], st.steps) for k, st in runs.items()}
             first = next(iter(runs.values())).steps + 1
             tb = wall_interleaved(
                 {k: (lambda st=st: st.advance(steps)) for k, st in runs.items()}, rounds
             )
             last = next(iter(runs.values())).steps
-            shown = set()
-            for threads, st in runs.items():
-                if st.threads in shown:  # a serial solve (small smoke cloth) on both
-                    continue
-                shown.add(st.threads)
-                ms = 1e3 * tb[threads] / steps
-                rows.append(
-                    [
-                        f"{label}, {when} (steps {first}-{last})",
-                        f"backward_euler, compiled, cg_tol {tol:g}, {_threads(st)} (wall time)",
-                        ms,
-                        _its(st, before[threads]),
-                        f"{ms / 16.7:.2f}x real time",
-                        "<= 16.7 ms",
-                    ]
-                )
+            rows += _real_time_rows(
+                f"{label}, {when} (steps {first}-{last})", tol, runs, tb, steps, before
+            )
     # no target: the bundled cloth.yaml at large x large, draping over its sphere (its
     # contacts held in the solve: more solves a step, the multigrid set up for the filtered
     # system), wall time on every core, timed once the drape has begun
